@@ -1,0 +1,69 @@
+"""Frozen dataclasses from TOML tables: unknown keys are rejected with their full name."""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+import typing
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, TypeVar
+
+from vdinv.errors import InputError
+
+T = TypeVar("T")
+
+
+def _tupled(value: Any) -> Any:
+    """TOML arrays become tuples (hashable, immutable), recursively."""
+    if isinstance(value, list):
+        return tuple(_tupled(v) for v in value)
+    return value
+
+
+def from_mapping(cls: type[T], data: Mapping[str, Any], where: str = "") -> T:
+    """Build dataclass ``cls`` from ``data``; nested dataclass fields come from sub-tables.
+
+    ``where`` is the dotted prefix used in error messages (``"optimizer."``).
+    """
+    if not isinstance(data, Mapping):
+        raise InputError(where.rstrip(".") or "file", "expected a table")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise InputError(where + unknown[0], f"unknown key; valid keys: {', '.join(sorted(fields))}")
+    kwargs = {}
+    for name, value in data.items():
+        kind = hints[name]
+        if dataclasses.is_dataclass(kind):
+            kwargs[name] = from_mapping(kind, value, f"{where}{name}.")
+        else:
+            kwargs[name] = _tupled(value)
+    try:
+        return cls(**kwargs)
+    except InputError as err:
+        raise InputError(where + err.field, str(err).split(": ", 1)[1]) from None
+    except TypeError as err:
+        raise InputError(where.rstrip(".") or cls.__name__, str(err)) from None
+
+
+def load_toml(cls: type[T], path: str | Path) -> T:
+    """Read a TOML file into dataclass ``cls``."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(str(path), "file not found")
+    try:
+        data = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as err:
+        raise InputError(str(path), f"not valid TOML: {err}") from None
+    return from_mapping(cls, data)
+
+
+def to_mapping(obj: Any) -> Any:
+    """A dataclass as nested dicts and lists (JSON- and TOML-ready)."""
+    if dataclasses.is_dataclass(obj):
+        return {f.name: to_mapping(getattr(obj, f.name)) for f in dataclasses.fields(obj) if f.init}
+    if isinstance(obj, (tuple, list)):
+        return [to_mapping(v) for v in obj]
+    return obj

@@ -1,0 +1,66 @@
+"""The one error type that user input raises.
+
+Every check on user input (scene files, design files, CLI options, keyword arguments of the public
+functions) raises :class:`InputError`, whose message names the offending field and its valid range.
+The CLI turns it into a one-line message and exit code 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+
+import numpy as np
+
+
+class InputError(ValueError):
+    """Bad user input: ``field`` names what was wrong, the message says what is valid."""
+
+    def __init__(self, field: str, message: str):
+        self.field = field
+        super().__init__(f"{field}: {message}")
+
+
+def check_choice(field: str, value: object, choices: Iterable[str]) -> str:
+    """Return ``value`` if it is one of ``choices``, else raise naming the valid names."""
+    choices = tuple(choices)
+    if value not in choices:
+        raise InputError(field, f"unknown value {value!r}; valid: {', '.join(choices)}")
+    return value  # type: ignore[return-value]
+
+
+def check_number(field: str, value: object, lo: float = -math.inf, hi: float = math.inf, *,
+                 lo_open: bool = False, hi_open: bool = False, integer: bool = False) -> float:
+    """Return ``value`` as a float (or int) if it is a finite number in the stated interval."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise InputError(field, f"expected a number, got {value!r}")
+    if integer and float(value) != int(value):
+        raise InputError(field, f"expected an integer, got {value!r}")
+    v = int(value) if integer else float(value)
+    bad_lo = v <= lo if lo_open else v < lo
+    bad_hi = v >= hi if hi_open else v > hi
+    if not math.isfinite(v) or bad_lo or bad_hi:
+        left = "(" if lo_open else "["
+        right = ")" if hi_open else "]"
+        raise InputError(field, f"{value!r} is outside the valid range {left}{lo:g}, {hi:g}{right}")
+    return v
+
+
+def check_array(field: str, value: object, *, ndim: int | tuple[int, ...], lo: float = -math.inf,
+                hi: float = math.inf, shape: dict[int, int] | None = None) -> np.ndarray:
+    """Return ``value`` as a float64 array after checking dimensions, NaN/inf and value range.
+
+    ``shape`` maps axis index to its required length.
+    """
+    arr = np.asarray(value, dtype=np.float64)
+    ndims = (ndim,) if isinstance(ndim, int) else ndim
+    if arr.ndim not in ndims:
+        raise InputError(field, f"expected {' or '.join(map(str, ndims))} dimensions, got shape {arr.shape}")
+    for axis, length in (shape or {}).items():
+        if arr.shape[axis] != length:
+            raise InputError(field, f"axis {axis} must have length {length}, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(field, "contains NaN or infinite values")
+    if arr.size and (arr.min() < lo or arr.max() > hi):
+        raise InputError(field, f"values must lie in [{lo:g}, {hi:g}], got [{arr.min():g}, {arr.max():g}]")
+    return arr

@@ -1,0 +1,333 @@
+"""Gradient-based design of heights and colours, with the seed's ablation techniques as options.
+
+The optimiser is independent of the forward model: a :class:`Problem` maps heights (any grid shape,
+mm) and colours (the same leading shape, then optional face axis, then channels; linear RGB in
+[0, 1]) to a loss and its gradients at any resolution. Each step is "gradient step, then project".
+
+Techniques, combinable, named in a ``+``-joined configuration string (``plain`` is none of them):
+
+- ``barrier``: a quadratic penalty ``barrier_weight * mean(dist^2)`` on how far heights (relative
+  to ``k_h``) and colours lie outside their bounds; keeps them near the bounds, not exactly in.
+- ``clamp``: projection of heights onto ``[0, k_h]`` and colours onto ``[0, 1]`` after every step.
+- ``subdivide``: coarse to fine. Start with ``2**subdivide_levels`` times fewer cells per axis, and
+  split every cell into two equal ones along each axis at fixed steps (the schedule is computed
+  before the loop); a split does not change the rendered image.
+- ``perturb``: basin hopping. Every ``perturb_every`` steps, ``perturb_tries`` random jumps
+  (explicit seeded generator) of the heights and colours of a random subset of cells and of cells
+  hidden from every camera (zero gradient), each followed by ``perturb_polish`` gradient steps; the
+  best of them replaces the design if it beats the unperturbed design polished alike.
+- ``smooth``: annealed step sharpness: training with a logistic step whose temperature falls
+  geometrically from ``smooth_tau_start_mm`` to ``smooth_tau_end_mm``.
+- ``heightsmooth``: a height-smoothness penalty, ``heightsmooth_weight`` times the mean squared
+  difference of neighbouring heights relative to ``k_h``.
+
+Without ``smooth`` the training step is ``train_step`` (default: the exact pixel average ``box``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from vdinv.errors import InputError, check_choice, check_number
+from vdinv.steps import Step
+
+TECHNIQUES = ("barrier", "clamp", "subdivide", "perturb", "smooth", "heightsmooth")
+METHODS = ("adam", "gd")
+INITS = ("uniform", "random")
+
+
+def parse_config(config: str) -> tuple[str, ...]:
+    """Techniques of a configuration string such as ``subdivide+barrier``; ``plain`` is none."""
+    if config == "plain":
+        return ()
+    names = tuple(config.split("+"))
+    for name in names:
+        check_choice("config", name, TECHNIQUES)
+    if len(set(names)) != len(names):
+        raise InputError("config", f"technique named twice in {config!r}")
+    return names
+
+
+@dataclass(frozen=True, kw_only=True)
+class OptimizerSettings:
+    """Optimiser settings. Learning rates are per step: mm for heights, colour units for colours."""
+
+    techniques: tuple[str, ...] = ()
+    method: str = "adam"
+    steps: int = 800
+    lr_height_mm: float = 0.05
+    lr_color: float = 0.02
+    lr_final_fraction: float = 0.1
+    train_step: Step = field(default_factory=Step)
+    barrier_weight: float = 1e3
+    subdivide_levels: int = 3
+    perturb_every: int = 40
+    perturb_fraction: float = 0.1
+    perturb_tries: int = 4
+    perturb_polish: int = 10
+    perturb_until: float = 0.75
+    smooth_tau_start_mm: float = 0.5
+    smooth_tau_end_mm: float = 0.01
+    heightsmooth_weight: float = 1e-2
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in self.techniques:
+            check_choice("techniques", name, TECHNIQUES)
+        check_choice("method", self.method, METHODS)
+        check_number("steps", self.steps, 1, integer=True)
+        check_number("lr_height_mm", self.lr_height_mm, 0.0, lo_open=True)
+        check_number("lr_color", self.lr_color, 0.0, lo_open=True)
+        check_number("lr_final_fraction", self.lr_final_fraction, 0.0, 1.0)
+        check_number("barrier_weight", self.barrier_weight, 0.0)
+        check_number("subdivide_levels", self.subdivide_levels, 0, 12, integer=True)
+        check_number("perturb_every", self.perturb_every, 1, integer=True)
+        check_number("perturb_fraction", self.perturb_fraction, 0.0, 1.0)
+        check_number("perturb_tries", self.perturb_tries, 1, integer=True)
+        check_number("perturb_polish", self.perturb_polish, 0, integer=True)
+        check_number("perturb_until", self.perturb_until, 0.0, 1.0)
+        check_number("smooth_tau_start_mm", self.smooth_tau_start_mm, 0.0, lo_open=True)
+        check_number("smooth_tau_end_mm", self.smooth_tau_end_mm, 0.0, self.smooth_tau_start_mm, lo_open=True)
+        check_number("heightsmooth_weight", self.heightsmooth_weight, 0.0)
+        check_number("seed", self.seed, 0, integer=True)
+
+    def uses(self, technique: str) -> bool:
+        return technique in self.techniques
+
+
+class Problem(Protocol):
+    """A forward model with a loss: what the optimiser needs."""
+
+    max_height_mm: float
+
+    def loss_grad(self, heights: np.ndarray, colors: np.ndarray, step: Step) -> tuple[float, np.ndarray, np.ndarray]:
+        """Loss and its gradients w.r.t. heights (mm) and colours (linear RGB)."""
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """Per-step plan computed before the loop: resolution level, step function and learning-rate
+    factor of each step.
+
+    ``levels[t]`` counts the splits still to come at step ``t``; ``splits`` are the steps before
+    which every cell is split.
+    """
+
+    levels: np.ndarray
+    steps: tuple[Step, ...]
+    splits: tuple[int, ...]
+    lr_scale: np.ndarray
+
+
+def make_schedule(settings: OptimizerSettings) -> Schedule:
+    """The coarse-to-fine levels (equal numbers of steps per level), the annealed steps, and a
+    cosine decay of the learning rate from 1 to ``lr_final_fraction`` over the run."""
+    n = settings.steps
+    depth = settings.subdivide_levels if settings.uses("subdivide") else 0
+    levels = depth - (np.arange(n) * (depth + 1)) // n
+    splits = tuple(int(t) for t in np.flatnonzero(np.diff(levels)) + 1)
+    if settings.uses("smooth"):
+        ratio = settings.smooth_tau_end_mm / settings.smooth_tau_start_mm
+        taus = settings.smooth_tau_start_mm * ratio ** (np.arange(n) / max(n - 1, 1))
+        steps = tuple(Step(name="logistic", tau_mm=float(t)) for t in taus)
+    else:
+        steps = (settings.train_step,) * n
+    f = settings.lr_final_fraction
+    lr_scale = f + (1.0 - f) * 0.5 * (1.0 + np.cos(np.pi * np.arange(n) / n))
+    return Schedule(levels, steps, splits, lr_scale)
+
+
+def split_cells(array: np.ndarray, spatial_ndim: int) -> np.ndarray:
+    """Split every cell into two equal ones along each of the first ``spatial_ndim`` axes."""
+    for axis in range(spatial_ndim):
+        array = np.repeat(array, 2, axis=axis)
+    return array
+
+
+def initial_design(kind: str, shape: tuple[int, ...], color_tail: tuple[int, ...], max_height_mm: float,
+                   rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """``uniform``: every height ``k_h / 2`` and mid grey 0.5; ``random``: heights uniform in
+    ``[0, k_h]`` and colours uniform in [0, 1], independently per cell, face and channel."""
+    check_choice("init", kind, INITS)
+    if kind == "uniform":
+        return np.full(shape, 0.5 * max_height_mm), np.full(shape + color_tail, 0.5)
+    return rng.uniform(0.0, max_height_mm, shape), rng.uniform(0.0, 1.0, shape + color_tail)
+
+
+def _outside(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """Signed distance outside ``[lo, hi]`` (0 inside)."""
+    return np.minimum(x - lo, 0.0) + np.maximum(x - hi, 0.0)
+
+
+def penalties(heights: np.ndarray, colors: np.ndarray, settings: OptimizerSettings,
+              max_height_mm: float) -> tuple[float, np.ndarray, np.ndarray]:
+    """The barrier and height-smoothness penalties and their gradients."""
+    loss, gh, gc = 0.0, np.zeros_like(heights), np.zeros_like(colors)
+    if settings.uses("barrier"):
+        dh = _outside(heights / max_height_mm, 0.0, 1.0)
+        dc = _outside(colors, 0.0, 1.0)
+        w = settings.barrier_weight
+        loss += w * (np.mean(dh**2) + np.mean(dc**2))
+        gh += w * 2.0 * dh / (dh.size * max_height_mm)
+        gc += w * 2.0 * dc / dc.size
+    if settings.uses("heightsmooth"):
+        w = settings.heightsmooth_weight / max_height_mm**2
+        count = sum(heights.size - heights.size // heights.shape[a] for a in range(heights.ndim))
+        for axis in range(heights.ndim):
+            d = np.diff(heights, axis=axis)
+            loss += w * float(np.vdot(d, d)) / count
+            g = 2.0 * w * d / count
+            pad = [(0, 0)] * heights.ndim
+            pad[axis] = (1, 0)
+            gh += np.pad(g, pad)
+            pad[axis] = (0, 1)
+            gh -= np.pad(g, pad)
+    return loss, gh, gc
+
+
+@dataclass
+class _State:
+    """Parameters with their Adam moments (zeros under plain gradient descent)."""
+
+    h: np.ndarray
+    c: np.ndarray
+    mh: np.ndarray
+    vh: np.ndarray
+    mc: np.ndarray
+    vc: np.ndarray
+
+    @classmethod
+    def start(cls, h: np.ndarray, c: np.ndarray) -> "_State":
+        return cls(h, c, np.zeros_like(h), np.zeros_like(h), np.zeros_like(c), np.zeros_like(c))
+
+    def split(self, spatial: int) -> "_State":
+        return _State(*(split_cells(a, spatial) for a in (self.h, self.c, self.mh, self.vh, self.mc, self.vc)))
+
+    def replaced(self, h: np.ndarray, c: np.ndarray, mask_h: np.ndarray, mask_c: np.ndarray) -> "_State":
+        """New parameters, with the moments of the replaced cells reset."""
+        return _State(h, c, np.where(mask_h, 0.0, self.mh), np.where(mask_h, 0.0, self.vh),
+                      np.where(mask_c, 0.0, self.mc), np.where(mask_c, 0.0, self.vc))
+
+
+def _adam_direction(g: np.ndarray, m: np.ndarray, v: np.ndarray, t: int,
+                    beta1: float = 0.9, beta2: float = 0.999) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    m = beta1 * m + (1 - beta1) * g
+    v = beta2 * v + (1 - beta2) * g * g
+    return (m / (1 - beta1**t)) / (np.sqrt(v / (1 - beta2**t)) + 1e-12), m, v
+
+
+@dataclass(frozen=True)
+class Result:
+    """Final heights (mm) and colours (linear RGB), the per-step training loss, and how many
+    perturbations were kept."""
+
+    heights: np.ndarray
+    colors: np.ndarray
+    loss_history: np.ndarray
+    accepted_perturbations: int
+
+
+def project(heights: np.ndarray, colors: np.ndarray, max_height_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """Heights clipped to ``[0, k_h]`` and colours to [0, 1]: the nearest printable design."""
+    return np.clip(heights, 0.0, max_height_mm), np.clip(colors, 0.0, 1.0)
+
+
+class _Descent:
+    """One problem, one settings object, one schedule: gradient steps and perturbation hops."""
+
+    def __init__(self, problem: Problem, settings: OptimizerSettings, schedule: Schedule):
+        self.problem, self.settings, self.schedule = problem, settings, schedule
+        self.k_h = problem.max_height_mm
+
+    def evaluate(self, state: _State, t: int) -> tuple[float, np.ndarray, np.ndarray]:
+        """Training loss (model loss plus penalties) at step ``t`` and its gradients."""
+        loss, gh, gc = self.problem.loss_grad(state.h, state.c, self.schedule.steps[t])
+        extra, ph, pc = penalties(state.h, state.c, self.settings, self.k_h)
+        return loss + extra, gh + ph, gc + pc
+
+    def advance(self, state: _State, t: int, grads: tuple[np.ndarray, np.ndarray] | None = None) -> _State:
+        """One gradient step with the learning rate of step ``t``, then the projection if clamping."""
+        s = self.settings
+        gh, gc = grads if grads is not None else self.evaluate(state, t)[1:]
+        lr_h, lr_c = s.lr_height_mm * self.schedule.lr_scale[t], s.lr_color * self.schedule.lr_scale[t]
+        if s.method == "adam":
+            dh, mh, vh = _adam_direction(gh, state.mh, state.vh, t + 1)
+            dc, mc, vc = _adam_direction(gc, state.mc, state.vc, t + 1)
+            state = _State(state.h - lr_h * dh, state.c - lr_c * dc, mh, vh, mc, vc)
+        else:
+            state = _State(state.h - lr_h * gh, state.c - lr_c * gc, state.mh, state.vh, state.mc, state.vc)
+        if s.uses("clamp"):
+            h, c = project(state.h, state.c, self.k_h)
+            state = _State(h, c, state.mh, state.vh, state.mc, state.vc)
+        return state
+
+    def polish(self, state: _State, t: int) -> tuple[float, _State]:
+        """``perturb_polish`` gradient steps at step ``t``'s settings, then the loss reached."""
+        for _ in range(self.settings.perturb_polish):
+            state = self.advance(state, t)
+        return self.evaluate(state, t)[0], state
+
+    def hop(self, state: _State, t: int, grads: tuple[np.ndarray, np.ndarray],
+            rng: np.random.Generator) -> tuple[_State, bool]:
+        """Basin hopping: random jumps of some cells (always including hidden ones with some
+        probability), each polished by a few gradient steps, against the unperturbed design polished
+        alike; the lowest loss wins."""
+        s, spatial = self.settings, state.h.ndim
+        gh, gc = grads
+        hidden = (gh == 0) & np.all((gc == 0).reshape(state.h.shape + (-1,)), axis=-1)
+        best_loss, best = self.polish(state, t)
+        won = False
+        for _ in range(s.perturb_tries):
+            chosen = (rng.random(state.h.shape) < s.perturb_fraction) | (hidden & (rng.random(state.h.shape) < 0.5))
+            chosen_c = chosen.reshape(chosen.shape + (1,) * (state.c.ndim - spatial))
+            h_try = np.where(chosen, rng.uniform(0.0, self.k_h, state.h.shape), state.h)
+            c_try = np.where(chosen_c, rng.uniform(0.0, 1.0, state.c.shape), state.c)
+            loss, candidate = self.polish(state.replaced(h_try, c_try, chosen, chosen_c), t)
+            if loss < best_loss:
+                best_loss, best, won = loss, candidate, True
+        return best, won
+
+
+def optimize(problem: Problem, heights: np.ndarray, colors: np.ndarray, settings: OptimizerSettings, *,
+             rng: np.random.Generator, progress: Callable[[int, float], None] | None = None) -> Result:
+    """Optimise from the given start (at the schedule's coarsest resolution when subdividing).
+
+    ``heights`` (shape S, mm), ``colors`` (S + tail, linear RGB). ``rng`` drives perturbations;
+    the result is deterministic for a given generator state. ``progress(step, loss)`` is called
+    after each step.
+    """
+    schedule = make_schedule(settings)
+    descent = _Descent(problem, settings, schedule)
+    state = _State.start(heights.astype(np.float64), colors.astype(np.float64))
+    history = np.empty(settings.steps)
+    last_perturb = int(settings.perturb_until * settings.steps)
+    accepted = 0
+    for t in range(settings.steps):
+        if t in schedule.splits:
+            state = state.split(heights.ndim)
+        loss, gh, gc = descent.evaluate(state, t)
+        if settings.uses("perturb") and 0 < t < last_perturb and t % settings.perturb_every == 0:
+            state, won = descent.hop(state, t, (gh, gc), rng)
+            accepted += won
+            loss, gh, gc = descent.evaluate(state, t)
+        history[t] = loss
+        state = descent.advance(state, t, (gh, gc))
+        if progress is not None:
+            progress(t, loss)
+    return Result(state.h, state.c, history, accepted)
+
+
+def coarse_shape(shape: tuple[int, ...], settings: OptimizerSettings) -> tuple[int, ...]:
+    """The starting grid shape: ``shape`` divided by ``2**subdivide_levels`` when subdividing."""
+    if not settings.uses("subdivide"):
+        return shape
+    factor = 2 ** settings.subdivide_levels
+    for axis, n in enumerate(shape):
+        if n % factor:
+            raise InputError("subdivide_levels", f"grid axis {axis} has {n} cells, not divisible by 2**{settings.subdivide_levels}")
+    return tuple(n // factor for n in shape)
+
