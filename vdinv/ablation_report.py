@@ -133,9 +133,14 @@ def _bound_text(setup: AblationSetup, results: list[CellResult]) -> str:
             f"cameras over at least `tan(el) * w` of ray height, so at least that many rays of each camera see one "
             f"colour that cannot be both black and green; the best compromise leaves a loss of at least {bound:.5f} "
             f"here (`top_conflict_bound`), whatever the design. The seed's zeros fit an unconstrained optimum instead: "
-            f"our `plain` runs reach a loss of {free:.4f} before projection, with heights spanning "
+            f"our `plain` runs reach a loss of {free:.2g} before projection, with heights spanning "
             + ", ".join(f"[{lo:.1f}, {hi:.1f}] mm" for lo, hi in spans)
             + ", which no printer makes. Bounds (barrier, clamp, projection) are what make the problem hard.")
+
+
+PAIRED_STEPS = (("plain", "barrier"), ("plain", "clamp"), ("barrier", "subdivide+barrier"),
+                ("clamp", "subdivide+clamp"), ("subdivide+barrier", "subdivide+barrier+perturb"),
+                ("subdivide+barrier+perturb", "subdivide+barrier+perturb+smooth"))
 
 
 def _column_text(results: list[CellResult]) -> str:
@@ -145,8 +150,13 @@ def _column_text(results: list[CellResult]) -> str:
     table = ["| config | mean loss over rows and inits | rows it wins |", "|---|---|---|"]
     table += [f"| {c} | {mean[c]:.4f} | {wins[c]} |" for c in CONFIGS]
     gap = np.mean([r["loss"] - r["loss_unprojected"] for r in recs if r["config"] == "plain"])
+    lookup = {(r["left"], r["right"], r["init"], r["config"]): r["loss"] for r in recs}
+    pairs = ["| change | lowers the loss in (row, init) pairs | mean change |", "|---|---|---|"]
+    for before, after in PAIRED_STEPS:
+        deltas = [lookup[row + (init, after)] - lookup[row + (init, before)] for row in ROWS for init in INITS]
+        pairs.append(f"| {before} -> {after} | {sum(d < 0 for d in deltas)} of {len(deltas)} | {np.mean(deltas):+.4f} |")
     text = [
-        "\n".join(table), "",
+        "\n".join(table), "", "Each technique added to its predecessor, cell by cell:", "", "\n".join(pairs), "",
         f"- **plain**: heights and colours leave their bounds freely; projecting the result back costs {gap:.4f} on average. "
         "Strips hidden from both cameras (behind a taller neighbour in each view) get exactly zero gradient: the running "
         "maximum passes its gradient only to the arg-max strip.",
@@ -158,6 +168,10 @@ def _column_text(results: list[CellResult]) -> str:
         "polish: it moves designs off plateaus where hidden strips receive no gradient.",
         "- **smooth** (annealed step sharpness) trains with a wide logistic step first: every boundary then influences rays "
         "far from it, hidden strips get gradient through the soft steps, and the sharpening ends on the true model.",
+        "- Single cells are noisy: the landscape is full of plateaus and local minima, so one run per cell ranks the "
+        "techniques only roughly; the paired table above is the fairer reading.",
+        "- The seed's sizes and targets are unknown, so its numbers compare with ours in order of magnitude only, "
+        "not cell by cell.",
     ]
     return "\n".join(text)
 

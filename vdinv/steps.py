@@ -174,7 +174,7 @@ def step_matrix_dense(breaks: np.ndarray, rays: Rays, step: Step) -> tuple[np.nd
         s = (rays.centers[:, None] > breaks[None, :]).astype(np.float64)
         return s, np.zeros_like(s)
     if step.name == "logistic":
-        s = 1.0 / (1.0 + np.exp(-(rays.centers[:, None] - breaks[None, :]) / step.tau_mm))
+        s = 0.5 * (1.0 + np.tanh(0.5 * (rays.centers[:, None] - breaks[None, :]) / step.tau_mm))
         return s, -s * (1.0 - s) / step.tau_mm
     lo, hi = rays.edges[:-1, None], rays.edges[1:, None]
     raw = (hi - breaks[None, :]) / (hi - lo)
