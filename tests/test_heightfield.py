@@ -1,0 +1,95 @@
+"""The 3D analytic renderer against the brute-force ray caster and finite differences."""
+
+import numpy as np
+import pytest
+from raycast3d import cast
+
+from vdinv.cameras import View, rays
+from vdinv.heightfield import Canvas, render_view, render_view_grad
+from vdinv.steps import Step
+
+NY, NX, PITCH = 10, 12, 0.5
+CANVAS = Canvas(pitch_mm=PITCH, base_color=(0.1, 0.2, 0.3), base_depth_mm=1.0, background=(0.9, 0.8, 0.7))
+TARGET = (3.013, 2.527, 0.0)  # off the cell grid, so pixel centres rarely fall on cell edges
+
+
+def view(projection, azimuth, elevation, resolution=(48, 36)):
+    return View(azimuth_deg=azimuth, elevation_deg=elevation, projection=projection, resolution=resolution,
+                extent_mm=9.0, distance_mm=20.0, fov_deg=40.0, target_mm=TARGET)
+
+
+def design(seed, per_face=True, zeros=True):
+    rng = np.random.default_rng(seed)
+    heights = rng.uniform(0.2, 3.0, (NY, NX))
+    if zeros:
+        heights[rng.random((NY, NX)) < 0.15] = 0.0
+    colors = rng.uniform(0, 1, (NY, NX, 5, 3) if per_face else (NY, NX, 3))
+    return heights, colors
+
+
+def reference(heights, colors, v, lateral=1, vertical=1):
+    b = rays(v, (NX * PITCH, NY * PITCH), lateral_samples=lateral, vertical_samples=vertical)
+    out = cast(heights, colors, PITCH, b.origins, b.directions, CANVAS.base_color, CANVAS.base_depth_mm,
+               CANVAS.background)
+    return out.reshape(v.height, v.width, lateral * vertical, -1).mean(axis=2)
+
+
+@pytest.mark.parametrize("projection", ["orthographic", "perspective"])
+@pytest.mark.parametrize("azimuth", [0, 30, 90, 135, 200, 270, 333])
+def test_hard_mode_matches_ray_caster(projection, azimuth):
+    """At least 99.9% of pixel centres identical (to 1e-9), elevations 15 to 90, per-face colours."""
+    heights, colors = design(azimuth)
+    for elevation in (15, 45, 70, 90):
+        v = view(projection, azimuth, elevation)
+        image = render_view(heights, colors, v, CANVAS, Step(name="hard"))
+        same = np.abs(image - reference(heights, colors, v)).max(-1) < 1e-9
+        assert same.mean() >= 0.999, (elevation, same.mean())
+
+
+@pytest.mark.parametrize("projection", ["orthographic", "perspective"])
+@pytest.mark.parametrize("azimuth, elevation", [(0, 45), (30, 30), (135, 60), (250, 80), (10, 90)])
+def test_box_mode_matches_supersampled_reference(projection, azimuth, elevation):
+    """Mean absolute error at most 2e-3 against 8 x 8 hard samples per pixel (8 lateral columns)."""
+    heights, colors = design(7)
+    v = view(projection, azimuth, elevation, resolution=(64, 48))
+    image = render_view(heights, colors, v, CANVAS, Step(name="box"), lateral_samples=8)
+    assert np.abs(image - reference(heights, colors, v, 8, 8)).mean() <= 2e-3
+
+
+def test_rays_off_the_grid_see_the_background_and_the_base_side_is_seen():
+    heights, colors = design(1)
+    v = View(azimuth_deg=0, elevation_deg=10, projection="orthographic", resolution=(64, 64), extent_mm=30.0)
+    image = render_view(heights, colors, v, CANVAS, Step(name="hard"))
+    np.testing.assert_allclose(image[0, 0], CANVAS.background, atol=1e-12)
+    assert np.any(np.abs(image - np.asarray(CANVAS.base_color)).max(-1) < 1e-12)
+
+
+@pytest.mark.parametrize("step", [Step(name="logistic", tau_mm=0.1), Step(name="box")], ids=lambda s: s.name)
+@pytest.mark.parametrize("projection", ["orthographic", "perspective"])
+@pytest.mark.parametrize("per_face", [False, True])
+def test_gradients_match_finite_differences(step, projection, per_face):
+    """Central differences, h = 1e-6: agreement to 1e-6 of the largest gradient, heights and colours."""
+    heights, colors = design(3, per_face=per_face, zeros=False)
+    rng = np.random.default_rng(5)
+    v = view(projection, 37, 50, resolution=(40, 30))
+    target = rng.uniform(0, 1, (30, 40, 3))
+
+    def loss(h, c):
+        return float(np.sum((render_view(h, c, v, CANVAS, step) - target) ** 2))
+
+    image = render_view(heights, colors, v, CANVAS, step)
+    grad_h, grad_c = render_view_grad(heights, colors, v, CANVAS, step, 2 * (image - target))
+    eps = 1e-6
+    for _ in range(10):
+        idx = (rng.integers(NY), rng.integers(NX))
+        e = np.zeros_like(heights)
+        e[idx] = eps
+        fd = (loss(heights + e, colors) - loss(heights - e, colors)) / (2 * eps)
+        assert grad_h[idx] == pytest.approx(fd, abs=1e-6 * max(1.0, np.abs(grad_h).max()))
+    for _ in range(10):
+        idx = tuple(int(rng.integers(s)) for s in colors.shape)
+        e = np.zeros_like(colors)
+        e[idx] = eps
+        fd = (loss(heights, colors + e) - loss(heights, colors - e)) / (2 * eps)
+        assert grad_c[idx] == pytest.approx(fd, abs=1e-6 * max(1.0, np.abs(grad_c).max()))
+    assert np.abs(grad_h).max() > 0
