@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numba as nb
 import numpy as np
@@ -64,40 +65,68 @@ def _step(b, half, mode, tau):
 
 @nb.njit(cache=True, inline="always")
 def _half_width(t, axis, d, up, persp, half_ds):
-    """Half the pixel's vertical spread, as a height (mm) where the ray crosses a wall of ``axis``."""
+    """Half the pixel's vertical spread, as a height (mm) where the ray crosses a wall of ``axis``
+    (0 where no box step needs it: ``half_ds`` is 0)."""
+    if half_ds == 0.0:
+        return 0.0
     scale = t if persp else 1.0
     if axis < 0:
         return half_ds * scale * abs(up[2])
     return half_ds * scale * abs(up[2] - up[axis] * d[2] / d[axis])
 
 
+@nb.njit(cache=True, inline="always")
+def _jump(value, grad, g, grad_faces, faces, base, background, prev, new, s):
+    """Add ``s`` times the jump from level ``prev`` to level ``new`` (codes: face row, BASE or
+    BACKGROUND); returns ``g . jump`` for the breakpoint's gradient."""
+    dot = 0.0
+    for c in range(value.shape[0]):
+        lo = faces[prev, c] if prev >= 0 else (base[c] if prev == BASE else background[c])
+        hi = faces[new, c] if new >= 0 else (base[c] if new == BASE else background[c])
+        value[c] += s * (hi - lo)
+        dot += g[c] * (hi - lo)
+    if grad and s != 0.0:
+        for c in range(value.shape[0]):
+            if new >= 0:
+                grad_faces[new, c] += s * g[c]
+            if prev >= 0:
+                grad_faces[prev, c] -= s * g[c]
+    return dot
+
+
 @nb.njit(cache=True)
-def _trace(o, d, up, persp, half_ds, h, faces, pitch, zmax, mode, tau, base, base_depth, background,
+def _trace(o, d, up, persp, half_ds, h, faces, per_face, pitch, zmax, mode, tau, base, base_depth, background,
            value, grad, g, grad_h, grad_faces):
-    """One ray: writes its colour into ``value`` (C,); with ``grad``, adds ``g``-weighted gradients."""
+    """One ray: writes its colour into ``value`` (C,); with ``grad``, adds ``g``-weighted gradients.
+
+    Level codes are rows of ``faces``: ``cell * 5 + face`` with per-face colours, ``cell`` otherwise.
+    """
     ny, nx = h.shape
-    ext = (nx * pitch, ny * pitch)
+    nf = 5 if per_face else 1
     inf = np.inf
     t0, t1, ax_in = 0.0, inf, -1
     for a in range(2):
+        extent = (nx if a == 0 else ny) * pitch
         if d[a] != 0.0:
-            ta, tb = (0.0 - o[a]) / d[a], (ext[a] - o[a]) / d[a]
+            ta, tb = (0.0 - o[a]) / d[a], (extent - o[a]) / d[a]
             lo, hi = min(ta, tb), max(ta, tb)
             if lo > t0:
                 t0, ax_in = lo, a
             t1 = min(t1, hi)
-        elif o[a] < 0.0 or o[a] > ext[a]:
+        elif o[a] < 0.0 or o[a] > extent:
             t1 = -inf
-    value[:] = background
+    for c in range(value.shape[0]):
+        value[c] = background[c]
     if not t1 > t0:
         return  # misses the footprint
     # window (mm) within which a breakpoint's step is neither 0 nor 1
     if mode == 1:
         window = LOGISTIC_WINDOW * tau
     elif mode == 2:
-        window = max(_half_width(t1, 0, d, up, persp, half_ds) if d[0] != 0.0 else 0.0,
-                     _half_width(t1, 1, d, up, persp, half_ds) if d[1] != 0.0 else 0.0,
-                     _half_width(t1, -1, d, up, persp, half_ds))
+        window = _half_width(t1, -1, d, up, persp, half_ds)
+        for a in range(2):
+            if d[a] != 0.0:
+                window = max(window, _half_width(t1, a, d, up, persp, half_ds))
     else:
         window = 0.0
     t_start = t0
@@ -107,12 +136,7 @@ def _trace(o, d, up, persp, half_ds, h, faces, pitch, zmax, mode, tau, base, bas
             t_start = t_z
     if not t1 > t_start:
         return
-    # the level below the first breakpoint, and the running max so far
-    if t_start > t0:
-        mid = True
-        running, arg = -inf, -1
-    else:
-        mid = False
+    mid = t_start > t0
     px, py = o[0] + t_start * d[0], o[1] + t_start * d[1]
     ix = min(max(int(math.floor(px / pitch)), 0), nx - 1)
     iy = min(max(int(math.floor(py / pitch)), 0), ny - 1)
@@ -122,15 +146,12 @@ def _trace(o, d, up, persp, half_ds, h, faces, pitch, zmax, mode, tau, base, bas
     tmax_y = ((iy + (1 if d[1] > 0.0 else 0)) * pitch - o[1]) / d[1] if d[1] != 0.0 else inf
     tdx = pitch / abs(d[0]) if d[0] != 0.0 else inf
     tdy = pitch / abs(d[1]) if d[1] != 0.0 else inf
-    nc = faces.shape[1]
-    # colour of the current level and its code (cell * 5 + face, or BASE / BACKGROUND)
-    cur = np.empty(nc)
     if mid:
-        prev_code = (iy * nx + ix) * 5
-        cur[:] = faces[prev_code]
-        value[:] = cur
-        if grad:
-            grad_faces[prev_code] += g
+        # every breakpoint so far is cleared: the ray is over the top of its first cell
+        running, arg = -inf, -1
+        s, ds = 1.0, 0.0
+        prev = (iy * nx + ix) * nf
+        _jump(value, grad, g, grad_faces, faces, base, background, BACKGROUND, prev, 1.0)
     else:
         # below the base plate (background), its side (base), then the wall of the first cell
         running, arg = -(o[2] + t0 * d[2]), -1
@@ -138,71 +159,50 @@ def _trace(o, d, up, persp, half_ds, h, faces, pitch, zmax, mode, tau, base, bas
         s, ds = _step(running - base_depth, half, mode, tau)
         if s == 0.0 and ds == 0.0:
             return
-        for c in range(nc):
-            value[c] += s * (base[c] - background[c])
-            cur[c] = base[c]
+        _jump(value, grad, g, grad_faces, faces, base, background, BACKGROUND, BASE, s)
         face = 0 if ax_in < 0 else (1 if d[0] > 0.0 else 2) if ax_in == 0 else (3 if d[1] > 0.0 else 4)
-        code = (iy * nx + ix) * 5 + face
+        prev = (iy * nx + ix) * nf + (face if per_face else 0)
         s, ds = _step(running, half, mode, tau)
-        for c in range(nc):
-            value[c] += s * (faces[code, c] - cur[c])
-            cur[c] = faces[code, c]
-        if grad:
-            grad_faces[code] += s * g
-        prev_code = code
+        _jump(value, grad, g, grad_faces, faces, base, background, BASE, prev, s)
     t_in, axis_in = t_start, ax_in
+    near = running  # with (s, ds) the step of the last breakpoint, reused while it repeats
     while True:
         cell = iy * nx + ix
         hc = h[iy, ix]
         if not mid:
             nu = hc - (o[2] + t_in * d[2])
             near, src = (nu, cell) if nu >= running else (running, arg)
-            code = cell * 5
-            s, ds = _step(near, _half_width(t_in, axis_in, d, up, persp, half_ds), mode, tau)
-            dot = 0.0
-            for c in range(nc):
-                jump = faces[code, c] - cur[c]
-                value[c] += s * jump
-                dot += g[c] * jump
-                cur[c] = faces[code, c]
-            if grad:
-                grad_faces[code] += s * g
-                if prev_code >= 0:
-                    grad_faces[prev_code] -= s * g
-                if src >= 0 and ds != 0.0:
-                    grad_h[src] += ds * dot
-            prev_code = code
+            if near != running or mode == 2:  # a hidden near corner repeats the running max's step
+                s, ds = _step(near, _half_width(t_in, axis_in, d, up, persp, half_ds), mode, tau)
+            dot = _jump(value, grad, g, grad_faces, faces, base, background, prev, cell * nf, s)
+            if grad and src >= 0 and ds != 0.0:
+                grad_h[src] += ds * dot
+            prev = cell * nf
         mid = False
         if tmax_x < tmax_y:
             t_out, axis_out = tmax_x, 0
             leaves = not 0 <= ix + step_x < nx
+            face = 1 if step_x > 0 else 2
+            nxt = (cell + step_x) * nf + (face if per_face else 0)
         else:
             t_out, axis_out = tmax_y, 1
             leaves = not 0 <= iy + step_y < ny
+            face = 3 if step_y > 0 else 4
+            nxt = (cell + step_y * nx) * nf + (face if per_face else 0)
+        if leaves:
+            nxt = BACKGROUND
         theta = hc - (o[2] + t_out * d[2]) if t_out < inf else inf
         if theta > running:
             running, arg = theta, cell
-        if leaves:
-            next_code = BACKGROUND
-        elif axis_out == 0:
-            next_code = ((iy * nx + ix + step_x) * 5) + (1 if step_x > 0 else 2)
-        else:
-            next_code = (((iy + step_y) * nx + ix) * 5) + (3 if step_y > 0 else 4)
-        s, ds = _step(running, _half_width(t_out, axis_out, d, up, persp, half_ds) if t_out < inf else 1.0, mode, tau)
-        dot = 0.0
-        for c in range(nc):
-            nxt = background[c] if next_code == BACKGROUND else faces[next_code, c]
-            jump = nxt - cur[c]
-            value[c] += s * jump
-            dot += g[c] * jump
-            cur[c] = nxt
-        if grad:
-            if next_code >= 0:
-                grad_faces[next_code] += s * g
-            grad_faces[prev_code] -= s * g
-            if arg >= 0 and ds != 0.0:
-                grad_h[arg] += ds * dot
-        prev_code = next_code
+            s, ds = _step(running, _half_width(t_out, axis_out, d, up, persp, half_ds) if t_out < inf else 1.0,
+                          mode, tau)
+        elif mode == 2 or near != running:
+            s, ds = _step(running, _half_width(t_out, axis_out, d, up, persp, half_ds) if t_out < inf else 1.0,
+                          mode, tau)
+        dot = _jump(value, grad, g, grad_faces, faces, base, background, prev, nxt, s)
+        if grad and arg >= 0 and ds != 0.0:
+            grad_h[arg] += ds * dot
+        prev = nxt
         if leaves or (s == 0.0 and ds == 0.0):
             return
         if axis_out == 0:
@@ -215,27 +215,30 @@ def _trace(o, d, up, persp, half_ds, h, faces, pitch, zmax, mode, tau, base, bas
 
 
 @nb.njit(parallel=True, cache=True)
-def _forward(origins, directions, up, persp, half_ds, h, faces, pitch, mode, tau, base, base_depth, background, out):
+def _forward(origins, directions, up, persp, half_ds, h, faces, per_face, pitch, mode, tau, base, base_depth,
+             background, out, blocks):
     zmax = h.max()
-    dummy_g = np.zeros(out.shape[1])
-    dummy_h = np.zeros(1)
-    dummy_f = np.zeros((1, out.shape[1]))
-    for r in nb.prange(origins.shape[0]):
-        _trace(origins[r], directions[r], up, persp, half_ds, h, faces, pitch, zmax, mode, tau, base, base_depth,
-               background, out[r], False, dummy_g, dummy_h, dummy_f)
+    count = origins.shape[0]
+    for b in nb.prange(blocks):
+        dummy_g = np.zeros(out.shape[1])
+        dummy_h = np.zeros(1)
+        dummy_f = np.zeros((1, out.shape[1]))
+        for r in range(b * count // blocks, (b + 1) * count // blocks):
+            _trace(origins[r], directions[r], up, persp, half_ds, h, faces, per_face, pitch, zmax, mode, tau, base,
+                   base_depth, background, out[r], False, dummy_g, dummy_h, dummy_f)
 
 
 @nb.njit(parallel=True, cache=True)
-def _backward(origins, directions, up, persp, half_ds, h, faces, pitch, mode, tau, base, base_depth, background,
-              grads, grad_h, grad_faces):
+def _backward(origins, directions, up, persp, half_ds, h, faces, per_face, pitch, mode, tau, base, base_depth,
+              background, grads, grad_h, grad_faces):
     zmax = h.max()
     blocks = grad_h.shape[0]
     count = origins.shape[0]
     for b in nb.prange(blocks):
         value = np.empty(grads.shape[1])
         for r in range(b * count // blocks, (b + 1) * count // blocks):
-            _trace(origins[r], directions[r], up, persp, half_ds, h, faces, pitch, zmax, mode, tau, base, base_depth,
-                   background, value, True, grads[r], grad_h[b], grad_faces[b])
+            _trace(origins[r], directions[r], up, persp, half_ds, h, faces, per_face, pitch, zmax, mode, tau, base,
+                   base_depth, background, value, True, grads[r], grad_h[b], grad_faces[b])
 
 
 def face_colors(colors: np.ndarray) -> np.ndarray:
@@ -264,11 +267,12 @@ class _Prepared:
 PERSPECTIVE_BOX_ROWS = 4  # sub-pixel rows of a perspective box pixel, each box-averaged to first order
 
 
+@lru_cache(maxsize=64)
 def _prepare(view: View, grid_mm: tuple[float, float], step: Step, lateral_samples: int) -> _Prepared:
-    """Rays for one view. A box step integrates exactly along each orthographic pixel column, and to
-    first order along each of ``PERSPECTIVE_BOX_ROWS`` sub-rows of a perspective pixel; a
-    straight-down orthographic view has no vertical extent to integrate along, so there it averages
-    square sub-samples of the hard step."""
+    """Rays for one view (cached: they depend on the view and the grid's size only). A box step
+    integrates exactly along each orthographic pixel column, and to first order along each of
+    ``PERSPECTIVE_BOX_ROWS`` sub-rows of a perspective pixel; a straight-down orthographic view has
+    no vertical extent to integrate along, so there it averages square sub-samples of the hard step."""
     if step.name != "box":
         return _Prepared(rays(view, grid_mm), MODES[step.name], step.tau_mm)
     if view.projection == "orthographic" and view.elevation_deg > 90.0 - 1e-6:
@@ -281,11 +285,11 @@ def _prepare(view: View, grid_mm: tuple[float, float], step: Step, lateral_sampl
 def _kernel_args(heights, colors, view, canvas, step, lateral_samples):
     ny, nx = heights.shape
     prep = _prepare(view, (nx * canvas.pitch_mm, ny * canvas.pitch_mm), step, lateral_samples)
-    faces = np.ascontiguousarray(face_colors(colors).reshape(ny * nx * 5, -1), dtype=np.float64)
+    faces = np.ascontiguousarray(colors.reshape(-1, colors.shape[-1]), dtype=np.float64)
     b = prep.bundle
     return prep, (b.origins, b.directions, b.up, b.perspective, 0.5 * b.pixel_height,
-                  np.ascontiguousarray(heights, dtype=np.float64), faces, canvas.pitch_mm, prep.mode, prep.tau,
-                  np.asarray(canvas.base_color, dtype=np.float64), canvas.base_depth_mm,
+                  np.ascontiguousarray(heights, dtype=np.float64), faces, colors.ndim == 4, canvas.pitch_mm,
+                  prep.mode, prep.tau, np.asarray(canvas.base_color, dtype=np.float64), canvas.base_depth_mm,
                   np.asarray(canvas.background, dtype=np.float64))
 
 
@@ -297,8 +301,8 @@ def render_view(heights: np.ndarray, colors: np.ndarray, view: View, canvas: Can
     averages ``lateral_samples`` sub-columns per pixel; other steps trace the pixel centre.
     """
     prep, args = _kernel_args(heights, colors, view, canvas, step, lateral_samples)
-    out = np.empty((prep.bundle.origins.shape[0], args[6].shape[1]))
-    _forward(*args, out)
+    out = np.empty((prep.bundle.origins.shape[0], colors.shape[-1]))
+    _forward(*args, out, nb.get_num_threads())
     return out.reshape(view.height, view.width, prep.bundle.samples, -1).mean(axis=2)
 
 
@@ -308,12 +312,12 @@ def render_view_grad(heights: np.ndarray, colors: np.ndarray, view: View, canvas
     gradient w.r.t. the image of :func:`render_view` is ``grad_image`` (height, width, C)."""
     ny, nx = heights.shape
     prep, args = _kernel_args(heights, colors, view, canvas, step, lateral_samples)
-    channels = args[6].shape[1]
     k = prep.bundle.samples
-    grads = np.ascontiguousarray(np.repeat(grad_image.reshape(-1, channels) / k, k, axis=0))
+    grads = grad_image.reshape(-1, colors.shape[-1]) / k
+    if k > 1:
+        grads = np.repeat(grads, k, axis=0)
     blocks = nb.get_num_threads()
     grad_h = np.zeros((blocks, ny * nx))
-    grad_f = np.zeros((blocks, ny * nx * 5, channels))
-    _backward(*args, grads, grad_h, grad_f)
-    gf = grad_f.sum(0).reshape(ny, nx, 5, -1)
-    return grad_h.sum(0).reshape(ny, nx), gf if colors.ndim == 4 else gf.sum(axis=2)
+    grad_f = np.zeros((blocks,) + args[6].shape)
+    _backward(*args, np.ascontiguousarray(grads), grad_h, grad_f)
+    return grad_h.sum(0).reshape(ny, nx), grad_f.sum(0).reshape(colors.shape)

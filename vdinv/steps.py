@@ -31,7 +31,7 @@ import numpy as np
 from vdinv.errors import InputError, check_choice, check_number
 
 STEP_NAMES = ("hard", "logistic", "box")
-LOGISTIC_WINDOW = 36.0  # in temperatures; sigmoid(-36) = 2.3e-16
+LOGISTIC_WINDOW = 16.0  # in temperatures; sigmoid(-16) = 1.1e-7
 
 
 @dataclass(frozen=True, kw_only=True)

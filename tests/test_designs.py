@@ -1,0 +1,43 @@
+"""Design files: round trip and validation."""
+
+import numpy as np
+import pytest
+
+from vdinv.designs import Design, load, save
+from vdinv.errors import InputError
+
+
+def test_round_trip(tmp_path):
+    rng = np.random.default_rng(0)
+    d = Design(rng.uniform(0, 4, (3, 5)), rng.uniform(0, 1, (3, 5, 3)), 0.5, rng.uniform(0, 1, (3, 5, 5, 3)))
+    back = load(save(d, tmp_path / "design.npz"))
+    np.testing.assert_array_equal(back.heights, d.heights)
+    np.testing.assert_array_equal(back.face_colors, d.face_colors)
+    assert back.pitch_mm == 0.5 and back.render_colors.shape == (3, 5, 5, 3)
+    assert list(tmp_path.iterdir()) == [tmp_path / "design.npz"]
+
+
+@pytest.mark.parametrize("arrays, message", [
+    (dict(heights=np.full((2, 2), np.nan), colors=np.zeros((2, 2, 3)), pitch_mm=0.5), "heights: contains NaN"),
+    (dict(heights=-np.ones((2, 2)), colors=np.zeros((2, 2, 3)), pitch_mm=0.5), "heights: values must lie in"),
+    (dict(heights=np.ones((2, 2)), colors=np.zeros((2, 3, 3)), pitch_mm=0.5), "colors: axis 1 must have length 2"),
+    (dict(heights=np.ones((2, 2)), colors=np.full((2, 2, 3), 1.5), pitch_mm=0.5), r"colors: values must lie in \[0, 1\]"),
+    (dict(heights=np.ones((2, 2)), colors=np.zeros((2, 2, 3)), pitch_mm=0.0), "pitch_mm: 0.0 is outside"),
+    (dict(heights=np.ones((2, 2)), colors=np.zeros((2, 2, 3))), "pitch_mm: missing"),
+    (dict(heights=np.ones((2, 2)), colors=np.zeros((2, 2, 3)), pitch_mm=0.5, colours=1), "colours: unknown key"),
+    (dict(heights=np.ones((2, 2)), colors=np.zeros((2, 2, 3)), pitch_mm=0.5, face_colors=np.zeros((2, 2, 4, 3))),
+     "face_colors: axis 2 must have length 5"),
+])
+def test_bad_files_name_the_key(tmp_path, arrays, message):
+    path = tmp_path / "bad.npz"
+    np.savez(path, **arrays)
+    with pytest.raises(InputError, match=message):
+        load(path)
+
+
+def test_missing_and_corrupt_files(tmp_path):
+    with pytest.raises(InputError, match="design file not found"):
+        load(tmp_path / "nope.npz")
+    (tmp_path / "junk.npz").write_bytes(b"not a zip")
+    with pytest.raises(InputError, match="not a readable .npz design file"):
+        load(tmp_path / "junk.npz")

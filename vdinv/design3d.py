@@ -1,0 +1,64 @@
+"""3D design as an optimisation problem: the heightfield renderer with a loss against target images."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from vdinv.cameras import View
+from vdinv.errors import InputError
+from vdinv.heightfield import Canvas, render_view, render_view_grad
+from vdinv.losses import mse
+from vdinv.steps import Step
+
+
+@dataclass(frozen=True)
+class HeightfieldProblem:
+    """Target images (one (height, width, C) linear-RGB array per view) for a grid of fixed size.
+
+    ``size_mm`` is the grid's extent (x, y) in mm; the pitch follows from the resolution the
+    optimiser works at (coarse to fine keeps the grid's size). ``canvas`` gives the base and
+    background; its pitch is ignored.
+    """
+
+    views: tuple[View, ...]
+    targets: tuple[np.ndarray, ...]
+    size_mm: tuple[float, float]
+    max_height_mm: float
+    canvas: Canvas
+    lateral_samples: int = 4
+
+    def __post_init__(self) -> None:
+        if len(self.views) != len(self.targets):
+            raise InputError("targets", f"expected one target per view ({len(self.views)}), got {len(self.targets)}")
+        for i, (view, target) in enumerate(zip(self.views, self.targets)):
+            if np.shape(target)[:2] != (view.height, view.width):
+                raise InputError(f"views[{i}].target", f"expected {view.height} x {view.width} pixels, got {np.shape(target)}")
+
+    def canvas_for(self, heights: np.ndarray) -> Canvas:
+        """The canvas at the resolution of ``heights`` (ny, nx): square bars over ``size_mm``."""
+        ny, nx = heights.shape
+        pitch = self.size_mm[0] / nx
+        if not np.isclose(pitch, self.size_mm[1] / ny):
+            raise InputError("grid", f"{nx} x {ny} bars over {self.size_mm} mm are not square")
+        return replace(self.canvas, pitch_mm=pitch)
+
+    def render(self, heights: np.ndarray, colors: np.ndarray, step: Step) -> list[np.ndarray]:
+        canvas = self.canvas_for(heights)
+        return [render_view(heights, colors, v, canvas, step, lateral_samples=self.lateral_samples) for v in self.views]
+
+    def loss(self, heights: np.ndarray, colors: np.ndarray, step: Step) -> float:
+        """MSE over all views' pixels, without gradients."""
+        return mse(self.render(heights, colors, step), list(self.targets))[0]
+
+    def loss_grad(self, heights: np.ndarray, colors: np.ndarray, step: Step) -> tuple[float, np.ndarray, np.ndarray]:
+        canvas = self.canvas_for(heights)
+        images = self.render(heights, colors, step)
+        loss, grads = mse(images, list(self.targets))
+        gh, gc = np.zeros_like(heights), np.zeros_like(colors)
+        for view, g in zip(self.views, grads):
+            a, b = render_view_grad(heights, colors, view, canvas, step, g, lateral_samples=self.lateral_samples)
+            gh += a
+            gc += b
+        return loss, gh, gc

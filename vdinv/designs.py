@@ -1,0 +1,76 @@
+"""Design files: ``design.npz`` with ``heights`` (ny, nx) mm, ``colors`` (ny, nx, 3) linear RGB in
+[0, 1], ``pitch_mm``, and optionally ``face_colors`` (ny, nx, 5, 3) in the order top, -x, +x, -y, +y."""
+
+from __future__ import annotations
+
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from vdinv.errors import InputError, check_array, check_number
+from vdinv.io import atomic_write
+
+KEYS = ("heights", "colors", "pitch_mm", "face_colors")
+
+
+@dataclass(frozen=True)
+class Design:
+    """A validated bar heightfield. ``colors`` per bar; ``face_colors`` per face when present."""
+
+    heights: np.ndarray
+    colors: np.ndarray
+    pitch_mm: float
+    face_colors: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        h = check_array("heights", self.heights, ndim=2, lo=0.0)
+        if h.size == 0:
+            raise InputError("heights", "the grid needs at least one bar")
+        ny, nx = h.shape
+        c = check_array("colors", self.colors, ndim=3, lo=0.0, hi=1.0, shape={0: ny, 1: nx, 2: 3})
+        object.__setattr__(self, "heights", h)
+        object.__setattr__(self, "colors", c)
+        object.__setattr__(self, "pitch_mm", check_number("pitch_mm", self.pitch_mm, 0.0, lo_open=True))
+        if self.face_colors is not None:
+            f = check_array("face_colors", self.face_colors, ndim=4, lo=0.0, hi=1.0, shape={0: ny, 1: nx, 2: 5, 3: 3})
+            object.__setattr__(self, "face_colors", f)
+
+    @property
+    def render_colors(self) -> np.ndarray:
+        """What the renderer takes: per-face colours if present, else per-bar colours."""
+        return self.colors if self.face_colors is None else self.face_colors
+
+
+def save(design: Design, path: str | Path) -> Path:
+    """Write ``design.npz`` atomically."""
+    arrays = {"heights": design.heights, "colors": design.colors, "pitch_mm": np.float64(design.pitch_mm)}
+    if design.face_colors is not None:
+        arrays["face_colors"] = design.face_colors
+    return atomic_write(path, lambda p: np.savez(p, **arrays))
+
+
+def load(path: str | Path) -> Design:
+    """Read and validate a design file; every problem names the file and the key."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(str(path), "design file not found")
+    try:
+        with np.load(p, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except (OSError, ValueError, zipfile.BadZipFile) as err:
+        raise InputError(str(path), f"not a readable .npz design file ({err})") from None
+    unknown = sorted(set(arrays) - set(KEYS))
+    if unknown:
+        raise InputError(f"{path}: {unknown[0]}", f"unknown key; valid keys: {', '.join(KEYS)}")
+    for key in KEYS[:3]:
+        if key not in arrays:
+            raise InputError(f"{path}: {key}", "missing")
+    pitch = arrays["pitch_mm"]
+    if pitch.shape != ():
+        raise InputError(f"{path}: pitch_mm", f"expected a scalar, got shape {pitch.shape}")
+    try:
+        return Design(arrays["heights"], arrays["colors"], float(pitch), arrays.get("face_colors"))
+    except InputError as err:
+        raise InputError(f"{path}: {err.field}", str(err).split(": ", 1)[1]) from None
