@@ -17,6 +17,9 @@ def random_signal(rng, k=40, channels=3):
 
 @pytest.mark.parametrize("step", STEPS, ids=lambda s: s.name)
 def test_fast_path_matches_dense_reference(step):
+    """Exact to rounding, except that the logistic fast path drops tails beyond 16 temperatures:
+    at most sigmoid(-16) = 1.1e-7 per breakpoint and unit jump, and its derivative 1.1e-7 / tau."""
+    tail = 1.2e-7 if step.name == "logistic" else 0.0
     rng = np.random.default_rng(3)
     rays = Rays(np.sort(rng.uniform(0.0, 10.0, 301)))  # uneven pixels
     for _ in range(5):
@@ -25,9 +28,10 @@ def test_fast_path_matches_dense_reference(step):
         g = rng.normal(size=values.shape)
         grad_b, grad_l = composite_grad(breaks, levels, support, g)
         ref_values, ref_b, ref_l = composite_dense(breaks, levels, rays, step, g)
-        np.testing.assert_allclose(values, ref_values, atol=1e-12)
-        np.testing.assert_allclose(grad_l, ref_l, atol=1e-10)
-        np.testing.assert_allclose(grad_b, ref_b, atol=1e-8)
+        jumps = np.abs(np.diff(levels, axis=0)).sum(0)
+        np.testing.assert_allclose(values, ref_values, atol=1e-12 + tail * jumps.max())
+        np.testing.assert_allclose(grad_l, ref_l, atol=1e-10 + 2 * tail * np.abs(g).sum())
+        np.testing.assert_allclose(grad_b, ref_b, atol=1e-8 + tail / step.tau_mm * np.abs(g).sum(0).max() * 2)
 
 
 @pytest.mark.parametrize("step", STEPS[1:], ids=lambda s: s.name)
