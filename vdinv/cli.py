@@ -9,8 +9,12 @@ import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from importlib.resources import as_file as resources_path
+
 from vdinv import __version__
 from vdinv.errors import InputError, check_number
+
+DEFAULT_SCENE = "figure1-rgb.toml"
 
 
 def _ablation(args: argparse.Namespace) -> int:
@@ -36,6 +40,67 @@ def _ablation(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scene(path: str | None):
+    from importlib.resources import files
+
+    from vdinv.scenes import load_scene
+
+    if path is None:
+        with resources_path(files("vdinv") / "data" / DEFAULT_SCENE) as default:
+            return load_scene(default)
+    return load_scene(path)
+
+
+def _print_metrics(metrics: dict, out: Path) -> None:
+    print("view  mean dE00  p95 dE00  max dE00  >3")
+    for v in metrics["views"]:
+        d = v["delta_e_2000"]
+        print(f"{v['index']:>4}  {d['mean']:9.2f}  {d['p95']:8.2f}  {d['max']:8.2f}  {100 * d['frac_over_3']:3.0f}%")
+    o = metrics["overall"]
+    print(f"mean {o['mean_delta_e_2000']:.2f}, worst view {o['worst_view_mean_delta_e_2000']:.2f}; wrote {out}")
+
+
+def _design(args: argparse.Namespace) -> int:
+    from vdinv.design_stage import design
+
+    scene = _scene(args.scene)
+    steps = None if args.steps is None else int(check_number("--steps", args.steps, 1, integer=True))
+    out = Path(args.out)
+    _, metrics = design(scene, out, resume=args.resume, steps=steps)
+    _print_metrics(metrics, out)
+    return 0
+
+
+def _predict(args: argparse.Namespace) -> int:
+    from vdinv.designs import load
+    from vdinv.predict_stage import predict
+    from vdinv.steps import Step
+
+    scene = _scene(args.scene)
+    step = Step(name=args.step, tau_mm=scene.render.tau_mm) if args.step else None
+    out = Path(args.out)
+    _print_metrics(predict(scene, load(args.design), out, step), out)
+    return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    import hashlib
+    import time
+
+    from vdinv.config import to_mapping
+    from vdinv.design_stage import design
+
+    scene = _scene(args.scene)
+    if args.out:
+        out = Path(args.out)
+    else:
+        digest = hashlib.sha256(repr(to_mapping(scene)).encode()).hexdigest()[:8]
+        out = Path("runs") / scene.name / f"{time.strftime('%Y%m%d-%H%M%S')}-{digest}"
+    _, metrics = design(scene, out, resume=(out / "checkpoint.npz").is_file())
+    _print_metrics(metrics, out)
+    return 0
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="vdinv", description=__doc__.splitlines()[0] if __doc__ else None)
     p.add_argument("--version", action="version", version=f"vdinv {__version__}")
@@ -50,6 +115,30 @@ def parser() -> argparse.ArgumentParser:
     a.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="N",
                    help="local worker processes (default: the number of cores)")
     a.set_defaults(run=_ablation)
+
+    d = sub.add_parser("design", help="design a heightfield for a scene with the analytic model",
+                       description="Optimise a design for SCENE; writes DIR/design.npz, DIR/views/view_{i}_target.exr "
+                                   "and view_{i}_predicted.exr (with PNG previews) and DIR/metrics.json.")
+    d.add_argument("scene", metavar="SCENE", help="scene file (TOML)")
+    d.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    d.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.npz")
+    d.add_argument("--steps", type=int, metavar="N", help="optimisation steps (default: the scene's)")
+    d.set_defaults(run=_design)
+
+    r = sub.add_parser("predict", help="render a design with the analytic model and score it",
+                       description="Render DESIGN for SCENE's views; writes the same views/ files and metrics.json.")
+    r.add_argument("design", metavar="DESIGN", help="design.npz")
+    r.add_argument("scene", metavar="SCENE", help="scene file (TOML)")
+    r.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    r.add_argument("--step", choices=["hard", "logistic", "box"], help="step function (default: the scene's)")
+    r.set_defaults(run=_predict)
+
+    u = sub.add_parser("run", help="run a scene end to end, as far as the pipeline is built (now: design)",
+                       description="Run SCENE (default: the built-in Figure 1 scene) end to end; the stages built so "
+                                   "far: design with the analytic model and its prediction and scores.")
+    u.add_argument("scene", metavar="SCENE", nargs="?", help="scene file (default: the Figure 1 demo scene)")
+    u.add_argument("--out", metavar="DIR", help="output folder (default: runs/<scene>/<timestamp>-<hash>/)")
+    u.set_defaults(run=_run)
     return p
 
 

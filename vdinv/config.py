@@ -36,8 +36,13 @@ def from_mapping(cls: type[T], data: Mapping[str, Any], where: str = "") -> T:
     kwargs = {}
     for name, value in data.items():
         kind = hints[name]
+        args = typing.get_args(kind)
         if dataclasses.is_dataclass(kind):
             kwargs[name] = from_mapping(kind, value, f"{where}{name}.")
+        elif typing.get_origin(kind) is tuple and args and dataclasses.is_dataclass(args[0]):
+            if not isinstance(value, list):
+                raise InputError(where + name, "expected an array of tables")
+            kwargs[name] = tuple(from_mapping(args[0], v, f"{where}{name}[{i}].") for i, v in enumerate(value))
         else:
             kwargs[name] = _tupled(value)
     try:

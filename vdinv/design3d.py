@@ -7,9 +7,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from vdinv.cameras import View
-from vdinv.errors import InputError
+from vdinv.errors import InputError, check_choice
 from vdinv.heightfield import Canvas, render_view, render_view_grad
-from vdinv.losses import mse
+from vdinv.losses import LOSSES
 from vdinv.steps import Step
 
 
@@ -28,8 +28,10 @@ class HeightfieldProblem:
     max_height_mm: float
     canvas: Canvas
     lateral_samples: int = 4
+    loss: str = "mse"
 
     def __post_init__(self) -> None:
+        check_choice("loss", self.loss, tuple(LOSSES))
         if len(self.views) != len(self.targets):
             raise InputError("targets", f"expected one target per view ({len(self.views)}), got {len(self.targets)}")
         for i, (view, target) in enumerate(zip(self.views, self.targets)):
@@ -49,13 +51,13 @@ class HeightfieldProblem:
         return [render_view(heights, colors, v, canvas, step, lateral_samples=self.lateral_samples) for v in self.views]
 
     def loss(self, heights: np.ndarray, colors: np.ndarray, step: Step) -> float:
-        """MSE over all views' pixels, without gradients."""
-        return mse(self.render(heights, colors, step), list(self.targets))[0]
+        """The loss over all views' pixels, without gradients."""
+        return LOSSES[self.loss](self.render(heights, colors, step), list(self.targets))[0]
 
     def loss_grad(self, heights: np.ndarray, colors: np.ndarray, step: Step) -> tuple[float, np.ndarray, np.ndarray]:
         canvas = self.canvas_for(heights)
         images = self.render(heights, colors, step)
-        loss, grads = mse(images, list(self.targets))
+        loss, grads = LOSSES[self.loss](images, list(self.targets))
         gh, gc = np.zeros_like(heights), np.zeros_like(colors)
         for view, g in zip(self.views, grads):
             a, b = render_view_grad(heights, colors, view, canvas, step, g, lateral_samples=self.lateral_samples)

@@ -1,8 +1,19 @@
-"""Image losses with their gradients, selected by name."""
+"""Image losses with their gradients, selected by name (:data:`LOSSES`).
+
+- ``mse``: mean squared error in linear RGB over every pixel (ray) and channel of every view.
+- ``lab``: mean squared CIE76 colour difference (Delta E*ab) over every pixel, divided by 100**2;
+  differentiable CIELAB from linear RGB (sRGB primaries, D65 white), the same conversion that
+  :mod:`vdinv.colorimetry` takes from colour-science (tested against it).
+"""
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
+
+_DELTA = 6.0 / 29.0
+_LAB = np.array([[0.0, 116.0, 0.0], [500.0, -500.0, 0.0], [0.0, 200.0, -200.0]])  # (L, a, b) from f(X, Y, Z)
 
 
 def mse(images: list[np.ndarray], targets: list[np.ndarray]) -> tuple[float, list[np.ndarray]]:
@@ -15,3 +26,46 @@ def mse(images: list[np.ndarray], targets: list[np.ndarray]) -> tuple[float, lis
     diffs = [img - tgt for img, tgt in zip(images, targets)]
     loss = sum(float(np.vdot(d, d)) for d in diffs) / count
     return loss, [d * (2.0 / count) for d in diffs]
+
+
+def _f(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The CIELAB companding function and its derivative."""
+    cube = t > _DELTA**3
+    safe = np.where(cube, t, 1.0)
+    value = np.where(cube, np.cbrt(safe), t / (3 * _DELTA**2) + 4.0 / 29.0)
+    slope = np.where(cube, 1.0 / (3.0 * np.cbrt(safe) ** 2), 1.0 / (3 * _DELTA**2))
+    return value, slope
+
+
+@lru_cache(maxsize=1)
+def _rgb_to_xyz_over_white() -> np.ndarray:
+    """colour-science's linear sRGB -> XYZ matrix, rows divided by the D65 white's XYZ."""
+    import colour
+
+    d65 = colour.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["D65"]
+    return colour.RGB_COLOURSPACES["sRGB"].matrix_RGB_to_XYZ / colour.xy_to_XYZ(d65)[:, None]
+
+
+def lab(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """CIELAB (..., 3) of linear RGB (..., 3), and the Jacobian (..., 3 Lab, 3 RGB)."""
+    m = _rgb_to_xyz_over_white()
+    f, slope = _f(rgb @ m.T)
+    jac = np.einsum("li,...i,ij->...lj", _LAB, slope, m)
+    out = f @ _LAB.T
+    out[..., 0] -= 16.0
+    return out, jac
+
+
+def lab_loss(images: list[np.ndarray], targets: list[np.ndarray]) -> tuple[float, list[np.ndarray]]:
+    """Mean squared CIE76 difference / 100**2 over every pixel of every view, and its gradient."""
+    count = sum(t.size // 3 for t in targets)
+    loss, grads = 0.0, []
+    for img, tgt in zip(images, targets):
+        li, jac = lab(img)
+        d = li - lab(tgt)[0]
+        loss += float(np.vdot(d, d))
+        grads.append(np.einsum("...l,...lj->...j", d, jac) * (2.0 / (count * 1e4)))
+    return loss / (count * 1e4), grads
+
+
+LOSSES = {"mse": mse, "lab": lab_loss}

@@ -292,21 +292,41 @@ class _Descent:
         return best, won
 
 
+@dataclass(frozen=True)
+class Checkpoint:
+    """Everything needed to continue a run exactly: the next step, the parameters with their Adam
+    moments, the loss history so far, the kept perturbations and the generator's state."""
+
+    step: int
+    arrays: dict[str, np.ndarray]
+    history: np.ndarray
+    accepted: int
+    rng_state: dict
+
+
 def optimize(problem: Problem, heights: np.ndarray, colors: np.ndarray, settings: OptimizerSettings, *,
-             rng: np.random.Generator, progress: Callable[[int, float], None] | None = None) -> Result:
+             rng: np.random.Generator, progress: Callable[[int, float], None] | None = None,
+             resume: Checkpoint | None = None, checkpoint_every: int = 0,
+             on_checkpoint: Callable[[Checkpoint], None] | None = None) -> Result:
     """Optimise from the given start (at the schedule's coarsest resolution when subdividing).
 
     ``heights`` (shape S, mm), ``colors`` (S + tail, linear RGB). ``rng`` drives perturbations;
     the result is deterministic for a given generator state. ``progress(step, loss)`` is called
-    after each step.
+    after each step; ``on_checkpoint`` every ``checkpoint_every`` steps, and a run continued from
+    its ``resume`` checkpoint ends exactly as an uninterrupted one.
     """
     schedule = make_schedule(settings)
     descent = _Descent(problem, settings, schedule)
     state = _State.start(heights.astype(np.float64), colors.astype(np.float64))
     history = np.empty(settings.steps)
     last_perturb = int(settings.perturb_until * settings.steps)
-    accepted = 0
-    for t in range(settings.steps):
+    accepted, first = 0, 0
+    if resume is not None:
+        state = _State(**resume.arrays)
+        first, accepted = resume.step, resume.accepted
+        history[:first] = resume.history
+        rng.bit_generator.state = resume.rng_state
+    for t in range(first, settings.steps):
         if t in schedule.splits:
             state = state.split(heights.ndim)
         loss, gh, gc = descent.evaluate(state, t)
@@ -318,6 +338,9 @@ def optimize(problem: Problem, heights: np.ndarray, colors: np.ndarray, settings
         state = descent.advance(state, t, (gh, gc))
         if progress is not None:
             progress(t, loss)
+        if on_checkpoint is not None and checkpoint_every and (t + 1) % checkpoint_every == 0 and t + 1 < settings.steps:
+            on_checkpoint(Checkpoint(t + 1, dict(vars(state)), history[:t + 1].copy(), accepted,
+                                     rng.bit_generator.state))
     return Result(state.h, state.c, history, accepted)
 
 

@@ -1,0 +1,69 @@
+"""Stage: render a design with the analytic model and score it against the scene's targets.
+
+Writes ``DIR/views/view_{i}_target.exr`` and ``view_{i}_predicted.exr`` (linear float32, with PNG
+previews) and ``DIR/metrics.json``; CIEDE2000 statistics run over the object's pixels (those whose
+area is more than half covered by the design or its base).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from vdinv.colorimetry import delta_e_2000, statistics
+from vdinv.designs import Design
+from vdinv.errors import InputError
+from vdinv.heightfield import Canvas, render_view
+from vdinv.imaging import write_view
+from vdinv.io import write_json
+from vdinv.scenes import Scene
+from vdinv.steps import Step
+
+
+def check_fits(design: Design, scene: Scene) -> None:
+    """The design must have the scene's grid: bar counts and pitch."""
+    ny, nx = design.heights.shape
+    if (nx, ny) != (scene.grid.nx, scene.grid.ny):
+        raise InputError("design", f"has {nx} x {ny} bars, the scene's grid is {scene.grid.nx} x {scene.grid.ny}")
+    if not np.isclose(design.pitch_mm, scene.grid.pitch_mm):
+        raise InputError("design.pitch_mm", f"{design.pitch_mm:g} mm, the scene's grid has {scene.grid.pitch_mm:g} mm")
+
+
+def object_masks(scene: Scene, heights: np.ndarray) -> list[np.ndarray]:
+    """Per view, the pixels more than half covered by the design or its base (h, w) bool."""
+    canvas = Canvas(pitch_mm=scene.grid.pitch_mm, base_color=(1.0,), base_depth_mm=scene.render.base_depth_mm,
+                    background=(0.0,))
+    ones = np.ones(heights.shape + (1,))
+    return [render_view(heights, ones, v.camera(), canvas, Step(name="box"))[..., 0] > 0.5 for v in scene.views]
+
+
+def score(scene: Scene, images: list[np.ndarray], targets: tuple[np.ndarray, ...],
+          masks: list[np.ndarray]) -> dict:
+    """``metrics.json``: per view the MSE and CIEDE2000 statistics, then the mean and worst view."""
+    views = []
+    for i, (img, tgt, mask) in enumerate(zip(images, targets, masks)):
+        de = delta_e_2000(tgt, img)
+        views.append({"index": i, "mse": float(np.mean((img - tgt) ** 2)), "delta_e_2000": statistics(de, mask),
+                      "object_pixels": int(mask.sum())})
+    means = [v["delta_e_2000"]["mean"] for v in views]
+    return {"views": views, "overall": {"mean_delta_e_2000": float(np.mean(means)),
+                                        "worst_view_mean_delta_e_2000": float(np.max(means))}}
+
+
+def predict(scene: Scene, design: Design, out: Path, step: Step | None = None) -> dict:
+    """Render every view, write the view images and ``metrics.json``, return the metrics."""
+    check_fits(design, scene)
+    if scene.grid.colors == "faces" and design.face_colors is None:
+        design = replace(design, face_colors=np.repeat(design.colors[:, :, None, :], 5, axis=2))
+    step = step or scene.render.step_function()
+    problem = scene.problem()
+    images = problem.render(design.heights, design.render_colors, step)
+    for i, (img, tgt) in enumerate(zip(images, problem.targets)):
+        meta = {"scene": scene.name, "view": i, "step": step.name}
+        write_view(out / "views" / f"view_{i}_target", tgt, meta)
+        write_view(out / "views" / f"view_{i}_predicted", img, meta)
+    metrics = score(scene, images, problem.targets, object_masks(scene, design.heights))
+    write_json(out / "metrics.json", metrics)
+    return metrics

@@ -1,0 +1,173 @@
+"""Scene files (TOML): the grid, how to render it, the views with their targets, and the design run.
+
+    name = "figure1-rgb"
+    [grid]      nx, ny, pitch_mm, max_height_mm, colors = "bar" | "faces"
+    [render]    background, base_color, base_depth_mm, step, tau_mm, lateral_samples
+    [design]    config, init, loss, seed, checkpoint_every, [design.optimizer] ...
+    [[views]]   azimuth_deg, elevation_deg, projection, resolution, extent_mm | distance_mm + fov_deg,
+                target_mm, target = { color | hex | pattern | image, ... }
+
+Lengths in mm, angles in degrees, colours linear RGB in [0, 1] (``hex`` is sRGB). Unknown keys and
+bad values are rejected with the key's full name; image paths are relative to the scene file.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from vdinv.cameras import PROJECTIONS, View
+from vdinv.config import load_toml
+from vdinv.design3d import HeightfieldProblem
+from vdinv.errors import InputError, check_array, check_choice, check_number
+from vdinv.heightfield import Canvas
+from vdinv.losses import LOSSES
+from vdinv.optimize import INITS, OptimizerSettings, parse_config
+from vdinv.steps import STEP_NAMES, Step
+from vdinv.targets import TargetSpec, target_image
+
+COLOR_MODES = ("bar", "faces")
+
+
+@dataclass(frozen=True, kw_only=True)
+class GridSpec:
+    nx: int
+    ny: int
+    pitch_mm: float
+    max_height_mm: float
+    colors: str = "bar"
+
+    def __post_init__(self) -> None:
+        check_number("grid.nx", self.nx, 1, 4096, integer=True)
+        check_number("grid.ny", self.ny, 1, 4096, integer=True)
+        check_number("grid.pitch_mm", self.pitch_mm, 0.0, lo_open=True)
+        check_number("grid.max_height_mm", self.max_height_mm, 0.0, lo_open=True)
+        check_choice("grid.colors", self.colors, COLOR_MODES)
+
+
+@dataclass(frozen=True, kw_only=True)
+class RenderSpec:
+    background: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    base_color: tuple[float, float, float] | None = None
+    base_depth_mm: float = 0.0
+    step: str = "box"
+    tau_mm: float = 0.05
+    lateral_samples: int = 4
+
+    def __post_init__(self) -> None:
+        check_array("render.background", self.background, ndim=1, lo=0.0, hi=1.0, shape={0: 3})
+        if self.base_color is not None:
+            check_array("render.base_color", self.base_color, ndim=1, lo=0.0, hi=1.0, shape={0: 3})
+        check_number("render.base_depth_mm", self.base_depth_mm, 0.0)
+        check_choice("render.step", self.step, STEP_NAMES)
+        check_number("render.tau_mm", self.tau_mm, 0.0, lo_open=True)
+        check_number("render.lateral_samples", self.lateral_samples, 1, 64, integer=True)
+
+    def canvas(self, pitch_mm: float) -> Canvas:
+        base = self.background if self.base_color is None else self.base_color
+        return Canvas(pitch_mm=pitch_mm, base_color=tuple(base), base_depth_mm=self.base_depth_mm,
+                      background=tuple(self.background))
+
+    def step_function(self) -> Step:
+        return Step(name=self.step, tau_mm=self.tau_mm)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ViewSpec:
+    """A camera (see :class:`vdinv.cameras.View`) and its target."""
+
+    azimuth_deg: float = 0.0
+    elevation_deg: float = 45.0
+    projection: str = "orthographic"
+    resolution: tuple[int, int] = (128, 128)
+    extent_mm: float | None = None
+    distance_mm: float | None = None
+    fov_deg: float | None = None
+    target_mm: tuple[float, float, float] | None = None
+    target: TargetSpec
+
+    def __post_init__(self) -> None:
+        check_choice("projection", self.projection, PROJECTIONS)
+        self.camera()
+
+    def camera(self) -> View:
+        return View(azimuth_deg=self.azimuth_deg, elevation_deg=self.elevation_deg, projection=self.projection,
+                    resolution=self.resolution, extent_mm=self.extent_mm, distance_mm=self.distance_mm,
+                    fov_deg=self.fov_deg, target_mm=self.target_mm)
+
+
+@dataclass(frozen=True, kw_only=True)
+class DesignSpec:
+    """How ``vdinv design`` optimises: techniques, initial configuration, loss, seed, checkpoints."""
+
+    config: str = "subdivide+clamp+smooth"
+    init: str = "uniform"
+    loss: str = "mse"
+    seed: int = 0
+    checkpoint_every: int = 100
+    optimizer: OptimizerSettings = field(default_factory=lambda: OptimizerSettings(
+        steps=600, lr_height_mm=0.05, lr_color=0.02, subdivide_levels=2, smooth_tau_start_mm=0.5,
+        smooth_tau_end_mm=0.02))
+
+    def __post_init__(self) -> None:
+        parse_config(self.config)
+        check_choice("design.init", self.init, INITS)
+        check_choice("design.loss", self.loss, tuple(LOSSES))
+        check_number("design.seed", self.seed, 0, integer=True)
+        check_number("design.checkpoint_every", self.checkpoint_every, 1, integer=True)
+        if self.optimizer.techniques:
+            raise InputError("design.optimizer.techniques", "set them with design.config")
+
+    def settings(self) -> OptimizerSettings:
+        return replace(self.optimizer, techniques=parse_config(self.config), seed=self.seed)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Scene:
+    name: str
+    description: str = ""
+    grid: GridSpec
+    render: RenderSpec = field(default_factory=RenderSpec)
+    design: DesignSpec = field(default_factory=DesignSpec)
+    views: tuple[ViewSpec, ...]
+    base_dir: str = "."
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise InputError("name", "a non-empty string is required")
+        if not self.views:
+            raise InputError("views", "at least one [[views]] table is required")
+
+    @property
+    def size_mm(self) -> tuple[float, float]:
+        return (self.grid.nx * self.grid.pitch_mm, self.grid.ny * self.grid.pitch_mm)
+
+    @property
+    def color_tail(self) -> tuple[int, ...]:
+        """Trailing shape of the colour array: (3,) per bar, (5, 3) per face."""
+        return (5, 3) if self.grid.colors == "faces" else (3,)
+
+    def targets(self) -> tuple[np.ndarray, ...]:
+        """Linear-RGB target images, one (height, width, 3) per view."""
+        out = []
+        for i, v in enumerate(self.views):
+            try:
+                out.append(target_image(v.target, v.camera().width, v.camera().height, Path(self.base_dir)))
+            except InputError as err:
+                raise InputError(f"views[{i}].{err.field}", str(err).split(": ", 1)[1]) from None
+        return tuple(out)
+
+    def problem(self) -> HeightfieldProblem:
+        return HeightfieldProblem(tuple(v.camera() for v in self.views), self.targets(), self.size_mm,
+                                  self.grid.max_height_mm, self.render.canvas(self.grid.pitch_mm),
+                                  lateral_samples=self.render.lateral_samples, loss=self.design.loss)
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Read and validate a scene file."""
+    scene = load_toml(Scene, path)
+    if scene.base_dir != ".":
+        raise InputError("base_dir", "is set from the scene file's folder; leave it out")
+    return replace(scene, base_dir=str(Path(path).resolve().parent))

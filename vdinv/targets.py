@@ -1,0 +1,142 @@
+"""What each view should show: a colour, a named pattern or an image, as linear RGB at the view's
+resolution (height, width, 3), row 0 at the top."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from vdinv.errors import InputError, check_array, check_choice, check_number
+
+PATTERNS = ("stripes", "checker", "random", "gradient")
+
+
+@dataclass(frozen=True, kw_only=True)
+class TargetSpec:
+    """Exactly one of ``color`` (linear RGB), ``hex`` (sRGB, ``"#rrggbb"``), ``pattern`` or ``image``
+    (PNG/JPEG, sRGB-decoded, or EXR, linear; a path relative to the scene file).
+
+    Pattern parameters: ``colors`` (two linear-RGB colours; default black and white), ``period_px``
+    (stripes and checker; default an eighth of the width), ``angle_deg`` (stripes and gradient; 0:
+    the colour changes from left to right), ``cells`` and ``cells_y`` (random: blocks along the width,
+    default 8, and down the height, default square blocks) and ``seed`` (random).
+    """
+
+    color: tuple[float, float, float] | None = None
+    hex: str | None = None
+    pattern: str | None = None
+    image: str | None = None
+    colors: tuple[tuple[float, float, float], ...] = ((0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
+    period_px: float | None = None
+    angle_deg: float = 0.0
+    cells: int = 8
+    cells_y: int | None = None
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        given = [k for k in ("color", "hex", "pattern", "image") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise InputError("target", f"give exactly one of color, hex, pattern, image (got {', '.join(given) or 'none'})")
+        if self.color is not None:
+            check_array("target.color", self.color, ndim=1, lo=0.0, hi=1.0, shape={0: 3})
+        if self.hex is not None:
+            _hex_to_srgb(self.hex)
+        if self.pattern is not None:
+            check_choice("target.pattern", self.pattern, PATTERNS)
+        check_array("target.colors", self.colors, ndim=2, lo=0.0, hi=1.0, shape={0: 2, 1: 3})
+        if self.period_px is not None:
+            check_number("target.period_px", self.period_px, 0.0, lo_open=True)
+        check_number("target.angle_deg", self.angle_deg, -360.0, 360.0)
+        check_number("target.cells", self.cells, 1, 4096, integer=True)
+        if self.cells_y is not None:
+            check_number("target.cells_y", self.cells_y, 1, 4096, integer=True)
+        check_number("target.seed", self.seed, 0, integer=True)
+
+
+def _hex_to_srgb(text: str) -> np.ndarray:
+    digits = text[1:] if text.startswith("#") else ""
+    if len(digits) != 6 or any(ch not in "0123456789abcdefABCDEF" for ch in digits):
+        raise InputError("target.hex", f"expected '#rrggbb', got {text!r}")
+    return np.array([int(digits[i:i + 2], 16) for i in (0, 2, 4)]) / 255.0
+
+
+def srgb_to_linear(encoded: np.ndarray) -> np.ndarray:
+    """sRGB-encoded values in [0, 1] to linear RGB (the sRGB transfer function, colour-science)."""
+    import colour
+
+    return np.asarray(colour.cctf_decoding(np.asarray(encoded, dtype=np.float64), function="sRGB"))
+
+
+def _pattern(spec: TargetSpec, width: int, height: int) -> np.ndarray:
+    a, b = (np.asarray(c, dtype=np.float64) for c in spec.colors)
+    x, y = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
+    if spec.pattern == "random":
+        cell_x = width / spec.cells
+        rows = spec.cells_y or int(np.ceil(height / cell_x))
+        cell_y = height / rows if spec.cells_y else cell_x
+        colors = np.random.default_rng(spec.seed).uniform(0.0, 1.0, (rows, spec.cells, 3))
+        return colors[np.minimum((y // cell_y).astype(int), rows - 1),
+                      np.minimum((x // cell_x).astype(int), spec.cells - 1)]
+    theta = np.radians(spec.angle_deg)
+    along = x * np.cos(theta) - y * np.sin(theta)
+    if spec.pattern == "gradient":
+        lo, hi = along.min(), along.max()
+        w = ((along - lo) / max(hi - lo, 1e-12))[..., None]
+        return (1 - w) * a + w * b
+    period = spec.period_px or width / 8.0
+    if spec.pattern == "stripes":
+        pick = (np.floor(along / (period / 2)) % 2).astype(bool)
+    else:
+        pick = ((np.floor(x / (period / 2)) + np.floor(y / (period / 2))) % 2).astype(bool)
+    return np.where(pick[..., None], b, a)
+
+
+def _read_image(path: Path) -> np.ndarray:
+    """Linear RGB (h, w, 3) from an EXR (linear) or a PNG/JPEG (sRGB-encoded)."""
+    if not path.is_file():
+        raise InputError("target.image", f"file not found: {path}")
+    if path.suffix.lower() == ".exr":
+        from vdinv.imaging import read_exr
+
+        return read_exr(path)
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as img:
+            encoded = np.asarray(img.convert("RGB"), dtype=np.float64) / 255.0
+    except (UnidentifiedImageError, OSError) as err:
+        raise InputError("target.image", f"cannot read {path}: {err}") from None
+    return srgb_to_linear(encoded)
+
+
+def _resample(image: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Linear-light resampling to (height, width): area average when shrinking, linear otherwise."""
+    from scipy import ndimage
+
+    h, w = image.shape[:2]
+    if (h, w) == (height, width):
+        return image
+    if h >= height and w >= width:
+        ys = np.linspace(0, h, height + 1)
+        xs = np.linspace(0, w, width + 1)
+        cum = np.pad(image.cumsum(0).cumsum(1), ((1, 0), (1, 0), (0, 0)))
+        # the integral image sampled bilinearly at the new pixel edges: exact box averages
+        grid_y, grid_x = np.meshgrid(ys, xs, indexing="ij")
+        integ = np.stack([ndimage.map_coordinates(cum[..., c], [grid_y, grid_x], order=1) for c in range(3)], -1)
+        total = integ[1:, 1:] - integ[:-1, 1:] - integ[1:, :-1] + integ[:-1, :-1]
+        return total / ((h / height) * (w / width))
+    zoom = (height / h, width / w, 1)
+    return np.clip(ndimage.zoom(image, zoom, order=1, grid_mode=True, mode="nearest"), 0.0, None)
+
+
+def target_image(spec: TargetSpec, width: int, height: int, base_dir: Path) -> np.ndarray:
+    """The target of one view as linear RGB (height, width, 3)."""
+    if spec.color is not None:
+        return np.broadcast_to(np.asarray(spec.color, dtype=np.float64), (height, width, 3)).copy()
+    if spec.hex is not None:
+        return np.broadcast_to(srgb_to_linear(_hex_to_srgb(spec.hex)), (height, width, 3)).copy()
+    if spec.pattern is not None:
+        return _pattern(spec, width, height)
+    return _resample(_read_image(base_dir / spec.image), width, height)
