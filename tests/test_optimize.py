@@ -75,7 +75,7 @@ def test_subdivision_leaves_the_image_unchanged():
     heights, colors = rng.uniform(0, K_H, 8), rng.uniform(0, 1, (8, 3, 3))
     for step in (Step(name="hard"), Step(name="box"), Step(name="logistic", tau_mm=0.1)):
         before, _ = render(heights, colors, sc, step)
-        after, _ = render(split_cells(heights, 1), split_cells(colors, 1), sc, step)
+        after, _ = render(split_cells(heights, (0,)), split_cells(colors, (0,)), sc, step)
         for a, b in zip(before, after):
             np.testing.assert_allclose(a, b, atol=1e-12)
 

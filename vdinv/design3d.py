@@ -19,7 +19,7 @@ class HeightfieldProblem:
 
     ``size_mm`` is the grid's extent (x, y) in mm; the pitch follows from the resolution the
     optimiser works at (coarse to fine keeps the grid's size). ``canvas`` gives the base and
-    background; its pitch is ignored.
+    background; its pitch is ignored. ``loss_name`` selects the loss of :data:`vdinv.losses.LOSSES`.
     """
 
     views: tuple[View, ...]
@@ -28,10 +28,10 @@ class HeightfieldProblem:
     max_height_mm: float
     canvas: Canvas
     lateral_samples: int = 4
-    loss: str = "mse"
+    loss_name: str = "mse"
 
     def __post_init__(self) -> None:
-        check_choice("loss", self.loss, tuple(LOSSES))
+        check_choice("loss", self.loss_name, tuple(LOSSES))
         if len(self.views) != len(self.targets):
             raise InputError("targets", f"expected one target per view ({len(self.views)}), got {len(self.targets)}")
         for i, (view, target) in enumerate(zip(self.views, self.targets)):
@@ -52,12 +52,12 @@ class HeightfieldProblem:
 
     def loss(self, heights: np.ndarray, colors: np.ndarray, step: Step) -> float:
         """The loss over all views' pixels, without gradients."""
-        return LOSSES[self.loss](self.render(heights, colors, step), list(self.targets))[0]
+        return LOSSES[self.loss_name](self.render(heights, colors, step), list(self.targets))[0]
 
     def loss_grad(self, heights: np.ndarray, colors: np.ndarray, step: Step) -> tuple[float, np.ndarray, np.ndarray]:
         canvas = self.canvas_for(heights)
         images = self.render(heights, colors, step)
-        loss, grads = LOSSES[self.loss](images, list(self.targets))
+        loss, grads = LOSSES[self.loss_name](images, list(self.targets))
         gh, gc = np.zeros_like(heights), np.zeros_like(colors)
         for view, g in zip(self.views, grads):
             a, b = render_view_grad(heights, colors, view, canvas, step, g, lateral_samples=self.lateral_samples)

@@ -20,7 +20,8 @@ from vdinv.config import to_mapping
 from vdinv.designs import Design, save
 from vdinv.errors import InputError
 from vdinv.io import atomic_write, write_json
-from vdinv.optimize import Checkpoint, OptimizerSettings, coarse_shape, initial_design, optimize, project
+from vdinv.optimize import (Checkpoint, OptimizerSettings, coarse_shape, initial_design, optimize, project,
+                            split_axes)
 from vdinv.predict_stage import predict
 from vdinv.scenes import Scene
 
@@ -57,7 +58,8 @@ def design(scene: Scene, out: Path, *, resume: bool = False, steps: int | None =
         settings = replace(settings, steps=steps)
     problem = scene.problem()
     shape = (scene.grid.ny, scene.grid.nx)
-    h0, c0 = initial_design(scene.design.init, coarse_shape(shape, settings), scene.color_tail,
+    refine = split_axes(shape)
+    h0, c0 = initial_design(scene.design.init, coarse_shape(shape, settings, refine), scene.color_tail,
                             scene.grid.max_height_mm, np.random.default_rng([scene.design.seed, 0]))
     key = run_key(scene, settings)
     ckpt_path = out / "checkpoint.npz"
@@ -69,7 +71,7 @@ def design(scene: Scene, out: Path, *, resume: bool = False, steps: int | None =
     result = optimize(problem, h0, c0, settings, rng=np.random.default_rng([scene.design.seed, 1]),
                       progress=lambda t, loss: (bar.update(1), bar.set_postfix(loss=f"{loss:.4g}", refresh=False)),
                       resume=start, checkpoint_every=scene.design.checkpoint_every,
-                      on_checkpoint=lambda ckpt: _save_checkpoint(ckpt_path, ckpt, key))
+                      on_checkpoint=lambda ckpt: _save_checkpoint(ckpt_path, ckpt, key), refine=refine)
     bar.close()
     heights, colors = project(result.heights, result.colors, scene.grid.max_height_mm)
     faces = colors if colors.ndim == 4 else None

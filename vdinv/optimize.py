@@ -141,11 +141,16 @@ def make_schedule(settings: OptimizerSettings) -> Schedule:
     return Schedule(levels, steps, splits, lr_scale)
 
 
-def split_cells(array: np.ndarray, spatial_ndim: int) -> np.ndarray:
-    """Split every cell into two equal ones along each of the first ``spatial_ndim`` axes."""
-    for axis in range(spatial_ndim):
+def split_cells(array: np.ndarray, axes: tuple[int, ...]) -> np.ndarray:
+    """Split every cell into two equal ones along each of ``axes``."""
+    for axis in axes:
         array = np.repeat(array, 2, axis=axis)
     return array
+
+
+def split_axes(shape: tuple[int, ...]) -> tuple[int, ...]:
+    """The grid axes that coarse-to-fine refines: all but those of length 1 (a single row stays one)."""
+    return tuple(a for a, n in enumerate(shape) if n > 1)
 
 
 def initial_design(kind: str, shape: tuple[int, ...], color_tail: tuple[int, ...], max_height_mm: float,
@@ -204,8 +209,8 @@ class _State:
     def start(cls, h: np.ndarray, c: np.ndarray) -> "_State":
         return cls(h, c, np.zeros_like(h), np.zeros_like(h), np.zeros_like(c), np.zeros_like(c))
 
-    def split(self, spatial: int) -> "_State":
-        return _State(*(split_cells(a, spatial) for a in (self.h, self.c, self.mh, self.vh, self.mc, self.vc)))
+    def split(self, axes: tuple[int, ...]) -> "_State":
+        return _State(*(split_cells(a, axes) for a in (self.h, self.c, self.mh, self.vh, self.mc, self.vc)))
 
     def replaced(self, h: np.ndarray, c: np.ndarray, mask_h: np.ndarray, mask_c: np.ndarray) -> "_State":
         """New parameters, with the moments of the replaced cells reset."""
@@ -307,14 +312,17 @@ class Checkpoint:
 def optimize(problem: Problem, heights: np.ndarray, colors: np.ndarray, settings: OptimizerSettings, *,
              rng: np.random.Generator, progress: Callable[[int, float], None] | None = None,
              resume: Checkpoint | None = None, checkpoint_every: int = 0,
-             on_checkpoint: Callable[[Checkpoint], None] | None = None) -> Result:
+             on_checkpoint: Callable[[Checkpoint], None] | None = None,
+             refine: tuple[int, ...] | None = None) -> Result:
     """Optimise from the given start (at the schedule's coarsest resolution when subdividing).
 
     ``heights`` (shape S, mm), ``colors`` (S + tail, linear RGB). ``rng`` drives perturbations;
     the result is deterministic for a given generator state. ``progress(step, loss)`` is called
     after each step; ``on_checkpoint`` every ``checkpoint_every`` steps, and a run continued from
-    its ``resume`` checkpoint ends exactly as an uninterrupted one.
+    its ``resume`` checkpoint ends exactly as an uninterrupted one. ``refine`` names the grid axes
+    that subdivision splits (default: all of them).
     """
+    refine = tuple(range(heights.ndim)) if refine is None else refine
     schedule = make_schedule(settings)
     descent = _Descent(problem, settings, schedule)
     state = _State.start(heights.astype(np.float64), colors.astype(np.float64))
@@ -328,7 +336,7 @@ def optimize(problem: Problem, heights: np.ndarray, colors: np.ndarray, settings
         rng.bit_generator.state = resume.rng_state
     for t in range(first, settings.steps):
         if t in schedule.splits:
-            state = state.split(heights.ndim)
+            state = state.split(refine)
         loss, gh, gc = descent.evaluate(state, t)
         if settings.uses("perturb") and 0 < t < last_perturb and t % settings.perturb_every == 0:
             state, won = descent.hop(state, t, (gh, gc), rng)
@@ -344,13 +352,17 @@ def optimize(problem: Problem, heights: np.ndarray, colors: np.ndarray, settings
     return Result(state.h, state.c, history, accepted)
 
 
-def coarse_shape(shape: tuple[int, ...], settings: OptimizerSettings) -> tuple[int, ...]:
-    """The starting grid shape: ``shape`` divided by ``2**subdivide_levels`` when subdividing."""
+def coarse_shape(shape: tuple[int, ...], settings: OptimizerSettings,
+                 refine: tuple[int, ...] | None = None) -> tuple[int, ...]:
+    """The starting grid shape: the ``refine`` axes (default: all) of ``shape`` divided by
+    ``2**subdivide_levels`` when subdividing."""
     if not settings.uses("subdivide"):
         return shape
+    refine = tuple(range(len(shape))) if refine is None else refine
     factor = 2 ** settings.subdivide_levels
-    for axis, n in enumerate(shape):
-        if n % factor:
-            raise InputError("subdivide_levels", f"grid axis {axis} has {n} cells, not divisible by 2**{settings.subdivide_levels}")
-    return tuple(n // factor for n in shape)
+    for axis in refine:
+        if shape[axis] % factor:
+            raise InputError("subdivide_levels", f"grid axis {axis} has {shape[axis]} cells, not divisible by "
+                                                 f"2**{settings.subdivide_levels}")
+    return tuple(n // factor if a in refine else n for a, n in enumerate(shape))
 

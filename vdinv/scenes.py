@@ -162,7 +162,7 @@ class Scene:
     def problem(self) -> HeightfieldProblem:
         return HeightfieldProblem(tuple(v.camera() for v in self.views), self.targets(), self.size_mm,
                                   self.grid.max_height_mm, self.render.canvas(self.grid.pitch_mm),
-                                  lateral_samples=self.render.lateral_samples, loss=self.design.loss)
+                                  lateral_samples=self.render.lateral_samples, loss_name=self.design.loss)
 
 
 def load_scene(path: str | Path) -> Scene:

@@ -1,0 +1,101 @@
+"""Targets, colour conversions and scores: known values, encodings, bad input."""
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from vdinv.colorimetry import delta_e_2000, linear_rgb_to_lab, statistics
+from vdinv.errors import InputError
+from vdinv.imaging import read_exr, write_exr
+from vdinv.losses import lab, lab_loss
+from vdinv.targets import TargetSpec, target_image
+
+# Sharma, Wu and Dalal (2005), pairs 1, 7 and 17: Lab 1, Lab 2, CIEDE2000
+SHARMA = [((50.0, 2.6772, -79.7751), (50.0, 0.0, -82.7485), 2.0425),
+          ((50.0, 0.0, 0.0), (50.0, -1.0, 2.0), 2.3669),
+          ((50.0, 2.5, 0.0), (73.0, 25.0, -18.0), 27.1492)]
+
+
+def test_linear_values_give_the_known_lightness():
+    assert linear_rgb_to_lab(np.array([1.0, 1.0, 1.0]))[0] == pytest.approx(100.0, abs=1e-6)
+    assert linear_rgb_to_lab(np.array([0.18, 0.18, 0.18]))[0] == pytest.approx(49.496, abs=1e-3)
+
+
+def test_ciede2000_on_sharma_pairs():
+    import colour
+
+    for lab1, lab2, expected in SHARMA:
+        assert colour.delta_E(np.array(lab1), np.array(lab2), method="CIE 2000") == pytest.approx(expected, abs=1e-4)
+    # and through our linear-RGB entry point: identical images score 0
+    img = np.random.default_rng(0).uniform(size=(4, 4, 3))
+    assert np.all(delta_e_2000(img, img) < 1e-9)
+
+
+def test_statistics_over_a_mask():
+    de = np.array([[0.0, 1.0], [4.0, 100.0]])
+    s = statistics(de, np.array([[True, True], [True, False]]))
+    assert s["max"] == 4.0 and s["median"] == 1.0 and s["frac_over_3"] == pytest.approx(1 / 3)
+
+
+def test_differentiable_lab_matches_colour_science_and_finite_differences():
+    rng = np.random.default_rng(1)
+    rgb = rng.uniform(0, 1, (50, 3))
+    rgb[:5] *= 0.002  # the linear branch of the companding function
+    np.testing.assert_allclose(lab(rgb)[0], linear_rgb_to_lab(rgb), atol=1e-9)
+    img, tgt = [rng.uniform(size=(3, 4, 3))], [rng.uniform(size=(3, 4, 3))]
+    _, (g,) = lab_loss(img, tgt)
+    eps = 1e-7
+    for idx in [(0, 0, 0), (1, 2, 1), (2, 3, 2)]:
+        e = np.zeros_like(img[0])
+        e[idx] = eps
+        fd = (lab_loss([img[0] + e], tgt)[0] - lab_loss([img[0] - e], tgt)[0]) / (2 * eps)
+        assert g[idx] == pytest.approx(fd, rel=1e-5)
+
+
+def test_colour_and_hex_targets(tmp_path):
+    np.testing.assert_array_equal(target_image(TargetSpec(color=(0.0, 1.0, 0.0)), 3, 2, tmp_path)[1, 2], [0, 1, 0])
+    np.testing.assert_allclose(target_image(TargetSpec(hex="#00ff00"), 3, 2, tmp_path)[0, 0], [0, 1, 0], atol=1e-12)
+    grey = target_image(TargetSpec(hex="#808080"), 1, 1, tmp_path)[0, 0]
+    np.testing.assert_allclose(grey, 0.2158605, atol=1e-6)  # sRGB 128/255 decoded
+
+
+def test_patterns():
+    stripes = target_image(TargetSpec(pattern="stripes", period_px=4), 8, 2, None)
+    np.testing.assert_array_equal(stripes[0, :, 0], [0, 0, 1, 1, 0, 0, 1, 1])
+    checker = target_image(TargetSpec(pattern="checker", period_px=2), 2, 2, None)
+    np.testing.assert_array_equal(checker[..., 0], [[0, 1], [1, 0]])
+    rnd = target_image(TargetSpec(pattern="random", cells=2, cells_y=4, seed=3), 4, 8, None)
+    assert len(np.unique(rnd[:, :, 0])) == 8 and rnd.min() >= 0 and rnd.max() <= 1
+    grad = target_image(TargetSpec(pattern="gradient"), 5, 1, None)
+    assert np.all(np.diff(grad[0, :, 0]) > 0)
+
+
+def test_image_targets_are_decoded_and_resampled(tmp_path):
+    encoded = np.zeros((4, 6, 3), dtype=np.uint8)
+    encoded[:, 3:] = 255
+    Image.fromarray(encoded).save(tmp_path / "half.png")
+    img = target_image(TargetSpec(image="half.png"), 3, 2, tmp_path)
+    np.testing.assert_allclose(img[:, 0], 0.0, atol=1e-12)
+    np.testing.assert_allclose(img[:, 2], 1.0, atol=1e-12)
+    np.testing.assert_allclose(img[:, 1], 0.5, atol=1e-9)  # area average in linear light
+    linear = np.random.default_rng(0).uniform(size=(2, 3, 3))
+    write_exr(tmp_path / "t.exr", linear, {"scene": "test"})
+    np.testing.assert_allclose(target_image(TargetSpec(image="t.exr"), 3, 2, tmp_path), linear, atol=1e-7)
+    np.testing.assert_allclose(read_exr(tmp_path / "t.exr"), linear.astype(np.float32))
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(color=(0, 1, 0), hex="#00ff00"), "give exactly one of color, hex, pattern, image"),
+    (dict(), "give exactly one"),
+    (dict(hex="00ff00"), "target.hex: expected '#rrggbb'"),
+    (dict(pattern="spots"), "target.pattern: unknown value 'spots'; valid: stripes, checker, random, gradient"),
+    (dict(color=(0, 2, 0)), r"target.color: values must lie in \[0, 1\]"),
+])
+def test_bad_targets(kwargs, message):
+    with pytest.raises(InputError, match=message):
+        TargetSpec(**kwargs)
+
+
+def test_missing_image(tmp_path):
+    with pytest.raises(InputError, match="target.image: file not found"):
+        target_image(TargetSpec(image="nope.png"), 2, 2, tmp_path)

@@ -1,0 +1,126 @@
+"""The design, predict and run commands: their files, their JSON, resumption."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import vdinv.design_stage as design_stage
+from vdinv.cli import main
+from vdinv.designs import load
+from vdinv.scenes import load_scene
+
+SCENE = """name = "tiny"
+[grid]
+nx = 8
+ny = 8
+pitch_mm = 0.5
+max_height_mm = 2.0
+colors = "{colors}"
+[render]
+lateral_samples = 1
+[design]
+config = "subdivide+clamp+perturb"
+checkpoint_every = 5
+[design.optimizer]
+steps = 24
+subdivide_levels = 1
+perturb_every = 7
+[[views]]
+azimuth_deg = 0.0
+elevation_deg = 45.0
+extent_mm = 6.0
+resolution = [24, 24]
+target = {{ color = [0.0, 1.0, 0.0] }}
+[[views]]
+azimuth_deg = 180.0
+elevation_deg = 50.0
+projection = "perspective"
+distance_mm = 20.0
+fov_deg = 30.0
+resolution = [24, 20]
+target = {{ hex = "#ff0000" }}
+"""
+
+
+@pytest.fixture(params=["bar", "faces"])
+def scene_file(tmp_path, request):
+    path = tmp_path / "tiny.toml"
+    path.write_text(SCENE.format(colors=request.param))
+    return path
+
+
+def test_design_writes_the_contract(scene_file, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["design", str(scene_file), "--out", str(out)]) == 0
+    design = load(out / "design.npz")
+    assert design.heights.shape == (8, 8) and design.pitch_mm == 0.5
+    for i in range(2):
+        for kind in ("target", "predicted"):
+            assert (out / "views" / f"view_{i}_{kind}.exr").is_file()
+            assert (out / "views" / f"view_{i}_{kind}.png").is_file()
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert [v["index"] for v in metrics["views"]] == [0, 1]
+    for v in metrics["views"]:
+        assert set(v["delta_e_2000"]) >= {"mean", "median", "p95", "max", "frac_over_3"} and v["mse"] >= 0
+    assert set(metrics["overall"]) == {"mean_delta_e_2000", "worst_view_mean_delta_e_2000"}
+    assert not (out / "checkpoint.npz").exists()
+    assert "worst view" in capsys.readouterr().out
+
+    again = tmp_path / "again"
+    assert main(["predict", str(out / "design.npz"), str(scene_file), "--out", str(again), "--step", "box"]) == 0
+    assert json.loads((again / "metrics.json").read_text()) == metrics
+
+
+def test_interrupted_design_resumes_to_the_same_result(scene_file, tmp_path, monkeypatch):
+    full = tmp_path / "full"
+    assert main(["design", str(scene_file), "--out", str(full)]) == 0
+    cut = tmp_path / "cut"
+    real = design_stage._save_checkpoint
+
+    def save_then_die(path, ckpt, key):
+        real(path, ckpt, key)
+        if ckpt.step == 15:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(design_stage, "_save_checkpoint", save_then_die)
+    assert main(["design", str(scene_file), "--out", str(cut)]) == 130
+    assert (cut / "checkpoint.npz").is_file() and not (cut / "design.npz").exists()
+    monkeypatch.setattr(design_stage, "_save_checkpoint", real)
+    assert main(["design", str(scene_file), "--out", str(cut), "--resume"]) == 0
+    a, b = load(full / "design.npz"), load(cut / "design.npz")
+    np.testing.assert_array_equal(a.heights, b.heights)
+    np.testing.assert_array_equal(a.render_colors, b.render_colors)
+
+
+def test_resume_refuses_another_scenes_checkpoint(scene_file, tmp_path, capsys, monkeypatch):
+    out = tmp_path / "out"
+    real = design_stage._save_checkpoint
+
+    def save_then_die(path, ckpt, key):
+        real(path, ckpt, key)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(design_stage, "_save_checkpoint", save_then_die)
+    assert main(["design", str(scene_file), "--out", str(out)]) == 130
+    monkeypatch.setattr(design_stage, "_save_checkpoint", real)
+    assert main(["design", str(scene_file), "--out", str(out), "--resume", "--steps", "30"]) == 2
+    assert "belongs to another scene or settings" in capsys.readouterr().err
+
+
+def test_predict_rejects_a_design_of_another_grid(scene_file, tmp_path, capsys):
+    out = tmp_path / "out"
+    main(["design", str(scene_file), "--out", str(out), "--steps", "2"])
+    other = tmp_path / "other.toml"
+    other.write_text(scene_file.read_text().replace("nx = 8", "nx = 16"))
+    assert main(["predict", str(out / "design.npz"), str(other), "--out", str(tmp_path / "p")]) == 2
+    assert "has 8 x 8 bars, the scene's grid is 16 x 8" in capsys.readouterr().err
+
+
+def test_default_scene_is_packaged():
+    from vdinv.cli import _scene
+
+    scene = _scene(None)
+    assert scene.name == "figure1-rgb" and len(scene.views) == 3
+    assert load_scene(Path(__file__).parents[1] / "scenes" / "figure1-rgb.toml").views == scene.views

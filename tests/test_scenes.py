@@ -1,0 +1,66 @@
+"""Scene files: every shipped scene loads, and bad scenes name the key."""
+
+from pathlib import Path
+
+import pytest
+
+from vdinv.errors import InputError
+from vdinv.scenes import load_scene
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = sorted(p for p in (ROOT / "scenes").glob("*.toml") if p.name != "ablation-2d.toml")
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
+def test_shipped_scenes_load_with_their_targets(path):
+    scene = load_scene(path)
+    targets = scene.targets()
+    assert len(targets) == len(scene.views) >= 2
+    for view, target in zip(scene.views, targets):
+        assert target.shape == (view.resolution[1], view.resolution[0], 3)
+        assert target.min() >= 0 and target.max() <= 1
+
+
+def test_required_scenes_are_shipped():
+    names = {p.stem for p in SHIPPED}
+    assert {"figure1-rgb", "figure6-white-black", "two-images"} <= names
+    assert sum(n.startswith("ablation-") for n in names) == 5
+
+
+def test_the_default_scene_is_the_shipped_figure1():
+    assert (ROOT / "vdinv" / "data" / "figure1-rgb.toml").read_text() == (ROOT / "scenes" / "figure1-rgb.toml").read_text()
+
+
+BASE = """name = "t"
+[grid]
+nx = 4
+ny = 4
+pitch_mm = 0.5
+max_height_mm = 2.0
+[[views]]
+extent_mm = 4.0
+target = { color = [0.0, 1.0, 0.0] }
+"""
+
+
+@pytest.mark.parametrize("edit, message", [
+    (("[grid]", "[grid]\ncolour = 1"), "grid.colour: unknown key; valid keys: colors, max_height_mm, nx, ny, pitch_mm"),
+    (("nx = 4", "nx = 0"), r"grid.nx: 0 is outside the valid range \[1, 4096\]"),
+    (("extent_mm = 4.0", "extent_mm = 4.0\nelevation_deg = 95"), r"views\[0\].elevation_deg: 95 is outside"),
+    (("color = [0.0, 1.0, 0.0]", "colr = [0.0, 1.0, 0.0]"), r"views\[0\].target.colr: unknown key"),
+    (("color = [0.0, 1.0, 0.0]", 'image = "missing.png"'), r"views\[0\].target.image: file not found"),
+    (("extent_mm = 4.0", "projection = 'perspective'"), r"views\[0\].distance_mm: a perspective view needs"),
+    (("name = \"t\"", "name = \"t\"\n[design]\nconfig = \"clamp+warp\""), "design.config: unknown value 'warp'"),
+])
+def test_bad_scenes_name_the_key(tmp_path, edit, message):
+    path = tmp_path / "scene.toml"
+    path.write_text(BASE.replace(*edit))
+    with pytest.raises(InputError, match=message):
+        load_scene(path).targets()
+
+
+def test_not_toml(tmp_path):
+    path = tmp_path / "scene.toml"
+    path.write_text("name = ")
+    with pytest.raises(InputError, match="not valid TOML"):
+        load_scene(path)
