@@ -13,12 +13,12 @@ bad values are rejected with the key's full name; image paths are relative to th
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
 
-from vdinv.cameras import PROJECTIONS, View
+from vdinv.cameras import View
 from vdinv.config import load_toml
 from vdinv.design3d import HeightfieldProblem
 from vdinv.errors import InputError, check_array, check_choice, check_number
@@ -75,27 +75,13 @@ class RenderSpec:
 
 
 @dataclass(frozen=True, kw_only=True)
-class ViewSpec:
-    """A camera (see :class:`vdinv.cameras.View`) and its target."""
+class ViewSpec(View):
+    """A camera (the fields of :class:`vdinv.cameras.View`) and its target."""
 
-    azimuth_deg: float = 0.0
-    elevation_deg: float = 45.0
-    projection: str = "orthographic"
-    resolution: tuple[int, int] = (128, 128)
-    extent_mm: float | None = None
-    distance_mm: float | None = None
-    fov_deg: float | None = None
-    target_mm: tuple[float, float, float] | None = None
     target: TargetSpec
 
-    def __post_init__(self) -> None:
-        check_choice("projection", self.projection, PROJECTIONS)
-        self.camera()
-
     def camera(self) -> View:
-        return View(azimuth_deg=self.azimuth_deg, elevation_deg=self.elevation_deg, projection=self.projection,
-                    resolution=self.resolution, extent_mm=self.extent_mm, distance_mm=self.distance_mm,
-                    fov_deg=self.fov_deg, target_mm=self.target_mm)
+        return View(**{f.name: getattr(self, f.name) for f in fields(View)})
 
 
 @dataclass(frozen=True, kw_only=True)

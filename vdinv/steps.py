@@ -153,7 +153,7 @@ def composite_grad(breaks: np.ndarray, levels: np.ndarray, sup: StepSupport,
     ``grad_values`` (m, C) is the loss gradient w.r.t. the pixel values of :func:`composite`.
     """
     jumps = np.diff(levels, axis=0)
-    m, K = grad_values.shape[0], breaks.size
+    K = breaks.size
     suffix = np.concatenate([np.cumsum(grad_values[::-1], axis=0)[::-1], np.zeros((1, grad_values.shape[1]))])
     grad_jumps = suffix[sup.full]
     grad_breaks = np.zeros(K)
