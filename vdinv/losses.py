@@ -24,7 +24,7 @@ def mse(images: list[np.ndarray], targets: list[np.ndarray]) -> tuple[float, lis
     """
     count = sum(t.size for t in targets)
     diffs = [img - tgt for img, tgt in zip(images, targets)]
-    loss = sum(float(np.vdot(d, d)) for d in diffs) / count
+    loss = sum(float(np.sum(d * d)) for d in diffs) / count  # no BLAS: its spinning threads slow numba's
     return loss, [d * (2.0 / count) for d in diffs]
 
 
