@@ -1,9 +1,12 @@
 """vdinv: 3D-printable surfaces whose appearance changes with the viewing direction.
 
-Pipeline stages, one module each: ``steps`` (1D step compositing), ``strips`` (the seed's 2D strip
-model), ``design2d`` (2D design as an optimisation problem), ``optimize`` (gradient descent with
-the ablation techniques), ``ablation`` and ``ablation_report`` (the seed's ablation reproduced),
-``cli`` (the ``vdinv`` command).
+One module per stage or concept: ``steps`` (1D step compositing), ``strips`` (the seed's 2D strip
+model), ``cameras`` (views and rays), ``heightfield`` (the 3D analytic renderer), ``losses``,
+``design2d`` and ``design3d`` (design as optimisation problems), ``optimize`` (gradient descent with
+the ablation techniques), ``targets``, ``scenes``, ``designs`` (design files), ``colorimetry``
+(CIELAB, CIEDE2000), ``imaging`` (EXR, PNG), ``design_stage`` and ``predict_stage`` (the pipeline's
+stages), ``ablation`` and ``ablation_report`` (the seed's ablation reproduced), ``cli`` (the
+``vdinv`` command).
 """
 
 __version__ = "0.1.0"

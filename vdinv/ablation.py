@@ -20,7 +20,6 @@ The seed leaves the setup open; vdinv's choice is :class:`AblationSetup` (shippe
 
 from __future__ import annotations
 
-import hashlib
 import json
 import time
 from collections.abc import Callable, Iterable, Iterator
@@ -31,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from vdinv import __version__
-from vdinv.config import to_mapping
+from vdinv.config import digest
 from vdinv.design2d import StripProblem
 from vdinv.errors import InputError, check_array, check_number
 from vdinv.io import atomic_write
@@ -203,8 +202,7 @@ def run_cell(cell: Cell, setup: AblationSetup) -> CellResult:
 
 def cell_key(cell: Cell, setup: AblationSetup) -> str:
     """A hash of everything that determines a cell's result."""
-    text = json.dumps([to_mapping(setup), cell.row, cell.init, cell.config, __version__], sort_keys=True)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+    return digest(setup, cell.row, cell.init, cell.config, __version__)
 
 
 def run_cell_cached(cell: Cell, setup: AblationSetup, cache: Path | None) -> CellResult:

@@ -84,18 +84,16 @@ def _predict(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    import hashlib
     import time
 
-    from vdinv.config import to_mapping
-    from vdinv.design_stage import design
+    from vdinv.design_stage import design, run_key
 
     scene = _scene(args.scene)
     if args.out:
         out = Path(args.out)
     else:
-        digest = hashlib.sha256(repr(to_mapping(scene)).encode()).hexdigest()[:8]
-        out = Path("runs") / scene.name / f"{time.strftime('%Y%m%d-%H%M%S')}-{digest}"
+        key = run_key(scene, scene.design.settings())[:8]
+        out = Path("runs") / scene.name / f"{time.strftime('%Y%m%d-%H%M%S')}-{key}"
     _, metrics = design(scene, out, resume=(out / "checkpoint.npz").is_file())
     _print_metrics(metrics, out)
     return 0

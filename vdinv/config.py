@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import tomllib
 import typing
 from collections.abc import Mapping
@@ -72,3 +74,9 @@ def to_mapping(obj: Any) -> Any:
     if isinstance(obj, (tuple, list)):
         return [to_mapping(v) for v in obj]
     return obj
+
+
+def digest(*parts: Any) -> str:
+    """A short hash of JSON-able parts (dataclasses allowed): the identity of a run or a cell."""
+    text = json.dumps([to_mapping(p) for p in parts], sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]

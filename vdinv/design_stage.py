@@ -8,7 +8,6 @@ uninterrupted run would.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import replace
 from pathlib import Path
@@ -16,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from vdinv import __version__
-from vdinv.config import to_mapping
+from vdinv.config import digest, to_mapping
 from vdinv.designs import Design, save
 from vdinv.errors import InputError
 from vdinv.io import atomic_write, write_json
@@ -28,8 +27,7 @@ from vdinv.scenes import Scene
 
 def run_key(scene: Scene, settings: OptimizerSettings) -> str:
     """A hash of everything that determines the design run."""
-    blob = json.dumps([to_mapping(replace(scene, base_dir=".")), to_mapping(settings), __version__], sort_keys=True)
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+    return digest(replace(scene, base_dir="."), settings, __version__)
 
 
 def _save_checkpoint(path: Path, ckpt: Checkpoint, key: str) -> None:

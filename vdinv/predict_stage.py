@@ -15,7 +15,7 @@ import numpy as np
 from vdinv.colorimetry import delta_e_2000, statistics
 from vdinv.designs import Design
 from vdinv.errors import InputError
-from vdinv.heightfield import Canvas, render_view
+from vdinv.heightfield import Canvas, face_colors, render_view
 from vdinv.imaging import write_view
 from vdinv.io import write_json
 from vdinv.scenes import Scene
@@ -56,7 +56,7 @@ def predict(scene: Scene, design: Design, out: Path, step: Step | None = None) -
     """Render every view, write the view images and ``metrics.json``, return the metrics."""
     check_fits(design, scene)
     if scene.grid.colors == "faces" and design.face_colors is None:
-        design = replace(design, face_colors=np.repeat(design.colors[:, :, None, :], 5, axis=2))
+        design = replace(design, face_colors=face_colors(design.colors))
     step = step or scene.render.step_function()
     problem = scene.problem()
     images = problem.render(design.heights, design.render_colors, step)
