@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from vdinv import __version__
-from vdinv.config import digest
+from vdinv.config import digest, source_digest
 from vdinv.design2d import StripProblem
 from vdinv.errors import InputError, check_array, check_number
 from vdinv.io import atomic_write
@@ -202,7 +202,7 @@ def run_cell(cell: Cell, setup: AblationSetup) -> CellResult:
 
 def cell_key(cell: Cell, setup: AblationSetup) -> str:
     """A hash of everything that determines a cell's result."""
-    return digest(setup, cell.row, cell.init, cell.config, __version__)
+    return digest(setup, cell.row, cell.init, cell.config, __version__, source_digest())
 
 
 def run_cell_cached(cell: Cell, setup: AblationSetup, cache: Path | None) -> CellResult:

@@ -8,6 +8,7 @@ import json
 import tomllib
 import typing
 from collections.abc import Mapping
+from functools import lru_cache
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -74,6 +75,17 @@ def to_mapping(obj: Any) -> Any:
     if isinstance(obj, (tuple, list)):
         return [to_mapping(v) for v in obj]
     return obj
+
+
+@lru_cache(maxsize=1)
+def source_digest() -> str:
+    """A hash of vdinv's own source files: cached results are reused only by the code that made them."""
+    package = Path(__file__).parent
+    h = hashlib.sha256()
+    for path in sorted(package.rglob("*.py")):
+        h.update(path.relative_to(package).as_posix().encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:16]
 
 
 def digest(*parts: Any) -> str:

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from vdinv import __version__
-from vdinv.config import digest, to_mapping
+from vdinv.config import digest, source_digest, to_mapping
 from vdinv.designs import Design, save
 from vdinv.errors import InputError
 from vdinv.io import atomic_write, write_json
@@ -27,7 +27,7 @@ from vdinv.scenes import Scene
 
 def run_key(scene: Scene, settings: OptimizerSettings) -> str:
     """A hash of everything that determines the design run."""
-    return digest(replace(scene, base_dir="."), settings, __version__)
+    return digest(replace(scene, base_dir="."), settings, __version__, source_digest())
 
 
 def _save_checkpoint(path: Path, ckpt: Checkpoint, key: str) -> None:
