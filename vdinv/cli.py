@@ -99,6 +99,14 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _doctor(args: argparse.Namespace) -> int:
+    from vdinv.mitsuba_env import doctor
+
+    ok, lines = doctor()
+    print("\n".join(lines))
+    return 0 if ok else 1
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="vdinv", description=__doc__.splitlines()[0] if __doc__ else None)
     p.add_argument("--version", action="version", version=f"vdinv {__version__}")
@@ -137,6 +145,11 @@ def parser() -> argparse.ArgumentParser:
     u.add_argument("scene", metavar="SCENE", nargs="?", help="scene file (default: the Figure 1 demo scene)")
     u.add_argument("--out", metavar="DIR", help="output folder (default: runs/<scene>/<timestamp>-<hash>/)")
     u.set_defaults(run=_run)
+
+    o = sub.add_parser("doctor", help="check that Mitsuba and Dr.Jit can run here, and say what to install",
+                       description="Report the libLLVM found for Dr.Jit, the Mitsuba variant, and a test render; "
+                                   "exit code 1 when Mitsuba cannot run.")
+    o.set_defaults(run=_doctor)
     return p
 
 

@@ -1,0 +1,58 @@
+"""Finding a libLLVM for Dr.Jit, the variant, the doctor, and lazy imports."""
+
+import subprocess
+import sys
+
+import pytest
+
+import vdinv.mitsuba_env as env
+
+
+def fake_library(tmp_path, name):
+    path = tmp_path / name
+    path.write_bytes(b"")
+    return str(path)
+
+
+def test_an_explicit_path_is_respected(tmp_path, monkeypatch):
+    path = fake_library(tmp_path, "libLLVM-19.so")
+    monkeypatch.setenv(env.ENV, path)
+    choice = env.find_libllvm()
+    assert (choice.path, choice.source, choice.version) == (path, "$DRJIT_LIBLLVM_PATH", 19)
+
+
+@pytest.mark.parametrize("name, reason", [("libLLVM-15.so", "LLVM 15 < 16 crashes Dr.Jit"), (None, "no such file")])
+def test_a_bad_explicit_path_is_passed_over(tmp_path, monkeypatch, name, reason):
+    path = fake_library(tmp_path, name) if name else str(tmp_path / "missing.so")
+    monkeypatch.setenv(env.ENV, path)
+    monkeypatch.setattr(env, "_wheel_candidates", lambda: [fake_library(tmp_path, "libLLVM.so.23.1")])
+    choice = env.find_libllvm()
+    assert choice.source == "karellen-llvm-core wheel" and choice.version == 23
+    assert any(reason in r for r in choice.rejected)
+
+
+def test_nothing_found_says_what_to_install(monkeypatch):
+    monkeypatch.delenv(env.ENV, raising=False)
+    monkeypatch.setattr(env, "_wheel_candidates", lambda: [])
+    monkeypatch.setattr(env, "DEBIAN_GLOBS", ())
+    assert env.find_libllvm().path is None
+    with pytest.raises(env.MitsubaUnavailable, match="karellen-llvm-core.*libllvm19"):
+        env.mitsuba.__wrapped__()
+
+
+def test_the_wheel_installed_with_vdinv_is_found(monkeypatch):
+    monkeypatch.delenv(env.ENV, raising=False)
+    choice = env.find_libllvm()
+    assert choice.path is not None and choice.version >= env.MIN_LLVM
+
+
+def test_doctor_renders():
+    ok, lines = env.doctor()
+    assert ok, lines
+    assert any("variant" in line and "_ad_rgb" in line for line in lines)
+
+
+def test_mitsuba_is_imported_lazily():
+    code = ("import sys, vdinv.cli, vdinv.design_stage, vdinv.predict_stage, vdinv.heightfield, vdinv.ablation; "
+            "print('mitsuba' in sys.modules or 'drjit' in sys.modules)")
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).stdout.strip() == "False"

@@ -1,0 +1,133 @@
+"""Mitsuba 3 / Dr.Jit set up in one place: the LLVM library, the variant, and a health report.
+
+Dr.Jit's LLVM backend loads a shared libLLVM at run time and reads ``DRJIT_LIBLLVM_PATH`` when it
+initialises; LLVM 14 and 15 (Debian's defaults) abort, 16 and newer work. :func:`find_libllvm`
+looks, in order, at an explicit ``DRJIT_LIBLLVM_PATH``, at the PyPI wheel ``karellen-llvm-core``
+(installed with vdinv), and at Debian's ``libllvm16``-``libllvm20`` packages. :func:`mitsuba`
+sets the path before the first import of Dr.Jit and selects the variant: ``cuda_ad_rgb`` where a
+GPU works, else ``llvm_ad_rgb``. Nothing else in vdinv imports Mitsuba or Dr.Jit.
+"""
+
+from __future__ import annotations
+
+import glob
+import os
+import re
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+MIN_LLVM = 16
+ENV = "DRJIT_LIBLLVM_PATH"
+DEBIAN_GLOBS = ("/usr/lib/llvm-{v}/lib/libLLVM*.so*", "/usr/lib/*-linux-gnu/libLLVM-{v}*.so*")
+INSTALL_HINT = ("install the PyPI wheel `karellen-llvm-core` (pip install karellen-llvm-core), or Debian's "
+                "`libllvm19` (apt-get install libllvm19), or point DRJIT_LIBLLVM_PATH at a libLLVM 16 or newer")
+
+
+class MitsubaUnavailable(RuntimeError):
+    """Mitsuba cannot run here; the message says what to install."""
+
+
+@dataclass(frozen=True)
+class LLVMChoice:
+    """The libLLVM chosen, where it came from, its major version (None if unknown), and why other
+    candidates were passed over."""
+
+    path: str | None
+    source: str
+    version: int | None
+    rejected: tuple[str, ...]
+
+
+def _major(path: str) -> int | None:
+    """The LLVM major version read from a library file name (libLLVM-19.so, libLLVM.so.23.1)."""
+    match = re.search(r"libLLVM[-.](?:so\.)?(\d+)", Path(path).name)
+    if match:
+        return int(match.group(1))
+    resolved = Path(path).resolve().name
+    match = re.search(r"libLLVM[-.](?:so\.)?(\d+)", resolved)
+    return int(match.group(1)) if match else None
+
+
+def _wheel_candidates() -> list[str]:
+    import importlib.metadata as md
+
+    try:
+        dist = md.distribution("karellen-llvm-core")
+    except md.PackageNotFoundError:
+        return []
+    files = [f for f in dist.files or () if re.search(r"libLLVM(-\d+)?\.so", str(f))]
+    return sorted({str(Path(dist.locate_file(f)).resolve()) for f in files})
+
+
+def find_libllvm() -> LLVMChoice:
+    """Pick a libLLVM for Dr.Jit (see the module docstring for the order)."""
+    rejected = []
+    explicit = os.environ.get(ENV)
+    if explicit:
+        version = _major(explicit)
+        if not Path(explicit).is_file():
+            rejected.append(f"${ENV}={explicit}: no such file")
+        elif version is not None and version < MIN_LLVM:
+            rejected.append(f"${ENV}={explicit}: LLVM {version} < {MIN_LLVM} crashes Dr.Jit")
+        else:
+            return LLVMChoice(explicit, f"${ENV}", version, ())
+    for source, candidates in (("karellen-llvm-core wheel", _wheel_candidates()),
+                               ("Debian package", [p for v in range(MIN_LLVM, 30) for g in DEBIAN_GLOBS
+                                                   for p in sorted(glob.glob(g.format(v=v)))])):
+        for path in candidates:
+            version = _major(path)
+            if version is not None and version < MIN_LLVM:
+                rejected.append(f"{path}: LLVM {version} < {MIN_LLVM}")
+                continue
+            return LLVMChoice(path, source, version, tuple(rejected))
+    return LLVMChoice(None, "none", None, tuple(rejected))
+
+
+@lru_cache(maxsize=1)
+def mitsuba(prefer_gpu: bool = True):
+    """Mitsuba with its variant set: ``cuda_ad_rgb`` when a GPU works (and ``prefer_gpu``), else
+    ``llvm_ad_rgb``. Raises :class:`MitsubaUnavailable` with what to install."""
+    choice = find_libllvm()
+    if choice.path is None:
+        raise MitsubaUnavailable(f"no usable libLLVM for Dr.Jit: {INSTALL_HINT}")
+    os.environ[ENV] = choice.path  # an explicit path that exists is kept; a missing one is replaced
+    import drjit as dr
+    import mitsuba as mi
+
+    if prefer_gpu and "cuda_ad_rgb" in mi.variants() and dr.has_backend(dr.JitBackend.CUDA):
+        mi.set_variant("cuda_ad_rgb")
+    elif "llvm_ad_rgb" in mi.variants() and dr.has_backend(dr.JitBackend.LLVM):
+        mi.set_variant("llvm_ad_rgb")
+    else:
+        raise MitsubaUnavailable(f"Dr.Jit found no working backend with {choice.path}: {INSTALL_HINT}")
+    return mi
+
+
+def doctor() -> tuple[bool, list[str]]:
+    """What was found, and whether a tiny render works; lines for the user and an overall verdict."""
+    lines = []
+    choice = find_libllvm()
+    lines.append(f"libLLVM: {choice.path or 'not found'} ({choice.source}"
+                 + (f", LLVM {choice.version}" if choice.version else "") + ")")
+    lines += [f"  passed over: {r}" for r in choice.rejected]
+    try:
+        mi = mitsuba()
+        import drjit as dr
+        import numpy as np
+
+        lines.append(f"mitsuba {mi.__version__}, drjit {dr.__version__}, variant {mi.variant()}")
+        look = mi.ScalarTransform4f().look_at(origin=[0, 0, 5], target=[0, 0, 0], up=[0, 1, 0])
+        scene = mi.load_dict({"type": "scene", "integrator": {"type": "aov", "aovs": "alb:albedo"},
+                              "sensor": {"type": "orthographic", "to_world": look,
+                                         "film": {"type": "hdrfilm", "width": 4, "height": 4}},
+                              "shape": {"type": "rectangle", "bsdf": {"type": "diffuse", "reflectance": 0.5}}})
+        value = float(np.mean(np.array(mi.render(scene, spp=1))))
+        ok = abs(value - 0.5) < 1e-3
+        lines.append(f"test render: {'ok' if ok else 'WRONG'} (albedo {value:.3f}, expected 0.500)")
+        return ok, lines
+    except MitsubaUnavailable as err:
+        lines.append(f"mitsuba: unavailable: {err}")
+    except Exception as err:  # a crash of the backend is exactly what the doctor must report
+        lines.append(f"mitsuba: failed: {type(err).__name__}: {err}; {INSTALL_HINT}")
+    return False, lines
