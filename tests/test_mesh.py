@@ -1,0 +1,88 @@
+"""The printable mesh: closed, one body, the right volume, and the right colour on every face."""
+
+import numpy as np
+import pytest
+
+from vdinv.errors import InputError
+from vdinv.mesh import KINDS, build_mesh, check_closed
+
+P, T = 0.5, 1.0
+BASE = (0.9, 0.9, 0.9)
+
+
+def design(seed, shape=(6, 7)):
+    rng = np.random.default_rng(seed)
+    h = np.round(rng.uniform(0, 3, shape), 2)
+    h[rng.random(shape) < 0.25] = 0.0
+    h[1, 1], h[2, 2], h[1, 2], h[2, 1] = 2.0, 2.0, 0.5, 0.5  # bars touching only along an edge
+    return h, rng.uniform(0, 1, shape + (5, 3))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_closed_single_body_with_the_design_volume(seed):
+    h, c = design(seed)
+    mesh = build_mesh(h, c, P, base_thickness_mm=T, base_color=BASE)
+    assert check_closed(mesh) == []
+    tm = mesh.trimesh()
+    assert tm.volume == pytest.approx(h.sum() * P * P + h.size * P * P * T, rel=1e-9)
+    lo, hi = tm.bounds
+    np.testing.assert_allclose(lo, [0, 0, -T])
+    np.testing.assert_allclose(hi, [h.shape[1] * P, h.shape[0] * P, h.max()])
+
+
+def test_manifold3d_confirms_the_mesh():
+    import manifold3d as m3
+
+    h, c = design(3)
+    mesh = build_mesh(h, c, P, base_thickness_mm=T)
+    again = m3.Manifold(m3.Mesh(vert_properties=mesh.vertices.astype(np.float32),
+                                tri_verts=mesh.faces.astype(np.uint32)))
+    assert again.status() == m3.Error.NoError
+    assert again.volume() == pytest.approx(mesh.trimesh().volume, rel=1e-6)
+    assert again.genus() == 0
+
+
+def centroids(mesh):
+    return mesh.vertices[mesh.faces].mean(axis=1)
+
+
+def test_every_face_has_the_colour_of_what_it_shows():
+    h, c = design(4)
+    mesh = build_mesh(h, c, P, base_thickness_mm=T, base_color=BASE)
+    cen = centroids(mesh)
+    for k, (x, y, z) in enumerate(cen):
+        kind = KINDS[mesh.face_kinds[k]]
+        ix, iy = min(int(x / P), h.shape[1] - 1), min(int(y / P), h.shape[0] - 1)
+        if kind == "top":
+            assert z == pytest.approx(h[iy, ix]) and np.allclose(mesh.face_colors[k], c[iy, ix, 0])
+        elif kind in ("base", "bottom"):
+            assert z <= 1e-12 and np.allclose(mesh.face_colors[k], BASE)
+        else:
+            # a wall on a cell boundary: it belongs to the taller of the two cells beside it
+            axis = 0 if kind in ("-x", "+x") else 1
+            coord = (x, y)[axis] / P
+            edge = int(round(coord))
+            side = edge - 1 if kind in ("+x", "+y") else edge  # the cell whose face this is
+            cell = (iy, side) if axis == 0 else (side, ix)
+            assert abs(coord - edge) < 1e-9 and z > 0
+            assert h[cell] >= z
+            np.testing.assert_allclose(mesh.face_colors[k], c[cell][KINDS.index(kind)])
+
+
+def test_a_zero_height_bar_shows_its_top_colour_on_the_plate():
+    h = np.array([[0.0, 1.0]])
+    c = np.zeros((1, 2, 3))
+    c[0, 0] = (1.0, 0.0, 0.0)
+    mesh = build_mesh(h, c, P, base_thickness_mm=T, base_color=BASE)
+    cen = centroids(mesh)
+    on_plate = (cen[:, 2] == 0.0) & (cen[:, 0] < P)
+    assert on_plate.sum() == 2 and np.allclose(mesh.face_colors[on_plate], (1.0, 0.0, 0.0))
+
+
+def test_bad_input():
+    with pytest.raises(InputError, match="base_thickness_mm: 0.0 is outside"):
+        build_mesh(np.ones((2, 2)), np.zeros((2, 2, 3)), P, base_thickness_mm=0.0)
+    with pytest.raises(InputError, match="heights: contains NaN"):
+        build_mesh(np.full((2, 2), np.nan), np.zeros((2, 2, 3)), P, base_thickness_mm=1.0)
+    with pytest.raises(InputError, match="colors: axis 1 must have length 2"):
+        build_mesh(np.ones((2, 2)), np.zeros((2, 3, 3)), P, base_thickness_mm=1.0)

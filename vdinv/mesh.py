@@ -1,0 +1,113 @@
+"""A design as one closed, coloured triangle mesh: bars on a base plate (mm, linear RGB per triangle).
+
+The solid is the union (manifold3d) of one plate box ``[-t, 0]`` and one bar box ``[0, h]`` per
+cell, so the result is watertight, consistently wound and manifold by construction, also where
+two bars touch only along an edge. Every output triangle comes from one input box and one of its
+faces; that gives its colour:
+
+- a bar box's top: the bar's top colour; its walls: the bar's colour for that face, so a wall
+  between two bars of different heights, which only the taller bar contributes, takes the taller
+  bar's colour;
+- a plate box's top (seen where the bar has height 0): the bar's top colour; its other faces (the
+  plate's sides and bottom): the base colour.
+
+``face_kinds`` index :data:`KINDS`, for materials that treat tops, walls and base differently.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vdinv.errors import InputError, check_array, check_number
+from vdinv.heightfield import face_colors
+
+KINDS = ("top", "-x", "+x", "-y", "+y", "base", "bottom")
+
+
+@dataclass(frozen=True)
+class BarMesh:
+    """``vertices`` (V, 3) mm; ``faces`` (F, 3) vertex indices, counter-clockwise seen from outside;
+    ``face_colors`` (F, 3) linear RGB; ``face_kinds`` (F,) indices into :data:`KINDS`."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    face_colors: np.ndarray
+    face_kinds: np.ndarray
+
+    def trimesh(self):
+        """As a ``trimesh.Trimesh`` with 8-bit sRGB-encoded face colours (for viewers and exports)."""
+        import trimesh
+
+        from vdinv.imaging import to_srgb8
+
+        rgba = np.concatenate([to_srgb8(self.face_colors), np.full((len(self.faces), 1), 255, np.uint8)], axis=1)
+        return trimesh.Trimesh(self.vertices, self.faces, face_colors=rgba, process=False)
+
+
+def _face_of(normals: np.ndarray) -> np.ndarray:
+    """Index into KINDS[:5] of an axis-aligned outward normal (top, -x, +x, -y, +y), or 6 for -z."""
+    axis = np.argmax(np.abs(normals), axis=1)
+    positive = normals[np.arange(len(normals)), axis] > 0
+    return np.where(axis == 2, np.where(positive, 0, 6), 1 + 2 * axis + positive)
+
+
+def build_mesh(heights: np.ndarray, colors: np.ndarray, pitch_mm: float, *, base_thickness_mm: float,
+               base_color: tuple[float, float, float] = (1.0, 1.0, 1.0)) -> BarMesh:
+    """The closed mesh of a design: ``heights`` (ny, nx) mm on a plate ``base_thickness_mm`` thick
+    with its top at ``z = 0``; ``colors`` (ny, nx, 3) per bar or (ny, nx, 5, 3) per face (top, -x,
+    +x, -y, +y), linear RGB."""
+    import manifold3d as m3
+
+    h = check_array("heights", heights, ndim=2, lo=0.0)
+    ny, nx = h.shape
+    faces = face_colors(check_array("colors", colors, ndim=(3, 4), lo=0.0, hi=1.0, shape={0: ny, 1: nx}))
+    p = check_number("pitch_mm", pitch_mm, 0.0, lo_open=True)
+    t = check_number("base_thickness_mm", base_thickness_mm, 0.0, lo_open=True)
+    base = check_array("base_color", base_color, ndim=1, lo=0.0, hi=1.0, shape={0: 3})
+    parts, owner = [], {}
+    for iy in range(ny):
+        for ix in range(nx):
+            for role, z0, z1 in (("plate", -t, 0.0), ("bar", 0.0, float(h[iy, ix]))):
+                if z1 > z0:
+                    box = m3.Manifold.cube([p, p, z1 - z0]).translate([ix * p, iy * p, z0]).as_original()
+                    owner[box.original_id()] = (role, iy, ix)
+                    parts.append(box)
+    solid = m3.Manifold.batch_boolean(parts, m3.OpType.Add)
+    # exactly touching boxes can leave zero-volume slivers (back-to-back wall triangles) as pieces
+    # of their own: keep the pieces with volume
+    pieces = solid.decompose()
+    if len(pieces) > 1:
+        solid = m3.Manifold.compose([m for m in pieces if m.volume() > 1e-12 * max(solid.volume(), 1e-300)])
+    if solid.status() != m3.Error.NoError:
+        raise InputError("mesh", f"manifold3d could not build the solid: {solid.status()}")
+    out = solid.to_mesh64()
+    vertices = np.asarray(out.vert_properties, dtype=np.float64)[:, :3]
+    tris = np.asarray(out.tri_verts, dtype=np.int64)
+    run_index = np.asarray(out.run_index, dtype=np.int64) // 3  # it counts triangle vertex indices
+    run_id = np.asarray(out.run_original_id, dtype=np.int64)
+    normals = np.cross(vertices[tris[:, 1]] - vertices[tris[:, 0]], vertices[tris[:, 2]] - vertices[tris[:, 0]])
+    face = _face_of(normals)
+    colours = np.empty((len(tris), 3))
+    kinds = np.empty(len(tris), dtype=np.int64)
+    for run, original in enumerate(run_id):
+        role, iy, ix = owner[int(original)]
+        sl = slice(run_index[run], run_index[run + 1])
+        f = face[sl]
+        if role == "bar":
+            colours[sl] = faces[iy, ix][np.minimum(f, 4)]
+            kinds[sl] = f
+        else:
+            top = f == 0
+            colours[sl] = np.where(top[:, None], faces[iy, ix, 0], base)
+            kinds[sl] = np.where(top, 0, np.where(f == 6, 6, 5))
+    return BarMesh(vertices, tris, colours, kinds)
+
+
+def check_closed(mesh: BarMesh) -> list[str]:
+    """What keeps the mesh from being one watertight, consistently wound body of positive volume
+    (an empty list when nothing does)."""
+    tm = mesh.trimesh()
+    return [name for name, ok in (("watertight", tm.is_watertight), ("consistently wound", tm.is_winding_consistent),
+                                  ("positive volume", tm.volume > 0), ("one body", tm.body_count == 1)) if not ok]
