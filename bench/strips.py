@@ -76,7 +76,9 @@ def main():
         ms_naive = None
         if m * (2 * n + 1) <= DENSE_LIMIT:
             gn = naive(scene, h, c, targets, step)
-            np.testing.assert_allclose(gf[0], gn[0], atol=1e-8 * (1 + np.abs(gn[0]).max()))
+            # the logistic fast path drops tails beyond 16 temperatures (1.1e-7 of each jump)
+            tol = 1e-5 if args.step == "logistic" else 1e-8
+            np.testing.assert_allclose(gf[0], gn[0], atol=tol * (1 + np.abs(gn[0]).max()))
             ms_naive = best_ms(naive, scene, h, c, targets, step, repeats=2)
         ratio = ms_naive / ms_fast if ms_naive else None
         row = {"case": f"{n}x{m}x{cams}", "strips": n, "rays_per_camera": m, "cameras": cams, "step": args.step,
