@@ -107,6 +107,13 @@ def _doctor(args: argparse.Namespace) -> int:
     return 0 if ok else 1
 
 
+def _printers(args: argparse.Namespace) -> int:
+    from vdinv.printers import shipped_printers
+
+    print("\n".join(shipped_printers()))
+    return 0
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="vdinv", description=__doc__.splitlines()[0] if __doc__ else None)
     p.add_argument("--version", action="version", version=f"vdinv {__version__}")
@@ -150,6 +157,10 @@ def parser() -> argparse.ArgumentParser:
                        description="Report the libLLVM found for Dr.Jit, the Mitsuba variant, and a test render; "
                                    "exit code 1 when Mitsuba cannot run.")
     o.set_defaults(run=_doctor)
+
+    q = sub.add_parser("printers", help="list the shipped printer profiles, one per line",
+                       description="List the printer profiles shipped with vdinv by name, one per line.")
+    q.set_defaults(run=_printers)
     return p
 
 

@@ -1,0 +1,48 @@
+"""Printer profiles: the shipped ones, their sources, the listing, and bad profiles."""
+
+import dataclasses
+
+import pytest
+
+from vdinv.cli import main
+from vdinv.errors import InputError
+from vdinv.printers import Printer, load_printer, shipped_printers
+
+NUMBERS = [f.name for f in dataclasses.fields(Printer) if f.name not in ("name", "technology", "palette", "sources",
+                                                                         "surface")]
+
+
+def test_the_required_profiles_are_shipped():
+    assert {"ideal", "polyjet-j850", "fdm-4color"} <= set(shipped_printers())
+
+
+@pytest.mark.parametrize("name", shipped_printers())
+def test_every_shipped_number_has_a_source(name):
+    printer = load_printer(name)
+    assert printer.name == name and printer.primaries.shape[1] == 3
+    if name != "ideal":
+        missing = [k for k in NUMBERS + ["roughness", "ior", "palette"] if k not in printer.sources]
+        assert not missing, missing
+    else:
+        assert "all" in printer.sources
+
+
+def test_printers_lists_one_name_per_line(capsys):
+    assert main(["printers"]) == 0
+    assert capsys.readouterr().out.split("\n")[:-1] == shipped_printers()
+
+
+def test_unknown_printer_and_bad_profiles(tmp_path):
+    with pytest.raises(InputError, match="--printer: unknown printer 'j950'; shipped: fdm-4color, ideal"):
+        load_printer("j950")
+    path = tmp_path / "mine.toml"
+    text = (load_printer.__globals__["_shipped"]()["fdm-4color"]).read_text()
+    path.write_text(text.replace("layer_height_mm = 0.2", "layer_height_mm = -0.2"))
+    with pytest.raises(InputError, match=r"layer_height_mm: -0.2 is outside the valid range \[0, inf\]"):
+        load_printer(str(path))
+    path.write_text(text.replace("[palette]", "[palette]\ngold = [1.2, 0.8, 0.1]"))
+    with pytest.raises(InputError, match=r"palette.gold: values must lie in \[0, 1\]"):
+        load_printer(str(path))
+    path.write_text(text.replace('technology = "fdm"', 'technology = "fdm"\nnozzle = 0.4'))
+    with pytest.raises(InputError, match="nozzle: unknown key"):
+        load_printer(str(path))

@@ -1,0 +1,89 @@
+"""Printer profiles (TOML): shipped ones by name (``vdinv/printers/*.toml``), user ones by path.
+
+Lengths in mm; the palette holds the printable primaries as linear RGB in [0, 1]; ``sources``
+says where every number comes from (a spec sheet, a measurement, or an assumption named as such).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from importlib.resources import files
+from pathlib import Path
+from types import MappingProxyType
+from typing import Mapping
+
+import numpy as np
+
+from vdinv.config import load_toml
+from vdinv.errors import InputError, check_array, check_choice, check_number
+
+TECHNOLOGIES = ("ideal", "polyjet", "fdm", "other")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Surface:
+    """The printed surface: GGX roughness (alpha) and index of refraction."""
+
+    roughness: float = 0.1
+    ior: float = 1.5
+
+    def __post_init__(self) -> None:
+        check_number("surface.roughness", self.roughness, 0.0, 1.0)
+        check_number("surface.ior", self.ior, 1.0, 3.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Printer:
+    name: str
+    technology: str
+    xy_addressability_mm: float
+    layer_height_mm: float
+    min_feature_mm: float
+    max_height_mm: float
+    base_thickness_mm: float
+    build_volume_mm: tuple[float, float, float]
+    lateral_bleed_mm: float = 0.0
+    surface: Surface = field(default_factory=Surface)
+    palette: Mapping[str, tuple[float, float, float]]
+    sources: Mapping[str, str] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise InputError("name", "a non-empty string is required")
+        check_choice("technology", self.technology, TECHNOLOGIES)
+        for key in ("xy_addressability_mm", "layer_height_mm", "min_feature_mm", "lateral_bleed_mm"):
+            check_number(key, getattr(self, key), 0.0)
+        for key in ("max_height_mm", "base_thickness_mm"):
+            check_number(key, getattr(self, key), 0.0, lo_open=True)
+        check_array("build_volume_mm", self.build_volume_mm, ndim=1, lo=1e-9, shape={0: 3})
+        if not isinstance(self.palette, Mapping) or not self.palette:
+            raise InputError("palette", "a table of at least one named linear-RGB colour is required")
+        for name, rgb in self.palette.items():
+            check_array(f"palette.{name}", rgb, ndim=1, lo=0.0, hi=1.0, shape={0: 3})
+        object.__setattr__(self, "palette", MappingProxyType({k: tuple(map(float, v)) for k, v in self.palette.items()}))
+        object.__setattr__(self, "sources", MappingProxyType(dict(self.sources)))
+
+    @property
+    def primaries(self) -> np.ndarray:
+        """The palette as an array (k, 3), linear RGB, in the file's order."""
+        return np.asarray(list(self.palette.values()))
+
+
+def _shipped() -> dict[str, Path]:
+    return {p.stem: Path(str(p)) for p in files("vdinv").joinpath("printers").iterdir() if p.name.endswith(".toml")}
+
+
+def shipped_printers() -> list[str]:
+    """Names of the printer profiles shipped with vdinv."""
+    return sorted(_shipped())
+
+
+def load_printer(name_or_path: str) -> Printer:
+    """A shipped profile by name, or a user's profile by path."""
+    shipped = _shipped()
+    if name_or_path in shipped:
+        return load_toml(Printer, shipped[name_or_path])
+    if Path(name_or_path).suffix == ".toml" or Path(name_or_path).exists():
+        return load_toml(Printer, name_or_path)
+    raise InputError("--printer", f"unknown printer {name_or_path!r}; shipped: {', '.join(sorted(shipped))} "
+                                  "(or give the path of a profile .toml)")
