@@ -114,6 +114,20 @@ def _printers(args: argparse.Namespace) -> int:
     return 0
 
 
+def _printability(args: argparse.Namespace) -> int:
+    from vdinv.designs import load
+    from vdinv.printability import check
+    from vdinv.printers import load_printer
+
+    printer = load_printer(args.printer)
+    findings = check(load(args.design), printer)
+    for f in findings:
+        print(f"{'PROBLEM' if f.fatal else 'ok':>7}  {f.check:<15} {f.message}")
+    unprintable = any(f.fatal for f in findings)
+    print(f"{'unprintable' if unprintable else 'printable'} on {printer.name}")
+    return 1 if unprintable else 0
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="vdinv", description=__doc__.splitlines()[0] if __doc__ else None)
     p.add_argument("--version", action="version", version=f"vdinv {__version__}")
@@ -161,6 +175,13 @@ def parser() -> argparse.ArgumentParser:
     q = sub.add_parser("printers", help="list the shipped printer profiles, one per line",
                        description="List the printer profiles shipped with vdinv by name, one per line.")
     q.set_defaults(run=_printers)
+
+    b = sub.add_parser("printability", help="check a design against a printer profile",
+                       description="List each printability finding (build volume, height, feature size, "
+                                   "addressability, layers, gamut); exit code 1 when the design is unprintable.")
+    b.add_argument("design", metavar="DESIGN", help="design.npz")
+    b.add_argument("--printer", required=True, metavar="NAME", help="shipped profile name or a profile .toml")
+    b.set_defaults(run=_printability)
     return p
 
 

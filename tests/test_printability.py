@@ -1,0 +1,57 @@
+"""Printability checks and the printability command."""
+
+import numpy as np
+import pytest
+
+from vdinv.cli import main
+from vdinv.designs import Design, save
+from vdinv.printability import check, nearest_printable, snap_heights
+from vdinv.printers import load_printer
+
+
+def design(n=8, pitch=0.5, top=3.0, rows=None):
+    rng = np.random.default_rng(0)
+    shape = (rows or n, n)
+    return Design(rng.uniform(0, top, shape), rng.uniform(0, 1, shape + (3,)), pitch)
+
+
+def test_snapping_to_layers():
+    np.testing.assert_allclose(snap_heights(np.array([0.0, 0.013, 0.021, 1.0]), 0.014), [0.0, 0.014, 0.028, 0.994])
+    h = np.array([0.1234])
+    assert snap_heights(h, 0.0) is h
+
+
+def test_nearest_printable_colour():
+    palette = load_printer("polyjet-j850").primaries
+    inside = np.array([[0.5, 0.5, 0.5], [0.2, 0.6, 0.6]])
+    np.testing.assert_allclose(nearest_printable(inside, palette), inside, atol=1e-3)
+    red = nearest_printable(np.array([1.0, 0.0, 0.0]), palette)
+    assert np.linalg.norm(red - [1.0, 0.0, 0.0]) > 0.3  # saturated red is no mix of C, M, Y, K, W
+
+
+def test_a_fitting_design_is_printable_and_the_findings_are_complete():
+    findings = check(design(), load_printer("polyjet-j850"))
+    assert [f.check for f in findings] == ["build volume", "height", "feature size", "addressability", "layers",
+                                           "gamut"]
+    assert not any(f.fatal for f in findings)
+
+
+@pytest.mark.parametrize("d, printer, failing", [
+    (design(n=1200, rows=1), "fdm-4color", ["build volume"]),
+    (design(pitch=0.2), "fdm-4color", ["feature size"]),
+    (design(top=300.0), "polyjet-j850", ["build volume", "height"]),
+])
+def test_unprintable_designs(d, printer, failing):
+    assert [f.check for f in check(d, load_printer(printer)) if f.fatal] == failing
+
+
+def test_printability_command_exit_codes(tmp_path, capsys):
+    good, bad = tmp_path / "good.npz", tmp_path / "bad.npz"
+    save(design(), good)
+    save(design(pitch=0.2), bad)
+    assert main(["printability", str(good), "--printer", "polyjet-j850"]) == 0
+    assert "printable on polyjet-j850" in capsys.readouterr().out
+    assert main(["printability", str(bad), "--printer", "fdm-4color"]) == 1
+    assert "PROBLEM  feature size" in capsys.readouterr().out
+    assert main(["printability", str(good), "--printer", "nope"]) == 2
+    assert "unknown printer 'nope'" in capsys.readouterr().err

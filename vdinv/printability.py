@@ -1,0 +1,76 @@
+"""Can this printer make this design? Layer snapping, feature size, build volume, height, gamut.
+
+Pure functions on a :class:`vdinv.designs.Design` and a :class:`vdinv.printers.Printer`; the
+``vdinv printability`` command prints the findings and exits 1 when any is fatal.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vdinv.colorimetry import delta_e_2000, statistics
+from vdinv.designs import Design
+from vdinv.printers import Printer
+
+
+@dataclass(frozen=True)
+class Finding:
+    """One result: which check, what was found, and whether it makes the design unprintable."""
+
+    check: str
+    message: str
+    fatal: bool
+
+
+def snap_heights(heights: np.ndarray, layer_mm: float) -> np.ndarray:
+    """Heights (mm) rounded to whole layers (unchanged for a printer without layers)."""
+    return heights if layer_mm <= 0 else np.round(heights / layer_mm) * layer_mm
+
+
+def nearest_printable(colors: np.ndarray, primaries: np.ndarray, *, weight: float = 1e4) -> np.ndarray:
+    """The nearest convex mix of the palette (linear RGB) to each colour (..., 3), by non-negative
+    least squares with the sum-to-one constraint as a heavily weighted extra equation (its residual
+    is below 1e-4 of a colour unit)."""
+    from scipy.optimize import nnls
+
+    a = np.vstack([primaries.T, np.full((1, len(primaries)), np.sqrt(weight))])
+    unique, inverse = np.unique(colors.reshape(-1, 3), axis=0, return_inverse=True)
+    out = np.empty_like(unique)
+    for i, c in enumerate(unique):
+        w, _ = nnls(a, np.concatenate([c, [np.sqrt(weight)]]))
+        out[i] = primaries.T @ w
+    return out[inverse.ravel()].reshape(colors.shape)
+
+
+def check(design: Design, printer: Printer) -> list[Finding]:
+    """Every check, in a fixed order."""
+    ny, nx = design.heights.shape
+    p = design.pitch_mm
+    size = np.array([nx * p, ny * p, design.heights.max() + printer.base_thickness_mm])
+    volume = np.asarray(printer.build_volume_mm)
+    fits = bool(np.all(size <= volume) or np.all(size[[1, 0, 2]] <= volume))
+    findings = [Finding("build volume", f"{size[0]:.1f} x {size[1]:.1f} x {size[2]:.2f} mm in "
+                        f"{volume[0]:g} x {volume[1]:g} x {volume[2]:g} mm: {'fits' if fits else 'does not fit'}",
+                        not fits)]
+    too_tall = design.heights.max() > printer.max_height_mm
+    findings.append(Finding("height", f"tallest bar {design.heights.max():.3f} mm, printer maximum "
+                            f"{printer.max_height_mm:g} mm", bool(too_tall)))
+    narrow = p < printer.min_feature_mm
+    findings.append(Finding("feature size", f"bar pitch {p:g} mm, minimum feature {printer.min_feature_mm:g} mm",
+                            bool(narrow)))
+    if printer.xy_addressability_mm > 0:
+        voxels = p / printer.xy_addressability_mm
+        findings.append(Finding("addressability", f"a bar is {voxels:.2f} printer pixels wide"
+                                + ("" if abs(voxels - round(voxels)) < 1e-6 else
+                                   f"; edges move by up to {printer.xy_addressability_mm / 2:.4f} mm"), False))
+    snapped = snap_heights(design.heights, printer.layer_height_mm)
+    findings.append(Finding("layers", f"heights snap to {printer.layer_height_mm:g} mm layers, moving by up to "
+                            f"{np.abs(snapped - design.heights).max():.4f} mm", False))
+    colors = design.render_colors.reshape(-1, 3)
+    de = delta_e_2000(colors, nearest_printable(colors, printer.primaries))
+    s = statistics(de)
+    findings.append(Finding("gamut", f"CIEDE2000 to the nearest printable colour: mean {s['mean']:.2f}, "
+                            f"max {s['max']:.2f}, {100 * s['frac_over_3']:.0f}% above 3", False))
+    return findings
