@@ -128,6 +128,16 @@ def _printability(args: argparse.Namespace) -> int:
     return 1 if unprintable else 0
 
 
+def _export(args: argparse.Namespace) -> int:
+    from vdinv.designs import load
+    from vdinv.exports import export
+    from vdinv.printers import load_printer
+
+    path = export(load(args.design), load_printer(args.printer), args.format, Path(args.out))
+    print(f"wrote {path}")
+    return 0
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="vdinv", description=__doc__.splitlines()[0] if __doc__ else None)
     p.add_argument("--version", action="version", version=f"vdinv {__version__}")
@@ -182,6 +192,17 @@ def parser() -> argparse.ArgumentParser:
     b.add_argument("design", metavar="DESIGN", help="design.npz")
     b.add_argument("--printer", required=True, metavar="NAME", help="shipped profile name or a profile .toml")
     b.set_defaults(run=_printability)
+
+    e = sub.add_parser("export", help="write the printable mesh of a design",
+                       description="Write DIR/design.FORMAT: the closed coloured mesh with heights snapped to the "
+                                   "printer's layers on its base plate. An unprintable design is refused (exit 2) "
+                                   "and nothing is written. Formats so far: ply (sRGB face colours), glb (linear "
+                                   "vertex colours, one colour per face).")
+    e.add_argument("design", metavar="DESIGN", help="design.npz")
+    e.add_argument("--printer", required=True, metavar="NAME", help="shipped profile name or a profile .toml")
+    e.add_argument("--format", required=True, metavar="FORMAT", help="ply or glb")
+    e.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    e.set_defaults(run=_export)
     return p
 
 
