@@ -6,6 +6,7 @@ RGB values encoded to sRGB.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -93,7 +94,7 @@ def markdown(setup: AblationSetup, results: list[CellResult], figures: dict, com
              f"`subdivide` starts from {setup.strips // 2 ** setup.optimizer.subdivide_levels} strips and splits "
              f"{setup.optimizer.subdivide_levels} times.",
              "- `smooth` is the annealed step sharpness; the height-smoothness penalty is the separate option `heightsmooth`.",
-             "", "Full settings:", "", "```json", _json(to_mapping(setup)), "```", ""]
+             "", "Full settings:", "", "```json", json.dumps(to_mapping(setup), indent=2), "```", ""]
     for init in INITS:
         lines += [f"## {init} initial configuration", "",
                   "| left | right | " + " | ".join(CONFIGS) + " |", "|---|---|" + "---|" * len(CONFIGS)]
@@ -115,12 +116,6 @@ def markdown(setup: AblationSetup, results: list[CellResult], figures: dict, com
               f"Time: {sum(r['seconds'] for r in recs):.0f} s of optimisation over {len(recs)} cells "
               f"({np.mean([r['seconds'] for r in recs]):.2f} s per cell on average).", ""]
     return "\n".join(lines)
-
-
-def _json(obj) -> str:
-    import json
-
-    return json.dumps(obj, indent=2)
 
 
 def _bound_text(setup: AblationSetup, results: list[CellResult]) -> str:

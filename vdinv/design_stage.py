@@ -77,6 +77,6 @@ def design(scene: Scene, out: Path, *, resume: bool = False, steps: int | None =
     save(result_design, out / "design.npz")
     write_json(out / "history.json", {"loss": result.loss_history.tolist(),
                                       "accepted_perturbations": result.accepted_perturbations})
-    metrics = predict(scene, result_design, out)
+    metrics = predict(scene, result_design, out, problem=problem)
     ckpt_path.unlink(missing_ok=True)
     return result_design, metrics

@@ -41,12 +41,11 @@ class LLVMChoice:
 
 def _major(path: str) -> int | None:
     """The LLVM major version read from a library file name (libLLVM-19.so, libLLVM.so.23.1)."""
-    match = re.search(r"libLLVM[-.](?:so\.)?(\d+)", Path(path).name)
-    if match:
-        return int(match.group(1))
-    resolved = Path(path).resolve().name
-    match = re.search(r"libLLVM[-.](?:so\.)?(\d+)", resolved)
-    return int(match.group(1)) if match else None
+    for name in (Path(path).name, Path(path).resolve().name):  # libLLVM.so may link to libLLVM.so.23.1
+        match = re.search(r"libLLVM[-.](?:so\.)?(\d+)", name)
+        if match:
+            return int(match.group(1))
+    return None
 
 
 def _wheel_candidates() -> list[str]:

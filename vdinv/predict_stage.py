@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from vdinv.colorimetry import delta_e_2000, statistics
+from vdinv.design3d import HeightfieldProblem
 from vdinv.designs import Design
 from vdinv.errors import InputError
 from vdinv.heightfield import Canvas, face_colors, render_view
@@ -52,13 +53,17 @@ def score(scene: Scene, images: list[np.ndarray], targets: tuple[np.ndarray, ...
                                         "worst_view_mean_delta_e_2000": float(np.max(means))}}
 
 
-def predict(scene: Scene, design: Design, out: Path, step: Step | None = None) -> dict:
-    """Render every view, write the view images and ``metrics.json``, return the metrics."""
+def predict(scene: Scene, design: Design, out: Path, step: Step | None = None, *,
+            problem: HeightfieldProblem | None = None) -> dict:
+    """Render every view, write the view images and ``metrics.json``, return the metrics.
+
+    ``problem`` is the scene's (``scene.problem()``) when the caller has it already: its targets are
+    then not read again."""
     check_fits(design, scene)
     if scene.grid.colors == "faces" and design.face_colors is None:
         design = replace(design, face_colors=face_colors(design.colors))
     step = step or scene.render.step_function()
-    problem = scene.problem()
+    problem = problem or scene.problem()
     images = problem.render(design.heights, design.render_colors, step)
     for i, (img, tgt) in enumerate(zip(images, problem.targets)):
         meta = {"scene": scene.name, "view": i, "step": step.name}
