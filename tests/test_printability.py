@@ -5,7 +5,8 @@ import pytest
 
 from vdinv.cli import main
 from vdinv.designs import Design, save
-from vdinv.printability import check, nearest_printable, snap_heights
+from vdinv.gamut import nearest_printable
+from vdinv.printability import check, snap_heights
 from vdinv.printers import load_printer
 
 

@@ -99,6 +99,33 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _design_path(path: str) -> Path:
+    """A design file, or the design of a run folder (``DIR/design.npz``)."""
+    p = Path(path)
+    return p / "design.npz" if p.is_dir() else p
+
+
+def _check(args: argparse.Namespace) -> int:
+    from vdinv.check_stage import check, settings_for
+    from vdinv.designs import load
+    from vdinv.printers import load_printer
+
+    scene = _scene(args.scene)
+    spp = None if args.spp is None else int(check_number("--spp", args.spp, 1, 65536, integer=True))
+    settings = settings_for(scene, tier=args.tier, spp=spp)
+    out = Path(args.out)
+    result = check(scene, load(_design_path(args.design)), load_printer(args.printer), settings, out)
+    print(f"{'view':>4}  {'target-render':>13}  {'p95':>6}  {'target-analytic':>15}  {'analytic-render':>15}  verdict")
+    for v in result["views"]:
+        print(f"{v['index']:>4}  {v['target_vs_render']['mean']:13.2f}  {v['target_vs_render']['p95']:6.2f}  "
+              f"{v['target_vs_analytic']['mean']:15.2f}  {v['analytic_vs_render']['mean']:15.2f}  "
+              f"{'pass' if v['pass'] else 'FAIL'}")
+    print(f"{'PASS' if result['pass'] else 'FAIL'} (mean CIEDE2000 <= {settings.max_mean_delta_e:g} and p95 <= "
+          f"{settings.max_p95_delta_e:g} per view; {settings.tier} tier, {settings.spp} spp, {result['seconds']:.1f} s); "
+          f"wrote {out / 'check.json'}")
+    return 0 if result["pass"] else 1
+
+
 def _doctor(args: argparse.Namespace) -> int:
     from vdinv.mitsuba_env import doctor
 
@@ -176,6 +203,20 @@ def parser() -> argparse.ArgumentParser:
     u.add_argument("scene", metavar="SCENE", nargs="?", help="scene file (default: the Figure 1 demo scene)")
     u.add_argument("--out", metavar="DIR", help="output folder (default: runs/<scene>/<timestamp>-<hash>/)")
     u.set_defaults(run=_run)
+
+    c = sub.add_parser("check", help="pre-print fidelity check: render in Mitsuba with the printer material model and score",
+                       description="Render the printable DESIGN in Mitsuba for SCENE's views and score it in CIEDE2000 "
+                                   "against the targets and the analytic model. Writes DIR/views/view_{i}_render.exr, "
+                                   "view_{i}_delta_e.exr (and previews, the analytic and gamut-mapped images) and "
+                                   "DIR/check.json. Exit code 0 when every view passes, 1 when one fails, 2 on bad input.")
+    c.add_argument("design", metavar="DESIGN_OR_RUN_DIR", help="design.npz, or a folder holding one")
+    c.add_argument("scene", metavar="SCENE", help="scene file (TOML)")
+    c.add_argument("--printer", default="polyjet-j850", metavar="NAME",
+                   help="shipped profile name or a profile .toml (default: polyjet-j850)")
+    c.add_argument("--tier", choices=["albedo", "surface", "volume"], help="material model (default: the scene's, surface)")
+    c.add_argument("--spp", type=int, metavar="N", help="samples per pixel (default: the scene's, 64)")
+    c.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    c.set_defaults(run=_check)
 
     o = sub.add_parser("doctor", help="check that Mitsuba and Dr.Jit can run here, and say what to install",
                        description="Report the libLLVM found for Dr.Jit, the Mitsuba variant, and a test render; "

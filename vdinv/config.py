@@ -51,7 +51,8 @@ def from_mapping(cls: type[T], data: Mapping[str, Any], where: str = "") -> T:
     try:
         return cls(**kwargs)
     except InputError as err:
-        raise InputError(where + err.field, str(err).split(": ", 1)[1]) from None
+        name = err.field if err.field.startswith(where) else where + err.field  # specs may name their table
+        raise InputError(name, str(err).split(": ", 1)[1]) from None
     except TypeError as err:
         raise InputError(where.rstrip(".") or cls.__name__, str(err)) from None
 

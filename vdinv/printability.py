@@ -12,6 +12,7 @@ import numpy as np
 
 from vdinv.colorimetry import delta_e_2000, statistics
 from vdinv.designs import Design
+from vdinv.gamut import gamut_map
 from vdinv.printers import Printer
 
 
@@ -27,21 +28,6 @@ class Finding:
 def snap_heights(heights: np.ndarray, layer_mm: float) -> np.ndarray:
     """Heights (mm) rounded to whole layers (unchanged for a printer without layers)."""
     return heights if layer_mm <= 0 else np.round(heights / layer_mm) * layer_mm
-
-
-def nearest_printable(colors: np.ndarray, primaries: np.ndarray, *, weight: float = 1e4) -> np.ndarray:
-    """The nearest convex mix of the palette (linear RGB) to each colour (..., 3), by non-negative
-    least squares with the sum-to-one constraint as a heavily weighted extra equation (its residual
-    is below 1e-4 of a colour unit)."""
-    from scipy.optimize import nnls
-
-    a = np.vstack([primaries.T, np.full((1, len(primaries)), np.sqrt(weight))])
-    unique, inverse = np.unique(colors.reshape(-1, 3), axis=0, return_inverse=True)
-    out = np.empty_like(unique)
-    for i, c in enumerate(unique):
-        w, _ = nnls(a, np.concatenate([c, [np.sqrt(weight)]]))
-        out[i] = primaries.T @ w
-    return out[inverse.ravel()].reshape(colors.shape)
 
 
 def check(design: Design, printer: Printer) -> list[Finding]:
@@ -69,7 +55,7 @@ def check(design: Design, printer: Printer) -> list[Finding]:
     findings.append(Finding("layers", f"heights snap to {printer.layer_height_mm:g} mm layers, moving by up to "
                             f"{np.abs(snapped - design.heights).max():.4f} mm", False))
     colors = design.render_colors.reshape(-1, 3)
-    de = delta_e_2000(colors, nearest_printable(colors, printer.primaries))
+    de = delta_e_2000(colors, gamut_map(colors, printer.primaries))
     s = statistics(de)
     findings.append(Finding("gamut", f"CIEDE2000 to the nearest printable colour: mean {s['mean']:.2f}, "
                             f"max {s['max']:.2f}, {100 * s['frac_over_3']:.0f}% above 3", False))

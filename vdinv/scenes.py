@@ -4,6 +4,9 @@
     [grid]      nx, ny, pitch_mm, max_height_mm, colors = "bar" | "faces"
     [render]    background, base_color, base_depth_mm, step, tau_mm, lateral_samples
     [design]    config, init, loss, seed, checkpoint_every, [design.optimizer] ...
+    [lighting]  kind = "environment" | "area", radiance, and for "area": azimuth_deg, elevation_deg,
+                distance_mm, size_mm, ambient
+    [check]     tier, spp, seed, max_mean_delta_e, max_p95_delta_e
     [[views]]   azimuth_deg, elevation_deg, projection, resolution, extent_mm | distance_mm + fov_deg,
                 target_mm, target = { color | hex | pattern | image, ... }
 
@@ -24,11 +27,13 @@ from vdinv.design3d import HeightfieldProblem
 from vdinv.errors import InputError, check_array, check_choice, check_number
 from vdinv.heightfield import Canvas
 from vdinv.losses import LOSSES
+from vdinv.materials import TIERS
 from vdinv.optimize import INITS, OptimizerSettings, parse_config
 from vdinv.steps import STEP_NAMES, Step
 from vdinv.targets import TargetSpec, target_image
 
 COLOR_MODES = ("bar", "faces")
+LIGHTS = ("environment", "area")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -111,12 +116,64 @@ class DesignSpec:
 
 
 @dataclass(frozen=True, kw_only=True)
+class LightingSpec:
+    """How the physically based renderer lights the print.
+
+    ``environment``: a uniform environment of ``radiance`` (linear RGB; white is D65 white in
+    Mitsuba's RGB variants) from every direction. ``area``: a square emitter of side ``size_mm``
+    facing the grid's centre from ``azimuth_deg``/``elevation_deg`` (the conventions of the views)
+    at ``distance_mm``, emitting ``radiance``, plus a uniform environment of ``ambient`` times
+    ``radiance``. Renders are divided by a white reference under the same light, so only the
+    light's shape matters, not its scale.
+    """
+
+    kind: str = "environment"
+    radiance: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    azimuth_deg: float = -60.0
+    elevation_deg: float = 60.0
+    distance_mm: float = 200.0
+    size_mm: float = 100.0
+    ambient: float = 0.1
+
+    def __post_init__(self) -> None:
+        check_choice("lighting.kind", self.kind, LIGHTS)
+        check_array("lighting.radiance", self.radiance, ndim=1, lo=0.0, shape={0: 3})
+        check_number("lighting.azimuth_deg", self.azimuth_deg, -360.0, 360.0)
+        check_number("lighting.elevation_deg", self.elevation_deg, 0.0, 90.0, lo_open=True)
+        check_number("lighting.distance_mm", self.distance_mm, 0.0, lo_open=True)
+        check_number("lighting.size_mm", self.size_mm, 0.0, lo_open=True)
+        check_number("lighting.ambient", self.ambient, 0.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class CheckSpec:
+    """The pre-print fidelity check: the material tier, samples per pixel, the renderer's seed, and
+    the pass thresholds on the target-vs-render CIEDE2000 of every view (mean and 95th percentile
+    over the object's pixels)."""
+
+    tier: str = "surface"
+    spp: int = 64
+    seed: int = 0
+    max_mean_delta_e: float = 3.0
+    max_p95_delta_e: float = 6.0
+
+    def __post_init__(self) -> None:
+        check_choice("check.tier", self.tier, TIERS)
+        check_number("check.spp", self.spp, 1, 65536, integer=True)
+        check_number("check.seed", self.seed, 0, integer=True)
+        check_number("check.max_mean_delta_e", self.max_mean_delta_e, 0.0, lo_open=True)
+        check_number("check.max_p95_delta_e", self.max_p95_delta_e, 0.0, lo_open=True)
+
+
+@dataclass(frozen=True, kw_only=True)
 class Scene:
     name: str
     description: str = ""
     grid: GridSpec
     render: RenderSpec = field(default_factory=RenderSpec)
     design: DesignSpec = field(default_factory=DesignSpec)
+    lighting: LightingSpec = field(default_factory=LightingSpec)
+    check: CheckSpec = field(default_factory=CheckSpec)
     views: tuple[ViewSpec, ...]
     base_dir: str = "."
 

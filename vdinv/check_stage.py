@@ -1,0 +1,129 @@
+"""Stage: the pre-print fidelity check. Render the printable design in Mitsuba under the printer
+material model and score it against the targets and the analytic model.
+
+Writes, for each view ``i`` in scene order, into ``DIR/views/``:
+
+- ``view_{i}_render.exr`` (+ ``.png``): the Mitsuba render, linear RGB, divided by the white
+  reference and over the scene's background;
+- ``view_{i}_analytic.exr`` (+ ``.png``): the analytic ``box`` model of the same printed object
+  (heights snapped to layers, the printer's base plate);
+- ``view_{i}_target_gamut.exr`` (+ ``.png``): the target mapped into the printer's gamut;
+- ``view_{i}_delta_e.exr``: per-pixel CIEDE2000 of target vs render (one channel ``Y``), and
+  ``view_{i}_delta_e_analytic.exr`` (analytic vs render);
+
+and ``DIR/check.json``::
+
+    {"views": [{"index": i, "pass": bool, "target_vs_render": S, "target_vs_analytic": S,
+                "analytic_vs_render": S, "gamut_target_vs_render": S, "seconds": t}],
+     "pass": bool, "tier": ..., "spp": n, "seed": k, "printer": ..., "variant": ...,
+     "thresholds": {"max_mean_delta_e": ..., "max_p95_delta_e": ...}, "seconds": t}
+
+with ``S = {"mean", "median", "p95", "max", "frac_over_3"}`` of CIEDE2000 over the object's pixels.
+A view passes when its target-vs-render mean and 95th percentile are within the thresholds.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from vdinv.colorimetry import delta_e_2000, statistics
+from vdinv.designs import Design
+from vdinv.gamut import gamut_map
+from vdinv.heightfield import Canvas, face_colors, render_view
+from vdinv.imaging import write_exr, write_view
+from vdinv.io import write_json
+from vdinv.predict_stage import check_fits
+from vdinv.printers import Printer
+from vdinv.scenes import CheckSpec, Scene
+from vdinv.steps import Step
+
+PAIRS = ("target_vs_render", "target_vs_analytic", "analytic_vs_render", "gamut_target_vs_render")
+
+
+def settings_for(scene: Scene, *, tier: str | None = None, spp: int | None = None) -> CheckSpec:
+    """The scene's ``[check]`` settings with the command line's overrides (validated again)."""
+    return replace(scene.check, tier=tier or scene.check.tier, spp=scene.check.spp if spp is None else spp)
+
+
+def analytic_images(scene: Scene, heights: np.ndarray, colors: np.ndarray, printer: Printer,
+                    base_color: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """The analytic ``box`` images of the printed object (snapped ``heights``, mm; ``colors`` per
+    face, linear RGB) on the printer's plate, and each view's object mask (pixels more than half
+    covered)."""
+    canvas = Canvas(pitch_mm=scene.grid.pitch_mm, base_color=tuple(base_color),
+                    base_depth_mm=printer.base_thickness_mm, background=tuple(scene.render.background))
+    cover = Canvas(pitch_mm=scene.grid.pitch_mm, base_color=(1.0,), base_depth_mm=printer.base_thickness_mm,
+                   background=(0.0,))
+    box = Step(name="box")
+    n = scene.render.lateral_samples
+    images = [render_view(heights, colors, v.camera(), canvas, box, lateral_samples=n) for v in scene.views]
+    masks = [render_view(heights, np.ones(heights.shape + (1,)), v.camera(), cover, box, lateral_samples=n)[..., 0] > 0.5
+             for v in scene.views]
+    return images, masks
+
+
+def _view_record(i: int, target: np.ndarray, gamut_target: np.ndarray, analytic: np.ndarray, render: np.ndarray,
+                 mask: np.ndarray, settings: CheckSpec, out: Path, meta: dict) -> dict:
+    maps = {"target_vs_render": delta_e_2000(target, render), "target_vs_analytic": delta_e_2000(target, analytic),
+            "analytic_vs_render": delta_e_2000(analytic, render),
+            "gamut_target_vs_render": delta_e_2000(gamut_target, render)}
+    views = out / "views"
+    write_exr(views / f"view_{i}_delta_e.exr", maps["target_vs_render"].astype(np.float32), meta)
+    write_exr(views / f"view_{i}_delta_e_analytic.exr", maps["analytic_vs_render"].astype(np.float32), meta)
+    record = {"index": i}
+    record.update({k: statistics(maps[k], mask) for k in PAIRS})
+    s = record["target_vs_render"]
+    record["pass"] = bool(s["mean"] <= settings.max_mean_delta_e and s["p95"] <= settings.max_p95_delta_e)
+    record["object_pixels"] = int(mask.sum())
+    return record
+
+
+def check(scene: Scene, design: Design, printer: Printer, settings: CheckSpec, out: Path, *,
+          progress: bool = True) -> dict:
+    """Render, score and write everything listed in the module docstring; returns ``check.json``."""
+    from tqdm import tqdm
+
+    from vdinv.mitsuba_env import mitsuba
+    from vdinv.mitsuba_render import normalised, passes, render_view as mitsuba_view, white_level
+    from vdinv.mitsuba_scene import printed_object, reach, scene_dict, white_reference_dict
+
+    check_fits(design, scene)
+    started = time.perf_counter()
+    mi = mitsuba()
+    obj = printed_object(design, printer, settings.tier)  # refuses unprintable designs before any output
+    mi_scene = mi.load_dict(scene_dict(design, scene, printer, settings.tier, spp=settings.spp))
+    white_scene = mi.load_dict(white_reference_dict(scene, settings.tier, reach(scene, obj), spp=settings.spp))
+    targets = scene.targets()
+    analytic, masks = analytic_images(scene, obj.heights, face_colors(design.render_colors), printer, obj.base_color)
+    background = np.asarray(scene.render.background)
+    bar = tqdm(total=2 * len(scene.views) * passes(settings.spp), desc=f"check {scene.name} ({settings.tier})",
+               unit="pass", disable=not progress)
+    views = []
+    for i, (target, mask) in enumerate(zip(targets, masks)):
+        t0 = time.perf_counter()
+        white = white_level(mitsuba_view(white_scene, i, settings.spp, settings.seed, on_pass=lambda: bar.update(1)),
+                            mask)
+        render = normalised(mitsuba_view(mi_scene, i, settings.spp, settings.seed, on_pass=lambda: bar.update(1)),
+                            white, background)
+        meta = {"scene": scene.name, "view": i, "spp": settings.spp, "variant": mi.variant(), "seed": settings.seed,
+                "tier": settings.tier, "printer": printer.name}
+        gamut_target = gamut_map(target, printer.primaries)
+        write_view(out / "views" / f"view_{i}_render", render, meta)
+        write_view(out / "views" / f"view_{i}_analytic", analytic[i], meta)
+        write_view(out / "views" / f"view_{i}_target_gamut", gamut_target, meta)
+        record = _view_record(i, target, gamut_target, analytic[i], render, mask, settings, out, meta)
+        record["white_level"] = [float(v) for v in white]
+        record["seconds"] = time.perf_counter() - t0
+        views.append(record)
+    bar.close()
+    result = {"views": views, "pass": all(v["pass"] for v in views), "tier": settings.tier, "spp": settings.spp,
+              "seed": settings.seed, "printer": printer.name, "variant": mi.variant(),
+              "thresholds": {"max_mean_delta_e": settings.max_mean_delta_e,
+                             "max_p95_delta_e": settings.max_p95_delta_e},
+              "seconds": time.perf_counter() - started}
+    write_json(out / "check.json", result)
+    return result

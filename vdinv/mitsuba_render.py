@@ -1,0 +1,80 @@
+"""Rendering with Mitsuba 3: every view of a scene dict, in passes, composited and white-normalised.
+
+A view's samples are split into passes of at most :data:`PASS_SPP` samples per pixel, each with
+its own seed (derived from the run's seed, the view and the pass), and averaged: with a box pixel
+filter this equals one render at the full sample count, keeps memory flat at any ``spp`` and
+drives the progress bar. The environment is hidden from camera rays; the render's alpha
+(coverage) puts the scene's background colour behind the object, as in the analytic model.
+Values are linear RGB (Rec. 709 primaries, D65 white).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from vdinv.mitsuba_env import mitsuba
+
+PASS_SPP = 16
+
+
+@dataclass(frozen=True)
+class Render:
+    """One view: ``rgb`` (h, w, 3) linear, over a black background; ``alpha`` (h, w) coverage."""
+
+    rgb: np.ndarray
+    alpha: np.ndarray
+
+
+def _sensor(mi_scene, index: int):
+    for s in mi_scene.sensors():
+        if s.id() == f"view_{index}":
+            return s
+    raise KeyError(f"view_{index}")
+
+
+def _seed(seed: int, index: int, k: int) -> int:
+    """The sampler seed of pass ``k`` of view ``index`` (a 32-bit integer)."""
+    return (seed * 1_000_003 + index * 7_919 + k * 104_729) % 2**32
+
+
+def render_view(mi_scene, index: int, spp: int, seed: int, *, on_pass: Callable[[], None] | None = None) -> Render:
+    """Render sensor ``view_{index}`` of a loaded scene with ``spp`` samples per pixel."""
+    mi = mitsuba()
+    sensor = _sensor(mi_scene, index)
+    passes = [PASS_SPP] * (spp // PASS_SPP) + ([spp % PASS_SPP] if spp % PASS_SPP else [])
+    total = None
+    for k, n in enumerate(passes):
+        image = np.asarray(mi.render(mi_scene, sensor=sensor, spp=n, seed=_seed(seed, index, k)),
+                           dtype=np.float64)
+        total = image * n if total is None else total + image * n
+        if on_pass:
+            on_pass()
+    image = total / spp
+    rgb = image[..., 4:7] if image.shape[-1] >= 7 else image[..., :3]  # the albedo AOV follows RGBA
+    return Render(rgb, image[..., 3])
+
+
+def render_centred(mi_scene, index: int) -> Render:
+    """One sample through each pixel centre (the scene must be built with ``centred=True``)."""
+    return render_view(mi_scene, index, 1, 0)
+
+
+def passes(spp: int) -> int:
+    """How many passes :func:`render_view` makes for ``spp``."""
+    return -(-spp // PASS_SPP)
+
+
+def normalised(render: Render, white: np.ndarray, background: np.ndarray) -> np.ndarray:
+    """The render divided by the white level ``white`` (3,), over a uniform ``background`` (linear
+    RGB)."""
+    return render.rgb / np.asarray(white) + (1.0 - render.alpha)[..., None] * np.asarray(background)
+
+
+def white_level(white: Render, mask: np.ndarray) -> np.ndarray:
+    """Per-channel level (3,) of a white-reference render over the object's pixels (all pixels
+    where ``mask`` is empty)."""
+    pixels = white.rgb[mask] if mask.any() else white.rgb.reshape(-1, 3)
+    return pixels.mean(axis=0)

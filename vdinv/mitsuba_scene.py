@@ -1,0 +1,166 @@
+"""Scene building for Mitsuba 3 as a pure function: design + scene + printer -> a ``load_dict`` dict.
+
+The dict holds the printable mesh (heights snapped to the printer's layers, on its base plate; see
+:mod:`vdinv.exports`) with its per-triangle colours as the float attribute ``face_color`` (linear
+RGB), the material of the chosen tier (:mod:`vdinv.materials`), one sensor per view (``view_{i}``)
+in the conventions of :mod:`vdinv.cameras`, and the scene's lighting. Sensors use a box pixel
+filter, so many random samples converge to the pixel average the analytic ``box`` step computes;
+``centred=True`` gives one sample through each pixel centre instead (the analytic ``hard`` step).
+
+Building touches no renderer state besides creating Mitsuba objects; it renders nothing.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from vdinv.cameras import View, frame
+from vdinv.designs import Design
+from vdinv.exports import printable_mesh
+from vdinv.materials import bleed_matrix, column_albedo, integrator, surface_bsdf
+from vdinv.mesh import BarMesh
+from vdinv.printers import Printer
+from vdinv.scenes import LightingSpec, Scene
+
+
+@dataclass(frozen=True)
+class PrintedObject:
+    """What the renderer sees: the printable mesh (mm) and its rendered per-triangle colours
+    (linear RGB, after lateral bleed in the ``surface`` tier)."""
+
+    mesh: BarMesh
+    colors: np.ndarray
+    heights: np.ndarray
+    top_colors: np.ndarray
+    base_color: np.ndarray
+
+
+def printed_object(design: Design, printer: Printer, tier: str) -> PrintedObject:
+    """The printable mesh of ``design`` on ``printer`` with the colours ``tier`` renders."""
+    from vdinv.printability import snap_heights
+
+    mesh = printable_mesh(design, printer)
+    colors = mesh.face_colors
+    if tier == "surface":
+        tri = mesh.vertices[mesh.faces]
+        areas = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        colors = bleed_matrix(tri.mean(axis=1), areas, printer.lateral_bleed_mm) @ colors
+    base = np.asarray(printer.palette.get("white", (1.0, 1.0, 1.0)))
+    top = design.render_colors if design.render_colors.ndim == 3 else design.render_colors[:, :, 0]
+    return PrintedObject(mesh, colors, snap_heights(design.heights, printer.layer_height_mm), top, base)
+
+
+def _look_at(mi, eye: np.ndarray, target: np.ndarray, up: np.ndarray):
+    return mi.ScalarTransform4f().look_at(origin=[float(v) for v in eye], target=[float(v) for v in target],
+                                          up=[float(v) for v in up])
+
+
+def sensor(view: View, grid_size_mm: tuple[float, float], reach_mm: float, *, spp: int, centred: bool = False) -> dict:
+    """The Mitsuba sensor of ``view``: image right, up and pixel rows as in :mod:`vdinv.cameras`
+    (Mitsuba's film x runs along ``cross(forward, up)``, which is the view's right). ``reach_mm``
+    bounds the scene's size, for clipping planes."""
+    import mitsuba as mi
+
+    f = frame(view, grid_size_mm)
+    film = {"type": "hdrfilm", "width": view.width, "height": view.height, "pixel_format": "rgba",
+            "rfilter": {"type": "box"}, "sample_border": False}
+    sampler = ({"type": "stratified", "sample_count": 1, "jitter": False} if centred
+               else {"type": "independent", "sample_count": spp})
+    if view.projection == "perspective":
+        eye = f.target - view.distance_mm * f.forward
+        return {"type": "perspective", "fov": float(view.fov_deg), "fov_axis": "x", "near_clip": 1e-2,
+                "far_clip": float(view.distance_mm + 4.0 * reach_mm), "to_world": _look_at(mi, eye, f.target, f.up),
+                "film": film, "sampler": sampler}
+    back = 4.0 * reach_mm + 10.0
+    half = 0.5 * float(view.extent_mm)
+    to_world = _look_at(mi, f.target - back * f.forward, f.target, f.up) @ mi.ScalarTransform4f().scale([half, half, 1.0])
+    return {"type": "orthographic", "near_clip": 1e-2, "far_clip": 2.0 * back + 4.0 * reach_mm, "to_world": to_world,
+            "film": film, "sampler": sampler}
+
+
+def emitters(lighting: LightingSpec, grid_size_mm: tuple[float, float]) -> dict:
+    """The scene's lights: a uniform environment, or a square area light and an ambient term."""
+    import mitsuba as mi
+
+    radiance = [float(v) for v in lighting.radiance]
+    if lighting.kind == "environment":
+        return {"environment": {"type": "constant", "radiance": {"type": "rgb", "value": radiance}}}
+    centre = np.array([grid_size_mm[0] / 2, grid_size_mm[1] / 2, 0.0])
+    f = frame(View(azimuth_deg=lighting.azimuth_deg, elevation_deg=lighting.elevation_deg, extent_mm=1.0),
+              grid_size_mm)
+    position = centre - lighting.distance_mm * f.forward
+    half = 0.5 * lighting.size_mm
+    # a rectangle faces +z in its own frame; look_at points +z at the print
+    to_world = _look_at(mi, position, centre, f.up) @ mi.ScalarTransform4f().scale([half, half, 1.0])
+    out = {"light": {"type": "rectangle", "to_world": to_world, "flip_normals": False,
+                     "emitter": {"type": "area", "radiance": {"type": "rgb", "value": radiance}}}}
+    if lighting.ambient > 0:
+        out["environment"] = {"type": "constant",
+                              "radiance": {"type": "rgb", "value": [lighting.ambient * v for v in radiance]}}
+    return out
+
+
+def _mesh_shape(obj: PrintedObject, bsdf: dict, interior: dict | None):
+    import mitsuba as mi
+
+    props = mi.Properties()
+    props["bsdf"] = mi.load_dict(bsdf)
+    if interior is not None:
+        props["interior"] = mi.load_dict(interior)
+    mesh = mi.Mesh("design", len(obj.mesh.vertices), len(obj.mesh.faces), props=props)
+    mesh.add_attribute("face_color", 3, np.ascontiguousarray(obj.colors, dtype=np.float32).ravel())
+    params = mi.traverse(mesh)
+    params["vertex_positions"] = mi.Float(np.ascontiguousarray(obj.mesh.vertices, dtype=np.float32).ravel())
+    params["faces"] = mi.UInt32(np.ascontiguousarray(obj.mesh.faces, dtype=np.uint32).ravel())
+    params.update()
+    return mesh
+
+
+def _medium(obj: PrintedObject, printer: Printer, grid_size_mm: tuple[float, float]) -> dict:
+    import mitsuba as mi
+
+    albedo, layer = column_albedo(obj.top_colors, obj.base_color, float(obj.heights.max()), printer.base_thickness_mm)
+    box = mi.ScalarTransform4f().translate([0.0, 0.0, -layer]).scale(
+        [grid_size_mm[0], grid_size_mm[1], layer * albedo.shape[0]])
+    return {"type": "homogeneous", "sigma_t": 1.0 / printer.mean_free_path_mm, "scale": 1.0,
+            "albedo": {"type": "gridvolume", "grid": mi.VolumeGrid(albedo.astype(np.float32)),
+                       "filter_type": "nearest", "to_world": box}}
+
+
+def reach(scene: Scene, obj: PrintedObject) -> float:
+    """A length (mm) that bounds the printed object and its distance from the look-at points."""
+    w, d = scene.size_mm
+    return float(math.hypot(w, d) + obj.heights.max() + np.ptp(obj.mesh.vertices[:, 2]))
+
+
+def scene_dict(design: Design, scene: Scene, printer: Printer, tier: str, *, spp: int,
+               centred: bool = False) -> dict:
+    """The Mitsuba scene of the printed design: mesh, material, sensors ``view_{i}``, lights."""
+    obj = printed_object(design, printer, tier)
+    grid = scene.size_mm
+    medium = _medium(obj, printer, grid) if tier == "volume" else None
+    bsdf = surface_bsdf(tier, printer.surface.roughness, printer.surface.ior)
+    out = {"type": "scene", "integrator": integrator(tier), "design": _mesh_shape(obj, bsdf, medium)}
+    out.update(emitters(scene.lighting, grid))
+    r = reach(scene, obj)
+    for i, v in enumerate(scene.views):
+        out[f"view_{i}"] = sensor(v.camera(), grid, r, spp=spp, centred=centred)
+    return out
+
+
+def white_reference_dict(scene: Scene, tier: str, reach_mm: float, *, spp: int) -> dict:
+    """The same sensors and lights over a reflectance-1 diffuse plane at ``z = 0`` (the base top),
+    far larger than the print: the white that renders are divided by."""
+    import mitsuba as mi
+
+    w, d = scene.size_mm
+    plane = mi.ScalarTransform4f().translate([w / 2, d / 2, 0.0]).scale([20.0 * reach_mm] * 3)
+    out = {"type": "scene", "integrator": integrator(tier),
+           "white": {"type": "rectangle", "to_world": plane, "bsdf": {"type": "diffuse", "reflectance": 1.0}}}
+    out.update(emitters(scene.lighting, scene.size_mm))
+    for i, v in enumerate(scene.views):
+        out[f"view_{i}"] = sensor(v.camera(), scene.size_mm, reach_mm, spp=spp)
+    return out
