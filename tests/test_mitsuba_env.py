@@ -53,6 +53,7 @@ def test_doctor_renders():
 
 
 def test_mitsuba_is_imported_lazily():
-    code = ("import sys, vdinv.cli, vdinv.design_stage, vdinv.predict_stage, vdinv.heightfield, vdinv.ablation; "
+    code = ("import sys, vdinv.cli, vdinv.design_stage, vdinv.predict_stage, vdinv.heightfield, vdinv.ablation, "
+            "vdinv.check_stage, vdinv.mitsuba_scene, vdinv.mitsuba_render, vdinv.materials; "
             "print('mitsuba' in sys.modules or 'drjit' in sys.modules)")
     assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).stdout.strip() == "False"

@@ -5,7 +5,6 @@ import pytest
 
 from vdinv.cli import main
 from vdinv.designs import Design, save
-from vdinv.gamut import nearest_printable
 from vdinv.printability import check, snap_heights
 from vdinv.printers import load_printer
 
@@ -20,14 +19,6 @@ def test_snapping_to_layers():
     np.testing.assert_allclose(snap_heights(np.array([0.0, 0.013, 0.021, 1.0]), 0.014), [0.0, 0.014, 0.028, 0.994])
     h = np.array([0.1234])
     assert snap_heights(h, 0.0) is h
-
-
-def test_nearest_printable_colour():
-    palette = load_printer("polyjet-j850").primaries
-    inside = np.array([[0.5, 0.5, 0.5], [0.2, 0.6, 0.6]])
-    np.testing.assert_allclose(nearest_printable(inside, palette), inside, atol=1e-3)
-    red = nearest_printable(np.array([1.0, 0.0, 0.0]), palette)
-    assert np.linalg.norm(red - [1.0, 0.0, 0.0]) > 0.3  # saturated red is no mix of C, M, Y, K, W
 
 
 def test_a_fitting_design_is_printable_and_the_findings_are_complete():

@@ -13,6 +13,7 @@ from importlib.resources import as_file as resources_path
 
 from vdinv import __version__
 from vdinv.errors import InputError, check_number
+from vdinv.mitsuba_env import MitsubaUnavailable
 
 DEFAULT_SCENE = "figure1-rgb.toml"
 
@@ -253,6 +254,9 @@ def main(argv: list[str] | None = None) -> int:
         return args.run(args)
     except InputError as err:
         print(f"vdinv {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except MitsubaUnavailable as err:
+        print(f"vdinv {args.command}: error: Mitsuba cannot run here: {err} (see `vdinv doctor`)", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"vdinv {args.command}: interrupted; rerun the same command to resume", file=sys.stderr)

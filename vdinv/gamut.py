@@ -66,18 +66,24 @@ def gamut_map(colors: np.ndarray, primaries: np.ndarray) -> np.ndarray:
     inside = np.linalg.norm(nearest_printable(unique, primaries) - unique, axis=1) < IN_GAMUT
     out = unique.copy()
     todo = np.flatnonzero(~inside)
-    if todo.size:
-        samples = gamut_samples(primaries)
-        lab_s = linear_rgb_to_lab(samples)
-        lab_t = linear_rgb_to_lab(unique[todo])
-        _, idx = cKDTree(lab_s).query(lab_t, k=min(CANDIDATES, len(samples)))
-        idx = idx.reshape(len(todo), -1)
-        cand = lab_s[idx]
-        de = colour.delta_E(lab_t[:, None, :], cand, method="CIE 2000")
-        hue_gap = np.abs((_hue(cand) - _hue(lab_t)[:, None] + 180.0) % 360.0 - 180.0)
-        chroma = np.hypot(lab_t[:, 1], lab_t[:, 2])
-        keep_hue = (hue_gap <= HUE_TOLERANCE_DEG) & (chroma[:, None] >= CHROMA_FOR_HUE)
-        allowed = keep_hue | ~keep_hue.any(axis=1, keepdims=True)
-        best = np.argmin(np.where(allowed, de, np.inf), axis=1)
-        out[todo] = samples[idx[np.arange(len(todo)), best]]
+    if not todo.size:
+        return out[inverse.ravel()].reshape(np.shape(colors))
+    samples = gamut_samples(primaries)
+    lab_s = linear_rgb_to_lab(samples)
+    lab_t = linear_rgb_to_lab(unique[todo])
+    # samples sorted by hue, repeated a turn below and above, so a hue window is one slice
+    order = np.argsort(_hue(lab_s))
+    hues = np.concatenate([_hue(lab_s)[order] + turn for turn in (-360.0, 0.0, 360.0)])
+    ring = np.tile(order, 3)
+    tree = cKDTree(lab_s)
+    for j, (lab, hue, chroma) in enumerate(zip(lab_t, _hue(lab_t), np.hypot(lab_t[:, 1], lab_t[:, 2]))):
+        lo, hi = np.searchsorted(hues, [hue - HUE_TOLERANCE_DEG, hue + HUE_TOLERANCE_DEG])
+        window = ring[lo:hi]
+        if chroma >= CHROMA_FOR_HUE and window.size:
+            near = np.linalg.norm(lab_s[window] - lab, axis=1)
+            cand = window[np.argsort(near)[:CANDIDATES]]
+        else:
+            cand = np.atleast_1d(tree.query(lab, k=min(CANDIDATES, len(samples)))[1])
+        de = colour.delta_E(np.broadcast_to(lab, (len(cand), 3)), lab_s[cand], method="CIE 2000")
+        out[todo[j]] = samples[cand[np.argmin(de)]]
     return out[inverse.ravel()].reshape(np.shape(colors))

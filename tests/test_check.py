@@ -1,0 +1,112 @@
+"""The pre-print fidelity check: files, check.json, exit codes, white normalisation."""
+
+import json
+
+import numpy as np
+import pytest
+
+from vdinv.check_stage import check, settings_for
+from vdinv.cli import main
+from vdinv.colorimetry import STAT_KEYS
+from vdinv.designs import Design, save
+from vdinv.imaging import read_exr
+from vdinv.printers import load_printer
+from vdinv.scenes import GridSpec, LightingSpec, Scene, ViewSpec
+from vdinv.targets import TargetSpec
+
+GREY = (0.4, 0.3, 0.2)
+
+SCENE = """
+name = "flat"
+[grid]
+nx = 6
+ny = 4
+pitch_mm = 0.5
+max_height_mm = 1.0
+[check]
+tier = "albedo"
+spp = 16
+[[views]]
+azimuth_deg = 0.0
+elevation_deg = 90.0
+projection = "orthographic"
+extent_mm = 1.6
+resolution = [16, 16]
+target = {{ color = {target} }}
+[[views]]
+azimuth_deg = 45.0
+elevation_deg = 90.0
+projection = "perspective"
+distance_mm = 20.0
+fov_deg = 4.0
+resolution = [12, 12]
+target = {{ color = {target} }}
+"""
+
+
+@pytest.fixture
+def flat(tmp_path):
+    path = tmp_path / "flat.npz"
+    save(Design(np.zeros((4, 6)), np.broadcast_to(GREY, (4, 6, 3)).copy(), 0.5), path)
+    return path
+
+
+def _scene(tmp_path, target):
+    path = tmp_path / "scene.toml"
+    path.write_text(SCENE.format(target=list(target)))
+    return path
+
+
+def test_a_faithful_design_passes_and_writes_the_contract(tmp_path, flat, capsys):
+    out = tmp_path / "check"
+    assert main(["check", str(flat), str(_scene(tmp_path, GREY)), "--printer", "ideal", "--out", str(out)]) == 0
+    result = json.loads((out / "check.json").read_text())
+    assert result["pass"] is True and [v["index"] for v in result["views"]] == [0, 1]
+    for v in result["views"]:
+        assert v["pass"] is True
+        for pair in ("target_vs_render", "target_vs_analytic", "analytic_vs_render"):
+            assert set(v[pair]) == set(STAT_KEYS)
+            assert v[pair]["max"] < 0.05
+        render = read_exr(out / "views" / f"view_{v['index']}_render.exr")
+        np.testing.assert_allclose(render, np.broadcast_to(GREY, render.shape), atol=1e-5)
+        assert (out / "views" / f"view_{v['index']}_delta_e.exr").is_file()
+    assert "PASS" in capsys.readouterr().out
+
+
+def test_an_unfaithful_design_fails_with_exit_code_1(tmp_path, flat):
+    out = tmp_path / "check"
+    assert main(["check", str(flat), str(_scene(tmp_path, (0.1, 0.6, 0.1))), "--printer", "ideal", "--tier", "albedo",
+                 "--out", str(out)]) == 1
+    result = json.loads((out / "check.json").read_text())
+    assert result["pass"] is False and all(v["target_vs_render"]["mean"] > 3 for v in result["views"])
+
+
+@pytest.mark.parametrize("args, message", [
+    (["missing.npz"], "missing.npz"),
+    (["{flat}", "--printer", "nope"], "unknown printer 'nope'"),
+    (["{flat}", "--spp", "0"], "--spp: 0 is outside the valid range"),
+])
+def test_bad_input_exits_2_and_writes_nothing(tmp_path, flat, capsys, args, message):
+    out = tmp_path / "check"
+    args = [a.format(flat=flat) for a in args]
+    assert main(["check", args[0], str(_scene(tmp_path, GREY)), *args[1:], "--out", str(out)]) == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("lighting", [LightingSpec(), LightingSpec(kind="area", elevation_deg=50.0, ambient=0.0)],
+                         ids=["environment", "area"])
+def test_white_normalisation_makes_a_white_diffuser_one(tmp_path, lighting):
+    """A flat white design under the ideal printer's diffuse surface renders as 1 after dividing by
+    the white reference, whatever the light; a grey one as its albedo."""
+    view = ViewSpec(azimuth_deg=0.0, elevation_deg=90.0, projection="perspective", distance_mm=20.0, fov_deg=4.0,
+                    resolution=(8, 8), target=TargetSpec(color=(1.0, 1.0, 1.0)))
+    scene = Scene(name="white", grid=GridSpec(nx=6, ny=6, pitch_mm=0.5, max_height_mm=1.0), views=(view,),
+                  lighting=lighting)
+    settings = settings_for(scene, tier="surface", spp=256)
+    for value in (1.0, 0.5):
+        design = Design(np.zeros((6, 6)), np.full((6, 6, 3), value), 0.5)
+        out = tmp_path / f"w{value}"
+        check(scene, design, load_printer("ideal"), settings, out, progress=False)
+        render = read_exr(out / "views" / "view_0_render.exr")
+        np.testing.assert_allclose(render.mean(axis=(0, 1)), value, rtol=0.02)

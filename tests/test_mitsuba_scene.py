@@ -1,0 +1,92 @@
+"""The Mitsuba scene dict as a pure function: contents checked without rendering."""
+
+import numpy as np
+import pytest
+
+from mitsuba_cases import random_design, scene
+from vdinv.exports import printable_mesh
+from vdinv.materials import bleed_matrix, column_albedo, integrator, scattering_albedo, surface_bsdf
+from vdinv.mitsuba_env import mitsuba
+from vdinv.mitsuba_scene import scene_dict
+from vdinv.printers import load_printer
+from vdinv.scenes import LightingSpec
+
+
+@pytest.fixture(scope="module")
+def mi():
+    return mitsuba()
+
+
+@pytest.mark.parametrize("tier", ["albedo", "surface", "volume"])
+def test_the_dict_holds_the_printable_mesh_the_sensors_and_the_lights(mi, tier):
+    design, printer = random_design(), load_printer("polyjet-j850")
+    d = scene_dict(design, scene("orthographic", "perspective"), printer, tier, spp=8)
+    assert set(d) == {"type", "integrator", "design", "environment", "view_0", "view_1"}
+    assert d["integrator"] == integrator(tier)
+    assert d["view_0"]["type"] == "orthographic" and d["view_1"]["type"] == "perspective"
+    assert d["view_1"]["fov"] == 15.0 and d["view_1"]["fov_axis"] == "x"
+    assert d["view_1"]["film"]["rfilter"] == {"type": "box"} and d["view_1"]["sampler"]["sample_count"] == 8
+    mesh = printable_mesh(design, printer)
+    params = mi.traverse(d["design"])
+    np.testing.assert_allclose(np.array(params["vertex_positions"]).reshape(-1, 3), mesh.vertices, atol=1e-5)
+    colours = np.array(params["mesh_attribute_face_color" if "mesh_attribute_face_color" in params
+                              else "face_color"]).reshape(-1, 3)
+    if tier == "surface":  # lateral bleed mixes neighbours: the mean colour is kept only roughly
+        assert not np.allclose(colours, mesh.face_colors, atol=1e-3)
+        assert colours.min() >= 0 and colours.max() <= 1
+    else:
+        np.testing.assert_allclose(colours, mesh.face_colors, atol=1e-6)
+
+
+def test_sensors_follow_the_view_conventions(mi):
+    d = scene_dict(random_design(), scene("perspective", "top-down"), load_printer("ideal"), "albedo", spp=1)
+    for key, az, el, dist in (("view_0", 200.0, 55.0, 40.0), ("view_1", -70.0, 90.0, 30.0)):
+        m = np.array(d[key]["to_world"].matrix)
+        phi, e = np.radians(az), np.radians(el)
+        forward = np.array([np.cos(phi) * np.cos(e), np.sin(phi) * np.cos(e), -np.sin(e)])
+        np.testing.assert_allclose(m[:3, 2], forward, atol=1e-6)  # the camera looks along +z
+        np.testing.assert_allclose(m[:3, 3], np.array([2.0, 1.5, 0.0]) - dist * forward, atol=1e-5)
+        # Mitsuba's camera x axis is the image's left: the view's right is -x
+        np.testing.assert_allclose(-m[:3, 0], [np.sin(phi), -np.cos(phi), 0.0], atol=1e-6)
+
+
+def test_area_lighting(mi):
+    lighting = LightingSpec(kind="area", azimuth_deg=0.0, elevation_deg=60.0, distance_mm=100.0, size_mm=50.0,
+                            ambient=0.2)
+    d = scene_dict(random_design(), scene("perspective", lighting=lighting), load_printer("ideal"), "surface", spp=1)
+    assert d["light"]["emitter"]["type"] == "area"
+    assert d["environment"]["radiance"]["value"] == [0.2, 0.2, 0.2]
+    centre = np.array(d["light"]["to_world"].matrix)[:3, 3]
+    np.testing.assert_allclose(centre, [2.0 - 50.0, 1.5, 100.0 * np.sin(np.radians(60.0))], atol=1e-4)
+
+
+def test_material_tiers_take_the_profile():
+    printer = load_printer("polyjet-j850")
+    s = surface_bsdf("surface", printer.surface.roughness, printer.surface.ior)
+    assert s["type"] == "principled" and s["eta"] == 1.5 and s["roughness"] == pytest.approx(np.sqrt(0.08))
+    assert surface_bsdf("surface", 0.1, 1.0)["type"] == "diffuse"  # no interface without an index step
+    assert surface_bsdf("volume", 0.08, 1.5)["type"] == "roughdielectric"
+    assert surface_bsdf("volume", 0.0, 1.5)["type"] == "dielectric"
+    assert integrator("volume")["max_depth"] == -1
+
+
+def test_scattering_albedo_inverts_the_two_flux_reflectance():
+    r = np.linspace(0.01, 0.99, 50)
+    a = scattering_albedo(r)
+    k = (1 - a) / a * 2.0  # Kubelka-Munk K/S of an isotropic medium: 2 (1 - albedo) / albedo
+    np.testing.assert_allclose(1 + k - np.sqrt(k * k + 2 * k), r, atol=1e-9)
+    grid, layer = column_albedo(np.full((2, 3, 3), 0.5), np.ones(3), 2.5, 1.0)
+    assert grid.shape == (4, 2, 3, 3) and layer == 1.0
+
+
+def test_bleed_matrix_is_a_local_average():
+    rng = np.random.default_rng(0)
+    centroids = rng.uniform(0, 5, (300, 3))
+    areas = rng.uniform(0.1, 1, 300)
+    b = bleed_matrix(centroids, areas, 0.4)
+    np.testing.assert_allclose(np.asarray(b.sum(axis=1)).ravel(), 1.0)
+    rows, cols = b.nonzero()
+    assert np.linalg.norm(centroids[rows] - centroids[cols], axis=1).max() <= 1.2 + 1e-9
+    colours = rng.uniform(0, 1, (300, 3))
+    assert (b @ colours).std() < colours.std()
+    np.testing.assert_array_equal((bleed_matrix(centroids, areas, 0.0) @ colours), colours)
