@@ -1,13 +1,21 @@
-"""Exports: round trips of geometry and colours, and refusals that write nothing."""
+"""Exports: round trips of geometry and colours in every format, and refusals that write nothing."""
+
+import dataclasses
+import io
+import re
 
 import numpy as np
 import pytest
 import trimesh
+from PIL import Image
 
 from vdinv.cli import main
+from vdinv.colorimetry import delta_e_2000
 from vdinv.designs import Design, save
-from vdinv.exports import export, printable_mesh
+from vdinv.errors import InputError
+from vdinv.exports import FORMATS, export, palette_indices, printable_mesh
 from vdinv.imaging import to_srgb8
+from vdinv.mesh import check_closed
 from vdinv.printers import load_printer
 
 
@@ -18,10 +26,39 @@ def design():
     return Design(h, rng.uniform(0, 1, (5, 6, 3)), 0.5, rng.uniform(0, 1, (5, 6, 5, 3)))
 
 
-def test_ply_round_trip(design, tmp_path):
-    printer = load_printer("polyjet-j850")
-    mesh = printable_mesh(design, printer)
-    back = trimesh.load(export(design, printer, "ply", tmp_path), process=False)
+@pytest.fixture
+def printer():
+    return load_printer("polyjet-j850")
+
+
+@pytest.fixture
+def mesh(design, printer):
+    return printable_mesh(design, printer)
+
+
+def written(design, printer, fmt, out):
+    """Export and check that exactly the returned files, and no temporary ones, are in ``out``."""
+    paths = export(design, printer, fmt, out)
+    assert sorted(p.name for p in out.iterdir()) == sorted(p.name for p in paths)
+    return {p.name: p for p in paths}
+
+
+def sample(image, uv):
+    """The texels (n, 3) of ``image`` (h, w, 3), row 0 at the top, at texture coordinates ``uv``
+    (n, 2) with the origin at the lower left."""
+    h, w = image.shape[:2]
+    return image[np.floor((1 - uv[:, 1]) * h).astype(int), np.floor(uv[:, 0] * w).astype(int)]
+
+
+def nearest_palette_names(colours, printer):
+    """The name of the palette colour nearest (CIEDE2000) to each linear colour, by brute force."""
+    names = list(printer.palette)
+    de = np.stack([delta_e_2000(colours, np.broadcast_to(p, colours.shape)) for p in printer.primaries], axis=1)
+    return [names[i] for i in np.argmin(de, axis=1)]
+
+
+def test_ply_round_trip(design, printer, mesh, tmp_path):
+    back = trimesh.load(written(design, printer, "ply", tmp_path)["design.ply"], process=False)
     np.testing.assert_allclose(back.vertices, mesh.vertices, atol=1e-5)
     np.testing.assert_array_equal(back.faces, mesh.faces)
     np.testing.assert_array_equal(back.visual.face_colors[:, :3], to_srgb8(mesh.face_colors))
@@ -31,10 +68,8 @@ def test_ply_round_trip(design, tmp_path):
                                atol=1e-3)  # heights snapped to layers
 
 
-def test_glb_round_trip_keeps_linear_face_colours(design, tmp_path):
-    printer = load_printer("polyjet-j850")
-    mesh = printable_mesh(design, printer)
-    scene = trimesh.load(export(design, printer, "glb", tmp_path), process=False)
+def test_glb_round_trip_keeps_linear_face_colours(design, printer, mesh, tmp_path):
+    scene = trimesh.load(written(design, printer, "glb", tmp_path)["design.glb"], process=False)
     (geom,) = scene.geometry.values()
     tri_colours = geom.visual.vertex_colors[geom.faces[:, 0], :3]
     np.testing.assert_array_equal(tri_colours, np.round(mesh.face_colors * 255).astype(np.uint8))
@@ -42,14 +77,200 @@ def test_glb_round_trip_keeps_linear_face_colours(design, tmp_path):
                                atol=1e-5)
 
 
+def read_3mf(path):
+    """lib3mf's reading of a 3MF: the model, its one mesh object, vertices (V, 3), faces (F, 3) and
+    the triangle properties (resource id (F,), property ids (F, 3))."""
+    import lib3mf
+
+    wrapper = lib3mf.get_wrapper()
+    model = wrapper.CreateModel()
+    reader = model.QueryReader("3mf")
+    reader.SetStrictModeActive(True)
+    reader.ReadFromFile(str(path))
+    assert reader.GetWarningCount() == 0
+    assert model.GetUnit() == lib3mf.ModelUnit.MilliMeter
+    objects = model.GetMeshObjects()
+    assert objects.Count() == 1 and objects.MoveNext()
+    obj = objects.GetCurrentMeshObject()
+    assert obj.IsManifoldAndOriented()
+    vertices = np.array([v.Coordinates[:] for v in obj.GetVertices()])
+    faces = np.array([t.Indices[:] for t in obj.GetTriangleIndices()])
+    props = obj.GetAllTriangleProperties()
+    return model, vertices, faces, np.array([p.ResourceID for p in props]), np.array([p.PropertyIDs[:] for p in props])
+
+
+def test_3mf_colour_group_round_trip(design, printer, mesh, tmp_path):
+    model, vertices, faces, resource, ids = read_3mf(written(design, printer, "3mf", tmp_path)["design.3mf"])
+    np.testing.assert_allclose(vertices, mesh.vertices, atol=1e-5)
+    np.testing.assert_array_equal(faces, mesh.faces)
+    (group_id,) = np.unique(resource)
+    group = model.GetColorGroupByID(int(group_id))
+    assert (ids == ids[:, :1]).all()  # one colour per triangle
+    colours = np.array([(c.Red, c.Green, c.Blue, c.Alpha) for c in map(group.GetColor, ids[:, 0].tolist())])
+    np.testing.assert_array_equal(colours[:, :3], to_srgb8(mesh.face_colors))
+    assert (colours[:, 3] == 255).all()
+    assert group.GetCount() == len(np.unique(to_srgb8(mesh.face_colors), axis=0))
+
+
+def test_3mf_texture_round_trip(design, printer, mesh, tmp_path):
+    import lib3mf
+
+    model, vertices, faces, resource, ids = read_3mf(written(design, printer, "3mf", tmp_path)["design-texture.3mf"])
+    np.testing.assert_allclose(vertices, mesh.vertices, atol=1e-5)
+    np.testing.assert_array_equal(faces, mesh.faces)
+    (group_id,) = np.unique(resource)
+    group = model.GetTexture2DGroupByID(int(group_id))
+    texture = group.GetTexture2D()
+    assert texture.GetContentType() == lib3mf.TextureType.PNG
+    image = np.asarray(Image.open(io.BytesIO(bytes(texture.GetAttachment().WriteToBuffer()))).convert("RGB"))
+    expected = to_srgb8(mesh.face_colors)
+    for corner in range(3):
+        uv = np.array([(c.U, c.V) for c in map(group.GetTex2Coord, ids[:, corner].tolist())])
+        np.testing.assert_array_equal(sample(image, uv), expected)
+
+
+def test_obj_texture_round_trip(design, printer, mesh, tmp_path):
+    files = written(design, printer, "obj", tmp_path)
+    assert set(files) == {"design.obj", "design.mtl", "design.png", "design-palette.obj", "design-palette.mtl"}
+    assert "map_Kd design.png" in files["design.mtl"].read_text()
+    back = trimesh.load(files["design.obj"], process=False)  # splits vertices by texture coordinate
+    np.testing.assert_allclose(back.vertices[back.faces], mesh.vertices[mesh.faces], atol=1e-5)
+    image = np.asarray(Image.open(files["design.png"]).convert("RGB"))
+    np.testing.assert_array_equal(np.asarray(back.visual.material.image.convert("RGB")), image)
+    expected = to_srgb8(mesh.face_colors)
+    for corner in range(3):
+        np.testing.assert_array_equal(sample(image, back.visual.uv[back.faces[:, corner]]), expected)
+    # a viewer sampling with (w - 1)-scaled texel positions (trimesh) still gets each face's colour
+    np.testing.assert_array_equal(back.visual.to_color().vertex_colors[back.faces[:, 0], :3], expected)
+
+
+def parse_obj(text):
+    """Vertices (V, 3), faces (F, 3) 0-based, and the material of each face, of an OBJ without
+    texture coordinates."""
+    vertices, faces, materials, current = [], [], [], None
+    for line in text.splitlines():
+        key, *rest = line.split() or [""]
+        if key == "v":
+            vertices.append([float(x) for x in rest])
+        elif key == "f":
+            faces.append([int(x) - 1 for x in rest])
+            materials.append(current)
+        elif key == "usemtl":
+            (current,) = rest
+    return np.array(vertices), np.array(faces), materials
+
+
+def parse_mtl(text):
+    """``Kd`` of each material of an MTL."""
+    kd, name = {}, None
+    for line in text.splitlines():
+        key, *rest = line.split() or [""]
+        if key == "newmtl":
+            (name,) = rest
+        elif key == "Kd":
+            kd[name] = np.array([float(x) for x in rest])
+    return kd
+
+
+def test_obj_palette_round_trip(design, printer, mesh, tmp_path):
+    files = written(design, printer, "obj", tmp_path)
+    text = files["design-palette.obj"].read_text()
+    assert "mtllib design-palette.mtl" in text
+    vertices, faces, materials = parse_obj(text)
+    np.testing.assert_allclose(vertices, mesh.vertices, atol=1e-5)
+    nearest = nearest_palette_names(mesh.face_colors, printer)
+    assert len(set(nearest)) > 1
+    # faces are grouped by material: sort both sides the same way to compare
+    assert sorted(zip(materials, map(tuple, faces.tolist()))) == sorted(zip(nearest, map(tuple, mesh.faces.tolist())))
+    kd = parse_mtl(files["design-palette.mtl"].read_text())
+    assert set(kd) == set(nearest)
+    for name, value in kd.items():
+        np.testing.assert_array_equal(np.round(value * 255), to_srgb8(np.array(printer.palette[name])))
+
+
+def test_palette_indices_pick_each_palette_colour_itself(printer):
+    itself = palette_indices(printer.primaries, printer.primaries)
+    np.testing.assert_array_equal(itself, np.arange(len(printer.palette)))
+    near_cyan = np.array([[[0.05, 0.9, 0.95]]])
+    assert palette_indices(near_cyan, printer.primaries).shape == (1, 1)
+    assert list(printer.palette)[palette_indices(near_cyan, printer.primaries)[0, 0]] == "cyan"
+
+
+def test_obj_material_names_without_spaces(design, printer, tmp_path):
+    spaced = dataclasses.replace(printer, palette={**printer.palette, "light grey": (0.5, 0.5, 0.5)})
+    with pytest.raises(InputError, match="palette.light grey: an OBJ material name"):
+        export(design, spaced, "obj", tmp_path)
+    assert not any(tmp_path.iterdir())
+
+
+def parse_wrl(text):
+    """Points (V, 3), faces (F, 3) and per-face colours (F, 3) of our VRML IndexedFaceSet."""
+    assert text.startswith("#VRML V2.0 utf8\n") and "colorPerVertex FALSE" in text
+    assert "colorIndex" not in text  # colours apply to the faces in order
+
+    def block(pattern):
+        return np.array(re.search(pattern + r"\s*\[([^\]]*)\]", text).group(1).replace(",", " ").split(), dtype=float)
+
+    points = block(r"point").reshape(-1, 3)
+    index = block(r"coordIndex").astype(int).reshape(-1, 4)
+    assert (index[:, 3] == -1).all()
+    return points, index[:, :3], block(r"Color \{ color").reshape(-1, 3)
+
+
+def test_wrl_round_trip(design, printer, mesh, tmp_path):
+    points, faces, colours = parse_wrl(written(design, printer, "wrl", tmp_path)["design.wrl"].read_text())
+    np.testing.assert_allclose(points, mesh.vertices, atol=1e-5)
+    np.testing.assert_array_equal(faces, mesh.faces)
+    np.testing.assert_array_equal(np.round(colours * 255), to_srgb8(mesh.face_colors))
+
+
+def test_border_frames_the_grid_in_the_base_colour(design, printer, tmp_path):
+    plain = printable_mesh(design, printer)
+    framed = printable_mesh(design, printer, border_mm=1.0)
+    assert check_closed(framed) == []
+    lo, hi = framed.trimesh().bounds
+    np.testing.assert_allclose(lo, plain.trimesh().bounds[0] - [1, 1, 0])
+    np.testing.assert_allclose(hi, plain.trimesh().bounds[1] + [1, 1, 0])  # as tall as the tallest bar
+    centroids = framed.vertices[framed.faces].mean(axis=1)
+    outside = (centroids[:, 0] < 0) | (centroids[:, 1] < 0)  # on the frame's -x and -y sides
+    assert outside.any()
+    np.testing.assert_array_equal(framed.face_colors[outside], np.tile(printer.palette["white"], (outside.sum(), 1)))
+    back = trimesh.load(export(design, printer, "ply", tmp_path, border_mm=1.0)[0], process=False)
+    assert back.is_watertight and back.body_count == 1
+    with pytest.raises(InputError, match="border_mm: -1"):
+        printable_mesh(design, printer, border_mm=-1.0)
+
+
+def test_unknown_format(design, printer, tmp_path):
+    with pytest.raises(InputError, match="--format: unknown format 'stl'; valid: 3mf, obj, wrl, ply, glb"):
+        export(design, printer, "stl", tmp_path)
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
 @pytest.mark.parametrize("kwargs, message", [
     (dict(n=700), "build volume"), (dict(top=300.0), "build volume"), (dict(pitch=0.1), "feature size"),
 ])
-def test_unprintable_designs_are_refused_and_nothing_is_written(tmp_path, capsys, kwargs, message):
+def test_unprintable_designs_are_refused_and_nothing_is_written(tmp_path, capsys, kwargs, message, fmt):
     n, top, pitch = kwargs.get("n", 4), kwargs.get("top", 2.0), kwargs.get("pitch", 0.5)
     path = tmp_path / "d.npz"
     save(Design(np.full((1, n), top), np.full((1, n, 3), 0.5), pitch), path)
     out = tmp_path / "out"
-    assert main(["export", str(path), "--printer", "fdm-4color", "--format", "ply", "--out", str(out)]) == 2
+    assert main(["export", str(path), "--printer", "fdm-4color", "--format", fmt, "--out", str(out)]) == 2
     assert message in capsys.readouterr().err
     assert not out.exists() or not any(out.iterdir())
+
+
+def test_cli_export_lists_every_file_and_checks_the_border(design, tmp_path, capsys):
+    path = tmp_path / "d.npz"
+    save(design, path)
+    out = tmp_path / "out"
+    assert main(["export", str(path), "--printer", "polyjet-j850", "--format", "obj", "--border-mm", "1.0",
+                 "--out", str(out)]) == 0
+    printed = capsys.readouterr().out.split()
+    assert {p.name for p in out.iterdir()} == {"design.obj", "design.mtl", "design.png", "design-palette.obj",
+                                               "design-palette.mtl"}
+    assert sum(w.startswith(str(out)) for w in printed) == 5
+    assert main(["export", str(path), "--printer", "fdm-4color", "--format", "ply", "--border-mm", "0.2",
+                 "--out", str(tmp_path / "thin")]) == 2  # a frame narrower than one extrusion
+    assert "border" in capsys.readouterr().err
+    assert not (tmp_path / "thin").exists()

@@ -79,6 +79,27 @@ def test_a_zero_height_bar_shows_its_top_colour_on_the_plate():
     assert on_plate.sum() == 2 and np.allclose(mesh.face_colors[on_plate], (1.0, 0.0, 0.0))
 
 
+@pytest.mark.parametrize("border_height", [None, 0.0, 4.0])
+def test_a_border_makes_one_closed_body_with_the_frame_volume(border_height):
+    h, c = design(5)
+    b = 0.75
+    mesh = build_mesh(h, c, P, base_thickness_mm=T, base_color=BASE, border_mm=b, border_height_mm=border_height)
+    assert check_closed(mesh) == []
+    rim = h.max() if border_height is None else border_height
+    ny, nx = h.shape
+    frame = ((nx * P + 2 * b) * (ny * P + 2 * b) - nx * ny * P * P) * (rim + T)
+    tm = mesh.trimesh()
+    assert tm.volume == pytest.approx(h.sum() * P * P + h.size * P * P * T + frame, rel=1e-9)
+    lo, hi = tm.bounds
+    np.testing.assert_allclose(lo, [-b, -b, -T])
+    np.testing.assert_allclose(hi, [nx * P + b, ny * P + b, max(h.max(), rim)])
+    cen = centroids(mesh)
+    frame_faces = (cen[:, 0] < 0) | (cen[:, 0] > nx * P) | (cen[:, 1] < 0) | (cen[:, 1] > ny * P)
+    assert frame_faces.any()
+    np.testing.assert_allclose(mesh.face_colors[frame_faces], np.tile(BASE, (frame_faces.sum(), 1)))
+    assert {KINDS[k] for k in mesh.face_kinds[frame_faces]} == {"base", "bottom"}
+
+
 def test_bad_input():
     with pytest.raises(InputError, match="base_thickness_mm: 0.0 is outside"):
         build_mesh(np.ones((2, 2)), np.zeros((2, 2, 3)), P, base_thickness_mm=0.0)
@@ -86,3 +107,8 @@ def test_bad_input():
         build_mesh(np.full((2, 2), np.nan), np.zeros((2, 2, 3)), P, base_thickness_mm=1.0)
     with pytest.raises(InputError, match="colors: axis 1 must have length 2"):
         build_mesh(np.ones((2, 2)), np.zeros((2, 3, 3)), P, base_thickness_mm=1.0)
+    with pytest.raises(InputError, match="border_mm: -0.5 is outside"):
+        build_mesh(np.ones((2, 2)), np.zeros((2, 2, 3)), P, base_thickness_mm=1.0, border_mm=-0.5)
+    with pytest.raises(InputError, match="border_height_mm: nan is outside"):
+        build_mesh(np.ones((2, 2)), np.zeros((2, 2, 3)), P, base_thickness_mm=1.0, border_mm=1.0,
+                   border_height_mm=float("nan"))

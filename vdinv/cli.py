@@ -161,8 +161,10 @@ def _export(args: argparse.Namespace) -> int:
     from vdinv.exports import export
     from vdinv.printers import load_printer
 
-    path = export(load(args.design), load_printer(args.printer), args.format, Path(args.out))
-    print(f"wrote {path}")
+    paths = export(load(args.design), load_printer(args.printer), args.format, Path(args.out),
+                   border_mm=check_number("--border-mm", args.border_mm, 0.0))
+    for path in paths:
+        print(f"wrote {path}")
     return 0
 
 
@@ -238,11 +240,18 @@ def parser() -> argparse.ArgumentParser:
     e = sub.add_parser("export", help="write the printable mesh of a design",
                        description="Write DIR/design.FORMAT: the closed coloured mesh with heights snapped to the "
                                    "printer's layers on its base plate. An unprintable design is refused (exit 2) "
-                                   "and nothing is written. Formats so far: ply (sRGB face colours), glb (linear "
-                                   "vertex colours, one colour per face).")
+                                   "and nothing is written. Formats: 3mf (design.3mf: sRGB colour group; design-texture.3mf: "
+                                   "sRGB PNG texture), obj (design.obj + design.mtl + design.png: sRGB texture atlas; "
+                                   "design-palette.obj + design-palette.mtl: one material per printer palette colour, "
+                                   "nearest by CIEDE2000, Kd sRGB-encoded), wrl (design.wrl: VRML 2.0, one sRGB colour "
+                                   "per face, for PolyJet software), ply (sRGB face colours), glb (linear vertex "
+                                   "colours, one colour per face). Coordinates in mm.")
     e.add_argument("design", metavar="DESIGN", help="design.npz")
     e.add_argument("--printer", required=True, metavar="NAME", help="shipped profile name or a profile .toml")
-    e.add_argument("--format", required=True, metavar="FORMAT", help="ply or glb")
+    e.add_argument("--format", required=True, metavar="FORMAT", help="3mf, obj, wrl, ply or glb")
+    e.add_argument("--border-mm", type=float, default=0.0, metavar="MM",
+                   help="width of a raised frame around the grid, in the base colour, as tall as the tallest bar "
+                        "(default: 0, none)")
     e.add_argument("--out", required=True, metavar="DIR", help="output folder")
     e.set_defaults(run=_export)
     return p

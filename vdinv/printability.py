@@ -30,11 +30,11 @@ def snap_heights(heights: np.ndarray, layer_mm: float) -> np.ndarray:
     return heights if layer_mm <= 0 else np.round(heights / layer_mm) * layer_mm
 
 
-def check(design: Design, printer: Printer) -> list[Finding]:
-    """Every check, in a fixed order."""
+def check(design: Design, printer: Printer, *, border_mm: float = 0.0) -> list[Finding]:
+    """Every check, in a fixed order; ``border_mm`` is the width of a frame around the grid (mm)."""
     ny, nx = design.heights.shape
     p = design.pitch_mm
-    size = np.array([nx * p, ny * p, design.heights.max() + printer.base_thickness_mm])
+    size = np.array([nx * p + 2 * border_mm, ny * p + 2 * border_mm, design.heights.max() + printer.base_thickness_mm])
     volume = np.asarray(printer.build_volume_mm)
     fits = bool(np.all(size <= volume) or np.all(size[[1, 0, 2]] <= volume))
     findings = [Finding("build volume", f"{size[0]:.1f} x {size[1]:.1f} x {size[2]:.2f} mm in "
@@ -46,6 +46,9 @@ def check(design: Design, printer: Printer) -> list[Finding]:
     narrow = p < printer.min_feature_mm
     findings.append(Finding("feature size", f"bar pitch {p:g} mm, minimum feature {printer.min_feature_mm:g} mm",
                             bool(narrow)))
+    if border_mm > 0:
+        findings.append(Finding("border", f"frame {border_mm:g} mm wide, minimum feature {printer.min_feature_mm:g} mm",
+                                bool(border_mm < printer.min_feature_mm)))
     if printer.xy_addressability_mm > 0:
         voxels = p / printer.xy_addressability_mm
         findings.append(Finding("addressability", f"a bar is {voxels:.2f} printer pixels wide"
