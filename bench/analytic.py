@@ -6,8 +6,11 @@ gradients w.r.t. heights and colours (best of several repeats, after a warm-up t
 
     python bench/analytic.py [--json]
 
-``ms_mitsuba`` / ``ratio`` compare with one Mitsuba ``direct_projective`` gradient step at 4 spp
-on the same design and views; they are ``null`` until the Mitsuba stage exists (issue 5).
+``ms_mitsuba`` / ``ratio`` compare with one Mitsuba ``direct_projective`` gradient step (4 spp:
+``sppc = sppp = 4``, ``sppi = 0``, box filter) of the same MSE loss on the same design and views,
+measured in the same run: the printable mesh with per-face colours, gradient w.r.t. its vertex
+positions (what heights reach through a gather). ``--no-mitsuba`` skips it (``null`` then); it
+runs for the cases up to :data:`MITSUBA_MAX_BARS` bars.
 """
 
 from __future__ import annotations
@@ -24,6 +27,8 @@ from vdinv.design3d import HeightfieldProblem
 from vdinv.heightfield import Canvas
 from vdinv.steps import Step
 
+MITSUBA_SPP = 4
+MITSUBA_MAX_BARS = 64 * 64
 CASES = [(64, 3, 128), (256, 4, 256), (32, 3, 128), (128, 3, 128), (64, 3, 64), (64, 3, 256)]
 PITCH, K_H = 0.5, 4.0
 
@@ -36,14 +41,60 @@ def problem(bars: int, views: int, pixels: int, rng: np.random.Generator) -> Hei
     return HeightfieldProblem(vs, targets, (size, size), K_H, Canvas(pitch_mm=PITCH))
 
 
+def mitsuba_step_ms(prob: HeightfieldProblem, heights: np.ndarray, colors: np.ndarray, repeats: int = 3) -> float:
+    """Best time (ms) of one ``direct_projective`` forward + backward step over every view."""
+    import drjit as dr
+
+    from vdinv.designs import Design
+    from vdinv.mitsuba_env import mitsuba
+    from vdinv.mitsuba_scene import mesh_shape, printed_object, sensor
+    from vdinv.printers import load_printer
+
+    mi = mitsuba()
+    obj = printed_object(Design(heights, colors, PITCH), load_printer("ideal"), "albedo")
+    reach = float(np.hypot(*prob.size_mm) + 2 * K_H)
+    scene = {"type": "scene", "design": mesh_shape(obj, {"type": "diffuse", "reflectance": {"type": "mesh_attribute",
+                                                                                             "name": "face_color"}}),
+             "integrator": {"type": "direct_projective", "sppc": MITSUBA_SPP, "sppp": MITSUBA_SPP, "sppi": 0},
+             "environment": {"type": "constant", "radiance": 1.0}}
+    for i, v in enumerate(prob.views):
+        scene[f"view_{i}"] = sensor(v, prob.size_mm, reach, spp=MITSUBA_SPP, sample_border=True)
+    scene = mi.load_dict(scene)
+    params = mi.traverse(scene)
+    key = "design.vertex_positions"
+    targets = [mi.TensorXf(np.ascontiguousarray(t, dtype=np.float32)) for t in prob.targets]
+    sensors = {s.id(): s for s in scene.sensors()}
+
+    def step(seed: int) -> None:
+        dr.enable_grad(params[key])
+        params.update()
+        loss = 0.0
+        for i, target in enumerate(targets):
+            image = mi.render(scene, params, sensor=sensors[f"view_{i}"], seed=seed * 16 + i)
+            loss = loss + dr.mean(dr.square(image[..., :3] - target), axis=None)
+        dr.backward(loss)
+        grad = dr.grad(params[key])
+        dr.eval(grad)
+        dr.sync_thread()
+
+    step(0)  # compiles
+    times = []
+    for k in range(repeats):
+        t = time.perf_counter()
+        step(k + 1)
+        times.append(time.perf_counter() - t)
+    return 1e3 * min(times)
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--json", action="store_true", help="one JSON object per case")
+    p.add_argument("--no-mitsuba", action="store_true", help="skip the Mitsuba baseline")
     args = p.parse_args()
     rng = np.random.default_rng(0)
     step = Step(name="logistic", tau_mm=0.05)
     if not args.json:
-        print("| bars | views | pixels/view | ms forward+grad |\n|---|---|---|---|")
+        print("| bars | views | pixels/view | ms forward+grad | ms Mitsuba | ratio |\n|---|---|---|---|---|---|")
     for bars, views, pixels in CASES:
         prob = problem(bars, views, pixels, rng)
         h, c = rng.uniform(0, K_H, (bars, bars)), rng.uniform(0, 1, (bars, bars, 3))
@@ -54,13 +105,17 @@ def main():
             prob.loss_grad(h, c, step)
             times.append(time.perf_counter() - t)
         ms = 1e3 * min(times)
+        ms_mi = None if args.no_mitsuba or bars * bars > MITSUBA_MAX_BARS else mitsuba_step_ms(prob, h, c)
         row = {"case": f"{bars}x{bars} bars, {views} views of {pixels}x{pixels}", "bars": bars * bars, "views": views,
-               "pixels": views * pixels * pixels, "ms_forward_grad": round(ms, 2), "ms_mitsuba": None, "ratio": None,
+               "pixels": views * pixels * pixels, "ms_forward_grad": round(ms, 2),
+               "ms_mitsuba": None if ms_mi is None else round(ms_mi, 1),
+               "ratio": None if ms_mi is None else round(ms_mi / ms, 1),
                "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)}
         if args.json:
             print(json.dumps(row))
         else:
-            print(f"| {bars}x{bars} | {views} | {pixels}x{pixels} | {ms:.1f} |")
+            mi_cells = "| - | - |" if ms_mi is None else f"| {ms_mi:.0f} | {ms_mi / ms:.0f}x |"
+            print(f"| {bars}x{bars} | {views} | {pixels}x{pixels} | {ms:.1f} {mi_cells}")
 
 
 if __name__ == "__main__":

@@ -5,7 +5,7 @@ import pytest
 
 from mitsuba_cases import random_design, scene
 from vdinv.exports import printable_mesh
-from vdinv.materials import bleed_matrix, column_albedo, integrator, scattering_albedo, surface_bsdf
+from vdinv.materials import bleed_matrix, integrator, scattering_albedo, shell_colors, surface_bsdf
 from vdinv.mitsuba_env import mitsuba
 from vdinv.mitsuba_scene import scene_dict
 from vdinv.printers import load_printer
@@ -75,8 +75,6 @@ def test_scattering_albedo_inverts_the_two_flux_reflectance():
     a = scattering_albedo(r)
     k = (1 - a) / a * 2.0  # Kubelka-Munk K/S of an isotropic medium: 2 (1 - albedo) / albedo
     np.testing.assert_allclose(1 + k - np.sqrt(k * k + 2 * k), r, atol=1e-9)
-    grid, layer = column_albedo(np.full((2, 3, 3), 0.5), np.ones(3), 2.5, 1.0)
-    assert grid.shape == (4, 2, 3, 3) and layer == 1.0
 
 
 def test_bleed_matrix_is_a_local_average():
@@ -90,3 +88,18 @@ def test_bleed_matrix_is_a_local_average():
     colours = rng.uniform(0, 1, (300, 3))
     assert (b @ colours).std() < colours.std()
     np.testing.assert_array_equal((bleed_matrix(centroids, areas, 0.0) @ colours), colours)
+
+
+def test_the_colour_shell_follows_the_exposed_faces():
+    heights = np.array([[1.0, 0.0], [0.5, 2.0]])  # (iy, ix)
+    faces = np.broadcast_to((np.arange(5) / 5.0)[:, None], (2, 2, 5, 3)).copy()  # face k has grey k/5
+    base = np.ones(3)
+    c = shell_colors(heights, faces, 0.5, 1.0, base, 0.1, 0.125)  # (z, y, x, 3), 4 voxels per bar
+    assert c.shape == (24, 8, 8, 3)
+    z = lambda mm: int((mm + 1.0) / 0.125)  # noqa: E731
+    np.testing.assert_allclose(c[z(1.5), 5, 4], 0.2)  # bar (1, 1), just inside its exposed -x wall
+    np.testing.assert_allclose(c[z(1.5), 7, 5], 0.8)  # ... at the grid's +y edge: its +y wall
+    np.testing.assert_allclose(c[z(1.94), 5, 5], 0.0)  # just under its top
+    np.testing.assert_allclose(c[z(0.3), 5, 5], 1.0)  # deep inside: the white core
+    np.testing.assert_allclose(c[z(-0.5), 2, 2], 1.0)  # the plate
+    np.testing.assert_allclose(c[z(-0.06), 1, 5], 0.0)  # the plate's top under a bar of height 0 is its top

@@ -14,9 +14,9 @@ triangle) and takes its other parameters from the printer profile (:mod:`vdinv.p
 - ``volume``: resin with subsurface scattering: a (rough) dielectric boundary of the same ior and
   roughness around a homogeneous medium (``sigma_t = 1 / mean_free_path_mm``, scene units mm)
   whose single-scattering albedo varies per bar column (a ``gridvolume``) so that a thick slab of
-  it reflects the bar's top colour (:func:`scattering_albedo`); the base plate scatters with the
-  base colour. Rendered by ``volpath`` with unbounded depth. Wall colours of per-face designs are
-  not represented in this tier (each column takes its top colour).
+  it reflects the colour a full-colour printer deposits there (:func:`shell_colors`: each exposed
+  face's colour in a shell ``color_shell_mm`` deep, the base colour inside) through
+  :func:`scattering_albedo`. Rendered by ``volpath`` with unbounded depth.
 
 These functions build plain dictionaries for ``mitsuba.load_dict``; nothing here imports Mitsuba.
 """
@@ -70,16 +70,48 @@ def scattering_albedo(reflectance: np.ndarray) -> np.ndarray:
     return 1.0 - ((1.0 - r) / (1.0 + r)) ** 2
 
 
-def column_albedo(top_colors: np.ndarray, base_color: np.ndarray, max_height_mm: float,
-                  base_thickness_mm: float) -> tuple[np.ndarray, float]:
-    """The volume tier's albedo grid (nz, ny, nx, 3) and its layer thickness (mm): the first layer
-    is the base plate ``[-t, 0]``, the others each bar's column, up to ``max_height_mm``."""
-    ny, nx = top_colors.shape[:2]
-    layers = 1 + max(1, math.ceil(max_height_mm / base_thickness_mm - 1e-9))
-    grid = np.empty((layers, ny, nx, 3))
-    grid[0] = scattering_albedo(np.asarray(base_color))
-    grid[1:] = scattering_albedo(top_colors)[None]
-    return grid, base_thickness_mm
+def shell_voxel_mm(pitch_mm: float, shell_mm: float) -> float:
+    """Voxel size (mm) of the volume tier's colour grid: a whole number (2 to 8) per bar pitch, at
+    most half the colour shell."""
+    return pitch_mm / min(8, max(2, math.ceil(2.0 * pitch_mm / shell_mm)))
+
+
+def shell_colors(heights: np.ndarray, faces: np.ndarray, pitch_mm: float, base_thickness_mm: float,
+                 base_color: np.ndarray, shell_mm: float, voxel_mm: float) -> np.ndarray:
+    """The colour (linear RGB) of every voxel of the printed object as a full-colour printer
+    deposits it: within ``shell_mm`` of an exposed face, the colour of the nearest one; deeper
+    inside, and on the plate's sides and bottom, the base colour.
+
+    ``heights`` (ny, nx) mm; ``faces`` (ny, nx, 5, 3) per face (top, -x, +x, -y, +y). Returns
+    (nz, ny s, nx s, 3) for cubic voxels of ``voxel_mm`` (``s = pitch_mm / voxel_mm`` per bar) from
+    ``z = -base_thickness_mm`` up to the tallest bar; voxels outside the object take the nearest
+    face's colour too (the mesh boundary decides what is inside)."""
+    ny, nx = heights.shape
+    s = int(round(pitch_mm / voxel_mm))
+    nz = max(1, int(math.ceil((heights.max() + base_thickness_mm) / voxel_mm)))
+    z = (-base_thickness_mm + (np.arange(nz) + 0.5) * voxel_mm)[:, None, None]
+    x = ((np.arange(nx * s) + 0.5) * voxel_mm)[None, None, :]
+    y = ((np.arange(ny * s) + 0.5) * voxel_mm)[None, :, None]
+    ix, iy = np.arange(nx * s) // s, np.arange(ny * s) // s
+    ux, uy = x - ix * pitch_mm, y - iy[:, None] * pitch_mm  # position inside the bar, from its low side
+    pad = np.pad(heights, 1, constant_values=0.0)
+    h = heights[iy][:, ix][None]
+    near = [pad[1:-1, :-2], pad[1:-1, 2:], pad[:-2, 1:-1], pad[2:, 1:-1]]  # -x, +x, -y, +y neighbours
+    offsets = [ux, pitch_mm - ux, uy, pitch_mm - uy]
+    width, depth = nx * pitch_mm, ny * pitch_mm
+    plate = np.minimum(z + base_thickness_mm,
+                       np.where(z < 0, np.minimum(np.minimum(x, width - x), np.minimum(y, depth - y)), np.inf))
+    dist = [np.broadcast_to(h - z, plate.shape)]
+    for nb, off in zip(near, offsets):
+        dist.append(np.where(z > nb[iy][:, ix][None], np.broadcast_to(off, plate.shape), np.inf))
+    dist.append(plate)
+    dist = np.stack(np.broadcast_arrays(*dist), axis=-1).astype(np.float32)
+    face = np.argmin(dist, axis=-1)
+    palette = np.concatenate([faces[iy][:, ix][None].repeat(1, 0), np.broadcast_to(base_color, (1, ny * s, nx * s, 1, 3))],
+                             axis=3)  # (1, NY, NX, 6, 3)
+    colour = np.take_along_axis(palette, face[..., None, None], axis=3)[..., 0, :]
+    inside = np.take_along_axis(dist, face[..., None], axis=-1)[..., 0] > shell_mm
+    return np.where(inside[..., None], np.asarray(base_color), colour)
 
 
 def bleed_matrix(centroids: np.ndarray, areas: np.ndarray, sigma_mm: float):

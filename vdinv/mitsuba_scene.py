@@ -20,7 +20,8 @@ import numpy as np
 from vdinv.cameras import View, frame
 from vdinv.designs import Design
 from vdinv.exports import printable_mesh
-from vdinv.materials import bleed_matrix, column_albedo, integrator, surface_bsdf
+from vdinv.heightfield import face_colors
+from vdinv.materials import bleed_matrix, integrator, scattering_albedo, shell_colors, shell_voxel_mm, surface_bsdf
 from vdinv.mesh import BarMesh
 from vdinv.printers import Printer
 from vdinv.scenes import LightingSpec, Scene
@@ -29,12 +30,13 @@ from vdinv.scenes import LightingSpec, Scene
 @dataclass(frozen=True)
 class PrintedObject:
     """What the renderer sees: the printable mesh (mm) and its rendered per-triangle colours
-    (linear RGB, after lateral bleed in the ``surface`` tier)."""
+    (linear RGB, after lateral bleed in the ``surface`` tier); the snapped ``heights`` (ny, nx) mm,
+    the design's ``faces`` colours (ny, nx, 5, 3) and the plate's ``base_color``, linear RGB."""
 
     mesh: BarMesh
     colors: np.ndarray
     heights: np.ndarray
-    top_colors: np.ndarray
+    faces: np.ndarray
     base_color: np.ndarray
 
 
@@ -49,8 +51,8 @@ def printed_object(design: Design, printer: Printer, tier: str) -> PrintedObject
         areas = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
         colors = bleed_matrix(tri.mean(axis=1), areas, printer.lateral_bleed_mm) @ colors
     base = np.asarray(printer.palette.get("white", (1.0, 1.0, 1.0)))
-    top = design.render_colors if design.render_colors.ndim == 3 else design.render_colors[:, :, 0]
-    return PrintedObject(mesh, colors, snap_heights(design.heights, printer.layer_height_mm), top, base)
+    return PrintedObject(mesh, colors, snap_heights(design.heights, printer.layer_height_mm),
+                         face_colors(design.render_colors), base)
 
 
 def _look_at(mi, eye: np.ndarray, target: np.ndarray, up: np.ndarray):
@@ -58,15 +60,16 @@ def _look_at(mi, eye: np.ndarray, target: np.ndarray, up: np.ndarray):
                                           up=[float(v) for v in up])
 
 
-def sensor(view: View, grid_size_mm: tuple[float, float], reach_mm: float, *, spp: int, centred: bool = False) -> dict:
+def sensor(view: View, grid_size_mm: tuple[float, float], reach_mm: float, *, spp: int, centred: bool = False,
+           sample_border: bool = False) -> dict:
     """The Mitsuba sensor of ``view``: image right, up and pixel rows as in :mod:`vdinv.cameras`
     (Mitsuba's film x runs along ``cross(forward, up)``, which is the view's right). ``reach_mm``
-    bounds the scene's size, for clipping planes."""
+    bounds the scene's size, for clipping planes. Projective gradients want ``sample_border``."""
     import mitsuba as mi
 
     f = frame(view, grid_size_mm)
     film = {"type": "hdrfilm", "width": view.width, "height": view.height, "pixel_format": "rgba",
-            "rfilter": {"type": "box"}, "sample_border": False}
+            "rfilter": {"type": "box"}, "sample_border": sample_border}
     sampler = ({"type": "stratified", "sample_count": 1, "jitter": False} if centred
                else {"type": "independent", "sample_count": spp})
     if view.projection == "perspective":
@@ -103,7 +106,9 @@ def emitters(lighting: LightingSpec, grid_size_mm: tuple[float, float]) -> dict:
     return out
 
 
-def _mesh_shape(obj: PrintedObject, bsdf: dict, interior: dict | None):
+def mesh_shape(obj: PrintedObject, bsdf: dict, interior: dict | None = None):
+    """The printed object as a Mitsuba mesh with the ``face_color`` attribute, ``bsdf`` and an
+    optional ``interior`` medium (both ``load_dict`` dicts)."""
     import mitsuba as mi
 
     props = mi.Properties()
@@ -122,9 +127,12 @@ def _mesh_shape(obj: PrintedObject, bsdf: dict, interior: dict | None):
 def _medium(obj: PrintedObject, printer: Printer, grid_size_mm: tuple[float, float]) -> dict:
     import mitsuba as mi
 
-    albedo, layer = column_albedo(obj.top_colors, obj.base_color, float(obj.heights.max()), printer.base_thickness_mm)
-    box = mi.ScalarTransform4f().translate([0.0, 0.0, -layer]).scale(
-        [grid_size_mm[0], grid_size_mm[1], layer * albedo.shape[0]])
+    pitch = grid_size_mm[0] / obj.heights.shape[1]
+    voxel = shell_voxel_mm(pitch, printer.color_shell_mm)
+    albedo = scattering_albedo(shell_colors(obj.heights, obj.faces, pitch, printer.base_thickness_mm, obj.base_color,
+                                            printer.color_shell_mm, voxel))
+    box = mi.ScalarTransform4f().translate([0.0, 0.0, -printer.base_thickness_mm]).scale(
+        [grid_size_mm[0], grid_size_mm[1], voxel * albedo.shape[0]])
     return {"type": "homogeneous", "sigma_t": 1.0 / printer.mean_free_path_mm, "scale": 1.0,
             "albedo": {"type": "gridvolume", "grid": mi.VolumeGrid(albedo.astype(np.float32)),
                        "filter_type": "nearest", "to_world": box}}
@@ -143,7 +151,7 @@ def scene_dict(design: Design, scene: Scene, printer: Printer, tier: str, *, spp
     grid = scene.size_mm
     medium = _medium(obj, printer, grid) if tier == "volume" else None
     bsdf = surface_bsdf(tier, printer.surface.roughness, printer.surface.ior)
-    out = {"type": "scene", "integrator": integrator(tier), "design": _mesh_shape(obj, bsdf, medium)}
+    out = {"type": "scene", "integrator": integrator(tier), "design": mesh_shape(obj, bsdf, medium)}
     out.update(emitters(scene.lighting, grid))
     r = reach(scene, obj)
     for i, v in enumerate(scene.views):

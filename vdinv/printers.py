@@ -1,7 +1,8 @@
 """Printer profiles (TOML): shipped ones by name (``vdinv/printers/*.toml``), user ones by path.
 
 Lengths in mm (``mean_free_path_mm``: the resin's scattering mean free path, the volume tier's
-``1 / sigma_t``); the palette holds the printable primaries as linear RGB in [0, 1]; ``sources``
+``1 / sigma_t``; ``color_shell_mm``: how deep under each face the printer deposits its colour,
+white inside); the palette holds the printable primaries as linear RGB in [0, 1]; ``sources``
 says where every number comes from (a spec sheet, a measurement, or an assumption named as such).
 """
 
@@ -45,6 +46,7 @@ class Printer:
     build_volume_mm: tuple[float, float, float]
     lateral_bleed_mm: float = 0.0
     mean_free_path_mm: float = 0.05
+    color_shell_mm: float = 0.5
     surface: Surface = field(default_factory=Surface)
     palette: Mapping[str, tuple[float, float, float]]
     sources: Mapping[str, str] = field(default_factory=dict)
@@ -55,7 +57,7 @@ class Printer:
         check_choice("technology", self.technology, TECHNOLOGIES)
         for key in ("xy_addressability_mm", "layer_height_mm", "min_feature_mm", "lateral_bleed_mm"):
             check_number(key, getattr(self, key), 0.0)
-        for key in ("max_height_mm", "base_thickness_mm", "mean_free_path_mm"):
+        for key in ("max_height_mm", "base_thickness_mm", "mean_free_path_mm", "color_shell_mm"):
             check_number(key, getattr(self, key), 0.0, lo_open=True)
         check_array("build_volume_mm", self.build_volume_mm, ndim=1, lo=1e-9, shape={0: 3})
         if not isinstance(self.palette, Mapping) or not self.palette:
