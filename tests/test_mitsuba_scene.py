@@ -5,6 +5,7 @@ import pytest
 
 from mitsuba_cases import random_design, scene
 from vdinv.exports import printable_mesh
+from vdinv.gamut import gamut_map
 from vdinv.materials import bleed_matrix, integrator, scattering_albedo, shell_colors, surface_bsdf
 from vdinv.mitsuba_env import mitsuba
 from vdinv.mitsuba_scene import scene_dict
@@ -34,8 +35,9 @@ def test_the_dict_holds_the_printable_mesh_the_sensors_and_the_lights(mi, tier):
     if tier == "surface":  # lateral bleed mixes neighbours: the mean colour is kept only roughly
         assert not np.allclose(colours, mesh.face_colors, atol=1e-3)
         assert colours.min() >= 0 and colours.max() <= 1
-    else:
-        np.testing.assert_allclose(colours, mesh.face_colors, atol=1e-6)
+    else:  # as the printer reproduces them: in its gamut
+        np.testing.assert_allclose(colours, gamut_map(mesh.face_colors, printer.primaries), atol=1e-6)
+        assert not np.allclose(colours, mesh.face_colors, atol=1e-3)
 
 
 def test_sensors_follow_the_view_conventions(mi):

@@ -6,7 +6,7 @@ Writes, for each view ``i`` in scene order, into ``DIR/views/``:
 - ``view_{i}_render.exr`` (+ ``.png``): the Mitsuba render, linear RGB, divided by the white
   reference and over the scene's background;
 - ``view_{i}_analytic.exr`` (+ ``.png``): the analytic ``box`` model of the same printed object
-  (heights snapped to layers, the printer's base plate);
+  (heights snapped to layers, colours mapped into the printer's gamut, the printer's base plate);
 - ``view_{i}_target_gamut.exr`` (+ ``.png``): the target mapped into the printer's gamut;
 - ``view_{i}_delta_e.exr``: per-pixel CIEDE2000 of target vs render (one channel ``Y``), and
   ``view_{i}_delta_e_analytic.exr`` (analytic vs render);
@@ -33,7 +33,7 @@ import numpy as np
 from vdinv.colorimetry import delta_e_2000, statistics
 from vdinv.designs import Design
 from vdinv.gamut import gamut_map
-from vdinv.heightfield import Canvas, face_colors, render_view
+from vdinv.heightfield import Canvas, render_view
 from vdinv.imaging import write_exr, write_view
 from vdinv.io import write_json
 from vdinv.predict_stage import check_fits
@@ -98,7 +98,7 @@ def check(scene: Scene, design: Design, printer: Printer, settings: CheckSpec, o
     mi_scene = mi.load_dict(scene_dict(design, scene, printer, settings.tier, spp=settings.spp))
     white_scene = mi.load_dict(white_reference_dict(scene, settings.tier, reach(scene, obj), spp=settings.spp))
     targets = scene.targets()
-    analytic, masks = analytic_images(scene, obj.heights, face_colors(design.render_colors), printer, obj.base_color)
+    analytic, masks = analytic_images(scene, obj.heights, obj.faces, printer, obj.base_color)
     background = np.asarray(scene.render.background)
     bar = tqdm(total=2 * len(scene.views) * passes(settings.spp), desc=f"check {scene.name} ({settings.tier})",
                unit="pass", disable=not progress)

@@ -1,8 +1,8 @@
 """Scene building for Mitsuba 3 as a pure function: design + scene + printer -> a ``load_dict`` dict.
 
 The dict holds the printable mesh (heights snapped to the printer's layers, on its base plate; see
-:mod:`vdinv.exports`) with its per-triangle colours as the float attribute ``face_color`` (linear
-RGB), the material of the chosen tier (:mod:`vdinv.materials`), one sensor per view (``view_{i}``)
+:mod:`vdinv.exports`) with its per-triangle colours, mapped into the printer's gamut as its colour
+pipeline would, as the float attribute ``face_color`` (linear RGB), the material of the chosen tier (:mod:`vdinv.materials`), one sensor per view (``view_{i}``)
 in the conventions of :mod:`vdinv.cameras`, and the scene's lighting. Sensors use a box pixel
 filter, so many random samples converge to the pixel average the analytic ``box`` step computes;
 ``centred=True`` gives one sample through each pixel centre instead (the analytic ``hard`` step).
@@ -20,6 +20,7 @@ import numpy as np
 from vdinv.cameras import View, frame
 from vdinv.designs import Design
 from vdinv.exports import printable_mesh
+from vdinv.gamut import gamut_map
 from vdinv.heightfield import face_colors
 from vdinv.materials import bleed_matrix, integrator, scattering_albedo, shell_colors, shell_voxel_mm, surface_bsdf
 from vdinv.mesh import BarMesh
@@ -41,18 +42,20 @@ class PrintedObject:
 
 
 def printed_object(design: Design, printer: Printer, tier: str) -> PrintedObject:
-    """The printable mesh of ``design`` on ``printer`` with the colours ``tier`` renders."""
+    """The printable mesh of ``design`` on ``printer`` with the colours ``tier`` renders: the
+    design's colours as the printer reproduces them (mapped into its gamut, :func:`gamut_map`),
+    then, in the ``surface`` tier, bled sideways."""
     from vdinv.printability import snap_heights
 
     mesh = printable_mesh(design, printer)
-    colors = mesh.face_colors
+    colors = gamut_map(mesh.face_colors, printer.primaries)
     if tier == "surface":
         tri = mesh.vertices[mesh.faces]
         areas = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
         colors = bleed_matrix(tri.mean(axis=1), areas, printer.lateral_bleed_mm) @ colors
     base = np.asarray(printer.palette.get("white", (1.0, 1.0, 1.0)))
     return PrintedObject(mesh, colors, snap_heights(design.heights, printer.layer_height_mm),
-                         face_colors(design.render_colors), base)
+                         gamut_map(face_colors(design.render_colors), printer.primaries), base)
 
 
 def _look_at(mi, eye: np.ndarray, target: np.ndarray, up: np.ndarray):
