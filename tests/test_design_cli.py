@@ -23,6 +23,7 @@ lateral_samples = 1
 [design]
 config = "subdivide+clamp+perturb"
 checkpoint_every = 5
+{printer}
 [design.optimizer]
 steps = 24
 subdivide_levels = 1
@@ -44,11 +45,20 @@ target = {{ hex = "#ff0000" }}
 """
 
 
-@pytest.fixture(params=["bar", "faces"])
-def scene_file(tmp_path, request):
-    path = tmp_path / "tiny.toml"
-    path.write_text(SCENE.format(colors=request.param))
+def write_scene(path, colors, printer=None):
+    """The tiny scene with colours per bar or per face, in gamut mode over ``printer`` when given."""
+    path.write_text(SCENE.format(colors=colors, printer="" if printer is None else f"printer = {json.dumps(printer)}"))
     return path
+
+
+@pytest.fixture(params=["bar", "faces"])
+def colors(request):
+    return request.param
+
+
+@pytest.fixture
+def scene_file(tmp_path, colors):
+    return write_scene(tmp_path / "tiny.toml", colors)
 
 
 def test_design_writes_the_contract(scene_file, tmp_path, capsys):
@@ -73,7 +83,9 @@ def test_design_writes_the_contract(scene_file, tmp_path, capsys):
     assert json.loads((again / "metrics.json").read_text()) == metrics
 
 
-def test_interrupted_design_resumes_to_the_same_result(scene_file, tmp_path, monkeypatch):
+@pytest.mark.parametrize("printer", [None, "polyjet-j850"])
+def test_interrupted_design_resumes_to_the_same_result(colors, printer, tmp_path, monkeypatch):
+    scene_file = write_scene(tmp_path / "tiny.toml", colors, printer)
     full = tmp_path / "full"
     assert main(["design", str(scene_file), "--out", str(full)]) == 0
     cut = tmp_path / "cut"
@@ -88,10 +100,16 @@ def test_interrupted_design_resumes_to_the_same_result(scene_file, tmp_path, mon
     assert main(["design", str(scene_file), "--out", str(cut)]) == 130
     assert (cut / "checkpoint.npz").is_file() and not (cut / "design.npz").exists()
     monkeypatch.setattr(design_stage, "_save_checkpoint", real)
+    starts, optimize = [], design_stage.optimize
+    monkeypatch.setattr(design_stage, "optimize", lambda *a, **k: starts.append(k["resume"].step) or optimize(*a, **k))
     assert main(["design", str(scene_file), "--out", str(cut), "--resume"]) == 0
+    assert starts == [15]  # continued from the checkpoint, not started afresh
     a, b = load(full / "design.npz"), load(cut / "design.npz")
     np.testing.assert_array_equal(a.heights, b.heights)
     np.testing.assert_array_equal(a.render_colors, b.render_colors)
+    if printer is not None:
+        with np.load(full / "palette_weights.npz") as wa, np.load(cut / "palette_weights.npz") as wb:
+            np.testing.assert_array_equal(wa["weights"], wb["weights"])
 
 
 def test_resume_refuses_another_scenes_checkpoint(scene_file, tmp_path, capsys, monkeypatch):

@@ -4,6 +4,12 @@ Writes ``DIR/design.npz`` and, through :mod:`vdinv.predict_stage`, the predicted
 ``DIR/metrics.json``. While running it keeps ``DIR/checkpoint.npz`` (written atomically every
 ``design.checkpoint_every`` steps); ``resume=True`` continues from it and ends exactly where an
 uninterrupted run would.
+
+With ``design.printer`` set it optimises in gamut mode (:class:`vdinv.colour_params.PaletteMix`):
+the colours of ``design.npz`` (linear RGB) are convex mixes of that printer's palette, and
+``DIR/palette_weights.npz`` holds the mixes: ``weights`` (ny, nx, k), or (ny, nx, 5, k) per face,
+summing to one over the last axis; ``palette``, the k primaries' names; ``primaries`` (k, 3), their
+linear RGB, so that ``weights @ primaries`` are the design's colours.
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from vdinv import __version__
+from vdinv.colour_params import RGB, PaletteMix, mix_weights
 from vdinv.config import digest, source_digest, to_mapping
 from vdinv.designs import Design, save
 from vdinv.errors import InputError
@@ -22,12 +29,21 @@ from vdinv.io import atomic_write, write_json
 from vdinv.optimize import (Checkpoint, OptimizerSettings, coarse_shape, initial_design, optimize, project,
                             split_axes)
 from vdinv.predict_stage import predict
+from vdinv.printers import Printer
 from vdinv.scenes import Scene
 
 
 def run_key(scene: Scene, settings: OptimizerSettings) -> str:
-    """A hash of everything that determines the design run."""
-    return digest(replace(scene, base_dir="."), settings, __version__, source_digest())
+    """A hash of everything that determines the design run, the gamut mode's palette included (the
+    profile's contents, not only its name)."""
+    printer = scene.design.printer_profile()
+    palette = None if printer is None else dict(printer.palette)
+    return digest(replace(scene, base_dir="."), settings, __version__, source_digest(), palette)
+
+
+def _save_weights(path: Path, weights: np.ndarray, printer: Printer) -> None:
+    atomic_write(path, lambda p: np.savez(p, weights=weights, palette=np.array(list(printer.palette)),
+                                          primaries=printer.primaries))
 
 
 def _save_checkpoint(path: Path, ckpt: Checkpoint, key: str) -> None:
@@ -55,10 +71,12 @@ def design(scene: Scene, out: Path, *, resume: bool = False, steps: int | None =
     if steps is not None:
         settings = replace(settings, steps=steps)
     problem = scene.problem()
+    printer = scene.design.printer_profile()
+    color_model = RGB if printer is None else PaletteMix(printer.primaries)
     shape = (scene.grid.ny, scene.grid.nx)
     refine = split_axes(shape)
     h0, c0 = initial_design(scene.design.init, coarse_shape(shape, settings, refine), scene.color_tail,
-                            scene.grid.max_height_mm, np.random.default_rng([scene.design.seed, 0]))
+                            scene.grid.max_height_mm, np.random.default_rng([scene.design.seed, 0]), color_model)
     key = run_key(scene, settings)
     ckpt_path = out / "checkpoint.npz"
     start = _load_checkpoint(ckpt_path, key) if resume else None
@@ -69,12 +87,18 @@ def design(scene: Scene, out: Path, *, resume: bool = False, steps: int | None =
     result = optimize(problem, h0, c0, settings, rng=np.random.default_rng([scene.design.seed, 1]),
                       progress=lambda t, loss: (bar.update(1), bar.set_postfix(loss=f"{loss:.4g}", refresh=False)),
                       resume=start, checkpoint_every=scene.design.checkpoint_every,
-                      on_checkpoint=lambda ckpt: _save_checkpoint(ckpt_path, ckpt, key), refine=refine)
+                      on_checkpoint=lambda ckpt: _save_checkpoint(ckpt_path, ckpt, key), refine=refine,
+                      color_model=color_model)
     bar.close()
     heights, colors = project(result.heights, result.colors, scene.grid.max_height_mm)
     faces = colors if colors.ndim == 4 else None
     result_design = Design(heights, colors[:, :, 0] if faces is not None else colors, scene.grid.pitch_mm, faces)
     save(result_design, out / "design.npz")
+    weights_path = out / "palette_weights.npz"
+    if printer is None:
+        weights_path.unlink(missing_ok=True)  # a former gamut-mode run's, no longer this design's
+    else:
+        _save_weights(weights_path, mix_weights(result.color_vars), printer)
     write_json(out / "history.json", {"loss": result.loss_history.tolist(),
                                       "accepted_perturbations": result.accepted_perturbations})
     metrics = predict(scene, result_design, out, problem=problem)

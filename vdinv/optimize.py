@@ -3,6 +3,9 @@
 The optimiser is independent of the forward model: a :class:`Problem` maps heights (any grid shape,
 mm) and colours (the same leading shape, then optional face axis, then channels; linear RGB in
 [0, 1]) to a loss and its gradients at any resolution. Each step is "gradient step, then project".
+The colour variables it optimises are those of a :class:`vdinv.colour_params.ColorModel`: the
+colours themselves (default), or in gamut mode logits over a printer palette, whose colours are
+convex mixes of the palette and so printable by construction.
 
 Techniques, combinable, named in a ``+``-joined configuration string (``plain`` is none of them):
 
@@ -13,25 +16,29 @@ Techniques, combinable, named in a ``+``-joined configuration string (``plain`` 
   split every cell into two equal ones along each axis at fixed steps (the schedule is computed
   before the loop); a split does not change the rendered image.
 - ``perturb``: basin hopping. Every ``perturb_every`` steps, ``perturb_tries`` random jumps
-  (explicit seeded generator) of the heights and colours of a random subset of cells and of cells
-  hidden from every camera (zero gradient), each followed by ``perturb_polish`` gradient steps; the
-  best of them replaces the design if it beats the unperturbed design polished alike.
+  (explicit seeded generator) of the heights and colour variables of a random subset of cells and
+  of cells hidden from every camera (zero gradient), each followed by ``perturb_polish`` gradient
+  steps; the best of them replaces the design if it beats the unperturbed design polished alike.
 - ``smooth``: annealed step sharpness: training with a logistic step whose temperature falls
   geometrically from ``smooth_tau_start_mm`` to ``smooth_tau_end_mm``.
 - ``heightsmooth``: a height-smoothness penalty, ``heightsmooth_weight`` times the mean squared
   difference of neighbouring heights relative to ``k_h``.
 
 Without ``smooth`` the training step is ``train_step`` (default: the exact pixel average ``box``).
+
+In gamut mode colours need neither ``barrier`` nor ``clamp`` (they lie in [0, 1] by construction:
+their barrier is zero and their projection the identity); both still act on the heights.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
 
+from vdinv.colour_params import RGB, ColorModel
 from vdinv.errors import InputError, check_choice, check_number
 from vdinv.steps import Step
 
@@ -54,7 +61,8 @@ def parse_config(config: str) -> tuple[str, ...]:
 
 @dataclass(frozen=True, kw_only=True)
 class OptimizerSettings:
-    """Optimiser settings. Learning rates are per step: mm for heights, colour units for colours."""
+    """Optimiser settings. Learning rates are per step: mm for heights, colour units for colours
+    (logit units for the logits of gamut mode)."""
 
     techniques: tuple[str, ...] = ()
     method: str = "adam"
@@ -154,13 +162,17 @@ def split_axes(shape: tuple[int, ...]) -> tuple[int, ...]:
 
 
 def initial_design(kind: str, shape: tuple[int, ...], color_tail: tuple[int, ...], max_height_mm: float,
-                   rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """``uniform``: every height ``k_h / 2`` and mid grey 0.5; ``random``: heights uniform in
-    ``[0, k_h]`` and colours uniform in [0, 1], independently per cell, face and channel."""
+                   rng: np.random.Generator, color_model: ColorModel = RGB) -> tuple[np.ndarray, np.ndarray]:
+    """Heights (``shape``, mm) and colour variables (``shape + color_tail[:-1]`` and the model's
+    variables) of the start. ``uniform``: every height ``k_h / 2`` and the model's uniform start
+    (mid grey 0.5 for :data:`~vdinv.colour_params.RGB`); ``random``: heights uniform in ``[0, k_h]``
+    and the model's random draws (colours uniform in [0, 1] per channel for ``RGB``), independently
+    per cell and face."""
     check_choice("init", kind, INITS)
+    colors_shape = shape + color_tail[:-1]
     if kind == "uniform":
-        return np.full(shape, 0.5 * max_height_mm), np.full(shape + color_tail, 0.5)
-    return rng.uniform(0.0, max_height_mm, shape), rng.uniform(0.0, 1.0, shape + color_tail)
+        return np.full(shape, 0.5 * max_height_mm), color_model.uniform(colors_shape)
+    return rng.uniform(0.0, max_height_mm, shape), color_model.draw(colors_shape, rng)
 
 
 def _outside(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
@@ -196,7 +208,8 @@ def penalties(heights: np.ndarray, colors: np.ndarray, settings: OptimizerSettin
 
 @dataclass
 class _State:
-    """Parameters with their Adam moments (zeros under plain gradient descent)."""
+    """Parameters (heights, colour variables) with their Adam moments (zeros under plain gradient
+    descent)."""
 
     h: np.ndarray
     c: np.ndarray
@@ -227,11 +240,12 @@ def _adam_direction(g: np.ndarray, m: np.ndarray, v: np.ndarray, t: int,
 
 @dataclass(frozen=True)
 class Result:
-    """Final heights (mm) and colours (linear RGB), the per-step training loss, and how many
-    perturbations were kept."""
+    """Final heights (mm), colours (linear RGB) and colour variables (the colours themselves, or
+    the logits of gamut mode), the per-step training loss, and how many perturbations were kept."""
 
     heights: np.ndarray
     colors: np.ndarray
+    color_vars: np.ndarray
     loss_history: np.ndarray
     accepted_perturbations: int
 
@@ -242,17 +256,20 @@ def project(heights: np.ndarray, colors: np.ndarray, max_height_mm: float) -> tu
 
 
 class _Descent:
-    """One problem, one settings object, one schedule: gradient steps and perturbation hops."""
+    """One problem, one settings object, one schedule, one colour model: gradient steps and
+    perturbation hops."""
 
-    def __init__(self, problem: Problem, settings: OptimizerSettings, schedule: Schedule):
-        self.problem, self.settings, self.schedule = problem, settings, schedule
+    def __init__(self, problem: Problem, settings: OptimizerSettings, schedule: Schedule, color_model: ColorModel):
+        self.problem, self.settings, self.schedule, self.color_model = problem, settings, schedule, color_model
         self.k_h = problem.max_height_mm
 
     def evaluate(self, state: _State, t: int) -> tuple[float, np.ndarray, np.ndarray]:
-        """Training loss (model loss plus penalties) at step ``t`` and its gradients."""
-        loss, gh, gc = self.problem.loss_grad(state.h, state.c, self.schedule.steps[t])
-        extra, ph, pc = penalties(state.h, state.c, self.settings, self.k_h)
-        return loss + extra, gh + ph, gc + pc
+        """Training loss (model loss plus penalties) at step ``t`` and its gradients w.r.t. the
+        heights and the colour variables."""
+        colors = self.color_model.colors(state.c)
+        loss, gh, gc = self.problem.loss_grad(state.h, colors, self.schedule.steps[t])
+        extra, ph, pc = penalties(state.h, colors, self.settings, self.k_h)
+        return loss + extra, gh + ph, self.color_model.grad(state.c, gc + pc)
 
     def advance(self, state: _State, t: int, grads: tuple[np.ndarray, np.ndarray] | None = None) -> _State:
         """One gradient step with the learning rate of step ``t``, then the projection if clamping."""
@@ -266,8 +283,7 @@ class _Descent:
         else:
             state = _State(state.h - lr_h * gh, state.c - lr_c * gc, state.mh, state.vh, state.mc, state.vc)
         if s.uses("clamp"):
-            h, c = project(state.h, state.c, self.k_h)
-            state = _State(h, c, state.mh, state.vh, state.mc, state.vc)
+            state = replace(state, h=np.clip(state.h, 0.0, self.k_h), c=self.color_model.project(state.c))
         return state
 
     def polish(self, state: _State, t: int) -> tuple[float, _State]:
@@ -290,7 +306,7 @@ class _Descent:
             chosen = (rng.random(state.h.shape) < s.perturb_fraction) | (hidden & (rng.random(state.h.shape) < 0.5))
             chosen_c = chosen.reshape(chosen.shape + (1,) * (state.c.ndim - spatial))
             h_try = np.where(chosen, rng.uniform(0.0, self.k_h, state.h.shape), state.h)
-            c_try = np.where(chosen_c, rng.uniform(0.0, 1.0, state.c.shape), state.c)
+            c_try = np.where(chosen_c, self.color_model.draw(state.c.shape[:-1], rng), state.c)
             loss, candidate = self.polish(state.replaced(h_try, c_try, chosen, chosen_c), t)
             if loss < best_loss:
                 best_loss, best, won = loss, candidate, True
@@ -309,23 +325,25 @@ class Checkpoint:
     rng_state: dict
 
 
-def optimize(problem: Problem, heights: np.ndarray, colors: np.ndarray, settings: OptimizerSettings, *,
+def optimize(problem: Problem, heights: np.ndarray, color_vars: np.ndarray, settings: OptimizerSettings, *,
              rng: np.random.Generator, progress: Callable[[int, float], None] | None = None,
              resume: Checkpoint | None = None, checkpoint_every: int = 0,
              on_checkpoint: Callable[[Checkpoint], None] | None = None,
-             refine: tuple[int, ...] | None = None) -> Result:
+             refine: tuple[int, ...] | None = None, color_model: ColorModel = RGB) -> Result:
     """Optimise from the given start (at the schedule's coarsest resolution when subdividing).
 
-    ``heights`` (shape S, mm), ``colors`` (S + tail, linear RGB). ``rng`` drives perturbations;
-    the result is deterministic for a given generator state. ``progress(step, loss)`` is called
-    after each step; ``on_checkpoint`` every ``checkpoint_every`` steps, and a run continued from
-    its ``resume`` checkpoint ends exactly as an uninterrupted one. ``refine`` names the grid axes
-    that subdivision splits (default: all of them).
+    ``heights`` (shape S, mm), ``color_vars``: the colour variables of ``color_model`` (S + tail;
+    under the default :data:`~vdinv.colour_params.RGB` the colours, linear RGB; see
+    :func:`initial_design`). ``rng`` drives perturbations; the result is deterministic for a given
+    generator state. ``progress(step, loss)`` is called after each step; ``on_checkpoint`` every
+    ``checkpoint_every`` steps, and a run continued from its ``resume`` checkpoint ends exactly as
+    an uninterrupted one. ``refine`` names the grid axes that subdivision splits (default: all of
+    them).
     """
     refine = tuple(range(heights.ndim)) if refine is None else refine
     schedule = make_schedule(settings)
-    descent = _Descent(problem, settings, schedule)
-    state = _State.start(heights.astype(np.float64), colors.astype(np.float64))
+    descent = _Descent(problem, settings, schedule, color_model)
+    state = _State.start(heights.astype(np.float64), color_vars.astype(np.float64))
     history = np.empty(settings.steps)
     last_perturb = int(settings.perturb_until * settings.steps)
     accepted, first = 0, 0
@@ -349,7 +367,7 @@ def optimize(problem: Problem, heights: np.ndarray, colors: np.ndarray, settings
         if on_checkpoint is not None and checkpoint_every and (t + 1) % checkpoint_every == 0 and t + 1 < settings.steps:
             on_checkpoint(Checkpoint(t + 1, dict(vars(state)), history[:t + 1].copy(), accepted,
                                      rng.bit_generator.state))
-    return Result(state.h, state.c, history, accepted)
+    return Result(state.h, color_model.colors(state.c), state.c, history, accepted)
 
 
 def coarse_shape(shape: tuple[int, ...], settings: OptimizerSettings,

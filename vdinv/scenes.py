@@ -3,7 +3,7 @@
     name = "figure1-rgb"
     [grid]      nx, ny, pitch_mm, max_height_mm, colors = "bar" | "faces"
     [render]    background, base_color, base_depth_mm, step, tau_mm, lateral_samples
-    [design]    config, init, loss, seed, checkpoint_every, [design.optimizer] ...
+    [design]    config, init, loss, seed, checkpoint_every, printer (gamut mode), [design.optimizer] ...
     [lighting]  kind = "environment" | "area", radiance, and for "area": azimuth_deg, elevation_deg,
                 distance_mm, size_mm, ambient
     [check]     tier, spp, seed, max_mean_delta_e, max_p95_delta_e
@@ -29,6 +29,7 @@ from vdinv.heightfield import Canvas
 from vdinv.losses import LOSSES
 from vdinv.materials import TIERS
 from vdinv.optimize import INITS, OptimizerSettings, parse_config
+from vdinv.printers import Printer, load_printer, shipped_printers
 from vdinv.steps import STEP_NAMES, Step
 from vdinv.targets import TargetSpec, target_image
 
@@ -91,13 +92,20 @@ class ViewSpec(View):
 
 @dataclass(frozen=True, kw_only=True)
 class DesignSpec:
-    """How ``vdinv design`` optimises: techniques, initial configuration, loss, seed, checkpoints."""
+    """How ``vdinv design`` optimises: techniques, initial configuration, loss, seed, checkpoints,
+    and the printer of gamut mode.
+
+    ``printer``: None (default) optimises colours in linear RGB; a shipped printer's name or the
+    absolute path of a profile .toml optimises in gamut mode, colours as convex mixes of that
+    printer's palette (:class:`vdinv.colour_params.PaletteMix`).
+    """
 
     config: str = "subdivide+clamp+smooth"
     init: str = "uniform"
     loss: str = "mse"
     seed: int = 0
     checkpoint_every: int = 100
+    printer: str | None = None
     optimizer: OptimizerSettings = field(default_factory=lambda: OptimizerSettings(
         steps=600, lr_height_mm=0.05, lr_color=0.02, subdivide_levels=2, smooth_tau_start_mm=0.5,
         smooth_tau_end_mm=0.02))
@@ -110,9 +118,23 @@ class DesignSpec:
         check_number("design.checkpoint_every", self.checkpoint_every, 1, integer=True)
         if self.optimizer.techniques:
             raise InputError("design.optimizer.techniques", "set them with design.config")
+        self.printer_profile()
 
     def settings(self) -> OptimizerSettings:
         return replace(self.optimizer, techniques=parse_config(self.config), seed=self.seed)
+
+    def printer_profile(self) -> Printer | None:
+        """The printer of gamut mode, loaded, or None; errors name ``design.printer``."""
+        if self.printer is None:
+            return None
+        path = Path(self.printer) if isinstance(self.printer, str) else None
+        if path is None or not (self.printer in shipped_printers() or path.is_absolute() and path.suffix == ".toml"):
+            raise InputError("design.printer", f"expected a shipped printer ({', '.join(shipped_printers())}) "
+                                               f"or the absolute path of a profile .toml, got {self.printer!r}")
+        try:
+            return load_printer(self.printer)
+        except InputError as err:
+            raise InputError("design.printer", str(err)) from None
 
 
 @dataclass(frozen=True, kw_only=True)
