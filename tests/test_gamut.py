@@ -6,7 +6,8 @@ from vdinv.colorimetry import delta_e_2000, linear_rgb_to_lab
 from vdinv.gamut import gamut_map, gamut_samples, nearest_printable
 from vdinv.printers import load_printer
 
-CMYKW = load_printer("polyjet-j850").primaries
+# an additive palette of five inks: a gamut far smaller than the sRGB cube
+CMYKW = np.array([[1.0, 1.0, 1.0], [0.0, 0.0, 0.0], [0.0, 1.0, 1.0], [1.0, 0.0, 1.0], [1.0, 1.0, 0.0]])
 
 
 def _hue(rgb):

@@ -20,8 +20,8 @@ from vdinv.scenes import load_scene
 from vdinv.steps import Step
 from vdinv.strips import render
 
-PRINTER = "polyjet-j850"
-PRIMARIES = load_printer(PRINTER).primaries
+PRINTER = "fdm-4color"  # a small gamut (white, black, red, blue): the printable constraint bites
+PRIMARIES = np.array([[1.0, 1.0, 1.0], [0.0, 0.0, 0.0], [0.0, 1.0, 1.0], [1.0, 0.0, 1.0], [1.0, 1.0, 0.0]])  # five inks
 K_H = 3.0
 
 
@@ -87,12 +87,13 @@ def test_every_designed_colour_is_printable(colors, tmp_path):
     out = tmp_path / "out"
     assert main(["design", str(scene_file), "--out", str(out)]) == 0
     design = load(out / "design.npz")
+    palette = load_printer(PRINTER).primaries
     for c in (design.colors, design.render_colors):
-        np.testing.assert_allclose(nearest_printable(c, PRIMARIES), c, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(nearest_printable(c, palette), c, rtol=0, atol=1e-6)
     with np.load(out / "palette_weights.npz") as saved:
         weights, names, primaries = saved["weights"], saved["palette"], saved["primaries"]
-    assert weights.shape == design.render_colors.shape[:-1] + (len(PRIMARIES),)
-    assert list(names) == list(load_printer(PRINTER).palette) and np.array_equal(primaries, PRIMARIES)
+    assert weights.shape == design.render_colors.shape[:-1] + (len(palette),)
+    assert list(names) == list(load_printer(PRINTER).palette) and np.array_equal(primaries, palette)
     assert weights.min() >= 0 and np.allclose(weights.sum(axis=-1), 1.0, rtol=0, atol=1e-12)
     np.testing.assert_allclose(weights @ primaries, design.render_colors, rtol=0, atol=1e-12)
     loss = json.loads((out / "history.json").read_text())["loss"]

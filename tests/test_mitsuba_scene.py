@@ -20,7 +20,7 @@ def mi():
 
 @pytest.mark.parametrize("tier", ["albedo", "surface", "volume"])
 def test_the_dict_holds_the_printable_mesh_the_sensors_and_the_lights(mi, tier):
-    design, printer = random_design(), load_printer("polyjet-j850")
+    design, printer = random_design(), load_printer("fdm-4color")  # a small gamut: colours move into it
     d = scene_dict(design, scene("orthographic", "perspective"), printer, tier, spp=8)
     assert set(d) == {"type", "integrator", "design", "environment", "view_0", "view_1"}
     assert d["integrator"] == integrator(tier)
@@ -30,10 +30,12 @@ def test_the_dict_holds_the_printable_mesh_the_sensors_and_the_lights(mi, tier):
     mesh = printable_mesh(design, printer)
     params = mi.traverse(d["design"])
     np.testing.assert_allclose(np.array(params["vertex_positions"]).reshape(-1, 3), mesh.vertices, atol=1e-5)
-    colours = np.array(params["mesh_attribute_face_color" if "mesh_attribute_face_color" in params
-                              else "face_color"]).reshape(-1, 3)
-    if tier == "surface":  # lateral bleed mixes neighbours: the mean colour is kept only roughly
-        assert not np.allclose(colours, mesh.face_colors, atol=1e-3)
+    colours = np.array(params["face_color"]).reshape(-1, 3)
+    if tier == "surface":  # lateral bleed mixes neighbours (the FDM profile has none: take the PolyJet one)
+        polyjet = load_printer("polyjet-j850")
+        d = scene_dict(design, scene("orthographic", "perspective"), polyjet, tier, spp=8)
+        colours = np.array(mi.traverse(d["design"])["face_color"]).reshape(-1, 3)
+        assert not np.allclose(colours, printable_mesh(design, polyjet).face_colors, atol=1e-3)
         assert colours.min() >= 0 and colours.max() <= 1
     else:  # as the printer reproduces them: in its gamut
         np.testing.assert_allclose(colours, gamut_map(mesh.face_colors, printer.primaries), atol=1e-6)

@@ -87,17 +87,22 @@ def _predict(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     import time
 
-    from vdinv.design_stage import design, run_key
+    from vdinv.printers import load_printer
+    from vdinv.run_stage import run, run_key
 
     scene = _scene(args.scene)
+    printer = load_printer(args.printer)
     if args.out:
         out = Path(args.out)
     else:
-        key = run_key(scene, scene.design.settings())[:8]
-        out = Path("runs") / scene.name / f"{time.strftime('%Y%m%d-%H%M%S')}-{key}"
-    _, metrics = design(scene, out, resume=(out / "checkpoint.npz").is_file())
-    _print_metrics(metrics, out)
-    return 0
+        out = Path("runs") / scene.name / f"{time.strftime('%Y%m%d-%H%M%S')}-{run_key(scene, printer)[:8]}"
+    result = run(scene, printer, out, command="vdinv " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    for stage, state in result["stages"].items():
+        print(f"{stage:<13} {state}")
+    verdict = ("unprintable on " + args.printer if not result["printable"] else
+               "fidelity check " + ("PASS" if result["pass"] else "FAIL"))
+    print(f"{verdict}; report: {out / 'index.html'}")
+    return 0 if result["printable"] else 1
 
 
 def _design_path(path: str) -> Path:
@@ -125,6 +130,34 @@ def _check(args: argparse.Namespace) -> int:
           f"{settings.max_p95_delta_e:g} per view; {settings.tier} tier, {settings.spp} spp, {result['seconds']:.1f} s); "
           f"wrote {out / 'check.json'}")
     return 0 if result["pass"] else 1
+
+
+def _finetune(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    import numpy as np
+
+    from vdinv.designs import load
+    from vdinv.finetune_stage import finetune
+    from vdinv.printers import load_printer
+
+    scene = _scene(args.scene)
+    if args.iterations is not None:
+        iterations = int(check_number("--iterations", args.iterations, 1, 100_000, integer=True))
+        scene = replace(scene, finetune=replace(scene.finetune, iterations=iterations,
+                                                color_iterations=min(scene.finetune.color_iterations, iterations)))
+    spp = None if args.check_spp is None else int(check_number("--check-spp", args.check_spp, 1, 65536, integer=True))
+    out = Path(args.out)
+    result = finetune(scene, load(_design_path(args.design)), load_printer(args.printer), out, check_spp=spp,
+                      resume=args.resume)
+    print("view  before mean dE00  after mean dE00  change")
+    for v in result["views"]:
+        b, a = v["before"]["mean"], v["after"]["mean"]
+        print(f"{v['index']:>4}  {b:16.2f}  {a:15.2f}  {100 * (a - b) / b:+5.0f}%")
+    mb = np.mean([v["before"]["mean"] for v in result["views"]])
+    ma = np.mean([v["after"]["mean"] for v in result["views"]])
+    print(f"mean {mb:.2f} -> {ma:.2f} ({100 * (ma - mb) / mb:+.0f}%) in {result['seconds']:.0f} s; wrote {out}")
+    return 0
 
 
 def _doctor(args: argparse.Namespace) -> int:
@@ -200,10 +233,16 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--step", choices=["hard", "logistic", "box"], help="step function (default: the scene's)")
     r.set_defaults(run=_predict)
 
-    u = sub.add_parser("run", help="run a scene end to end, as far as the pipeline is built (now: design)",
-                       description="Run SCENE (default: the built-in Figure 1 scene) end to end; the stages built so "
-                                   "far: design with the analytic model and its prediction and scores.")
+    u = sub.add_parser("run", help="run a scene end to end: design, export, printability, check, finetune, report",
+                       description="Run SCENE (default: the built-in Figure 1 scene) end to end: design with the "
+                                   "analytic model, export, printability, the Mitsuba fidelity check, fine-tuning "
+                                   "(with its check), oblique renders and the report (DIR/index.html, report.md, "
+                                   "metrics.json). Rerun with the same --out to resume from the last finished stage. "
+                                   "Exit code 0 when every stage ran (the fidelity verdict is in the report), 1 when "
+                                   "the design is unprintable on the printer, 2 on bad input.")
     u.add_argument("scene", metavar="SCENE", nargs="?", help="scene file (default: the Figure 1 demo scene)")
+    u.add_argument("--printer", default="polyjet-j850", metavar="NAME",
+                   help="shipped profile name or a profile .toml (default: polyjet-j850)")
     u.add_argument("--out", metavar="DIR", help="output folder (default: runs/<scene>/<timestamp>-<hash>/)")
     u.set_defaults(run=_run)
 
@@ -220,6 +259,23 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--spp", type=int, metavar="N", help="samples per pixel (default: the scene's, 64)")
     c.add_argument("--out", required=True, metavar="DIR", help="output folder")
     c.set_defaults(run=_check)
+
+    f = sub.add_parser("finetune", help="fine-tune a design by differentiable rendering in Mitsuba",
+                       description="Optimise DESIGN against SCENE's targets under the printer material model "
+                                   "(surface tier): colours with prb, then heights with direct_projective too, kept "
+                                   "printable. Writes DIR/design.npz, DIR/mesh/, DIR/before/ and DIR/after/ (fidelity "
+                                   "checks), DIR/finetune.json, DIR/history.json and DIR/convergence.png.")
+    f.add_argument("design", metavar="DESIGN_OR_RUN_DIR", help="design.npz, or a folder holding one")
+    f.add_argument("scene", metavar="SCENE", help="scene file (TOML)")
+    f.add_argument("--printer", default="polyjet-j850", metavar="NAME",
+                   help="shipped profile name or a profile .toml (default: polyjet-j850)")
+    f.add_argument("--tier", choices=["surface"], default="surface", help="material model (only surface so far)")
+    f.add_argument("--iterations", type=int, metavar="N", help="Adam iterations (default: the scene's [finetune])")
+    f.add_argument("--check-spp", type=int, metavar="N", help="samples per pixel of the before/after checks "
+                                                              "(default: the scene's [check] spp)")
+    f.add_argument("--resume", action="store_true", help="continue from DIR/finetune_checkpoint.npz")
+    f.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    f.set_defaults(run=_finetune)
 
     o = sub.add_parser("doctor", help="check that Mitsuba and Dr.Jit can run here, and say what to install",
                        description="Report the libLLVM found for Dr.Jit, the Mitsuba variant, and a test render; "

@@ -231,8 +231,10 @@ class _State:
                       np.where(mask_c, 0.0, self.mc), np.where(mask_c, 0.0, self.vc))
 
 
-def _adam_direction(g: np.ndarray, m: np.ndarray, v: np.ndarray, t: int,
+def adam_direction(g: np.ndarray, m: np.ndarray, v: np.ndarray, t: int,
                     beta1: float = 0.9, beta2: float = 0.999) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Adam's bias-corrected step direction for gradient ``g`` at step ``t`` (from 1), and the
+    updated first and second moments ``m`` and ``v``."""
     m = beta1 * m + (1 - beta1) * g
     v = beta2 * v + (1 - beta2) * g * g
     return (m / (1 - beta1**t)) / (np.sqrt(v / (1 - beta2**t)) + 1e-12), m, v
@@ -277,8 +279,8 @@ class _Descent:
         gh, gc = grads if grads is not None else self.evaluate(state, t)[1:]
         lr_h, lr_c = s.lr_height_mm * self.schedule.lr_scale[t], s.lr_color * self.schedule.lr_scale[t]
         if s.method == "adam":
-            dh, mh, vh = _adam_direction(gh, state.mh, state.vh, t + 1)
-            dc, mc, vc = _adam_direction(gc, state.mc, state.vc, t + 1)
+            dh, mh, vh = adam_direction(gh, state.mh, state.vh, t + 1)
+            dc, mc, vc = adam_direction(gc, state.mc, state.vc, t + 1)
             state = _State(state.h - lr_h * dh, state.c - lr_c * dc, mh, vh, mc, vc)
         else:
             state = _State(state.h - lr_h * gh, state.c - lr_c * gc, state.mh, state.vh, state.mc, state.vc)

@@ -7,6 +7,8 @@
     [lighting]  kind = "environment" | "area", radiance, and for "area": azimuth_deg, elevation_deg,
                 distance_mm, size_mm, ambient
     [check]     tier, spp, seed, max_mean_delta_e, max_p95_delta_e
+    [finetune]  iterations, color_iterations, spp, lr_height_mm, lr_color, loss, height_gradient,
+                laplacian, seed, checkpoint_every, log_every
     [[views]]   azimuth_deg, elevation_deg, projection, resolution, extent_mm | distance_mm + fov_deg,
                 target_mm, target = { color | hex | pattern | image, ... }
 
@@ -35,6 +37,7 @@ from vdinv.targets import TargetSpec, target_image
 
 COLOR_MODES = ("bar", "faces")
 LIGHTS = ("environment", "area")
+HEIGHT_GRADIENTS = ("projective", "analytic")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -188,6 +191,43 @@ class CheckSpec:
 
 
 @dataclass(frozen=True, kw_only=True)
+class FinetuneSpec:
+    """Fine-tuning in the physically based model (``vdinv finetune``): Adam for ``iterations``,
+    colours alone for the first ``color_iterations``, then heights and colours; ``spp`` samples per
+    pixel per render (a fresh seed each iteration); step sizes ``lr_height_mm`` (mm) and
+    ``lr_color`` (palette-mix logits); the loss by name (:data:`vdinv.losses.LOSSES`); where the
+    height gradient comes from (``projective``: Mitsuba's ``direct_projective``; ``analytic``: the
+    rendered images' loss gradients through the analytic ``box`` model's visibility Jacobian); the
+    grid-Laplacian preconditioner ``(I + laplacian L)`` of the height gradient (0: none); a
+    checkpoint every ``checkpoint_every`` iterations and CIEDE2000 logged every ``log_every``."""
+
+    iterations: int = 100
+    color_iterations: int = 40
+    spp: int = 4
+    lr_height_mm: float = 0.01
+    lr_color: float = 0.1
+    loss: str = "mse"
+    height_gradient: str = "projective"
+    laplacian: float = 0.0
+    seed: int = 0
+    checkpoint_every: int = 10
+    log_every: int = 5
+
+    def __post_init__(self) -> None:
+        check_number("finetune.iterations", self.iterations, 1, 100_000, integer=True)
+        check_number("finetune.color_iterations", self.color_iterations, 0, self.iterations, integer=True)
+        check_number("finetune.spp", self.spp, 1, 4096, integer=True)
+        check_number("finetune.lr_height_mm", self.lr_height_mm, 0.0)
+        check_number("finetune.lr_color", self.lr_color, 0.0)
+        check_choice("finetune.loss", self.loss, tuple(LOSSES))
+        check_choice("finetune.height_gradient", self.height_gradient, HEIGHT_GRADIENTS)
+        check_number("finetune.laplacian", self.laplacian, 0.0)
+        check_number("finetune.seed", self.seed, 0, integer=True)
+        check_number("finetune.checkpoint_every", self.checkpoint_every, 1, integer=True)
+        check_number("finetune.log_every", self.log_every, 1, integer=True)
+
+
+@dataclass(frozen=True, kw_only=True)
 class Scene:
     name: str
     description: str = ""
@@ -196,6 +236,7 @@ class Scene:
     design: DesignSpec = field(default_factory=DesignSpec)
     lighting: LightingSpec = field(default_factory=LightingSpec)
     check: CheckSpec = field(default_factory=CheckSpec)
+    finetune: FinetuneSpec = field(default_factory=FinetuneSpec)
     views: tuple[ViewSpec, ...]
     base_dir: str = "."
 

@@ -1,0 +1,190 @@
+"""Fine-tuning in Mitsuba: the render mesh, gradients against finite differences, a scene that
+fine-tuning provably improves, and resumption."""
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+from mitsuba_cases import VIEWS, random_design, scene
+from vdinv.cli import main
+from vdinv.designs import Design, load, save
+from vdinv.exports import printable_mesh
+from vdinv.finetune import DifferentiableScene
+from vdinv.finetune_stage import finetune, initial_logits
+from vdinv.colour_params import to_colors
+from vdinv.mitsuba_env import mitsuba
+from vdinv.mitsuba_render import render_view
+from vdinv.mitsuba_scene import scene_dict
+from vdinv.printers import load_printer
+from vdinv.render_mesh import BASE, render_mesh, visible_patches
+from vdinv.scenes import FinetuneSpec, GridSpec, Scene, ViewSpec
+from vdinv.targets import TargetSpec
+
+COLOR_RTOL = 0.02  # colour gradients: prb re-traces the same paths, so the estimate is exact per sample set
+COLOR_ATOL = 2e-5  # ... up to Russian roulette, which depends on the albedo (gradients here are 1e-3 to 1e-2)
+HEIGHT_RTOL = 0.15  # one isolated bar: direct_projective at 64 spp against central differences at 4096 spp
+
+
+@pytest.fixture(scope="module")
+def mi():
+    return mitsuba()
+
+
+def test_the_render_mesh_shows_the_printable_object(mi):
+    """Centred albedo renders of the render mesh and of the printable mesh agree on 99% of pixels
+    (the 2 um slits between boxes aside)."""
+    names = list(VIEWS)
+    design, printer = random_design(), load_printer("ideal")
+    d = scene_dict(design, scene(*names), printer, "albedo", spp=1, centred=True)
+    reference = mi.load_dict(d)
+    m = render_mesh(6, 8, 0.5, printer.base_thickness_mm)
+    table = np.concatenate([design.face_colors.reshape(-1, 3), np.ones((1, 3))])
+    props = mi.Properties()
+    props["bsdf"] = mi.load_dict({"type": "diffuse", "reflectance": {"type": "mesh_attribute", "name": "face_color"}})
+    shape = mi.Mesh("design", len(m.positions), len(m.faces), props=props)
+    shape.add_attribute("face_color", 3, table[np.where(m.source == BASE, -1, m.source)].astype(np.float32).ravel())
+    params = mi.traverse(shape)
+    params["vertex_positions"] = mi.Float(m.vertices(design.heights).astype(np.float32).ravel())
+    params["faces"] = mi.UInt32(m.faces.astype(np.uint32).ravel())
+    params.update()
+    d["design"] = shape
+    ours = mi.load_dict(d)
+    for i in range(len(names)):
+        same = np.abs(render_view(ours, i, 1, 0).rgb - render_view(reference, i, 1, 0).rgb).max(axis=-1) < 1e-4
+        assert same.mean() >= 0.99, names[i]
+
+
+def test_visible_patches_cover_the_printable_surface():
+    design = random_design()
+    m = render_mesh(6, 8, 0.5, 1.0)
+    area, _ = visible_patches(m, design.heights, 0.5)
+    printed = trimesh.Trimesh(*[getattr(printable_mesh(design, load_printer("ideal")), k) for k in ("vertices", "faces")])
+    assert area.sum() == pytest.approx(printed.area, rel=1e-2)  # the inset shrinks each box by 2 um a side
+    tri = m.vertices(design.heights)[m.faces]
+    normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    centres = tri.mean(axis=1)
+    bar_centres = np.stack([(m.bar % 8 + 0.5) * 0.5, (m.bar // 8 + 0.5) * 0.5, design.heights.ravel()[m.bar] / 2 - 0.5], -1)
+    assert np.all(np.einsum("ij,ij->i", normals, centres - bar_centres) > 0)  # wound outwards
+
+
+def _tiny(grid, printer="ideal", target=(0.1, 0.1, 0.1)):
+    view = ViewSpec(azimuth_deg=20.0, elevation_deg=30.0, projection="perspective", distance_mm=20.0, fov_deg=12.0,
+                    resolution=(32, 32), target=TargetSpec(color=target))
+    return Scene(name="tiny", grid=GridSpec(nx=grid, ny=grid, pitch_mm=1.0, max_height_mm=3.0, colors="faces"),
+                 views=(view,)), load_printer(printer)
+
+
+def test_colour_gradient_matches_finite_differences(mi):
+    sc, printer = _tiny(3)
+    rng = np.random.default_rng(0)
+    h, c = rng.uniform(0.5, 2.0, (3, 3)), rng.uniform(0.2, 0.9, (3, 3, 5, 3))
+    diff = DifferentiableScene(sc, printer, spp=64, white=[np.ones(3)])
+    grad = diff.step(h, c, 7, with_heights=False).grad_faces
+    for k in [(1, 1, 0, 1), (0, 2, 1, 0), (2, 2, 3, 2)]:
+        e = np.zeros_like(c)
+        e[k] = 0.05
+        fd = (diff.step(h, c + e, 7, with_heights=False).loss - diff.step(h, c - e, 7, with_heights=False).loss) / 0.1
+        assert grad[k] == pytest.approx(fd, rel=COLOR_RTOL, abs=COLOR_ATOL), k
+
+
+def test_height_gradient_of_an_isolated_bar_matches_finite_differences(mi):
+    sc, printer = _tiny(1)
+    h, c = np.array([[1.5]]), np.full((1, 1, 5, 3), 0.8)
+    grads = [DifferentiableScene(sc, printer, spp=64, white=[np.ones(3)]).step(h, c, s, with_heights=True).grad_heights
+             for s in range(3)]
+    fine = DifferentiableScene(sc, printer, spp=4096, white=[np.ones(3)])
+    fd = (fine.step(h + 0.1, c, 7, with_heights=False).loss - fine.step(h - 0.1, c, 7, with_heights=False).loss) / 0.2
+    assert np.mean(grads) == pytest.approx(fd, rel=HEIGHT_RTOL)
+
+
+def test_initial_logits_reproduce_printable_colours():
+    primaries = load_printer("fdm-4color").primaries
+    colours = to_colors(np.random.default_rng(0).normal(0, 1, (20, 4)), primaries)
+    np.testing.assert_allclose(to_colors(initial_logits(colours, primaries), primaries), colours, atol=0.01)
+
+
+GLOSS_SCENE = """
+name = "gloss"
+[grid]
+nx = 4
+ny = 4
+pitch_mm = 1.0
+max_height_mm = 1.0
+[check]
+spp = 64
+[finetune]
+iterations = {iterations}
+color_iterations = {iterations}
+spp = 8
+lr_color = 0.03
+loss = "mse"
+checkpoint_every = 3
+[[views]]
+azimuth_deg = 30.0
+elevation_deg = 70.0
+projection = "perspective"
+distance_mm = 30.0
+fov_deg = 6.0
+resolution = [24, 24]
+target = {{ color = [0.25, 0.45, 0.35] }}
+"""
+
+
+def _gloss(tmp_path, iterations=30):
+    path = tmp_path / "gloss.toml"
+    path.write_text(GLOSS_SCENE.format(iterations=iterations))
+    design = tmp_path / "flat.npz"
+    save(Design(np.full((4, 4), 0.5), np.broadcast_to((0.25, 0.45, 0.35), (4, 4, 3)).copy(), 1.0), design)
+    return path, design
+
+
+def test_finetuning_compensates_gloss(tmp_path, capsys):
+    """A flat design in exactly the target colour looks lighter under the PolyJet profile's glossy
+    surface (specular reflection of the white environment); fine-tuning darkens it back."""
+    scene_file, design = _gloss(tmp_path)
+    out = tmp_path / "ft"
+    assert main(["finetune", str(design), str(scene_file), "--out", str(out)]) == 0
+    result = json.loads((out / "finetune.json").read_text())
+    (view,) = result["views"]
+    assert view["before"]["mean"] > 2.0
+    assert view["after"]["mean"] <= 0.7 * view["before"]["mean"]
+    for name in ("design.npz", "mesh/design.3mf", "before/check.json", "after/check.json", "history.json",
+                 "convergence.png"):
+        assert (out / name).is_file(), name
+    assert not (out / "finetune_checkpoint.npz").exists()
+    assert "->" in capsys.readouterr().out
+
+
+def test_an_interrupted_finetune_resumes_to_the_same_result(tmp_path, monkeypatch):
+    from vdinv.scenes import load_scene
+
+    scene_file, design_path = _gloss(tmp_path, iterations=6)
+    sc, design, printer = load_scene(scene_file), load(design_path), load_printer("polyjet-j850")
+    finetune(sc, design, printer, tmp_path / "whole", progress=False)
+    calls = {"n": 0}
+    step = DifferentiableScene.step
+
+    def failing(self, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 5:
+            raise KeyboardInterrupt
+        return step(self, *args, **kwargs)
+
+    monkeypatch.setattr(DifferentiableScene, "step", failing)
+    with pytest.raises(KeyboardInterrupt):
+        finetune(sc, design, printer, tmp_path / "cut", progress=False)
+    assert (tmp_path / "cut" / "finetune_checkpoint.npz").is_file()
+    monkeypatch.setattr(DifferentiableScene, "step", step)
+    finetune(sc, design, printer, tmp_path / "cut", resume=True, progress=False)
+    whole, cut = load(tmp_path / "whole" / "design.npz"), load(tmp_path / "cut" / "design.npz")
+    np.testing.assert_allclose(cut.colors, whole.colors, atol=1e-5)  # LLVM renders repeat to about 1e-7
+    history = json.loads((tmp_path / "cut" / "history.json").read_text())
+    assert len(history["loss"]) == 6
+
+
+def test_bad_input_exits_2(tmp_path, capsys):
+    scene_file, design = _gloss(tmp_path)
+    assert main(["finetune", str(design), str(scene_file), "--iterations", "0", "--out", str(tmp_path / "o")]) == 2
+    assert "--iterations" in capsys.readouterr().err

@@ -1,0 +1,183 @@
+"""Fine-tuning in the physically based model: gradients of an image loss from Mitsuba, w.r.t. the
+design's heights (mm) and colours (linear RGB), under the printer material model.
+
+The print is the fixed-topology :mod:`vdinv.render_mesh` (closed boxes) under the ``surface``
+tier's material, the scene's lights and one sensor per view. A step renders every view with ``prb`` (the full surface model: gloss, inter-reflections,
+lateral bleed), divides by the white reference, puts the scene's background behind and evaluates
+the loss by name (:data:`vdinv.losses.LOSSES`) in numpy; its image gradients are pulled back
+through Mitsuba by a linear surrogate ``sum(image * dL/dimage)``:
+
+- colours: through ``prb``'s adjoint into the ``face_color`` attribute, then through the bleed
+  matrix (over the visible part of each face) onto the design's per-face colours;
+- heights (optional, perspective views only): through ``direct_projective`` (visibility
+  gradients, ``sppc = sppp = spp``, ``sppi = 0``) into the vertex positions, which gather the
+  heights, so the gradient lands on the heights directly. (:mod:`vdinv.finetune_stage` can
+  instead pull the same image gradients through the analytic model's exact visibility Jacobian.)
+
+Every render gets a fresh seed from the run's seed, the iteration and the view. Mitsuba and
+Dr.Jit are imported only here and by the other rendering modules.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vdinv.heightfield import face_colors
+from vdinv.losses import LOSSES
+from vdinv.materials import SURFACE_DEPTH, bleed_matrix, surface_bsdf
+from vdinv.printers import Printer
+from vdinv.render_mesh import BASE, RenderMesh, render_mesh, visible_patches
+from vdinv.scenes import Scene
+
+FACE_COLOR_KEY = "design.face_color"
+POSITIONS_KEY = "design.vertex_positions"
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """One evaluation: the loss, the normalised images (h, w, 3) linear RGB with the loss's
+    gradients w.r.t. them, and the gradients w.r.t. heights (ny, nx) mm (zeros when not asked
+    for) and per-face colours (ny, nx, 5, 3)."""
+
+    loss: float
+    images: list[np.ndarray]
+    image_grads: list[np.ndarray]
+    grad_heights: np.ndarray
+    grad_faces: np.ndarray
+
+
+class DifferentiableScene:
+    """The Mitsuba scene of one design grid for gradient steps (built once; parameters change)."""
+
+    def __init__(self, scene: Scene, printer: Printer, *, spp: int, white: list[np.ndarray], loss: str = "mse"):
+        import mitsuba as mi
+
+        from vdinv.mitsuba_env import mitsuba
+        from vdinv.mitsuba_scene import emitters, sensor
+
+        mitsuba()
+        self.scene, self.printer, self.spp, self.white, self.loss_name = scene, printer, spp, white, loss
+        ny, nx = scene.grid.ny, scene.grid.nx
+        self.mesh: RenderMesh = render_mesh(ny, nx, scene.grid.pitch_mm, printer.base_thickness_mm)
+        self.base = np.asarray(printer.palette.get("white", (1.0, 1.0, 1.0)))
+        props = mi.Properties()
+        props["bsdf"] = mi.load_dict(surface_bsdf("surface", printer.surface.roughness, printer.surface.ior))
+        shape = mi.Mesh("design", len(self.mesh.positions), len(self.mesh.faces), props=props)
+        shape.add_attribute("face_color", 3, np.full(3 * len(self.mesh.faces), 0.5, dtype=np.float32))
+        params = mi.traverse(shape)
+        params["vertex_positions"] = mi.Float(self.mesh.positions.astype(np.float32).ravel())
+        params["faces"] = mi.UInt32(self.mesh.faces.astype(np.uint32).ravel())
+        params.update()
+        reach = float(np.hypot(*scene.size_mm) + 2 * scene.grid.max_height_mm + printer.base_thickness_mm)
+        d = {"type": "scene", "design": shape}
+        d.update(emitters(scene.lighting, scene.size_mm))
+        for i, v in enumerate(scene.views):
+            d[f"view_{i}"] = sensor(v.camera(), scene.size_mm, reach, spp=spp, sample_border=True)
+        self.mi_scene = mi.load_dict(d)
+        self.params = mi.traverse(self.mi_scene)
+        self.sensors = {s.id(): s for s in self.mi_scene.sensors()}
+        self.prb = mi.load_dict({"type": "prb", "max_depth": SURFACE_DEPTH, "hide_emitters": True})
+        self.projective = mi.load_dict({"type": "direct_projective", "sppc": spp, "sppp": spp, "sppi": 0,
+                                        "hide_emitters": True})
+        self.perspective = [i for i, v in enumerate(scene.views) if v.projection == "perspective"]
+        self.targets = scene.targets()
+        self._bleed_cache = None
+        vertex_bar = self.mesh.vertex_bar
+        self._gather = mi.UInt32(np.where(vertex_bar >= 0, vertex_bar, ny * nx).astype(np.uint32))
+        self._fixed = mi.Float(self.mesh.positions.astype(np.float32).ravel())
+        self._is_top = mi.Bool(vertex_bar >= 0)
+
+    def _table(self, faces: np.ndarray) -> np.ndarray:
+        """Colour sources (ny nx 5 + 1, 3): every face colour, then the base colour."""
+        return np.concatenate([faces.reshape(-1, 3), self.base[None]])
+
+    def _bleed(self, heights: np.ndarray):
+        """The bleed matrix (F, F) among the visible triangles (hidden ones keep their colour),
+        reused while the heights stay the same."""
+        import scipy.sparse as sp
+
+        if self._bleed_cache is not None and np.array_equal(self._bleed_cache[0], heights):
+            return self._bleed_cache[1]
+        areas, centres = visible_patches(self.mesh, heights, self.scene.grid.pitch_mm)
+        seen = np.flatnonzero(areas > 0)
+        n = len(areas)
+        pick = sp.csr_matrix((np.ones(len(seen)), (np.arange(len(seen)), seen)), shape=(len(seen), n))
+        hidden = sp.diags((areas <= 0).astype(np.float64))
+        matrix = (pick.T @ bleed_matrix(centres[seen], areas[seen], self.printer.lateral_bleed_mm) @ pick
+                  + hidden).tocsr()
+        self._bleed_cache = (heights.copy(), matrix)
+        return matrix
+
+    def step(self, heights: np.ndarray, colors: np.ndarray, seed: int, *, with_heights: bool) -> StepResult:
+        """Loss and gradients at ``heights`` (ny, nx) mm and ``colors`` (ny, nx, 3) or (ny, nx, 5, 3)
+        linear RGB (already printable: no gamut mapping here)."""
+        import drjit as dr
+        import mitsuba as mi
+
+        faces = face_colors(colors)
+        source_rows = np.where(self.mesh.source == BASE, len(self._table(faces)) - 1, self.mesh.source)
+        bleed = self._bleed(heights)
+        attribute = bleed @ self._table(faces)[source_rows]
+        h = mi.Float(heights.astype(np.float32).ravel())
+        if with_heights:
+            dr.enable_grad(h)
+        color_attr = mi.Float(attribute.astype(np.float32).ravel())
+        dr.enable_grad(color_attr)
+        self.params[FACE_COLOR_KEY] = color_attr
+        self.params[POSITIONS_KEY] = self._positions(h)
+        self.params.update()
+        background = np.asarray(self.scene.render.background)
+        renders, images = [], []
+        for i in range(len(self.scene.views)):
+            out = mi.render(self.mi_scene, self.params, sensor=self.sensors[f"view_{i}"], integrator=self.prb,
+                            seed=_seed(seed, i, 0), spp=self.spp)
+            renders.append(out)
+            rgba = np.asarray(out, dtype=np.float64)
+            images.append(rgba[..., :3] / self.white[i] + (1.0 - rgba[..., 3:4]) * background)
+        loss, grads = LOSSES[self.loss_name](images, list(self.targets))
+        surrogate = 0.0
+        for i, (out, g) in enumerate(zip(renders, grads)):
+            surrogate = surrogate + self._surrogate(out, g, i)
+        dr.backward(surrogate)
+        grad_attr = np.asarray(dr.grad(color_attr), dtype=np.float64).reshape(-1, 3)
+        grad_table = np.zeros((len(self._table(faces)), 3))
+        np.add.at(grad_table, source_rows, bleed.T @ grad_attr)
+        grad_h = np.zeros(heights.size)
+        if with_heights and self.perspective:
+            dr.disable_grad(color_attr)
+            for i in self.perspective:
+                self.params[POSITIONS_KEY] = self._positions(h)
+                self.params.update()
+                out = mi.render(self.mi_scene, self.params, sensor=self.sensors[f"view_{i}"],
+                                integrator=self.projective, seed=_seed(seed, i, 1))
+                dr.backward(self._surrogate(out, grads[i], i))
+            grad_h = np.asarray(dr.grad(h), dtype=np.float64)
+        return StepResult(loss, images, grads, grad_h.reshape(heights.shape), grad_table[:-1].reshape(faces.shape))
+
+    def _positions(self, h):
+        """Vertex positions (flat xyz) with top vertices at the gathered heights."""
+        import drjit as dr
+        import mitsuba as mi
+
+        z_top = dr.gather(mi.Float, dr.concat([h, mi.Float(0.0)]), self._gather)
+        fixed = dr.unravel(mi.Point3f, self._fixed)
+        z = dr.select(self._is_top, z_top, fixed.z)
+        return dr.ravel(mi.Point3f(fixed.x, fixed.y, z))
+
+    def _surrogate(self, out, grad: np.ndarray, i: int):
+        """``sum(image * dL/dimage)`` for the normalised image of render ``out`` (rgba tensor)."""
+        import drjit as dr
+        import mitsuba as mi
+
+        background = np.asarray(self.scene.render.background)
+        weight = np.zeros(grad.shape[:2] + (4,), dtype=np.float32)
+        weight[..., :3] = grad / self.white[i]
+        weight[..., 3] = -np.sum(grad * background, axis=-1)
+        return dr.sum(out * mi.TensorXf(weight), axis=None)
+
+
+def _seed(seed: int, view: int, kind: int) -> int:
+    """The sampler seed (32 bits) of one render: the step's seed, the view, and the integrator."""
+    return (seed * 2_654_435_761 + view * 40_503 + kind * 97) % 2**32

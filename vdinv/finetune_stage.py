@@ -1,0 +1,238 @@
+"""Stage: fine-tune a design in the physically based model, resumable, with before/after checks.
+
+``finetune(scene, design, printer, out)`` starts from the (analytic) design, keeps it printable
+(heights within the scene's and the printer's limits and snapped to layers at the end, colours as
+convex mixes of the palette: :class:`vdinv.colour_params.PaletteMix`) and runs Adam on the
+gradients of :class:`vdinv.finetune.DifferentiableScene`: colours alone first, then heights and
+colours (``[finetune]`` of the scene). It writes into ``DIR``:
+
+- ``design.npz``: the refined design; ``mesh/design.3mf`` (and ``design-texture.3mf``) through
+  the export stage;
+- ``before/`` and ``after/``: the fidelity check (:mod:`vdinv.check_stage`) of the starting and the
+  refined design, renders and CIEDE2000 maps included;
+- ``finetune.json``: ``{"views": [{"index": i, "before": S, "after": S}], "seconds": t, ...}``
+  with ``S`` the target-vs-render statistics of ``check.json``;
+- ``history.json`` and ``convergence.png``: loss and mean CIEDE2000 (of the iteration's own
+  low-spp renders, over the object's pixels) against iteration and against seconds.
+
+``DIR/finetune_checkpoint.npz`` (atomic, every ``checkpoint_every`` iterations) lets ``resume``
+continue where an interrupted run stopped; it is removed when the run completes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from vdinv import __version__
+from vdinv.colour_params import PaletteMix
+from vdinv.colorimetry import delta_e_2000
+from vdinv.config import digest, source_digest
+from vdinv.designs import Design, save
+from vdinv.errors import InputError
+from vdinv.gamut import gamut_map
+from vdinv.heightfield import face_colors
+from vdinv.io import atomic_write, write_json
+from vdinv.optimize import adam_direction
+from vdinv.printability import snap_heights
+from vdinv.printers import Printer
+from vdinv.scenes import Scene
+
+WEIGHT_FLOOR = 1e-3  # convex weights start at least this large, so no logit starts saturated
+
+
+def initial_logits(colors: np.ndarray, primaries: np.ndarray) -> np.ndarray:
+    """Palette-mix logits (..., k) whose colours are close to ``colors`` (..., 3) mapped into the
+    gamut: non-negative least-squares weights, floored at :data:`WEIGHT_FLOOR` and renormalised."""
+    from scipy.optimize import nnls
+
+    target = gamut_map(colors, primaries).reshape(-1, 3)
+    a = np.vstack([primaries.T, np.full((1, len(primaries)), 100.0)])
+    unique, inverse = np.unique(target, axis=0, return_inverse=True)
+    weights = np.array([nnls(a, np.concatenate([c, [100.0]]))[0] for c in unique])
+    weights = np.maximum(weights, WEIGHT_FLOOR)
+    weights /= weights.sum(axis=1, keepdims=True)
+    return np.log(weights)[inverse.ravel()].reshape(colors.shape[:-1] + (len(primaries),))
+
+
+def laplacian_solver(shape: tuple[int, int], weight: float):
+    """``g -> (I + weight L)^-1 g`` for heights ``shape`` (ny, nx), ``L`` the grid graph Laplacian
+    (4-neighbour), factorised once; the identity for ``weight = 0``."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import splu
+
+    if weight == 0:
+        return lambda g: g
+    ny, nx = shape
+
+    def path(n):
+        d = sp.diags([np.ones(n - 1)], [1], shape=(n, n))
+        adj = d + d.T
+        return sp.diags(np.asarray(adj.sum(axis=1)).ravel()) - adj
+
+    lap = sp.kron(sp.identity(ny), path(nx)) + sp.kron(path(ny), sp.identity(nx))
+    lu = splu((sp.identity(ny * nx) + weight * lap).tocsc())
+    return lambda g: lu.solve(g.ravel()).reshape(shape)
+
+
+def analytic_height_grad(scene: Scene, printer: Printer, heights: np.ndarray, colors: np.ndarray,
+                         image_grads: list[np.ndarray]) -> np.ndarray:
+    """Height gradient (ny, nx) of a loss whose gradients w.r.t. the rendered images are
+    ``image_grads``, through the analytic ``box`` model of the printed object (exact visibility,
+    no Monte Carlo noise; shading differences between the two models are ignored)."""
+    from vdinv.heightfield import Canvas, render_view_grad
+    from vdinv.steps import Step
+
+    canvas = Canvas(pitch_mm=scene.grid.pitch_mm, base_color=tuple(printer.palette.get("white", (1.0, 1.0, 1.0))),
+                    base_depth_mm=printer.base_thickness_mm, background=tuple(scene.render.background))
+    faces = face_colors(colors)
+    return sum(render_view_grad(heights, faces, v.camera(), canvas, Step(name="box"), g,
+                                lateral_samples=scene.render.lateral_samples)[0]
+               for v, g in zip(scene.views, image_grads))
+
+
+def _key(scene: Scene, design: Design, printer: Printer) -> str:
+    """A hash of everything that determines the run: scene, printer, starting design, code."""
+    arrays = hashlib.sha256(design.heights.tobytes() + design.render_colors.tobytes()).hexdigest()
+    return digest(replace(scene, base_dir="."), printer, arrays, __version__, source_digest())
+
+
+def _plot(history: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 2, figsize=(9, 6), constrained_layout=True)
+    logged = np.asarray(history["logged"], dtype=int)
+    de = np.asarray(history["delta_e"])
+    for col, (x, label) in enumerate(((np.arange(len(history["loss"])), "iteration"),
+                                      (np.asarray(history["seconds"]), "seconds"))):
+        axes[0, col].plot(x, history["loss"])
+        axes[0, col].set(xlabel=label, ylabel=f"loss ({history['loss_name']})", yscale="log")
+        for v in range(de.shape[1] if de.ndim == 2 else 0):
+            axes[1, col].plot(x[logged], de[:, v], label=f"view {v}")
+        axes[1, col].set(xlabel=label, ylabel="mean CIEDE2000 (iteration's render)")
+        if de.ndim == 2:
+            axes[1, col].legend()
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
+    plt.close(fig)
+
+
+def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check_spp: int | None = None,
+             before: Path | None = None, resume: bool = False, progress: bool = True) -> dict:
+    """Run the stage (see the module docstring); returns ``finetune.json``. ``before``: a finished
+    check of ``design`` with the same settings to reuse instead of ``out/before``."""
+    from tqdm import tqdm
+
+    from vdinv.check_stage import analytic_images, check, settings_for
+    from vdinv.exports import export
+    from vdinv.finetune import DifferentiableScene
+    from vdinv.mitsuba_env import mitsuba
+    from vdinv.mitsuba_render import render_view, white_level
+    from vdinv.mitsuba_scene import printed_object, reach, white_reference_dict
+    from vdinv.predict_stage import check_fits
+
+    check_fits(design, scene)
+    spec = scene.finetune
+    started = time.perf_counter()
+    settings = settings_for(scene, tier="surface", spp=check_spp)
+    key = _key(scene, design, printer)
+    ckpt_path = out / "finetune_checkpoint.npz"
+    state = _load(ckpt_path, key) if resume else None
+    before_dir = before or out / "before"
+    if before is None and state is None:
+        before_result = check(scene, design, printer, settings, before_dir, progress=progress)
+    else:
+        before_result = json.loads((before_dir / "check.json").read_text())
+    mi = mitsuba()
+    obj = printed_object(design, printer, "surface")
+    _, masks = analytic_images(scene, obj.heights, obj.faces, printer, obj.base_color)
+    white_scene = mi.load_dict(white_reference_dict(scene, "surface", reach(scene, obj), spp=settings.spp))
+    white = [white_level(render_view(white_scene, i, settings.spp, settings.seed), m) for i, m in enumerate(masks)]
+    model = PaletteMix(printer.primaries)
+    per_face = design.face_colors is not None
+    top = min(scene.grid.max_height_mm, printer.max_height_mm)
+    if state is None:
+        state = {"it": 0, "heights": np.clip(design.heights, 0.0, top), "logits": initial_logits(design.render_colors,
+                                                                                               printer.primaries),
+                 "history": {"loss": [], "seconds": [], "logged": [], "delta_e": [], "loss_name": spec.loss},
+                 "elapsed": 0.0}
+        for name in ("mh", "vh"):
+            state[name] = np.zeros_like(state["heights"])
+        for name in ("mc", "vc"):
+            state[name] = np.zeros_like(state["logits"])
+    diff = DifferentiableScene(scene, printer, spp=spec.spp, white=white, loss=spec.loss)
+    precondition = laplacian_solver(design.heights.shape, spec.laplacian)
+    bar = tqdm(total=spec.iterations, initial=state["it"], desc=f"finetune {scene.name}", unit="it",
+               disable=not progress)
+    t0 = time.perf_counter() - state["elapsed"]
+    hist = state["history"]
+    for it in range(state["it"], spec.iterations):
+        with_heights = it >= spec.color_iterations and spec.lr_height_mm > 0
+        colors = model.colors(state["logits"])
+        step = diff.step(state["heights"], colors, int(spec.seed * 1_000_003 + it),
+                         with_heights=with_heights and spec.height_gradient == "projective")
+        grad_heights = (analytic_height_grad(scene, printer, state["heights"], colors, step.image_grads)
+                        if with_heights and spec.height_gradient == "analytic" else step.grad_heights)
+        grad_colors = step.grad_faces if per_face else step.grad_faces.sum(axis=2)
+        dc, state["mc"], state["vc"] = adam_direction(model.grad(state["logits"], grad_colors), state["mc"],
+                                                      state["vc"], it + 1)
+        state["logits"] = state["logits"] - spec.lr_color * dc
+        if with_heights:
+            dh, state["mh"], state["vh"] = adam_direction(precondition(grad_heights), state["mh"], state["vh"],
+                                                          it + 1 - spec.color_iterations)
+            state["heights"] = np.clip(state["heights"] - spec.lr_height_mm * dh, 0.0, top)
+        hist["loss"].append(step.loss)
+        hist["seconds"].append(time.perf_counter() - t0)
+        if it % spec.log_every == 0 or it == spec.iterations - 1:
+            hist["logged"].append(it)
+            hist["delta_e"].append([float(delta_e_2000(t, img)[m].mean()) for t, img, m in
+                                    zip(diff.targets, step.images, masks)])
+        bar.update(1)
+        bar.set_postfix(loss=f"{step.loss:.4g}", refresh=False)
+        state["it"] = it + 1
+        state["elapsed"] = time.perf_counter() - t0
+        if state["it"] % spec.checkpoint_every == 0 and state["it"] < spec.iterations:
+            _save(ckpt_path, state, key)
+    bar.close()
+    colors = np.clip(model.colors(state["logits"]), 0.0, 1.0)  # convex mixes: in [0, 1] but for rounding
+    heights = snap_heights(state["heights"], printer.layer_height_mm)
+    refined = Design(heights, colors[:, :, 0] if per_face else colors, design.pitch_mm, colors if per_face else None)
+    save(refined, out / "design.npz")
+    export(refined, printer, "3mf", out / "mesh")
+    write_json(out / "history.json", hist)
+    _plot(hist, out / "convergence.png")
+    after = check(scene, refined, printer, settings, out / "after", progress=progress)
+    result = {"views": [{"index": b["index"], "before": b["target_vs_render"], "after": a["target_vs_render"]}
+                        for b, a in zip(before_result["views"], after["views"])],
+              "seconds": state["elapsed"], "seconds_total": time.perf_counter() - started,
+              "iterations": spec.iterations, "printer": printer.name, "tier": "surface", "spp": spec.spp,
+              "check_spp": settings.spp, "loss": spec.loss, "before_check": str(before_dir.resolve()),
+              "after_check": str((out / "after").resolve())}
+    write_json(out / "finetune.json", result)
+    ckpt_path.unlink(missing_ok=True)
+    return result
+
+
+def _save(path: Path, state: dict, key: str) -> None:
+    meta = json.dumps({"key": key, "it": state["it"], "elapsed": state["elapsed"], "history": state["history"]})
+    arrays = {k: state[k] for k in ("heights", "logits", "mh", "vh", "mc", "vc")}
+    atomic_write(path, lambda p: np.savez(p, meta=meta, **arrays))
+
+
+def _load(path: Path, key: str) -> dict | None:
+    if not path.is_file():
+        return None
+    with np.load(path) as data:
+        meta = json.loads(str(data["meta"]))
+        if meta["key"] != key:
+            raise InputError("--resume", f"{path} belongs to another design, scene or printer; remove it or drop --resume")
+        state = {k: data[k] for k in data.files if k != "meta"}
+    state.update(it=meta["it"], elapsed=meta["elapsed"], history=meta["history"])
+    return state

@@ -1,0 +1,166 @@
+"""The end-to-end run: design -> export -> printability -> check -> finetune (-> its check) ->
+gallery -> report, each stage saved and reloadable, so an interrupted or failed run resumes from
+the last finished stage.
+
+A run folder holds:
+
+- ``config.json``: the resolved scene and printer, the versions (vdinv, mitsuba, drjit, variant,
+  LLVM), the seeds, and the run's key; ``run.log``: one line per stage event;
+- one folder per stage, complete when its ``stage.json`` (written last, atomically) names the
+  run's key: ``design/`` (:mod:`vdinv.design_stage`), ``export/`` (3MF and GLB),
+  ``printability/printability.json``, ``check/`` (:mod:`vdinv.check_stage` of the analytic design),
+  ``finetune/`` (:mod:`vdinv.finetune_stage`; its ``after/`` is the check of the refined design),
+  ``gallery/`` (oblique Mitsuba renders of the refined design);
+- ``index.html``, ``report.md`` and ``metrics.json``: the report (:mod:`vdinv.report`).
+
+The key hashes the scene, the printer and vdinv's sources: a stage whose ``stage.json`` holds
+another key is redone, as is every stage after it.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from vdinv import __version__
+from vdinv.config import digest, source_digest, to_mapping
+from vdinv.designs import load
+from vdinv.io import write_json
+from vdinv.printers import Printer
+from vdinv.scenes import Scene
+
+STAGES = ("design", "export", "printability", "check", "finetune", "gallery", "report")
+GALLERY_AZIMUTHS = (-60.0, -20.0, 20.0, 60.0, 120.0, 200.0)
+GALLERY_ELEVATION = 35.0
+GALLERY_PIXELS = 192
+
+
+def versions() -> dict:
+    """vdinv, Mitsuba, Dr.Jit, the variant and the libLLVM in use."""
+    from vdinv.mitsuba_env import find_libllvm, mitsuba
+
+    mi = mitsuba()
+    import drjit as dr
+
+    llvm = find_libllvm()
+    return {"vdinv": __version__, "mitsuba": mi.__version__, "drjit": dr.__version__, "variant": mi.variant(),
+            "llvm": {"path": llvm.path, "version": llvm.version, "source": llvm.source}}
+
+
+def run_key(scene: Scene, printer: Printer) -> str:
+    """The identity of a run: scene, printer and vdinv's sources."""
+    return digest(replace(scene, base_dir="."), printer, __version__, source_digest())
+
+
+class _Log:
+    def __init__(self, path: Path):
+        self.path = path
+
+    def __call__(self, message: str) -> None:
+        line = f"{time.strftime('%Y-%m-%d %H:%M:%S')}  {message}\n"
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with self.path.open("a") as f:
+            f.write(line)
+
+
+def _done(folder: Path, key: str) -> bool:
+    marker = folder / "stage.json"
+    return marker.is_file() and json.loads(marker.read_text()).get("key") == key
+
+
+def gallery(scene: Scene, design, printer: Printer, out: Path, *, spp: int) -> list[Path]:
+    """Oblique renders (surface tier) of the printed design around it: ``out/oblique_{k}.exr`` and
+    ``.png``, linear RGB, white-normalised, over the scene's background."""
+    from vdinv.mitsuba_env import mitsuba
+    from vdinv.mitsuba_render import normalised, render_view, white_level
+    from vdinv.mitsuba_scene import printed_object, reach, scene_dict, white_reference_dict
+    from vdinv.imaging import write_view
+    from vdinv.scenes import ViewSpec
+    from vdinv.targets import TargetSpec
+
+    w, d = scene.size_mm
+    distance = 2.2 * float(np.hypot(w, d)) / (2 * np.tan(np.radians(15.0)))
+    views = tuple(ViewSpec(azimuth_deg=a, elevation_deg=GALLERY_ELEVATION, projection="perspective",
+                           distance_mm=distance, fov_deg=30.0, resolution=(GALLERY_PIXELS, GALLERY_PIXELS),
+                           target=TargetSpec(color=(0.0, 0.0, 0.0))) for a in GALLERY_AZIMUTHS)
+    oblique = replace(scene, views=views)
+    mi = mitsuba()
+    mi_scene = mi.load_dict(scene_dict(design, oblique, printer, "surface", spp=spp))
+    obj = printed_object(design, printer, "surface")
+    white_scene = mi.load_dict(white_reference_dict(oblique, "surface", reach(oblique, obj), spp=spp))
+    paths = []
+    for i in range(len(views)):
+        white = white_level(render_view(white_scene, i, spp, 0), np.zeros((GALLERY_PIXELS, GALLERY_PIXELS), bool))
+        image = normalised(render_view(mi_scene, i, spp, 0), white, np.asarray(scene.render.background))
+        write_view(out / f"oblique_{i}", image, {"scene": scene.name, "azimuth_deg": GALLERY_AZIMUTHS[i], "spp": spp})
+        paths.append(out / f"oblique_{i}.png")
+    return paths
+
+
+def run(scene: Scene, printer: Printer, out: Path, *, command: str, progress: bool = True) -> dict:
+    """Run (or resume) every stage; returns ``{"stages": {name: "done" | "reused"}, "pass": bool,
+    "printable": bool}``."""
+    from vdinv.check_stage import check, settings_for
+    from vdinv.design_stage import design as design_stage
+    from vdinv.exports import export
+    from vdinv.finetune_stage import finetune
+    from vdinv.printability import check as printability
+    from vdinv.report import write_report
+
+    key = run_key(scene, printer)
+    log = _Log(out / "run.log")
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "config.json", {"key": key, "command": command, "scene": to_mapping(scene),
+                                     "printer": to_mapping(printer), "versions": versions(),
+                                     "seeds": {"design": scene.design.seed, "check": scene.check.seed,
+                                               "finetune": scene.finetune.seed}})
+    status, redo = {}, False
+    summary = {"printable": True, "pass": None}
+    settings = settings_for(scene)
+    for stage in STAGES:
+        folder = out / stage if stage != "report" else out
+        if stage in ("check", "finetune", "gallery") and not summary["printable"]:
+            status[stage] = "skipped"
+            log(f"{stage}: skipped (the design is unprintable on {printer.name})")
+            continue
+        if not redo and stage != "report" and _done(folder, key):
+            status[stage] = "reused"
+            log(f"{stage}: reused")
+            if stage == "printability":
+                summary["printable"] = json.loads((folder / "printability.json").read_text())["printable"]
+            continue
+        redo = True
+        log(f"{stage}: started")
+        t0 = time.perf_counter()
+        if stage == "design":
+            design_stage(scene, folder, resume=(folder / "checkpoint.npz").is_file(), progress=progress)
+        elif stage == "export":
+            for fmt in ("3mf", "glb"):
+                export(load(out / "design" / "design.npz"), printer, fmt, folder)
+        elif stage == "printability":
+            findings = printability(load(out / "design" / "design.npz"), printer)
+            summary["printable"] = not any(f.fatal for f in findings)
+            write_json(folder / "printability.json", {"printer": printer.name, "printable": summary["printable"],
+                                                      "findings": [vars(f) for f in findings]})
+        elif stage == "check":
+            check(scene, load(out / "design" / "design.npz"), printer, settings, folder, progress=progress)
+        elif stage == "finetune":
+            finetune(scene, load(out / "design" / "design.npz"), printer, folder, before=out / "check",
+                     resume=(folder / "finetune_checkpoint.npz").is_file(), progress=progress)
+        elif stage == "gallery":
+            gallery(scene, load(out / "finetune" / "design.npz"), printer, folder, spp=settings.spp)
+        else:
+            write_report(out)
+        seconds = time.perf_counter() - t0
+        if stage != "report":
+            write_json(folder / "stage.json", {"stage": stage, "key": key, "seconds": seconds})
+        status[stage] = "done"
+        log(f"{stage}: done in {seconds:.1f} s")
+    final = out / "finetune" / "after" / "check.json"
+    if final.is_file():
+        summary["pass"] = json.loads(final.read_text())["pass"]
+    return {"stages": status, **summary}
