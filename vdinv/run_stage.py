@@ -101,9 +101,15 @@ def gallery(scene: Scene, design, printer: Printer, out: Path, *, spp: int) -> l
     return paths
 
 
-def run(scene: Scene, printer: Printer, out: Path, *, command: str, progress: bool = True) -> dict:
-    """Run (or resume) every stage; returns ``{"stages": {name: "done" | "reused"}, "pass": bool,
-    "printable": bool}``."""
+def run(scene: Scene, printer: Printer, out: Path, *, command: str, stages: tuple[str, ...] = STAGES,
+        progress: bool = True) -> dict:
+    """Run (or resume) the ``stages`` (in :data:`STAGES` order; the report always runs); returns
+    ``{"stages": {name: "done" | "reused" | "skipped"}, "pass": bool | None, "printable": bool}``,
+    ``pass`` from the last fidelity check that ran."""
+    from vdinv.errors import check_choice
+
+    for s in stages:
+        check_choice("stages", s, STAGES)
     from vdinv.check_stage import check, settings_for
     from vdinv.design_stage import design as design_stage
     from vdinv.exports import export
@@ -123,6 +129,9 @@ def run(scene: Scene, printer: Printer, out: Path, *, command: str, progress: bo
     settings = settings_for(scene)
     for stage in STAGES:
         folder = out / stage if stage != "report" else out
+        if stage != "report" and stage not in stages:
+            status[stage] = "skipped"
+            continue
         if stage in ("check", "finetune", "gallery") and not summary["printable"]:
             status[stage] = "skipped"
             log(f"{stage}: skipped (the design is unprintable on {printer.name})")
@@ -152,7 +161,9 @@ def run(scene: Scene, printer: Printer, out: Path, *, command: str, progress: bo
             finetune(scene, load(out / "design" / "design.npz"), printer, folder, before=out / "check",
                      resume=(folder / "finetune_checkpoint.npz").is_file(), progress=progress)
         elif stage == "gallery":
-            gallery(scene, load(out / "finetune" / "design.npz"), printer, folder, spp=settings.spp)
+            final = out / "finetune" / "design.npz"
+            gallery(scene, load(final if final.is_file() else out / "design" / "design.npz"), printer, folder,
+                    spp=settings.spp)
         else:
             write_report(out)
         seconds = time.perf_counter() - t0
@@ -160,7 +171,8 @@ def run(scene: Scene, printer: Printer, out: Path, *, command: str, progress: bo
             write_json(folder / "stage.json", {"stage": stage, "key": key, "seconds": seconds})
         status[stage] = "done"
         log(f"{stage}: done in {seconds:.1f} s")
-    final = out / "finetune" / "after" / "check.json"
-    if final.is_file():
-        summary["pass"] = json.loads(final.read_text())["pass"]
+    for final in (out / "finetune" / "after" / "check.json", out / "check" / "check.json"):
+        if final.is_file():
+            summary["pass"] = json.loads(final.read_text())["pass"]
+            break
     return {"stages": status, **summary}
