@@ -160,6 +160,29 @@ def _finetune(args: argparse.Namespace) -> int:
     return 0
 
 
+def _report(args: argparse.Namespace) -> int:
+    from vdinv.report import write_report
+
+    out = Path(args.run_dir)
+    write_report(out)
+    print(f"wrote {out / 'index.html'}, {out / 'report.md'} and {out / 'metrics.json'}")
+    return 0
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from vdinv.compare import compare
+
+    out = Path(args.out)
+    result = compare(Path(args.run_a), Path(args.run_b), out)
+    print("view  A mean dE00  B mean dE00   B - A")
+    for v in result["views"]:
+        print(f"{v['index']:>4}  {v['a_mean_delta_e']:11.2f}  {v['b_mean_delta_e']:11.2f}  {v['difference']:+6.2f}")
+    o = result["overall"]
+    print(f"mean  {o['a_mean_delta_e']:11.2f}  {o['b_mean_delta_e']:11.2f}  {o['difference']:+6.2f}; "
+          f"wrote {out / 'compare.png'}, {out / 'compare.md'} and {out / 'compare.json'}")
+    return 0
+
+
 def _doctor(args: argparse.Namespace) -> int:
     from vdinv.mitsuba_env import doctor
 
@@ -276,6 +299,25 @@ def parser() -> argparse.ArgumentParser:
     f.add_argument("--resume", action="store_true", help="continue from DIR/finetune_checkpoint.npz")
     f.add_argument("--out", required=True, metavar="DIR", help="output folder")
     f.set_defaults(run=_finetune)
+
+    g = sub.add_parser("report", help="redraw the report of a run folder from its saved results",
+                       description="Redraw RUN_DIR/index.html, report.md, metrics.json and figures/ from the run's "
+                                   "saved results (nothing is designed or rendered again); stages the run lacks are "
+                                   "named in the report. Exit code 2 when RUN_DIR is not a run folder.")
+    g.add_argument("run_dir", metavar="RUN_DIR", help="a run folder made by `vdinv run`")
+    g.set_defaults(run=_report)
+
+    m = sub.add_parser("compare", help="compare two runs side by side: renders, CIEDE2000 maps and a table",
+                       description="Compare the fidelity checks of RUN_A and RUN_B view by view: DIR/compare.png "
+                                   "(each one's Mitsuba render and CIEDE2000 map against the target), DIR/compare.md "
+                                   "and DIR/compare.json (mean CIEDE2000 of A and B per view and B - A). A run folder "
+                                   "gives its verdict check (finetune/after, else check); a check folder (holding "
+                                   "check.json, e.g. RUN/check) gives itself. Exit code 2 when the two have different "
+                                   "numbers of views or one has no check.")
+    m.add_argument("run_a", metavar="RUN_A", help="run folder, or a check folder")
+    m.add_argument("run_b", metavar="RUN_B", help="run folder, or a check folder")
+    m.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    m.set_defaults(run=_compare)
 
     o = sub.add_parser("doctor", help="check that Mitsuba and Dr.Jit can run here, and say what to install",
                        description="Report the libLLVM found for Dr.Jit, the Mitsuba variant, and a test render; "

@@ -1,0 +1,260 @@
+"""The run report (index.html, report.md, metrics.json) and the two-run comparison, on synthetic run
+folders: tiny images and JSON in the layout of vdinv.run_stage, no Mitsuba."""
+
+import json
+import shutil
+import subprocess
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from vdinv.check_stage import PAIRS
+from vdinv.colorimetry import STAT_KEYS
+from vdinv.compare import compare
+from vdinv.errors import InputError
+from vdinv.imaging import write_exr, write_png, write_view
+from vdinv.io import write_json
+from vdinv.report import write_report
+
+KEY = "0123456789abcdef"
+PRINTER = "polyjet-j850"
+PIXELS = 8
+ALL_STAGES = ("design", "export", "printability", "check", "finetune", "gallery")
+
+
+def _stats(mean: float) -> dict:
+    return dict(zip(STAT_KEYS, (mean, mean, 2 * mean, 3 * mean, 0.1)))
+
+
+def _image(rng) -> np.ndarray:
+    """A random linear-RGB image (PIXELS, PIXELS, 3) in [0, 1]."""
+    return rng.uniform(0.0, 1.0, (PIXELS, PIXELS, 3))
+
+
+def _check(folder: Path, views: int, mean: float, rng) -> None:
+    """A check folder (check.json and views/) whose target-vs-render means are ``mean + i``."""
+    records = []
+    for i in range(views):
+        for name in ("render", "analytic", "target_gamut"):
+            write_view(folder / "views" / f"view_{i}_{name}", _image(rng))
+        for name in ("delta_e", "delta_e_analytic"):
+            write_exr(folder / "views" / f"view_{i}_{name}.exr", rng.uniform(0, 2 * (mean + i), (PIXELS, PIXELS)))
+        record = {"index": i, "pass": mean + i <= 3.0, "seconds": 0.1}
+        record.update({p: _stats(mean + i) for p in PAIRS})
+        records.append(record)
+    write_json(folder / "check.json", {"views": records, "pass": all(r["pass"] for r in records), "tier": "surface",
+                                       "spp": 16, "seed": 0, "printer": PRINTER, "variant": "llvm_ad_rgb",
+                                       "thresholds": {"max_mean_delta_e": 3.0, "max_p95_delta_e": 6.0}, "seconds": 1.0})
+
+
+def make_run(root: Path, *, views: int = 2, stages=ALL_STAGES, printable: bool = True, before: float = 2.5,
+             after: float = 1.0, seed: int = 0) -> Path:
+    """A run folder with the given finished stages; target-vs-render means ``before + i`` (check/)
+    and ``after + i`` (finetune/after/) for view i."""
+    rng = np.random.default_rng(seed)
+    root.mkdir(parents=True)
+    view_specs = [{"azimuth_deg": 30.0 * i, "elevation_deg": 45.0, "projection": "orthographic"} for i in range(views)]
+    write_json(root / "config.json", {
+        "key": KEY, "command": f"vdinv run tiny.toml --printer {PRINTER} --out {root}",
+        "scene": {"name": "tiny", "description": "a synthetic run", "base_dir": str(root), "views": view_specs},
+        "printer": {"name": PRINTER},
+        "versions": {"vdinv": "0.1.0", "mitsuba": "3.9.1", "drjit": "1.5.0", "variant": "llvm_ad_rgb",
+                     "llvm": {"path": "/usr/lib/libLLVM.so", "version": "19.1.7", "source": "test"}},
+        "seeds": {"design": 0, "check": 0, "finetune": 0}})
+    (root / "tiny.toml").write_text('name = "tiny"\n')
+    log = []
+    for stage in stages:
+        folder = root / stage
+        if stage == "design":
+            for i in range(views):
+                write_view(folder / "views" / f"view_{i}_target", _image(rng))
+                write_view(folder / "views" / f"view_{i}_predicted", _image(rng))
+            write_json(folder / "metrics.json", {"views": [{"index": i, "mse": 0.01, "delta_e_2000": _stats(0.5 + i)}
+                                                           for i in range(views)], "overall": {}})
+            write_json(folder / "history.json", {"loss": list(np.geomspace(1.0, 1e-3, 50)),
+                                                 "accepted_perturbations": 0})
+        elif stage == "printability":
+            write_json(folder / "printability.json", {"printer": PRINTER, "printable": printable, "findings": [
+                {"check": "height", "message": "tallest bar 2.000 mm, printer maximum 1 mm", "fatal": not printable},
+                {"check": "gamut", "message": "CIEDE2000 to the nearest printable colour: mean 1.20, max 4.00, "
+                                              "5% above 3", "fatal": False}]})
+        elif stage == "check":
+            _check(folder, views, before, rng)
+        elif stage == "finetune":
+            _check(folder / "after", views, after, rng)
+            write_json(folder / "finetune.json", {"views": [], "seconds": 12.5, "iterations": 20, "loss": "mse",
+                                                  "spp": 4})
+            write_json(folder / "history.json", {"loss": [1.0, 0.5], "seconds": [0.1, 0.2], "logged": [0, 1],
+                                                 "delta_e": [[3.0] * views, [2.0] * views], "loss_name": "mse"})
+            write_png(folder / "convergence.png", _image(rng))
+        elif stage == "gallery":
+            for k, azimuth in enumerate((-60.0, 20.0, 120.0)):
+                write_view(folder / f"oblique_{k}", _image(rng), {"azimuth_deg": azimuth})
+        write_json(folder / "stage.json", {"stage": stage, "key": KEY, "seconds": 1.5})
+        log.append(f"2025-01-01 00:00:00  {stage}: done in 1.5 s")
+    if not printable:
+        log += [f"2025-01-01 00:00:01  {s}: skipped (the design is unprintable on {PRINTER})"
+                for s in ("check", "finetune", "gallery")]
+    (root / "run.log").write_text("\n".join(log) + "\n")
+    return root
+
+
+class _Sources(HTMLParser):
+    """Every src and href of a page."""
+
+    def __init__(self):
+        super().__init__()
+        self.images, self.links = [], []
+
+    def handle_starttag(self, tag, attrs):
+        attrs = dict(attrs)
+        if tag == "img":
+            self.images.append(attrs)
+        for name in ("src", "href"):
+            if name in attrs:
+                self.links.append(attrs[name])
+
+
+def _sources(run: Path) -> _Sources:
+    parser = _Sources()
+    parser.feed((run / "index.html").read_text())
+    return parser
+
+
+def test_a_complete_run_gets_the_three_files_and_every_image_resolves(tmp_path):
+    run = make_run(tmp_path / "run")
+    write_report(run)
+    for name in ("index.html", "report.md", "metrics.json"):
+        assert (run / name).is_file()
+    page = _sources(run)
+    srcs = {im["src"] for im in page.images}
+    assert all(im["alt"] for im in page.images)
+    assert {"design/views/view_1_target.png", "design/views/view_1_predicted.png", "check/views/view_1_render.png",
+            "finetune/after/views/view_1_render.png", "figures/view_1_delta_e.png", "figures/design_loss.png",
+            "finetune/convergence.png", "gallery/oblique_2.png"} <= srcs
+    for src in page.links:
+        assert not src.startswith(("/", "http:", "https:", "file:", "//")), src
+        assert (run / src).is_file(), src
+    html = (run / "index.html").read_text()
+    assert 'class="missing"' not in html and "Missing:" not in html
+    assert "azimuth 120°" in html  # the gallery captions read from the EXR headers
+    md = (run / "report.md").read_text()
+    for src in srcs:
+        assert f"]({src})" in md
+    with Image.open(run / "figures" / "view_0_delta_e.png") as im:
+        assert im.width > 400  # four heat maps and a colour bar
+
+
+def test_report_md_and_metrics_json_carry_the_verdict_and_numbers(tmp_path):
+    run = make_run(tmp_path / "run", before=2.5, after=1.0)  # view 1 after: 2.0 <= 3, passes
+    write_report(run)
+    md = (run / "report.md").read_text()
+    assert "Fidelity check: PASS (finetune/after/check.json)" in md
+    assert "≤ 3" in md and "≤ 6" in md
+    assert f"--printer {PRINTER} --out {run.resolve()}" in md and "tiny.toml" in md
+    assert "mitsuba | 3.9.1" in md and "gamut" in md
+    m = json.loads((run / "metrics.json").read_text())
+    assert set(m) >= {"views", "overall", "printable", "verdict", "seconds", "missing", "thresholds"}
+    assert m["verdict"] == "pass" and m["verdict_source"] == "finetune/after/check.json" and m["printable"] is True
+    assert m["views"][1] == {"index": 1, "analytic_mean_delta_e": 1.5, "before_mean_delta_e": 3.5,
+                             "after_mean_delta_e": 2.0, "pass": True}
+    assert m["overall"]["before_mean_delta_e"] == pytest.approx(3.0)
+    assert m["seconds"] == {s: 1.5 for s in ALL_STAGES} and m["missing"] == []
+
+
+def test_failing_check_without_finetune_takes_the_verdict_from_check(tmp_path):
+    run = make_run(tmp_path / "run", stages=ALL_STAGES[:4], before=2.5)  # view 1: 3.5 > 3
+    write_report(run)
+    m = json.loads((run / "metrics.json").read_text())
+    assert m["verdict"] == "fail" and m["verdict_source"] == "check/check.json"
+    assert m["views"][1]["after_mean_delta_e"] is None and m["overall"]["after_mean_delta_e"] is None
+    assert m["missing"] == ["finetune", "gallery"]
+    assert "Fidelity check: FAIL (check/check.json)" in (run / "report.md").read_text()
+
+
+def test_an_unprintable_run_still_gets_a_report_naming_what_is_missing(tmp_path):
+    run = make_run(tmp_path / "run", stages=("design", "export", "printability"), printable=False)
+    write_report(run)
+    m = json.loads((run / "metrics.json").read_text())
+    assert m["verdict"] == "unprintable" and m["printable"] is False
+    assert m["missing"] == ["check", "finetune", "gallery"]
+    md = (run / "report.md").read_text()
+    assert f"check (skipped (the design is unprintable on {PRINTER}))" in md
+    assert "*missing: check/views/view_0_render.png*" in md
+    html = (run / "index.html").read_text()
+    assert "Missing:" in html and "missing: finetune/after/views/view_0_render.png" in html
+    assert all((run / im["src"]).is_file() for im in _sources(run).images)
+
+
+def test_redrawing_after_stages_vanish_drops_their_figures(tmp_path):
+    run = make_run(tmp_path / "run")
+    write_report(run)
+    assert (run / "figures" / "view_0_delta_e.png").is_file()
+    for stage in ("check", "finetune"):
+        shutil.rmtree(run / stage)
+    write_report(run)
+    assert not (run / "figures" / "view_0_delta_e.png").exists()
+    assert all((run / im["src"]).is_file() for im in _sources(run).images)
+    assert json.loads((run / "metrics.json").read_text())["verdict"] == "not checked"
+
+
+def test_a_folder_that_is_not_a_run_is_refused_by_name(tmp_path):
+    with pytest.raises(InputError, match="nowhere"):
+        write_report(tmp_path / "nowhere")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(InputError, match="empty.*config.json"):
+        write_report(tmp_path / "empty")
+
+
+def test_compare_writes_figure_and_tables(tmp_path):
+    a = make_run(tmp_path / "a", before=2.5, after=1.0, seed=1)
+    b = make_run(tmp_path / "b", stages=ALL_STAGES[:4], before=2.5, seed=2)
+    out = tmp_path / "cmp"
+    result = compare(a, b, out)
+    assert result["views"][1] == {"index": 1, "a_mean_delta_e": 2.0, "b_mean_delta_e": 3.5, "difference": 1.5}
+    assert result["a"]["check"] == str(a / "finetune/after") and result["b"]["check"] == str(b / "check")
+    assert json.loads((out / "compare.json").read_text()) == result
+    md = (out / "compare.md").read_text()
+    assert "| 1 | 2.00 | 3.50 | +1.50 |" in md and "](compare.png)" in md
+    with Image.open(out / "compare.png") as im:
+        assert im.height > 300 and len(im.convert("RGB").getcolors(maxcolors=1 << 20)) > 20
+    # one run's two checks: what fine-tuning changed
+    within = compare(a / "check", a / "finetune" / "after", tmp_path / "within")
+    assert within["overall"]["difference"] == pytest.approx(-1.5)
+
+
+def test_compare_rejects_runs_of_other_views_or_without_a_check(tmp_path):
+    a = make_run(tmp_path / "a", views=2)
+    b = make_run(tmp_path / "b", views=3)
+    with pytest.raises(InputError, match="3 views"):
+        compare(a, b, tmp_path / "out")
+    c = make_run(tmp_path / "c", stages=("design",))
+    with pytest.raises(InputError, match="no fidelity check"):
+        compare(a, c, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+
+
+def _chromium(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["chromium", "--headless", "--disable-gpu", "--no-sandbox", "--allow-file-access-from-files",
+                           *args], check=False, capture_output=True, text=True, timeout=60)
+
+
+def test_the_page_loads_in_a_headless_browser(tmp_path):
+    if shutil.which("chromium") is None:
+        pytest.skip("Debian's chromium is not installed (apt-get install chromium)")
+    run = make_run(tmp_path / "run")
+    write_report(run)
+    url = (run / "index.html").resolve().as_uri()
+    shot = tmp_path / "shot.png"
+    page = _chromium(f"--screenshot={shot}", "--window-size=1200,2000", "--hide-scrollbars", "--dump-dom", url)
+    assert page.returncode == 0, page.stderr[-2000:]
+    assert 'data-images="ok"' in page.stdout, page.stdout[:500]  # the page's own check: every <img> loaded
+    with Image.open(shot) as im:
+        assert im.size == (1200, 2000)
+        colours = im.convert("RGB").getcolors(maxcolors=1 << 20)
+    assert colours is not None and len(colours) > 50
+    (run / "gallery" / "oblique_1.png").unlink()  # the page's check does see a broken image
+    assert 'data-images="broken: gallery/oblique_1.png"' in _chromium("--dump-dom", url).stdout

@@ -1,0 +1,118 @@
+"""Two runs side by side, for papers: with and without fine-tuning, two printers, two settings.
+
+``compare(a, b, out)`` takes from each run folder the check that gives its verdict
+(:func:`vdinv.report.verdict_check`: the fine-tuned design's, else the analytic design's); given a
+check folder instead (one holding ``check.json``, such as ``RUN/check``), it takes that check, so
+``compare(RUN / "check", RUN / "finetune/after", out)`` shows what fine-tuning changed. It writes,
+from the saved results only (atomically), into ``out``:
+
+- ``compare.png``: per view (a row each) A's render | B's render (the sRGB previews) | A's and B's
+  CIEDE2000 against the target (heat maps on the report's fixed scale, one colour bar);
+- ``compare.md`` and ``compare.json``: per view the mean CIEDE2000 over the object's pixels of A and
+  B against the target and the difference B - A, then the means over the views::
+
+    {"a": {"path": ..., "check": folder, "pass": bool}, "b": {...},
+     "views": [{"index": i, "a_mean_delta_e": x, "b_mean_delta_e": x, "difference": x}],
+     "overall": {"a_mean_delta_e": x, "b_mean_delta_e": x, "difference": x}}
+
+Both must have as many views (:class:`vdinv.errors.InputError` otherwise).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from vdinv.errors import InputError
+from vdinv.io import write_json, write_text
+from vdinv.report import (Picture, Pictures, Table, Text, colour_bar, format_number, load_run, new_figure,
+                          read_delta_e, read_json, read_png, render_mean, save_figure, show_delta_e, to_markdown,
+                          verdict_check)
+
+
+@dataclass(frozen=True)
+class Side:
+    """One side of the comparison: the path as given, its check folder and that ``check.json``."""
+
+    path: Path
+    folder: Path
+    check: dict
+
+    def mean(self, i: int) -> float:
+        """View ``i``'s mean CIEDE2000, target vs render, over the object's pixels."""
+        return render_mean(self.check, i)
+
+
+def side(path: Path) -> Side:
+    """A check folder as it is, or a run folder's verdict check."""
+    path = Path(path)
+    own = read_json(path / "check.json") if path.is_dir() else None
+    if own is not None:
+        return Side(path, path, own)
+    folder, check = verdict_check(load_run(path))
+    if check is None:
+        raise InputError(str(path), "has no fidelity check (finetune/after/check.json or check/check.json) to compare")
+    return Side(path, path / folder, check)
+
+
+def table(a: Side, b: Side) -> dict:
+    """``compare.json`` (see the module docstring)."""
+    views = [{"index": i, "a_mean_delta_e": a.mean(i), "b_mean_delta_e": b.mean(i), "difference": b.mean(i) - a.mean(i)}
+             for i in range(len(a.check["views"]))]
+    overall = {k: float(np.mean([v[k] for v in views])) for k in ("a_mean_delta_e", "b_mean_delta_e", "difference")}
+    return {"a": {"path": str(a.path), "check": str(a.folder), "pass": a.check["pass"]},
+            "b": {"path": str(b.path), "check": str(b.folder), "pass": b.check["pass"]},
+            "views": views, "overall": overall}
+
+
+def figure(a: Side, b: Side, path: Path) -> None:
+    """``compare.png``: per view A's and B's renders, then their CIEDE2000 maps vs the target."""
+    n = len(a.check["views"])
+    fig = new_figure(10.5, 2.6 * n + 0.5)
+    axes = fig.subplots(n, 4, squeeze=False)
+    for i, row in enumerate(axes):
+        for ax, s, name in zip(row[:2], (a, b), "AB"):
+            ax.imshow(read_png(s.folder / "views" / f"view_{i}_render.png"), interpolation="nearest")
+            ax.set_title(f"{name}: render, view {i}", fontsize=8)
+            ax.set_axis_off()
+        for ax, s, name in zip(row[2:], (a, b), "AB"):
+            image = show_delta_e(ax, read_delta_e(s.folder / "views" / f"view_{i}_delta_e.exr"),
+                                 f"{name}: CIEDE2000 vs target, view {i}\nmean {s.mean(i):.2f} over the object")
+    colour_bar(fig, image, axes[:, 2:])
+    fig.suptitle(f"A: {a.folder}\nB: {b.folder}", fontsize=8)
+    save_figure(fig, path)
+
+
+def markdown(result: dict) -> str:
+    """``compare.md``: which checks, the per-view table and the figure."""
+    def verdict(s: dict) -> str:
+        return "PASS" if s["pass"] else "FAIL"
+
+    rows = [(str(v["index"]), *(format_number(v[k]) for k in ("a_mean_delta_e", "b_mean_delta_e")),
+             f"{v['difference']:+.2f}") for v in result["views"]]
+    o = result["overall"]
+    rows.append(("mean", format_number(o["a_mean_delta_e"]), format_number(o["b_mean_delta_e"]),
+                 f"{o['difference']:+.2f}"))
+    blocks = [Text(f"A: {result['a']['check']} (fidelity check {verdict(result['a'])})"),
+              Text(f"B: {result['b']['check']} (fidelity check {verdict(result['b'])})"),
+              Text("Mean CIEDE2000 of the Mitsuba render against the target over the object's pixels; "
+                   "negative differences: B is closer to the target."),
+              Table(("view", "A", "B", "B - A"), tuple(rows)),
+              Pictures((Picture("compare.png", "A and B: renders and CIEDE2000 heat maps", True),), "wide")]
+    return to_markdown("Comparison of two runs", blocks)
+
+
+def compare(run_a: Path, run_b: Path, out: Path) -> dict:
+    """Write ``compare.png``, ``compare.md`` and ``compare.json`` into ``out``; returns the JSON."""
+    a, b = side(run_a), side(run_b)
+    na, nb = len(a.check["views"]), len(b.check["views"])
+    if na != nb:
+        raise InputError(str(run_b), f"has {nb} views and {run_a} has {na}: only runs with the same views compare")
+    result = table(a, b)
+    out = Path(out)
+    figure(a, b, out / "compare.png")
+    write_json(out / "compare.json", result)
+    write_text(out / "compare.md", markdown(result))
+    return result

@@ -1,0 +1,605 @@
+"""The report of a run folder (:mod:`vdinv.run_stage`): ``DIR/index.html``, ``DIR/report.md`` and
+``DIR/metrics.json``, with its figures in ``DIR/figures/``.
+
+Everything is drawn from the saved results only: nothing is designed or rendered again, so
+``vdinv report DIR`` redraws the report of a finished, failed or interrupted run at any time; what a
+run lacks (a stage skipped, failed or not reached, a file absent) is named in the report.
+
+Colour encodings: the images shown are the stages' PNG previews, sRGB-encoded 8-bit, linked in
+place by relative paths (the page opens offline, without external resources); the heat maps are
+drawn (matplotlib, Agg) from the CIEDE2000 maps ``view_{i}_delta_e*.exr`` (one linear float32
+channel, CIEDE2000 units) on the fixed scale ``[0, DELTA_E_MAX]``, so that figures compare across
+views and runs.
+
+``metrics.json``::
+
+    {"scene": name, "printer": name, "key": run key,
+     "views": [{"index": i, "analytic_mean_delta_e": x, "before_mean_delta_e": x,
+                "after_mean_delta_e": x, "pass": bool}],
+     "overall": {"analytic_mean_delta_e": x, "before_mean_delta_e": x, "after_mean_delta_e": x},
+     "printable": bool, "verdict": "pass" | "fail" | "unprintable" | "not checked",
+     "verdict_source": "finetune/after/check.json" | "check/check.json" | null,
+     "thresholds": {"max_mean_delta_e": x, "max_p95_delta_e": x} | null,
+     "seconds": {stage: t}, "stages": {stage: state}, "missing": [stage, ...]}
+
+with ``x`` the mean CIEDE2000 over the object's pixels of target vs the analytic prediction
+(``design/metrics.json``), vs the Mitsuba render of the analytic design (``check/check.json``) and of
+the fine-tuned one (``finetune/after/check.json``); ``null`` where the run lacks it. ``seconds``
+come from each stage's ``stage.json``.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import shlex
+from dataclasses import dataclass
+from pathlib import Path
+from urllib.parse import quote
+
+import numpy as np
+
+from vdinv.check_stage import PAIRS
+from vdinv.errors import InputError
+from vdinv.io import atomic_write, write_json, write_text
+from vdinv.run_stage import STAGES
+
+DELTA_E_MAX = 10.0  # top of the heat maps' colour scale, CIEDE2000 (> 5 reads as another colour)
+DELTA_E_CMAP = "inferno"
+RUN_STAGES = tuple(s for s in STAGES if s != "report")
+VIEW_IMAGES = (("design/views/view_{i}_target.png", "target"),
+               ("design/views/view_{i}_predicted.png", "analytic prediction"),
+               ("check/views/view_{i}_render.png", "Mitsuba before fine-tuning"),
+               ("finetune/after/views/view_{i}_render.png", "Mitsuba after fine-tuning"))
+DELTA_E_MAPS = (("check", "delta_e", "target_vs_render", "target vs Mitsuba, before"),
+                ("finetune/after", "delta_e", "target_vs_render", "target vs Mitsuba, after"),
+                ("check", "delta_e_analytic", "analytic_vs_render", "snapped analytic vs Mitsuba, before"),
+                ("finetune/after", "delta_e_analytic", "analytic_vs_render", "snapped analytic vs Mitsuba, after"))
+
+
+# ---- the run folder, read once ----------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Run:
+    """A run folder's saved results; ``None`` where a file is absent."""
+
+    dir: Path
+    config: dict
+    stages: dict[str, dict | None]  # each stage's stage.json
+    log: dict[str, str]  # each stage's last run.log message
+    design_metrics: dict | None
+    design_history: dict | None
+    printability: dict | None
+    before: dict | None  # check/check.json: Mitsuba check of the analytic design
+    after: dict | None  # finetune/after/check.json: Mitsuba check of the fine-tuned design
+    finetune: dict | None
+
+    @property
+    def view_count(self) -> int:
+        return len(self.config["scene"]["views"])
+
+
+def read_json(path: Path) -> dict | None:
+    """The JSON object in ``path``, ``None`` when there is no such file."""
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise InputError(str(path), f"not valid JSON ({err})") from None
+
+
+def last_log_messages(log: Path) -> dict[str, str]:
+    """Each stage's last message in ``run.log`` (lines ``TIMESTAMP  stage: message``)."""
+    messages = {}
+    for line in log.read_text().splitlines() if log.is_file() else ():
+        stage, _, message = line.split("  ", 1)[-1].partition(": ")
+        messages[stage] = message
+    return messages
+
+
+def load_run(run_dir: Path) -> Run:
+    """Read a run folder; :class:`InputError` naming the path when it is not one."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise InputError(str(run_dir), "no such run folder")
+    config = read_json(run_dir / "config.json")
+    if config is None:
+        raise InputError(str(run_dir), "not a run folder: it has no config.json (made by `vdinv run`)")
+    return Run(dir=run_dir, config=config,
+               stages={s: read_json(run_dir / s / "stage.json") for s in RUN_STAGES},
+               log=last_log_messages(run_dir / "run.log"),
+               design_metrics=read_json(run_dir / "design" / "metrics.json"),
+               design_history=read_json(run_dir / "design" / "history.json"),
+               printability=read_json(run_dir / "printability" / "printability.json"),
+               before=read_json(run_dir / "check" / "check.json"),
+               after=read_json(run_dir / "finetune" / "after" / "check.json"),
+               finetune=read_json(run_dir / "finetune" / "finetune.json"))
+
+
+def verdict_check(run: Run) -> tuple[str | None, dict | None]:
+    """The check that gives the verdict, as (its folder relative to the run folder, its check.json):
+    the fine-tuned design's (``finetune/after``), else the analytic design's (``check``), else
+    ``(None, None)``."""
+    for folder, result in (("finetune/after", run.after), ("check", run.before)):
+        if result is not None:
+            return folder, result
+    return None, None
+
+
+def stage_state(run: Run, stage: str) -> str:
+    """``done``, ``stale`` (its stage.json holds another run's key), or why it is missing: the
+    stage's last run.log message, else ``not run``."""
+    marker = run.stages[stage]
+    if marker is not None:
+        return "done" if marker.get("key") == run.config["key"] else "stale (another run's key)"
+    return run.log.get(stage, "not run")
+
+
+# ---- images and figures -------------------------------------------------------------------------
+
+def read_delta_e(path: Path) -> np.ndarray:
+    """A one-channel CIEDE2000 map (h, w) float64 from ``path`` (EXR channel ``Y``)."""
+    import OpenEXR
+
+    try:
+        with OpenEXR.File(str(path)) as f:
+            return np.asarray(f.channels()["Y"].pixels, dtype=np.float64)
+    except (KeyError, RuntimeError, OSError) as err:
+        raise InputError(str(path), f"cannot read a one-channel CIEDE2000 map from this EXR ({err})") from None
+
+
+def read_png(path: Path) -> np.ndarray:
+    """An image preview (h, w, 3) uint8, sRGB-encoded, as saved."""
+    from PIL import Image
+
+    if not path.is_file():
+        raise InputError(str(path), "image not found")
+    with Image.open(path) as im:
+        return np.asarray(im.convert("RGB"))
+
+
+def show_delta_e(ax, delta_e: np.ndarray, title: str):
+    """Draw a CIEDE2000 map on ``ax`` on the fixed scale; returns the image for a colour bar."""
+    image = ax.imshow(delta_e, cmap=DELTA_E_CMAP, vmin=0.0, vmax=DELTA_E_MAX, interpolation="nearest")
+    ax.set_title(title, fontsize=8)
+    ax.set_axis_off()
+    return image
+
+
+def colour_bar(fig, image, axes) -> None:
+    """One CIEDE2000 colour bar beside ``axes``, open-ended above :data:`DELTA_E_MAX`."""
+    fig.colorbar(image, ax=axes, label="CIEDE2000", extend="max", shrink=0.9)
+
+
+def new_figure(width_in: float, height_in: float):
+    """A matplotlib figure on the Agg canvas (no pyplot state), constrained layout."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width_in, height_in), layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def save_figure(fig, path: Path) -> Path:
+    """Write ``fig`` as PNG (100 dpi), atomically."""
+    return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
+
+
+def delta_e_figure(run: Run, i: int, path: Path) -> bool:
+    """View ``i``'s CIEDE2000 heat maps (those of :data:`DELTA_E_MAPS` the run has) side by side
+    with a colour bar, titled with their means over the object's pixels; ``False`` when it has none."""
+    checks = {"check": run.before, "finetune/after": run.after}
+    panels = [(checks[folder]["views"][i][pair]["mean"], run.dir / folder / "views" / f"view_{i}_{name}.exr", label)
+              for folder, name, pair, label in DELTA_E_MAPS
+              if checks[folder] is not None and (run.dir / folder / "views" / f"view_{i}_{name}.exr").is_file()]
+    if not panels:
+        return False
+    fig = new_figure(2.4 * len(panels) + 1.0, 2.8)
+    axes = fig.subplots(1, len(panels), squeeze=False)[0]
+    for ax, (mean, exr, label) in zip(axes, panels):
+        image = show_delta_e(ax, read_delta_e(exr), f"{label}\nmean {mean:.2f} over the object")
+    colour_bar(fig, image, axes)
+    save_figure(fig, path)
+    return True
+
+
+def loss_figure(loss: list[float], path: Path) -> None:
+    """The design stage's loss (analytic model) against optimisation step; log scale when positive."""
+    fig = new_figure(5.5, 3.0)
+    ax = fig.subplots()
+    ax.plot(np.arange(len(loss)), loss)
+    ax.set(xlabel="step", ylabel="loss", title="design (analytic model)", yscale="log" if min(loss) > 0 else "linear")
+    save_figure(fig, path)
+
+
+def draw_figures(run: Run) -> None:
+    """Every figure the run's results allow, into ``DIR/figures/``; an earlier report's figures that
+    no longer apply are removed, so a figure exists exactly when it shows this run."""
+    drawn = set()
+    for i in range(run.view_count):
+        if delta_e_figure(run, i, run.dir / "figures" / f"view_{i}_delta_e.png"):
+            drawn.add(f"view_{i}_delta_e.png")
+    if run.design_history is not None and run.design_history["loss"]:
+        loss_figure(run.design_history["loss"], run.dir / "figures" / "design_loss.png")
+        drawn.add("design_loss.png")
+    for old in (run.dir / "figures").glob("*.png"):
+        if old.name not in drawn:
+            old.unlink()
+
+
+# ---- metrics.json -------------------------------------------------------------------------------
+
+def render_mean(check: dict | None, i: int) -> float | None:
+    """View ``i``'s mean CIEDE2000, target vs Mitsuba render over the object's pixels, of a
+    ``check.json`` (``None`` for no check)."""
+    return None if check is None else check["views"][i]["target_vs_render"]["mean"]
+
+
+def _mean(values: list[float | None]) -> float | None:
+    return None if not values or any(v is None for v in values) else float(np.mean(values))
+
+
+def verdict(run: Run) -> str:
+    """``unprintable`` (printability found a fatal problem), ``pass`` or ``fail`` (the verdict
+    check), or ``not checked``."""
+    if run.printability is not None and not run.printability["printable"]:
+        return "unprintable"
+    _, final = verdict_check(run)
+    return "not checked" if final is None else ("pass" if final["pass"] else "fail")
+
+
+def summarise(run: Run) -> dict:
+    """The contents of ``metrics.json`` (see the module docstring)."""
+    source, final = verdict_check(run)
+    views = [{"index": i,
+              "analytic_mean_delta_e": (None if run.design_metrics is None
+                                        else run.design_metrics["views"][i]["delta_e_2000"]["mean"]),
+              "before_mean_delta_e": render_mean(run.before, i), "after_mean_delta_e": render_mean(run.after, i),
+              "pass": None if final is None else final["views"][i]["pass"]} for i in range(run.view_count)]
+    states = {s: stage_state(run, s) for s in RUN_STAGES}
+    return {"scene": run.config["scene"]["name"], "printer": run.config["printer"]["name"], "key": run.config["key"],
+            "views": views,
+            "overall": {k: _mean([v[k] for v in views]) for k in
+                        ("analytic_mean_delta_e", "before_mean_delta_e", "after_mean_delta_e")},
+            "printable": None if run.printability is None else run.printability["printable"],
+            "verdict": verdict(run), "verdict_source": None if source is None else f"{source}/check.json",
+            "thresholds": None if final is None else final["thresholds"],
+            "seconds": {s: m["seconds"] for s, m in run.stages.items() if m is not None},
+            "stages": states, "missing": [s for s, state in states.items() if state != "done"]}
+
+
+# ---- the document, as blocks both renderers share ----------------------------------------------
+
+@dataclass(frozen=True)
+class Heading:
+    """A section title; level 2 or 3 (the page title is level 1)."""
+
+    text: str
+    level: int = 2
+
+
+@dataclass(frozen=True)
+class Text:
+    """A paragraph; ``tone`` colours it (``pass``, ``fail``) or marks a note."""
+
+    text: str
+    tone: str = ""  # "", "pass", "fail" or "note"
+
+
+@dataclass(frozen=True)
+class Table:
+    """A table of text cells."""
+
+    header: tuple[str, ...]
+    rows: tuple[tuple[str, ...], ...]
+
+
+@dataclass(frozen=True)
+class Picture:
+    """An image file (PNG, sRGB-encoded) by its path relative to the report, POSIX, and whether it exists."""
+
+    src: str
+    caption: str
+    present: bool
+
+
+@dataclass(frozen=True)
+class Pictures:
+    """Images side by side, with captions."""
+
+    items: tuple[Picture, ...]
+    kind: str = "view"  # "view" (small, pixel-exact), "gallery" or "wide" (figures at their size)
+
+
+@dataclass(frozen=True)
+class Code:
+    """Shell command lines."""
+
+    lines: tuple[str, ...]
+
+
+def format_number(x: float | None) -> str:
+    """Two decimals, or a dash for a value the run lacks."""
+    return "–" if x is None else f"{x:.2f}"
+
+
+def _passed(x: bool | None) -> str:
+    return "–" if x is None else ("pass" if x else "FAIL")
+
+
+def picture(run: Run, src: str, caption: str) -> Picture:
+    """The image ``src`` (relative to the run folder), present or not."""
+    return Picture(src, caption, (run.dir / src).is_file())
+
+
+def _view_title(i: int, view: dict) -> str:
+    return (f"View {i}: azimuth {view['azimuth_deg']:g}°, elevation {view['elevation_deg']:g}°, "
+            f"{view['projection']}")
+
+
+def view_blocks(run: Run) -> list:
+    """Per view: target | analytic prediction | Mitsuba before | after, then the heat maps."""
+    blocks = [Heading("Views"), Text(f"Previews (sRGB). Heat maps: CIEDE2000 per pixel on a fixed 0–{DELTA_E_MAX:g} "
+                                     "scale; means over the object's pixels.")]
+    for i, view in enumerate(run.config["scene"]["views"]):
+        blocks += [Heading(_view_title(i, view), 3),
+                   Pictures(tuple(picture(run, src.format(i=i), f"view {i}: {caption}")
+                                  for src, caption in VIEW_IMAGES)),
+                   Pictures((picture(run, f"figures/view_{i}_delta_e.png", f"view {i}: CIEDE2000 heat maps"),), "wide")]
+    return blocks
+
+
+def gallery_blocks(run: Run) -> list:
+    """The strip of oblique renders of the fine-tuned object, with their azimuths."""
+    import OpenEXR
+
+    pngs = sorted((run.dir / "gallery").glob("oblique_*.png"), key=lambda p: int(p.stem.split("_")[1]))
+    if not pngs:
+        return [Heading("Oblique renders"), Text(f"None: the gallery stage is {stage_state(run, 'gallery')}.", "note")]
+    items = []
+    for png in pngs:
+        caption = png.stem.replace("_", " ")
+        if png.with_suffix(".exr").is_file():
+            with OpenEXR.File(str(png.with_suffix(".exr"))) as f:
+                caption += f", azimuth {f.header()['azimuth_deg']:g}°"
+        items.append(picture(run, png.relative_to(run.dir).as_posix(), caption))
+    return [Heading("Oblique renders"), Text("Mitsuba renders of the fine-tuned object from around it (sRGB)."),
+            Pictures(tuple(items), "gallery")]
+
+
+def convergence_blocks(run: Run) -> list:
+    """The design loss, and fine-tuning's loss and CIEDE2000 against iteration and seconds."""
+    blocks = [Heading("Convergence"),
+              Pictures((picture(run, "figures/design_loss.png", "design loss against step"),
+                        picture(run, "finetune/convergence.png",
+                                "fine-tuning: loss and mean CIEDE2000 against iteration and seconds")), "wide")]
+    if run.finetune is not None:
+        f = run.finetune
+        blocks.append(Text(f"Fine-tuning: {f['iterations']} iterations of Adam on the {f['loss']} loss, {f['spp']} spp "
+                           f"per render, {f['seconds']:.1f} s."))
+    return blocks
+
+
+def printability_blocks(run: Run) -> list:
+    """The printability findings, the gamut finding among them."""
+    if run.printability is None:
+        return [Heading("Printability and gamut"),
+                Text(f"No printability.json: the printability stage is {stage_state(run, 'printability')}.", "note")]
+    p = run.printability
+    return [Heading("Printability and gamut"),
+            Text(f"{'Printable' if p['printable'] else 'Unprintable'} on {p['printer']}.",
+                 "pass" if p["printable"] else "fail"),
+            Table(("check", "result", "finding"),
+                  tuple((f["check"], "PROBLEM" if f["fatal"] else "ok", f["message"]) for f in p["findings"]))]
+
+
+def verdict_text(run: Run) -> Text:
+    """The fidelity verdict in a sentence, with where it comes from and its thresholds."""
+    state = verdict(run)
+    if state == "unprintable":
+        return Text(f"Fidelity check: not run, the design is unprintable on {run.printability['printer']}.", "fail")
+    source, final = verdict_check(run)
+    if final is None:
+        return Text("Fidelity check: not run (neither finetune/after/check.json nor check/check.json exists).", "note")
+    t = final["thresholds"]
+    return Text(f"Fidelity check: {state.upper()} ({source}/check.json): every view needs a target-vs-render mean "
+                f"CIEDE2000 ≤ {t['max_mean_delta_e']:g} and 95th percentile ≤ {t['max_p95_delta_e']:g} over the "
+                f"object's pixels; {final['tier']} tier, {final['spp']} spp.", state)
+
+
+def stats_table(check: dict) -> Table:
+    """Per view, the mean and 95th percentile CIEDE2000 of each pair of :data:`PAIRS`."""
+    names = [p.replace("_vs_", " vs ").replace("_", " ") for p in PAIRS]
+    header = ("view", *(f"{n} {s}" for n in names for s in ("mean", "p95")), "verdict")
+    rows = tuple((str(v["index"]), *(format_number(v[p][s]) for p in PAIRS for s in ("mean", "p95")),
+                  _passed(v["pass"])) for v in check["views"])
+    return Table(header, rows)
+
+
+def fidelity_blocks(run: Run, summary: dict) -> list:
+    """The verdict, target-vs-image means per view before and after fine-tuning, and each check's
+    statistics."""
+    cols = ("analytic_mean_delta_e", "before_mean_delta_e", "after_mean_delta_e")
+    rows = [(str(v["index"]), *(format_number(v[c]) for c in cols), _passed(v["pass"])) for v in summary["views"]]
+    rows.append(("mean", *(format_number(summary["overall"][c]) for c in cols), summary["verdict"]))
+    blocks = [Heading("Fidelity check"), verdict_text(run),
+              Table(("view", "analytic prediction", "Mitsuba before fine-tuning", "Mitsuba after fine-tuning",
+                     "verdict"), tuple(rows)),
+              Text("Mean CIEDE2000 against the target over the object's pixels.")]
+    for title, check in (("After fine-tuning (finetune/after/check.json)", run.after),
+                         ("Before fine-tuning (check/check.json)", run.before)):
+        if check is not None:
+            blocks += [Heading(title, 3), stats_table(check)]
+    return blocks
+
+
+def stage_blocks(summary: dict) -> list:
+    """Each stage's state and seconds."""
+    return [Heading("Stages"),
+            Table(("stage", "state", "seconds"),
+                  tuple((s, state, format_number(summary["seconds"].get(s)))
+                        for s, state in summary["stages"].items()))]
+
+
+def commands(run: Run) -> tuple[tuple[str, ...], list[str]]:
+    """The shell commands that reproduce the run and redraw its report, and notes on any part of them
+    the run folder cannot name exactly."""
+    from vdinv.printers import shipped_printers
+
+    scene = run.config["scene"]
+    scene_file = Path(scene["base_dir"]) / f"{scene['name']}.toml"
+    printer = run.config["printer"]["name"]
+    notes = []
+    if not scene_file.is_file():
+        notes.append(f"SCENE: the scene file of scene {scene['name']!r} (not found at {scene_file}).")
+        scene_file = "SCENE"
+    if printer not in shipped_printers():
+        notes.append(f"PRINTER: the profile .toml of printer {printer!r} (not a shipped profile).")
+        printer = "PRINTER"
+    out = shlex.quote(str(run.dir.resolve()))
+    return (("# as recorded, from the folder it ran in:", run.config["command"],
+             "# the same run, spelled out (rerun with the same --out to resume):",
+             f"vdinv run {shlex.quote(str(scene_file))} --printer {shlex.quote(printer)} --out {out}",
+             "# redraw this report:", f"vdinv report {out}"), notes)
+
+
+def reproduce_blocks(run: Run) -> list:
+    """The commands of :func:`commands` and their notes."""
+    lines, notes = commands(run)
+    return [Heading("Reproduce"), Code(lines), *(Text(n, "note") for n in notes)]
+
+
+def version_blocks(run: Run) -> list:
+    """vdinv, Mitsuba, Dr.Jit, the variant, libLLVM and the seeds, from config.json."""
+    rows = [(name, ", ".join(f"{k} {v}" for k, v in value.items()) if isinstance(value, dict) else str(value))
+            for name, value in run.config["versions"].items()]
+    rows += [(f"seed ({name})", str(seed)) for name, seed in run.config["seeds"].items()]
+    return [Heading("Versions"), Table(("component", "version"), tuple(rows))]
+
+
+def document(run: Run, summary: dict) -> list:
+    """The whole report, in order."""
+    scene = run.config["scene"]
+    head = [Text(f"Scene {scene['name']}" + (f" ({scene['description']})" if scene["description"] else "")
+                 + f", printer {summary['printer']}, run key {summary['key'][:12]}."),
+            verdict_text(run)]
+    if summary["missing"]:
+        head.append(Text("Missing: " + "; ".join(f"{s} ({summary['stages'][s]})" for s in summary["missing"]) + ".",
+                         "note"))
+    return [*head, *view_blocks(run), *gallery_blocks(run), *convergence_blocks(run), *printability_blocks(run),
+            *fidelity_blocks(run, summary), *stage_blocks(summary), *reproduce_blocks(run), *version_blocks(run)]
+
+
+# ---- renderers ----------------------------------------------------------------------------------
+
+def _md_cell(text: str) -> str:
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+def _md_table(header, rows) -> str:
+    lines = ["| " + " | ".join(map(_md_cell, header)) + " |", "|" + "---|" * len(header)]
+    return "\n".join(lines + ["| " + " | ".join(map(_md_cell, r)) + " |" for r in rows])
+
+
+def _md_block(block) -> str:
+    match block:
+        case Heading(text, level):
+            return "#" * level + " " + text
+        case Text(text, tone):
+            return f"**{text}**" if tone in ("pass", "fail") else text
+        case Table(header, rows):
+            return _md_table(header, rows)
+        case Pictures(items, _):
+            return _md_table([p.caption for p in items],
+                             [[f"![{p.caption}]({quote(p.src)})" if p.present else f"*missing: {p.src}*"
+                               for p in items]])
+        case Code(lines):
+            return "```sh\n" + "\n".join(lines) + "\n```"
+    raise TypeError(block)
+
+
+def to_markdown(title: str, blocks: list) -> str:
+    """``report.md``: GitHub-flavoured Markdown, images by relative links."""
+    return "\n\n".join([f"# {title}", *map(_md_block, blocks)]) + "\n"
+
+
+CSS = """
+body { font: 15px/1.45 system-ui, sans-serif; color: #222; max-width: 1180px; margin: 2em auto; padding: 0 1em; }
+h1 { font-size: 1.6em; margin-bottom: .3em; }
+h2 { border-bottom: 1px solid #ddd; padding-bottom: .2em; margin-top: 2em; }
+h3 { margin: 1.4em 0 .5em; font-size: 1.05em; }
+table { border-collapse: collapse; margin: .6em 0; font-size: .9em; font-variant-numeric: tabular-nums; }
+th, td { border: 1px solid #ccc; padding: .25em .6em; text-align: left; vertical-align: top; }
+th { background: #f3f3f3; }
+.row { display: flex; flex-wrap: wrap; gap: 12px; align-items: flex-start; margin: .4em 0; }
+figure { margin: 0; }
+figcaption { font-size: .82em; color: #555; text-align: center; max-width: 220px; margin: .2em auto 0; }
+.view img { width: 220px; image-rendering: pixelated; border: 1px solid #ccc; background: #eee; }
+.gallery img { width: 180px; border: 1px solid #ccc; }
+.wide img { max-width: 100%; }
+.wide figcaption { max-width: none; }
+.missing { width: 220px; height: 110px; display: flex; align-items: center; justify-content: center;
+           border: 1px dashed #b55; color: #a33; font-size: .8em; text-align: center; word-break: break-all;
+           padding: 4px; }
+.pass { color: #176d2c; font-weight: 600; }
+.fail { color: #b0201a; font-weight: 600; }
+.note { color: #8a5a00; }
+pre { background: #f6f6f6; padding: .8em; overflow-x: auto; font-size: .88em; }
+"""
+
+# Marks on <body> whether every image loaded (data-images="ok") or which did not: for a browser check.
+LOAD_CHECK = """
+window.addEventListener("load", function () {
+  var bad = Array.prototype.filter.call(document.images, function (im) { return im.naturalWidth === 0; });
+  document.body.setAttribute("data-images", bad.length ? "broken: " +
+    bad.map(function (im) { return im.getAttribute("src"); }).join(" ") : "ok");
+});
+"""
+
+
+def _html_picture(p: Picture) -> str:
+    body = (f'<img src="{html.escape(quote(p.src))}" alt="{html.escape(p.caption)}">' if p.present
+            else f'<div class="missing">missing: {html.escape(p.src)}</div>')
+    return f"<figure>{body}<figcaption>{html.escape(p.caption)}</figcaption></figure>"
+
+
+def _html_block(block) -> str:
+    e = html.escape
+    match block:
+        case Heading(text, level):
+            return f"<h{level}>{e(text)}</h{level}>"
+        case Text(text, tone):
+            return f'<p class="{tone}">{e(text)}</p>' if tone else f"<p>{e(text)}</p>"
+        case Table(header, rows):
+            head = "".join(f"<th>{e(h)}</th>" for h in header)
+            body = "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in rows)
+            return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+        case Pictures(items, kind):
+            return f'<div class="row {kind}">' + "".join(map(_html_picture, items)) + "</div>"
+        case Code(lines):
+            return "<pre><code>" + e("\n".join(lines)) + "</code></pre>"
+    raise TypeError(block)
+
+
+def to_html(title: str, blocks: list) -> str:
+    """``index.html``: one static page, CSS inline, images by relative links, no external resources."""
+    return "\n".join(["<!DOCTYPE html>", '<html lang="en">', "<head>", '<meta charset="utf-8">',
+                      f"<title>{html.escape(title)}</title>", f"<style>{CSS}</style>",
+                      f"<script>{LOAD_CHECK}</script>", "</head>", "<body>", f"<h1>{html.escape(title)}</h1>",
+                      *map(_html_block, blocks), "</body>", "</html>", ""])
+
+
+def write_report(run_dir: Path) -> None:
+    """Write ``index.html``, ``report.md``, ``metrics.json`` and ``figures/`` into the run folder
+    ``run_dir``, from its saved results; :class:`InputError` naming the path when it is not a run
+    folder."""
+    run = load_run(run_dir)
+    draw_figures(run)
+    summary = summarise(run)
+    blocks = document(run, summary)
+    title = f"vdinv run: {summary['scene']} on {summary['printer']}"
+    write_json(run.dir / "metrics.json", summary)
+    write_text(run.dir / "report.md", to_markdown(title, blocks))
+    write_text(run.dir / "index.html", to_html(title, blocks))
