@@ -124,7 +124,7 @@ def test_resume_refuses_another_scenes_checkpoint(scene_file, tmp_path, capsys, 
     assert main(["design", str(scene_file), "--out", str(out)]) == 130
     monkeypatch.setattr(design_stage, "_save_checkpoint", real)
     assert main(["design", str(scene_file), "--out", str(out), "--resume", "--steps", "30"]) == 2
-    assert "belongs to another scene or settings" in capsys.readouterr().err
+    assert "belongs to another run" in capsys.readouterr().err
 
 
 def test_predict_rejects_a_design_of_another_grid(scene_file, tmp_path, capsys):

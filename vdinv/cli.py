@@ -224,6 +224,16 @@ def _export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _printer_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--printer", default="polyjet-j850", metavar="NAME",
+                   help="shipped profile name or a profile .toml (default: polyjet-j850)")
+
+
+def _design_and_scene(p: argparse.ArgumentParser) -> None:
+    p.add_argument("design", metavar="DESIGN_OR_RUN_DIR", help="design.npz, or a folder holding one")
+    p.add_argument("scene", metavar="SCENE", help="scene file (TOML)")
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="vdinv", description=__doc__.splitlines()[0] if __doc__ else None)
     p.add_argument("--version", action="version", version=f"vdinv {__version__}")
@@ -264,8 +274,7 @@ def parser() -> argparse.ArgumentParser:
                                    "Exit code 0 when every stage ran (the fidelity verdict is in the report), 1 when "
                                    "the design is unprintable on the printer, 2 on bad input.")
     u.add_argument("scene", metavar="SCENE", nargs="?", help="scene file (default: the Figure 1 demo scene)")
-    u.add_argument("--printer", default="polyjet-j850", metavar="NAME",
-                   help="shipped profile name or a profile .toml (default: polyjet-j850)")
+    _printer_option(u)
     u.add_argument("--out", metavar="DIR", help="output folder (default: runs/<scene>/<timestamp>-<hash>/)")
     u.set_defaults(run=_run)
 
@@ -274,10 +283,8 @@ def parser() -> argparse.ArgumentParser:
                                    "against the targets and the analytic model. Writes DIR/views/view_{i}_render.exr, "
                                    "view_{i}_delta_e.exr (and previews, the analytic and gamut-mapped images) and "
                                    "DIR/check.json. Exit code 0 when every view passes, 1 when one fails, 2 on bad input.")
-    c.add_argument("design", metavar="DESIGN_OR_RUN_DIR", help="design.npz, or a folder holding one")
-    c.add_argument("scene", metavar="SCENE", help="scene file (TOML)")
-    c.add_argument("--printer", default="polyjet-j850", metavar="NAME",
-                   help="shipped profile name or a profile .toml (default: polyjet-j850)")
+    _design_and_scene(c)
+    _printer_option(c)
     c.add_argument("--tier", choices=["albedo", "surface", "volume"], help="material model (default: the scene's, surface)")
     c.add_argument("--spp", type=int, metavar="N", help="samples per pixel (default: the scene's, 64)")
     c.add_argument("--out", required=True, metavar="DIR", help="output folder")
@@ -288,10 +295,8 @@ def parser() -> argparse.ArgumentParser:
                                    "(surface tier): colours with prb, then heights with direct_projective too, kept "
                                    "printable. Writes DIR/design.npz, DIR/mesh/, DIR/before/ and DIR/after/ (fidelity "
                                    "checks), DIR/finetune.json, DIR/history.json and DIR/convergence.png.")
-    f.add_argument("design", metavar="DESIGN_OR_RUN_DIR", help="design.npz, or a folder holding one")
-    f.add_argument("scene", metavar="SCENE", help="scene file (TOML)")
-    f.add_argument("--printer", default="polyjet-j850", metavar="NAME",
-                   help="shipped profile name or a profile .toml (default: polyjet-j850)")
+    _design_and_scene(f)
+    _printer_option(f)
     f.add_argument("--tier", choices=["surface"], default="surface", help="material model (only surface so far)")
     f.add_argument("--iterations", type=int, metavar="N", help="Adam iterations (default: the scene's [finetune])")
     f.add_argument("--check-spp", type=int, metavar="N", help="samples per pixel of the before/after checks "

@@ -14,7 +14,6 @@ linear RGB, so that ``weights @ primaries`` are the design's colours.
 
 from __future__ import annotations
 
-import json
 from dataclasses import replace
 from pathlib import Path
 
@@ -22,9 +21,9 @@ import numpy as np
 
 from vdinv import __version__
 from vdinv.colour_params import RGB, PaletteMix, mix_weights
+from vdinv.checkpoints import load_checkpoint, save_checkpoint
 from vdinv.config import digest, source_digest, to_mapping
 from vdinv.designs import Design, save
-from vdinv.errors import InputError
 from vdinv.io import atomic_write, write_json
 from vdinv.optimize import (Checkpoint, OptimizerSettings, coarse_shape, initial_design, optimize, project,
                             split_axes)
@@ -47,19 +46,17 @@ def _save_weights(path: Path, weights: np.ndarray, printer: Printer) -> None:
 
 
 def _save_checkpoint(path: Path, ckpt: Checkpoint, key: str) -> None:
-    meta = json.dumps({"key": key, "step": ckpt.step, "accepted": ckpt.accepted, "rng": ckpt.rng_state})
-    atomic_write(path, lambda p: np.savez(p, meta=meta, history=ckpt.history, **ckpt.arrays))
+    save_checkpoint(path, key, {"step": ckpt.step, "accepted": ckpt.accepted, "rng": ckpt.rng_state},
+                    {"history": ckpt.history, **ckpt.arrays})
 
 
 def _load_checkpoint(path: Path, key: str) -> Checkpoint | None:
-    if not path.is_file():
+    loaded = load_checkpoint(path, key)
+    if loaded is None:
         return None
-    with np.load(path) as data:
-        meta = json.loads(str(data["meta"]))
-        if meta["key"] != key:
-            raise InputError("--resume", f"{path} belongs to another scene or settings; remove it or drop --resume")
-        arrays = {k: data[k] for k in data.files if k not in ("meta", "history")}
-        return Checkpoint(meta["step"], arrays, data["history"], meta["accepted"], meta["rng"])
+    meta, arrays = loaded
+    history = arrays.pop("history")
+    return Checkpoint(meta["step"], arrays, history, meta["accepted"], meta["rng"])
 
 
 def design(scene: Scene, out: Path, *, resume: bool = False, steps: int | None = None,

@@ -30,11 +30,11 @@ from pathlib import Path
 import numpy as np
 
 from vdinv import __version__
+from vdinv.checkpoints import load_checkpoint, save_checkpoint
 from vdinv.colour_params import PaletteMix
 from vdinv.colorimetry import delta_e_2000
 from vdinv.config import digest, source_digest
 from vdinv.designs import Design, save
-from vdinv.errors import InputError
 from vdinv.gamut import gamut_map
 from vdinv.heightfield import face_colors
 from vdinv.io import atomic_write, write_json
@@ -221,18 +221,13 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
 
 
 def _save(path: Path, state: dict, key: str) -> None:
-    meta = json.dumps({"key": key, "it": state["it"], "elapsed": state["elapsed"], "history": state["history"]})
-    arrays = {k: state[k] for k in ("heights", "logits", "mh", "vh", "mc", "vc")}
-    atomic_write(path, lambda p: np.savez(p, meta=meta, **arrays))
+    save_checkpoint(path, key, {"it": state["it"], "elapsed": state["elapsed"], "history": state["history"]},
+                    {k: state[k] for k in ("heights", "logits", "mh", "vh", "mc", "vc")})
 
 
 def _load(path: Path, key: str) -> dict | None:
-    if not path.is_file():
+    loaded = load_checkpoint(path, key)
+    if loaded is None:
         return None
-    with np.load(path) as data:
-        meta = json.loads(str(data["meta"]))
-        if meta["key"] != key:
-            raise InputError("--resume", f"{path} belongs to another design, scene or printer; remove it or drop --resume")
-        state = {k: data[k] for k in data.files if k != "meta"}
-    state.update(it=meta["it"], elapsed=meta["elapsed"], history=meta["history"])
-    return state
+    meta, arrays = loaded
+    return {**arrays, **meta}

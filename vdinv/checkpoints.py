@@ -1,0 +1,31 @@
+"""Checkpoints of long runs: arrays and a JSON header in one ``.npz``, written atomically, tied to
+the run's key so that a checkpoint of another run is never resumed."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from vdinv.errors import InputError
+from vdinv.io import atomic_write
+
+
+def save_checkpoint(path: Path, key: str, meta: dict, arrays: dict[str, np.ndarray]) -> None:
+    """Write ``arrays`` and the JSON-able ``meta`` (with the run's ``key``) to ``path``."""
+    header = json.dumps({"key": key, **meta})
+    atomic_write(path, lambda p: np.savez(p, meta=header, **arrays))
+
+
+def load_checkpoint(path: Path, key: str) -> tuple[dict, dict[str, np.ndarray]] | None:
+    """``(meta, arrays)`` of the checkpoint at ``path``, or None when there is none; a checkpoint
+    of another run (another key) is an error naming ``--resume``."""
+    if not path.is_file():
+        return None
+    with np.load(path) as data:
+        meta = json.loads(str(data["meta"]))
+        if meta.pop("key") != key:
+            raise InputError("--resume", f"{path} belongs to another run (scene, settings, design or printer); "
+                                         "remove it or drop --resume")
+        return meta, {k: data[k] for k in data.files if k != "meta"}
