@@ -1,14 +1,15 @@
-"""The end-to-end run: design -> export -> printability -> check -> finetune (-> its check) ->
+"""The end-to-end run: design -> printability -> export -> check -> finetune (-> its check) ->
 gallery -> report, each stage saved and reloadable, so an interrupted or failed run resumes from
-the last finished stage.
+the last finished stage. Printability comes before the export because the export refuses an
+unprintable design; such a run skips the export and the renders and still writes its report.
 
 A run folder holds:
 
 - ``config.json``: the resolved scene and printer, the versions (vdinv, mitsuba, drjit, variant,
   LLVM), the seeds, and the run's key; ``run.log``: one line per stage event;
 - one folder per stage, complete when its ``stage.json`` (written last, atomically) names the
-  run's key: ``design/`` (:mod:`vdinv.design_stage`), ``export/`` (3MF and GLB),
-  ``printability/printability.json``, ``check/`` (:mod:`vdinv.check_stage` of the analytic design),
+  run's key: ``design/`` (:mod:`vdinv.design_stage`), ``printability/printability.json``,
+  ``export/`` (3MF and GLB), ``check/`` (:mod:`vdinv.check_stage` of the analytic design),
   ``finetune/`` (:mod:`vdinv.finetune_stage`; its ``after/`` is the check of the refined design),
   ``gallery/`` (oblique Mitsuba renders of the refined design);
 - ``index.html``, ``report.md`` and ``metrics.json``: the report (:mod:`vdinv.report`).
@@ -33,7 +34,7 @@ from vdinv.io import write_json
 from vdinv.printers import Printer
 from vdinv.scenes import Scene
 
-STAGES = ("design", "export", "printability", "check", "finetune", "gallery", "report")
+STAGES = ("design", "printability", "export", "check", "finetune", "gallery", "report")
 GALLERY_AZIMUTHS = (-60.0, -20.0, 20.0, 60.0, 120.0, 200.0)
 GALLERY_ELEVATION = 35.0
 GALLERY_PIXELS = 192
@@ -132,7 +133,7 @@ def run(scene: Scene, printer: Printer, out: Path, *, command: str, stages: tupl
         if stage != "report" and stage not in stages:
             status[stage] = "skipped"
             continue
-        if stage in ("check", "finetune", "gallery") and not summary["printable"]:
+        if stage in ("export", "check", "finetune", "gallery") and not summary["printable"]:
             status[stage] = "skipped"
             log(f"{stage}: skipped (the design is unprintable on {printer.name})")
             continue

@@ -1,0 +1,93 @@
+"""The end-to-end run: every stage saved, a run folder with its configuration, and resumption from
+the last finished stage."""
+
+import json
+
+import pytest
+
+from vdinv.cli import main
+from vdinv.run_stage import STAGES
+
+SCENE = """
+name = "tiny-run"
+[grid]
+nx = 4
+ny = 4
+pitch_mm = 0.5
+max_height_mm = 1.0
+colors = "faces"
+[design.optimizer]
+steps = 20
+subdivide_levels = 1
+[check]
+spp = 8
+[finetune]
+iterations = 4
+color_iterations = 2
+spp = 2
+[[views]]
+azimuth_deg = 0.0
+elevation_deg = 45.0
+projection = "perspective"
+distance_mm = 20.0
+fov_deg = 8.0
+resolution = [16, 16]
+target = { color = [0.2, 0.6, 0.3] }
+[[views]]
+azimuth_deg = 180.0
+elevation_deg = 45.0
+projection = "perspective"
+distance_mm = 20.0
+fov_deg = 8.0
+resolution = [16, 16]
+target = { color = [0.6, 0.2, 0.3] }
+"""
+
+
+@pytest.fixture
+def scene_file(tmp_path):
+    path = tmp_path / "tiny.toml"
+    path.write_text(SCENE)
+    return path
+
+
+def test_a_run_writes_every_stage_and_resumes_after_a_failure(scene_file, tmp_path, monkeypatch, capsys):
+    out = tmp_path / "run"
+    import vdinv.run_stage as run_stage
+
+    real = run_stage.gallery
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("the renderer fell over")
+
+    monkeypatch.setattr(run_stage, "gallery", broken)
+    with pytest.raises(RuntimeError):
+        main(["run", str(scene_file), "--printer", "polyjet-j850", "--out", str(out)])
+    done_before = {s: (out / s / "stage.json").is_file() for s in STAGES[:-1]}
+    assert done_before == {"design": True, "printability": True, "export": True, "check": True, "finetune": True,
+                           "gallery": False}
+    mtimes = {s: (out / s / "stage.json").stat().st_mtime_ns for s in STAGES[:5]}
+    monkeypatch.setattr(run_stage, "gallery", real)
+    capsys.readouterr()
+    assert main(["run", str(scene_file), "--printer", "polyjet-j850", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    for stage in STAGES[:5]:
+        assert f"{stage:<13} reused" in printed
+        assert (out / stage / "stage.json").stat().st_mtime_ns == mtimes[stage]  # not redone
+    assert "gallery       done" in printed
+    config = json.loads((out / "config.json").read_text())
+    assert set(config) >= {"key", "command", "scene", "printer", "versions", "seeds"}
+    assert set(config["versions"]) == {"vdinv", "mitsuba", "drjit", "variant", "llvm"}
+    for name in ("index.html", "report.md", "metrics.json", "run.log", "export/design.3mf", "finetune/design.npz",
+                 "finetune/after/check.json", "gallery/oblique_0.png", "printability/printability.json"):
+        assert (out / name).is_file(), name
+    assert "gallery: done" in (out / "run.log").read_text()
+
+
+def test_an_unprintable_design_stops_before_rendering_and_still_reports(tmp_path):
+    scene_file = tmp_path / "thin.toml"
+    scene_file.write_text(SCENE.replace("pitch_mm = 0.5", "pitch_mm = 0.3"))
+    out = tmp_path / "run"
+    assert main(["run", str(scene_file), "--printer", "fdm-4color", "--out", str(out)]) == 1  # 0.3 mm < one line
+    assert json.loads((out / "printability" / "printability.json").read_text())["printable"] is False
+    assert not (out / "export").exists() and not (out / "check").exists() and (out / "index.html").is_file()
