@@ -64,3 +64,14 @@ def test_not_toml(tmp_path):
     path.write_text("name = ")
     with pytest.raises(InputError, match="not valid TOML"):
         load_scene(path)
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
+def test_shipped_scenes_design(path, tmp_path):
+    """A few steps of every shipped scene's own design run (one per resolution level)."""
+    from vdinv.design_stage import design
+
+    scene = load_scene(path)
+    result, metrics = design(scene, tmp_path, steps=scene.design.settings().subdivide_levels + 1, progress=False)
+    assert result.heights.shape == (scene.grid.ny, scene.grid.nx)
+    assert len(metrics["views"]) == len(scene.views)

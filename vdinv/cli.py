@@ -6,7 +6,6 @@ import argparse
 import os
 import shlex
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from importlib.resources import as_file as resources_path
@@ -16,6 +15,9 @@ from vdinv.errors import InputError, check_number
 from vdinv.mitsuba_env import MitsubaUnavailable
 
 DEFAULT_SCENE = "figure1-rgb.toml"
+SCHEDULER_HELP = ("run on Dask instead of local processes: tcp://HOST:PORT, a running scheduler (its workers need "
+                  "vdinv and DIR on a shared file system); local:N, a LocalCluster of N workers on loopback; "
+                  "the dashboard's address is printed")
 
 
 def _ablation(args: argparse.Namespace) -> int:
@@ -24,6 +26,7 @@ def _ablation(args: argparse.Namespace) -> int:
     from vdinv.ablation import AblationSetup, cells, run_grid
     from vdinv.ablation_report import write_report
     from vdinv.config import load_toml
+    from vdinv.sweep import backend
 
     setup = load_toml(AblationSetup, args.setup) if args.setup else AblationSetup()
     if args.quick:
@@ -31,14 +34,35 @@ def _ablation(args: argparse.Namespace) -> int:
     workers = int(check_number("--workers", args.workers, 1, integer=True))
     out = Path(args.out)
     bar = lambda it: tqdm(it, total=sum(1 for _ in cells()), desc="ablation", unit="cell", file=sys.stderr)  # noqa: E731
-    if workers == 1:
+    if workers == 1 and args.scheduler is None:
         results = run_grid(setup, cache=out / "cells", progress=bar)
     else:
-        with ProcessPoolExecutor(workers) as pool:
+        with backend(workers, args.scheduler) as where, where.new_executor() as pool:
+            print(f"ablation: on {where.description}", file=sys.stderr)
             results = run_grid(setup, cache=out / "cells", executor=pool, progress=bar)
     write_report(out, setup, results, "vdinv " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
     print(f"wrote {out / 'ablation.md'}, {out / 'ablation.json'} and {len({r.record['left'] + r.record['right'] for r in results})} figures")
     return 0
+
+
+def _run_sweep(spec, args: argparse.Namespace) -> int:
+    from vdinv.sweep import main as sweep
+
+    return sweep(spec, Path(args.out), workers=args.workers, scheduler=args.scheduler,
+                 command="vdinv " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from vdinv.sweep import load_sweep
+
+    return _run_sweep(load_sweep(args.sweep), args)
+
+
+def _suite(args: argparse.Namespace) -> int:
+    from vdinv.sweep import suite_spec
+
+    stages = tuple(s.strip() for s in args.stages.split(",") if s.strip())
+    return _run_sweep(suite_spec(args.folder, printers=(args.printer,), stages=stages), args)
 
 
 def _scene(path: str | None):
@@ -229,6 +253,17 @@ def _printer_option(p: argparse.ArgumentParser) -> None:
                    help="shipped profile name or a profile .toml (default: polyjet-j850)")
 
 
+def _workers_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="N",
+                   help="local worker processes (default: the number of cores)")
+
+
+def _sweep_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (rerun with the same DIR to resume)")
+    _workers_option(p)
+    p.add_argument("--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP)
+
+
 def _design_and_scene(p: argparse.ArgumentParser) -> None:
     p.add_argument("design", metavar="DESIGN_OR_RUN_DIR", help="design.npz, or a folder holding one")
     p.add_argument("scene", metavar="SCENE", help="scene file (TOML)")
@@ -245,9 +280,33 @@ def parser() -> argparse.ArgumentParser:
     a.add_argument("--quick", action="store_true", help="small, fast version of the grid (for tests)")
     a.add_argument("--setup", metavar="FILE", help="TOML file of the setup (default: the built-in one, "
                                                    "as in scenes/ablation-2d.toml)")
-    a.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="N",
-                   help="local worker processes (default: the number of cores)")
+    _workers_option(a)
+    a.add_argument("--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP)
     a.set_defaults(run=_ablation)
+
+    w = sub.add_parser("sweep", help="run a sweep file: staged runs over scenes x settings x printers x tiers x seeds",
+                       description="Run every job of SWEEP, a TOML file naming scenes (paths or globs relative to it), "
+                                   "printers, tiers (check.tier), seeds (design.seed), the stages and a [grid] of "
+                                   "dotted scene keys with their values (see vdinv.sweep); each job is a staged run "
+                                   "in DIR/jobs/<id>/. Writes DIR/summary.json, DIR/summary.md and DIR/index.html "
+                                   "(a table and heat maps, linking each job's report). Complete jobs are skipped "
+                                   "when rerun, so a killed sweep resumes. Exit code 0 when every job ran, 1 when "
+                                   "one failed, 2 on bad input.")
+    w.add_argument("sweep", metavar="SWEEP", help="sweep file (TOML)")
+    _sweep_options(w)
+    w.set_defaults(run=_sweep)
+
+    t = sub.add_parser("suite", help="run every scene of a folder with its check (a sweep over the scenes)",
+                       description="Run every scene file of FOLDER (*.toml with [[views]]) with its own settings "
+                                   "through design, printability, export and the Mitsuba check (by default): a sweep "
+                                   "over the scenes, with the outputs, resumption and exit codes of `vdinv sweep`.")
+    t.add_argument("folder", metavar="FOLDER", nargs="?", default="scenes",
+                   help="folder of scene files (default: scenes)")
+    _printer_option(t)
+    t.add_argument("--stages", default="design,printability,export,check", metavar="LIST",
+                   help="comma-separated stages (default: design,printability,export,check; the report always runs)")
+    _sweep_options(t)
+    t.set_defaults(run=_suite)
 
     d = sub.add_parser("design", help="design a heightfield for a scene with the analytic model",
                        description="Optimise a design for SCENE; writes DIR/design.npz, DIR/views/view_{i}_target.exr "

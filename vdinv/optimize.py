@@ -88,6 +88,9 @@ class OptimizerSettings:
             check_choice("techniques", name, TECHNIQUES)
         check_choice("method", self.method, METHODS)
         check_number("steps", self.steps, 1, integer=True)
+        if "subdivide" in self.techniques and self.steps <= self.subdivide_levels:
+            raise InputError("steps", f"{self.steps} steps cannot reach full resolution through "
+                                      f"{self.subdivide_levels} subdivisions: at least {self.subdivide_levels + 1}")
         check_number("lr_height_mm", self.lr_height_mm, 0.0, lo_open=True)
         check_number("lr_color", self.lr_color, 0.0, lo_open=True)
         check_number("lr_final_fraction", self.lr_final_fraction, 0.0, 1.0)

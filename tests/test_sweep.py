@@ -1,0 +1,328 @@
+"""Sweeps: the file and its jobs, local pools and a Dask LocalCluster, killed workers, an
+interrupted driver, failures, and results identical to a serial run."""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vdinv.errors import InputError
+from vdinv.imaging import read_exr
+from vdinv.printers import load_printer
+from vdinv.run_stage import run
+from vdinv.scenes import load_scene
+from vdinv.sweep import (SUITE_STAGES, SweepSpec, backend, execute, job_folder, load_sweep, main, override,
+                         parse_scheduler, resolve, run_job, suite_spec)
+from vdinv.sweep_report import write_summary
+
+ROOT = Path(__file__).resolve().parents[1]
+STAGES = ("design", "printability", "export", "check")  # run_stage.STAGES order
+
+SCENE = """name = "{name}"
+[grid]
+nx = 4
+ny = 4
+pitch_mm = 1.0
+max_height_mm = 2.0
+[render]
+lateral_samples = 1
+[design]
+checkpoint_every = 5
+[design.optimizer]
+steps = 20
+subdivide_levels = 1
+[check]
+spp = 4
+[[views]]
+azimuth_deg = 0.0
+elevation_deg = 45.0
+projection = "orthographic"
+extent_mm = 8.0
+resolution = [16, 16]
+target = {{ {left} }}
+[[views]]
+azimuth_deg = 180.0
+elevation_deg = 45.0
+projection = "orthographic"
+extent_mm = 8.0
+resolution = [16, 16]
+target = {{ color = [0.0, 1.0, 0.0] }}
+"""
+
+SWEEP = """scenes = ["scenes/*.toml"]
+stages = {stages}
+[grid]
+"design.config" = ["clamp", "subdivide+clamp"]
+"""
+
+
+def write_scene(folder: Path, name: str, left: str = "color = [1.0, 0.0, 0.0]") -> Path:
+    path = folder / f"{name}.toml"
+    folder.mkdir(parents=True, exist_ok=True)
+    path.write_text(SCENE.format(name=name, left=left))
+    return path
+
+
+@pytest.fixture(scope="module")
+def sweep_file(tmp_path_factory) -> Path:
+    """Two tiny scenes x two configurations: 4 jobs, design to check (4 spp)."""
+    root = tmp_path_factory.mktemp("sweep")
+    write_scene(root / "scenes", "red-green")
+    write_scene(root / "scenes", "stripes-green", 'pattern = "stripes", period_px = 4')
+    (root / "sweep.toml").write_text(SWEEP.format(stages=json.dumps(STAGES)))
+    return root / "sweep.toml"
+
+
+@pytest.fixture(scope="module")
+def serial(sweep_file, tmp_path_factory) -> Path:
+    """The reference: every job run here, one after the other, by run_stage.run (this also warms
+    numba's cache for the workers)."""
+    out = tmp_path_factory.mktemp("serial")
+    for job in resolve(load_sweep(sweep_file)):
+        run(job.scene, load_printer(job.printer), job_folder(out, job), command="serial", stages=job.stages,
+            progress=False)
+    return out
+
+
+def kill_worker_once(job, out, command):
+    """The job, but the first time it runs for the clamp configuration of red-green its worker
+    process dies half a second in (mid-design)."""
+    marker = Path(out) / f"killed-{job.id}"
+    if job.scene.name == "red-green" and job.scene.design.config == "clamp" and not marker.exists():
+        marker.touch()
+        threading.Timer(0.5, os._exit, (1,)).start()
+    return run_job(job, out, command)
+
+
+def assert_same_as_serial(out: Path, serial: Path, ids: list[str]) -> None:
+    for job_id in ids:
+        a, b = out / "jobs" / job_id, serial / "jobs" / job_id
+        with np.load(a / "design" / "design.npz") as x, np.load(b / "design" / "design.npz") as y:
+            assert sorted(x.files) == sorted(y.files)
+            for name in x.files:
+                np.testing.assert_array_equal(x[name], y[name], err_msg=name)
+        assert (a / "design" / "metrics.json").read_text() == (b / "design" / "metrics.json").read_text()
+        ca, cb = (json.loads((d / "check" / "check.json").read_text()) for d in (a, b))
+        for va, vb in zip(ca["views"], cb["views"]):
+            for pair in ("target_vs_render", "analytic_vs_render"):
+                for stat in ("mean", "p95", "max"):
+                    assert va[pair][stat] == pytest.approx(vb[pair][stat], abs=1e-5)
+            for i in range(2):
+                np.testing.assert_allclose(read_exr(a / "check" / "views" / f"view_{i}_render.exr"),
+                                           read_exr(b / "check" / "views" / f"view_{i}_render.exr"), atol=1e-5)
+
+
+def statuses(records: list[dict]) -> list[str]:
+    return [r["status"] for r in records]
+
+
+# ---- the sweep file -----------------------------------------------------------------------------
+
+def test_jobs_are_the_product_with_overrides_applied(sweep_file):
+    spec = load_sweep(sweep_file)
+    jobs = resolve(spec)
+    assert len(jobs) == 4 and len({j.id for j in jobs}) == 4
+    assert [(j.scene.name, j.scene.design.config) for j in jobs] == [
+        ("red-green", "clamp"), ("red-green", "subdivide+clamp"),
+        ("stripes-green", "clamp"), ("stripes-green", "subdivide+clamp")]
+    assert all(j.stages == STAGES and j.printer == "polyjet-j850" for j in jobs)
+    assert jobs[0].describe()["overrides"] == {"design.config": "clamp"}
+    assert resolve(spec)[0].id == jobs[0].id  # ids are stable
+    moved = SweepSpec(scenes=(str(sweep_file.parent / "scenes" / "*.toml"),), grid=spec.grid, stages=STAGES,
+                      base_dir="/")
+    assert [j.id for j in resolve(moved)] == [j.id for j in jobs]  # base_dir does not enter the id
+
+
+def test_override_converts_and_checks_values(sweep_file):
+    scene = load_scene(sweep_file.parent / "scenes" / "red-green.toml")
+    assert override(scene, "design.optimizer.steps", 7).design.optimizer.steps == 7
+    assert override(scene, "render.background", [0.5, 0.5, 0.5]).render.background == (0.5, 0.5, 0.5)
+    changed = override(scene, "views.1.elevation_deg", 30.0)
+    assert changed.views[1].elevation_deg == 30.0 and changed.views[0] == scene.views[0]
+    assert override(scene, "views.0.target", {"hex": "#ff0000"}).views[0].target.hex == "#ff0000"
+    assert override(scene, "check.tier", "albedo").check.tier == "albedo"
+
+
+@pytest.mark.parametrize("text, field", [
+    ('scenes = ["scenes/*.toml"]\n[grid]\n"design.optimizer.stepz" = [1]\n', "design.optimizer.stepz"),
+    ('scenes = ["scenes/*.toml"]\n[grid]\n"desing.config" = ["clamp"]\n', "desing.config"),
+    ('scenes = ["scenes/*.toml"]\n[grid]\n"design.seed.x" = [1]\n', "design.seed.x"),
+    ('scenes = ["scenes/*.toml"]\n[grid]\n"views.2.elevation_deg" = [1.0]\n', "views.2.elevation_deg"),
+    ('scenes = ["scenes/*.toml"]\n[grid]\n"base_dir" = ["/"]\n', "base_dir"),
+    ('scenes = ["scenes/*.toml"]\n[grid]\n"design.optimizer.steps" = [0]\n', "design.optimizer.steps"),
+    ('scenes = ["scenes/*.toml"]\n[grid]\n"design.config" = ["clamp+wobble"]\n', "design.config"),
+    ('scenes = ["scenes/*.toml"]\n[grid]\n"finetune.iterations" = [10]\n', "finetune.iterations"),
+    ('scenes = ["scenes/*.toml"]\n[grid]\n"design.optimizer.steps" = 200\n', "design.optimizer.steps"),
+    ('scenes = ["scenes/*.toml"]\ntiers = ["surface"]\n[grid]\n"check.tier" = ["albedo"]\n', "check.tier"),
+    ('scenes = ["nowhere/*.toml"]\n', "scenes"),
+    ('scenes = []\n', "scenes"),
+    ('scenes = ["scenes/*.toml"]\nstages = ["design", "paint"]\n', "stages"),
+    ('scenes = ["scenes/*.toml"]\nstages = ["check"]\n', "stages"),
+    ('scenes = ["scenes/*.toml"]\ntiers = ["plastic"]\n', "tiers"),
+    ('scenes = ["scenes/*.toml"]\nseeds = [-1]\n', "seeds"),
+    ('scenes = ["scenes/*.toml"]\nprinters = ["no-such-printer"]\n', "printers"),
+    ('scenes = ["scenes/*.toml"]\nscene = "x"\n', "scene"),
+])
+def test_bad_sweep_files_name_the_key(sweep_file, text, field):
+    path = sweep_file.parent / f"bad-{abs(hash(text))}.toml"
+    path.write_text(text)
+    with pytest.raises(InputError) as err:
+        resolve(load_sweep(path))
+    assert err.value.field == field, str(err.value)
+
+
+def test_scheduler_and_workers_options():
+    assert parse_scheduler("tcp://10.0.0.2:8786") == ("tcp", "tcp://10.0.0.2:8786")
+    assert parse_scheduler("local:3") == ("local", 3)
+    for bad in ("tcp://host", "tcp://host:http", "local:0", "local:", "10.0.0.2:8786", "udp://h:1"):
+        with pytest.raises(InputError, match="--scheduler"):
+            parse_scheduler(bad)
+    with pytest.raises(InputError, match="--workers"), backend(0):
+        pass
+
+
+def test_suite_takes_every_scene_of_a_folder(tmp_path):
+    write_scene(tmp_path, "one")
+    write_scene(tmp_path, "two")
+    (tmp_path / "setup.toml").write_text("strips = 16\n")  # an ablation setup, not a scene
+    spec = suite_spec(tmp_path)
+    assert spec.scenes == ("one.toml", "two.toml") and spec.stages == SUITE_STAGES
+    shipped = resolve(suite_spec(ROOT / "scenes"))
+    assert {j.scene.name for j in shipped} == {load_scene(p).name for p in (ROOT / "scenes").glob("*.toml")
+                                               if p.name != "ablation-2d.toml"}
+    with pytest.raises(InputError):
+        suite_spec(tmp_path / "empty")
+
+
+def test_shipped_example_sweeps_resolve():
+    files = sorted((ROOT / "sweeps").glob("*.toml"))
+    assert files
+    for path in files:
+        assert resolve(load_sweep(path))
+
+
+# ---- running ------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def dask_run(sweep_file, tmp_path_factory):
+    """The sweep on a 2-worker Dask LocalCluster on loopback, one worker killed mid-job."""
+    out = tmp_path_factory.mktemp("dask")
+    jobs = resolve(load_sweep(sweep_file))
+    with backend(2, "local:2") as where:
+        records = execute(jobs, out, where, command="test", job_function=kill_worker_once, progress=False)
+    return out, jobs, records, where
+
+
+def test_dask_local_cluster_finishes_despite_a_killed_worker(dask_run, serial):
+    out, jobs, records, where = dask_run
+    assert where.dashboard.startswith("http://127.0.0.1:") and where.dashboard in where.description
+    assert statuses(records) == ["done"] * 4
+    assert len(list(out.glob("killed-*"))) == 1  # the worker was killed once, its job run again
+    assert len({r["worker"] for r in records}) >= 2
+    assert_same_as_serial(out, serial, [j.id for j in jobs])
+    for r in records:
+        assert r["peak_rss_scope"] == "job" and r["peak_rss_mb"] > 50 and r["seconds"] > 0
+        assert r["metrics"]["render_source"] == "check/check.json" and r["pass"] is not None
+        assert r["metrics"]["analytic_mean_delta_e"] == json.loads(
+            (out / "jobs" / r["id"] / "design" / "metrics.json").read_text())["overall"]["mean_delta_e_2000"]
+
+
+def test_summary_tables_heat_maps_and_links(dask_run, tmp_path):
+    out, _, records, where = dask_run
+    write_summary(tmp_path, records, command="test", seconds=1.0, backend=where.description)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["counts"] == {"done": 4, "skipped": 0, "failed": 0} and summary["jobs"] == records
+    write_summary(out, records, command="test", seconds=1.0, backend=where.description)
+    md, page = (out / "summary.md").read_text(), (out / "index.html").read_text()
+    for r in records:
+        assert f"](jobs/{r['id']}/index.html)" in md and f'href="jobs/{r["id"]}/index.html"' in page
+    for name in ("analytic_mean_delta_e", "render_mean_delta_e", "render_worst_view_delta_e", "peak_rss_mb"):
+        assert (out / f"heatmap_{name}.png").read_bytes()[:4] == b"\x89PNG"
+        assert f"(heatmap_{name}.png)" in md and f'src="heatmap_{name}.png"' in page
+    assert "| design.config=subdivide+clamp |" in md and "| configuration | red-green | stripes-green |" in md
+
+
+def quick_job(job, out, command):
+    """A stand-in job, no run: the red-green clamp job kills its worker process the first time, a
+    job of a scene named poison every time."""
+    marker = Path(out) / f"killed-{job.id}"
+    if job.scene.name == "poison" or job.scene.name == "red-green" and job.scene.design.config == "clamp" \
+            and not marker.exists():
+        marker.touch()
+        os._exit(1)
+    return {"id": job.id, "status": "done"}
+
+
+def test_local_pool_resubmits_unfinished_jobs_after_a_killed_worker(sweep_file, tmp_path, capsys):
+    jobs = resolve(load_sweep(sweep_file))
+    with backend(2) as where:
+        assert statuses(execute(jobs, tmp_path, where, command="test", job_function=quick_job)) == ["done"] * 4
+        assert capsys.readouterr().err.count("go to a fresh pool") == 1
+        poison = replace(jobs[1], id="poison", scene=replace(jobs[1].scene, name="poison"))
+        records = execute([poison], tmp_path, where, command="test", job_function=quick_job, restarts=1)
+    assert records[0]["status"] == "failed" and records[0]["error"] == "its worker process died 2 times"
+    assert records[0]["scene"] == "poison" and records[0]["metrics"]["analytic_mean_delta_e"] is None
+
+
+def test_a_running_dask_scheduler_by_address(sweep_file, tmp_path):
+    from distributed import LocalCluster
+
+    jobs = resolve(load_sweep(sweep_file))[1:]  # not the job that kills its worker
+    with LocalCluster(n_workers=1, processes=False, protocol="tcp://", host="127.0.0.1", dashboard_address=None) \
+            as cluster, \
+            backend(1, cluster.scheduler_address) as where:
+        assert where.description.startswith(f"the Dask scheduler at {cluster.scheduler_address}")
+        assert statuses(execute(jobs, tmp_path, where, command="test", job_function=quick_job)) == ["done"] * 3
+
+
+def test_damaged_jobs_are_redone_failures_recorded_complete_jobs_skipped(dask_run, serial, sweep_file, tmp_path,
+                                                                          capsys):
+    out = tmp_path / "out"
+    shutil.copytree(dask_run[0], out)
+    ids = [j.id for j in dask_run[1]]
+    (out / "jobs" / ids[0] / "job.json").unlink()  # killed after its last stage, before job.json
+    (out / "jobs" / ids[1] / "job.json").unlink()  # killed mid-design: no marker, a damaged design
+    (out / "jobs" / ids[1] / "design" / "stage.json").unlink()
+    (out / "jobs" / ids[1] / "design" / "design.npz").write_bytes(b"truncated")
+    write_scene(tmp_path / "extra", "broken", 'image = "missing.png"')
+    base = load_sweep(sweep_file)
+    spec = replace(base, scenes=base.scenes + (str(tmp_path / "extra" / "broken.toml"),))
+    assert main(spec, out, workers=1, scheduler=None, command="test") == 1
+    records = json.loads((out / "summary.json").read_text())["jobs"]
+    assert statuses(records) == ["done", "done", "skipped", "skipped", "failed", "failed"]
+    assert all("missing.png" in r["error"] for r in records[4:])
+    assert "InputError" in (out / "jobs" / records[4]["id"] / "error.txt").read_text()
+    assert "2 done, 2 skipped, 2 failed" in capsys.readouterr().out
+    assert_same_as_serial(out, serial, ids)
+    assert main(base, out, workers=1, scheduler=None, command="test") == 0  # the failures left out: all complete
+    assert statuses(json.loads((out / "summary.json").read_text())["jobs"]) == ["skipped"] * 4
+
+
+@pytest.mark.slow
+def test_killed_sweep_completes_when_run_again(sweep_file, serial, tmp_path):
+    code = ("import sys; from vdinv.sweep import load_sweep, main; "
+            f"sys.exit(main(load_sweep({str(sweep_file)!r}), {str(tmp_path)!r}, workers=2, scheduler=None, "
+            "command='test'))")
+    driver = subprocess.Popen([sys.executable, "-c", code], start_new_session=True, cwd=ROOT,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 300
+    while not list(tmp_path.glob("jobs/*/job.json")) and time.monotonic() < deadline and driver.poll() is None:
+        time.sleep(0.1)
+    os.killpg(driver.pid, signal.SIGKILL)  # the driver and its workers, mid-sweep
+    driver.wait()
+    finished = {p.parent.name for p in tmp_path.glob("jobs/*/job.json")}
+    assert 1 <= len(finished) < 4
+    assert main(load_sweep(sweep_file), tmp_path, workers=2, scheduler=None, command="test") == 0
+    records = json.loads((tmp_path / "summary.json").read_text())["jobs"]
+    assert {r["id"] for r in records if r["status"] == "skipped"} == finished
+    assert {r["status"] for r in records if r["id"] not in finished} == {"done"}
+    assert_same_as_serial(tmp_path, serial, [r["id"] for r in records])

@@ -1,0 +1,523 @@
+"""Sweeps: many staged runs (:func:`vdinv.run_stage.run`) over a grid of scenes and settings, in
+local worker processes or on a Dask cluster, resumable job by job.
+
+A sweep file (TOML; paths relative to it)::
+
+    scenes = ["../scenes/figure1-rgb.toml", "../scenes/two-*.toml"]  # paths or globs
+    printers = ["polyjet-j850"]      # shipped names or profile .toml paths (default: polyjet-j850)
+    tiers = ["surface", "albedo"]    # check.tier
+    seeds = [0, 1]                   # design.seed
+    stages = ["design", "printability", "export", "check"]  # default: every stage of run_stage.STAGES
+
+    [grid]                           # any dotted scene key (views by index), each with its values
+    "design.optimizer.steps" = [200, 400]
+    "design.config" = ["clamp", "subdivide+clamp+smooth"]
+    "views.0.elevation_deg" = [30.0, 45.0]
+
+The jobs are the product scenes x printers x every axis (``tiers`` and ``seeds`` are the axes
+``check.tier`` and ``design.seed``); each is the staged run of its scene with the axes' values set
+(:func:`override`). Every scene, key and value is checked when the sweep is resolved, before
+anything runs: :class:`InputError` names the key.
+
+Output ``DIR``:
+
+- ``jobs/<id>/``: the job's run folder (its report ``index.html`` included); the id hashes the
+  resolved scene (``base_dir`` neutralised), the printer profile, the stages and vdinv's version.
+  ``job.json``, written atomically after everything else, holds the id (the configuration hash) and
+  the job's record: a job whose ``job.json`` names its id and status ``done`` is complete and is
+  skipped when the sweep is run again; any other job is (re)done, its finished stages reused through
+  the run's own ``stage.json`` markers. ``error.txt`` holds a failed job's traceback.
+- ``summary.json``, ``summary.md``, ``index.html`` and the heat maps (:mod:`vdinv.sweep_report`).
+
+Record (one per job, in ``summary.json``)::
+
+    {"id", "scene", "scene_file", "overrides": {key: value}, "printer", "tier", "seed", "stages",
+     "status": "done" | "failed" | "skipped" (complete from an earlier run), "error": text | null,
+     "printable", "pass", "seconds", "peak_rss_mb", "peak_rss_scope": "job" | "worker process",
+     "worker": "host:pid", "metrics": {see job_metrics}}
+
+``peak_rss_mb`` is the resident-set high-water mark of the worker process while it ran the job: on
+Linux the mark is reset (``/proc/self/clear_refs``) when the job starts and read (``VmHWM``) when
+it ends (scope ``job``); elsewhere it is ``resource.getrusage``'s maximum over the worker's whole
+life (scope ``worker process``). A worker runs one job at a time (process pools, and the Dask
+LocalCluster of ``local:N`` with one thread per worker); on an external Dask cluster whose workers
+have several threads, concurrent jobs share the mark.
+
+Where jobs run (:func:`backend`): local worker processes (``spawn``), a Dask scheduler
+(``tcp://HOST:PORT``; its workers need vdinv installed and ``DIR`` on a shared file system) or a
+Dask LocalCluster on loopback (``local:N``). Both speak :class:`concurrent.futures.Executor`, so
+one loop (:func:`execute`) drives them. A worker that dies mid-job: Dask reschedules its job;
+a local pool breaks, and the unfinished jobs go to a fresh pool, up to :data:`POOL_RESTARTS` times.
+"""
+
+from __future__ import annotations
+
+import glob
+import itertools
+import json
+import multiprocessing
+import os
+import resource
+import socket
+import sys
+import time
+import tomllib
+import traceback
+from collections import Counter
+from collections.abc import Callable, Iterator, Mapping
+from concurrent.futures import BrokenExecutor, Executor, Future, ProcessPoolExecutor, as_completed, wait
+from contextlib import ExitStack, contextmanager
+from dataclasses import dataclass, field, fields, is_dataclass, replace
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+from vdinv import __version__
+from vdinv.config import digest, from_mapping, load_toml, to_mapping
+from vdinv.errors import InputError, check_choice, check_number
+from vdinv.io import write_json, write_text
+from vdinv.materials import TIERS
+from vdinv.printers import Printer, load_printer, shipped_printers
+from vdinv.run_stage import STAGES, run
+from vdinv.scenes import Scene, load_scene
+
+DEFAULT_PRINTER = "polyjet-j850"
+SUITE_STAGES = ("design", "printability", "export", "check")
+POOL_RESTARTS = 3
+CONNECT_TIMEOUT_S = 30
+SCHEDULER_FORMS = "tcp://HOST:PORT (a running Dask scheduler) or local:N (a Dask LocalCluster of N workers)"
+AXIS_KEYS = {"tiers": "check.tier", "seeds": "design.seed"}
+
+
+# ---- the sweep file -----------------------------------------------------------------------------
+
+@dataclass(frozen=True, kw_only=True)
+class SweepSpec:
+    """A sweep: scene files (paths or globs relative to ``base_dir``), printers, the ``tiers`` and
+    ``seeds`` axes, the ``grid`` of further axes (dotted scene key -> values) and the stages."""
+
+    scenes: tuple[str, ...]
+    grid: Mapping[str, tuple] = field(default_factory=dict)
+    printers: tuple[str, ...] = (DEFAULT_PRINTER,)
+    tiers: tuple[str, ...] = ()
+    seeds: tuple[int, ...] = ()
+    stages: tuple[str, ...] = STAGES
+    base_dir: str = "."
+
+    def __post_init__(self) -> None:
+        for name in ("scenes", "printers", "stages"):
+            value = getattr(self, name)
+            if not isinstance(value, tuple) or not value or not all(isinstance(v, str) and v for v in value):
+                raise InputError(name, f"expected a non-empty array of non-empty strings, got {value!r}")
+        for tier in self.tiers:
+            check_choice("tiers", tier, TIERS)
+        for seed in self.seeds:
+            check_number("seeds", seed, 0, integer=True)
+        for stage in self.stages:
+            check_choice("stages", stage, STAGES)
+        if "design" not in self.stages:
+            raise InputError("stages", "must include design: every later stage reads the design")
+        if not isinstance(self.grid, Mapping):
+            raise InputError("grid", "expected a table of dotted scene keys, each with an array of values")
+        for key, values in self.grid.items():
+            if not isinstance(values, (list, tuple)) or not values:
+                raise InputError(key, f"a [grid] key needs a non-empty array of values, got {values!r}")
+        for name, key in AXIS_KEYS.items():
+            if getattr(self, name) and key in self.grid:
+                raise InputError(key, f"given twice: as {name} and in [grid]; keep one")
+        object.__setattr__(self, "grid", MappingProxyType({k: tuple(v) for k, v in self.grid.items()}))
+        object.__setattr__(self, "stages", tuple(s for s in STAGES if s in self.stages))
+
+    @property
+    def axes(self) -> tuple[tuple[str, tuple], ...]:
+        """Every axis as (dotted scene key, values): the grid's, then tiers and seeds."""
+        extra = tuple((key, getattr(self, name)) for name, key in AXIS_KEYS.items() if getattr(self, name))
+        return tuple(self.grid.items()) + extra
+
+
+def load_sweep(path: str | Path) -> SweepSpec:
+    """Read and check a sweep file (its scenes and values are checked by :func:`resolve`)."""
+    spec = load_toml(SweepSpec, path)
+    if spec.base_dir != ".":
+        raise InputError("base_dir", "is set from the sweep file's folder; leave it out")
+    return replace(spec, base_dir=str(Path(path).resolve().parent))
+
+
+def is_scene_file(path: Path) -> bool:
+    """Whether a TOML file is a scene (it has ``[[views]]``), not another kind such as an ablation setup."""
+    try:
+        return "views" in tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError):
+        return False
+
+
+def suite_spec(folder: str | Path, *, printers: tuple[str, ...] = (DEFAULT_PRINTER,),
+               stages: tuple[str, ...] = SUITE_STAGES) -> SweepSpec:
+    """The suite: every scene file in ``folder`` (``*.toml`` with ``[[views]]``), each with its
+    own settings and check."""
+    base = Path(folder).resolve()
+    if not base.is_dir():
+        raise InputError(str(folder), "no such folder")
+    names = tuple(p.name for p in sorted(base.glob("*.toml")) if is_scene_file(p))
+    if not names:
+        raise InputError(str(folder), "holds no scene files (*.toml with [[views]])")
+    return SweepSpec(scenes=names, printers=printers, stages=stages, base_dir=str(base))
+
+
+# ---- overrides ----------------------------------------------------------------------------------
+
+def _keys_of(obj: Any) -> list[str]:
+    return [f.name for f in fields(obj) if f.init and f.name != "base_dir"]
+
+
+def _is_table(value: Any) -> bool:
+    """A dataclass, or an array of them (addressed by index)."""
+    return is_dataclass(value) or isinstance(value, tuple) and bool(value) and is_dataclass(value[0])
+
+
+def _set(obj: Any, parts: list[str], value: Any, key: str, where: str) -> Any:
+    """``obj`` with the dotted path ``parts`` (below ``where``) set to ``value``: every level above
+    the leaf by :func:`dataclasses.replace`; the leaf's dataclass rebuilt by :func:`from_mapping`
+    from its mapping, so that the TOML value is converted (arrays to tuples, tables to dataclasses)
+    and checked, errors named by their full dotted key."""
+    head, rest = parts[0], parts[1:]
+    if isinstance(obj, tuple):
+        if not head.isdigit() or int(head) >= len(obj) or not rest:
+            raise InputError(key, f"{where[:-1]} holds {len(obj)} tables: give an index below {len(obj)}, "
+                                  "then a key of that table")
+        i = int(head)
+        return obj[:i] + (_set(obj[i], rest, value, key, f"{where}{i}."),) + obj[i + 1:]
+    if head not in _keys_of(obj):
+        raise InputError(key, f"unknown key {where + head!r}; valid keys under {where[:-1] or 'the scene'}: "
+                              f"{', '.join(_keys_of(obj))}")
+    if not rest:
+        return from_mapping(type(obj), {**to_mapping(obj), head: value}, where)
+    child = getattr(obj, head)
+    if not _is_table(child):
+        raise InputError(key, f"{where + head!r} is a value, not a table")
+    return replace(obj, **{head: _set(child, rest, value, key, f"{where}{head}.")})
+
+
+def override(scene: Scene, key: str, value: Any) -> Scene:
+    """``scene`` with the dotted ``key`` (``design.optimizer.steps``, ``views.0.elevation_deg``) set
+    to ``value``; :class:`InputError` naming ``key`` and the scene when it is no scene key or the
+    value is invalid there."""
+    try:
+        return _set(scene, key.split("."), value, key, "")
+    except InputError as err:
+        detail = str(err).split(": ", 1)[1] if err.field == key else f"{value!r} is not valid: {err}"
+        raise InputError(key, f"{detail} (scene {scene.name!r})") from None
+
+
+# ---- jobs ---------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Job:
+    """One run of a sweep: a resolved scene, the printer (``printer``: what :func:`load_printer`
+    takes, a shipped name or a profile's absolute path) and the stages."""
+
+    id: str
+    scene_file: str
+    scene: Scene
+    overrides: tuple[tuple[str, Any], ...]
+    printer: str
+    printer_name: str
+    stages: tuple[str, ...]
+
+    def describe(self) -> dict:
+        """The configuration part of the job's record."""
+        return {"id": self.id, "scene": self.scene.name, "scene_file": self.scene_file,
+                "overrides": dict(self.overrides), "printer": self.printer_name, "tier": self.scene.check.tier,
+                "seed": self.scene.design.seed, "stages": list(self.stages)}
+
+
+def job_id(scene: Scene, printer: Printer, stages: tuple[str, ...]) -> str:
+    """The hash of a job's resolved configuration: the scene (``base_dir`` neutralised), the printer
+    profile, the stages and vdinv's version."""
+    return digest(replace(scene, base_dir="."), printer, list(stages), __version__)
+
+
+def scene_files(spec: SweepSpec) -> list[Path]:
+    """The scene files the sweep names, in its order (each glob's matches sorted), each once."""
+    files: list[Path] = []
+    for pattern in spec.scenes:
+        matches = sorted(glob.glob(os.path.join(spec.base_dir, pattern), recursive=True))
+        if not matches:
+            raise InputError("scenes", f"{pattern!r} matches no file (relative to {spec.base_dir})")
+        files += [p for p in (Path(m).resolve() for m in matches) if p not in files]
+    return files
+
+
+def _printers(spec: SweepSpec) -> dict[str, Printer]:
+    """Each printer as (what load_printer takes) -> its profile; paths relative to the sweep file."""
+    shipped = shipped_printers()
+    loaded = {}
+    for name in spec.printers:
+        is_path = name not in shipped and (name.endswith(".toml") or "/" in name)
+        ref = str((Path(spec.base_dir) / name).resolve()) if is_path else name
+        try:
+            loaded[ref] = load_printer(ref)
+        except InputError as err:
+            raise InputError("printers", str(err).split(": ", 1)[1]) from None
+    return loaded
+
+
+def _load(path: Path) -> Scene:
+    try:
+        return load_scene(path)
+    except InputError as err:
+        raise InputError(err.field, f"{str(err).split(': ', 1)[1]} (in {path})") from None
+
+
+def resolve(spec: SweepSpec) -> list[Job]:
+    """Every job of the sweep, in order (scenes, then the axes' product, then printers), each
+    distinct configuration once; every scene, key and value checked."""
+    printers = _printers(spec)
+    keys = [key for key, _ in spec.axes]
+    jobs: dict[str, Job] = {}
+    names: dict[str, Path] = {}
+    for path in scene_files(spec):
+        base = _load(path)
+        for values in itertools.product(*(values for _, values in spec.axes)):
+            scene = base
+            for key, value in zip(keys, values):
+                scene = override(scene, key, value)
+            if names.setdefault(scene.name, path) != path:
+                raise InputError("scenes", f"{names[scene.name]} and {path} both hold scene {scene.name!r}; "
+                                           "the summary tells scenes by name")
+            for ref, printer in printers.items():
+                job = Job(job_id(scene, printer, spec.stages), str(path), scene, tuple(zip(keys, values)), ref,
+                          printer.name, spec.stages)
+                jobs.setdefault(job.id, job)
+    return list(jobs.values())
+
+
+# ---- where jobs run -----------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Backend:
+    """Where jobs run: ``new_executor()`` gives a fresh :class:`Executor` on each call (a new local
+    process pool, or an executor of the one Dask client); ``dashboard``: Dask's, else None."""
+
+    new_executor: Callable[[], Executor]
+    description: str
+    dashboard: str | None = None
+
+
+def parse_scheduler(text: str) -> tuple[str, str | int]:
+    """``("tcp", address)`` for ``tcp://HOST:PORT``, ``("local", n)`` for ``local:N``."""
+    if text.startswith("tcp://"):
+        host, _, port = text[len("tcp://"):].rpartition(":")
+        if host and port.isdigit() and 0 < int(port) < 65536:
+            return "tcp", text
+    elif text.startswith("local:") and text[len("local:"):].isdigit() and int(text[len("local:"):]) >= 1:
+        return "local", int(text[len("local:"):])
+    raise InputError("--scheduler", f"expected {SCHEDULER_FORMS}, got {text!r}")
+
+
+@contextmanager
+def backend(workers: int, scheduler: str | None = None) -> Iterator[Backend]:
+    """The executor factory of the command line's ``--workers N`` and ``--scheduler ADDRESS``:
+    without a scheduler, pools of ``workers`` local processes (``spawn``: no state forked from the
+    driver); ``tcp://HOST:PORT``, a client of that Dask scheduler; ``local:N``, a Dask LocalCluster
+    of N one-thread worker processes on loopback, closed on exit."""
+    if scheduler is None:
+        n = int(check_number("--workers", workers, 1, integer=True))
+        context = multiprocessing.get_context("spawn")
+        yield Backend(lambda: ProcessPoolExecutor(n, mp_context=context),
+                      f"{n} local worker process{'es' if n > 1 else ''}")
+        return
+    kind, arg = parse_scheduler(scheduler)
+    from distributed import Client, LocalCluster
+
+    with ExitStack() as stack:
+        if kind == "local":
+            cluster = stack.enter_context(LocalCluster(n_workers=arg, threads_per_worker=1, processes=True,
+                                                       host="127.0.0.1", dashboard_address="127.0.0.1:0"))
+            client = stack.enter_context(Client(cluster))
+            where = f"a Dask LocalCluster of {arg} worker{'s' if arg > 1 else ''} ({cluster.scheduler_address})"
+        else:
+            try:
+                client = stack.enter_context(Client(arg, timeout=CONNECT_TIMEOUT_S))
+            except OSError as err:
+                raise InputError("--scheduler", f"cannot reach the Dask scheduler at {arg}: {err}") from None
+            where = f"the Dask scheduler at {arg}"
+        yield Backend(lambda: client.get_executor(pure=False), f"{where}, dashboard {client.dashboard_link}",
+                      client.dashboard_link)
+
+
+# ---- one job, in a worker -----------------------------------------------------------------------
+
+RENDER_CHECKS = ("finetune/after/check.json", "check/check.json")
+
+
+def job_folder(out: Path, job: Job) -> Path:
+    return Path(out) / "jobs" / job.id
+
+
+def _read(path: Path) -> dict | None:
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def job_metrics(folder: Path) -> dict:
+    """CIEDE2000 (means over each view's object pixels) of a run folder: target vs analytic, the
+    mean and worst view of ``design/metrics.json``; target vs Mitsuba render, the mean and worst
+    view of the last check (``finetune/after/check.json``, else ``check/check.json``; its path in
+    ``render_source``). None where the run lacks them."""
+    design = (_read(folder / "design" / "metrics.json") or {}).get("overall", {})
+    source = next((name for name in RENDER_CHECKS if (folder / name).is_file()), None)
+    render = None if source is None else [v["target_vs_render"]["mean"] for v in _read(folder / source)["views"]]
+    return {"analytic_mean_delta_e": design.get("mean_delta_e_2000"),
+            "analytic_worst_view_delta_e": design.get("worst_view_mean_delta_e_2000"),
+            "render_mean_delta_e": None if render is None else sum(render) / len(render),
+            "render_worst_view_delta_e": None if render is None else max(render),
+            "render_source": source}
+
+
+def finished(job: Job, out: Path) -> dict | None:
+    """A complete job's record, status ``skipped``: its ``job.json`` names its configuration hash
+    and status ``done``; else None."""
+    saved = _read(job_folder(out, job) / "job.json")
+    if saved is None or saved.get("config_hash") != job.id or saved["record"]["status"] != "done":
+        return None
+    return {**saved["record"], "status": "skipped"}
+
+
+def _record(job: Job, out: Path, status: str, error: str | None = None,
+            measured: Mapping = MappingProxyType({})) -> dict:
+    """A job's record: its configuration, status and error, what ``measured`` holds (else None) and
+    the metrics its run folder has."""
+    return {**job.describe(), "status": status, "error": error, "printable": None, "pass": None, "seconds": None,
+            "peak_rss_mb": None, "peak_rss_scope": None, "worker": None, **measured,
+            "metrics": job_metrics(job_folder(out, job))}
+
+
+def _reset_peak_rss() -> bool:
+    """Reset this process's resident-set high-water mark (Linux); whether it could."""
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+        return True
+    except OSError:
+        return False
+
+
+def _peak_rss_mb(reset: bool) -> float:
+    """The high-water mark since the reset (``VmHWM``), else over the process's life (getrusage)."""
+    if reset:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / (1024 * 1024 if sys.platform == "darwin" else 1024)
+
+
+def run_job(job: Job, out: Path, command: str) -> dict:
+    """Run one job in this process and return its record: a complete job is skipped; any other
+    runs (or resumes) its stages in ``DIR/jobs/<id>/`` and writes ``job.json`` last. A run that
+    raises gives a failed record (the traceback in ``error.txt``), not an exception."""
+    done = finished(job, out)
+    if done is not None:
+        return done
+    folder = job_folder(out, job)
+    reset = _reset_peak_rss()
+    started = time.perf_counter()
+    try:
+        result = run(job.scene, load_printer(job.printer), folder, command=command, stages=job.stages, progress=False)
+        status, error = "done", None
+    except Exception as err:  # noqa: BLE001 (the job's failure, recorded; the sweep goes on)
+        result = {"printable": None, "pass": None}
+        status, error = "failed", f"{type(err).__name__}: {err}"
+        write_text(folder / "error.txt", traceback.format_exc())
+    record = _record(job, out, status, error, {
+        "printable": result["printable"], "pass": result["pass"], "seconds": time.perf_counter() - started,
+        "peak_rss_mb": _peak_rss_mb(reset), "peak_rss_scope": "job" if reset else "worker process",
+        "worker": f"{socket.gethostname()}:{os.getpid()}"})
+    write_json(folder / "job.json", {"config_hash": job.id, "record": record})
+    return record
+
+
+# ---- the driver ---------------------------------------------------------------------------------
+
+JobFunction = Callable[[Job, Path, str], dict]
+
+
+def _outcome(future: Future, job: Job, out: Path) -> dict:
+    """A finished future's record; an exception raised outside the job (Dask giving up on a job
+    that killed its workers, a job that cannot be sent) gives a failed record."""
+    if future.cancelled():
+        return _record(job, out, "failed", "cancelled by the scheduler")
+    error = future.exception()
+    return future.result() if error is None else _record(job, out, "failed", f"{type(error).__name__}: {error}")
+
+
+def _broke(future: Future) -> bool:
+    """Whether ``future`` failed because its pool broke (a local worker process died)."""
+    return not future.cancelled() and isinstance(future.exception(), BrokenExecutor)
+
+
+def _round(pool: Executor, jobs: list[Job], out: Path, command: str, job_function: JobFunction,
+           keep: Callable[[dict], None]) -> list[Job]:
+    """Run ``jobs`` on ``pool``, ``keep`` each record as it comes; returns the jobs left unfinished
+    when the pool broke (a local worker process died), else none. The pool is shut down on return,
+    its pending jobs cancelled on any exception (an interrupted sweep)."""
+    futures = {pool.submit(job_function, job, out, command): job for job in jobs}
+    pending = dict(futures)
+    try:
+        for future in as_completed(futures):
+            if _broke(future):
+                break
+            keep(_outcome(future, pending.pop(future), out))
+        wait(pending)  # a broken pool fails every pending future at once
+        for future in [f for f in pending if not _broke(f)]:
+            keep(_outcome(future, pending.pop(future), out))
+    finally:
+        for future in pending:
+            future.cancel()
+        pool.shutdown(wait=False)
+    return list(pending.values())
+
+
+def execute(jobs: list[Job], out: Path, where: Backend, *, command: str, job_function: JobFunction = run_job,
+            restarts: int = POOL_RESTARTS, progress: bool = True) -> list[dict]:
+    """Run every job that is not complete in ``out`` on ``where`` (``job_function`` in the
+    workers: :func:`run_job`); returns the records in job order. Jobs left unfinished by a broken
+    pool go to a fresh one, at most ``restarts`` times; after that they are recorded as failed."""
+    from tqdm import tqdm
+
+    out = Path(out)
+    records = {job.id: done for job in jobs if (done := finished(job, out)) is not None}
+    todo = [job for job in jobs if job.id not in records]
+    with tqdm(total=len(jobs), initial=len(records), desc="sweep", unit="job", file=sys.stderr,
+              disable=not progress) as bar:
+        def keep(record: dict) -> None:
+            records[record["id"]] = record
+            bar.update(1)
+
+        for attempt in range(restarts + 1):
+            if not todo:
+                break
+            if attempt:
+                bar.write(f"sweep: a worker process died; {len(todo)} unfinished job(s) go to a fresh pool",
+                          file=sys.stderr)
+            todo = _round(where.new_executor(), todo, out, command, job_function, keep)
+        for job in todo:
+            keep(_record(job, out, "failed", f"its worker process died {restarts + 1} times"))
+    return [records[job.id] for job in jobs]
+
+
+def main(spec: SweepSpec, out: Path, *, workers: int, scheduler: str | None, command: str) -> int:
+    """The ``vdinv sweep`` and ``vdinv suite`` commands: resolve the jobs, run them, write the
+    summary; exit code 1 when a job failed, else 0."""
+    from vdinv.sweep_report import STATUSES, write_summary
+
+    out = Path(out)
+    jobs = resolve(spec)
+    started = time.perf_counter()
+    with backend(workers, scheduler) as where:
+        print(f"sweep: {len(jobs)} job{'s' if len(jobs) != 1 else ''} on {where.description}", file=sys.stderr)
+        records = execute(jobs, out, where, command=command)
+    write_summary(out, records, command=command, seconds=time.perf_counter() - started, backend=where.description)
+    counts = Counter(r["status"] for r in records)
+    print(", ".join(f"{counts[s]} {s}" for s in STATUSES)
+          + f"; wrote {out / 'index.html'}, {out / 'summary.md'} and {out / 'summary.json'}")
+    return 1 if counts["failed"] else 0

@@ -1,0 +1,181 @@
+"""A sweep's summary (:mod:`vdinv.sweep`): ``DIR/summary.json``, ``DIR/summary.md``,
+``DIR/index.html`` and one heat map per quantity, ``DIR/heatmap_<quantity>.png``.
+
+The heat maps and their tables put each configuration (the values of the axes that vary across
+the jobs: grid keys, tiers, seeds, printer) against each scene, like the seed's ablation table.
+Failed jobs leave their cells empty. The jobs table links each job's own report
+(``jobs/<id>/index.html``, from the run's report stage). Figures: matplotlib, Agg.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+from collections import Counter
+from pathlib import Path
+from urllib.parse import quote
+
+import numpy as np
+
+from vdinv.io import write_json, write_text
+from vdinv.report import CSS, DELTA_E_CMAP, format_number, new_figure, save_figure
+
+STATUSES = ("done", "skipped", "failed")
+QUANTITIES = (("analytic_mean_delta_e", "mean CIEDE2000, target vs analytic"),
+              ("analytic_worst_view_delta_e", "worst-view CIEDE2000, target vs analytic"),
+              ("render_mean_delta_e", "mean CIEDE2000, target vs Mitsuba render"),
+              ("render_worst_view_delta_e", "worst-view CIEDE2000, target vs Mitsuba render"),
+              ("seconds", "seconds per job"),
+              ("peak_rss_mb", "peak RSS of the worker (MB)"))
+
+Cell = str | tuple[str, str]  # text, or (text, link)
+
+
+# ---- the grid -----------------------------------------------------------------------------------
+
+def quantity(record: dict, name: str) -> float | None:
+    """One of :data:`QUANTITIES` of a job's record; None for a failed job or what it lacks."""
+    if record["status"] == "failed":
+        return None
+    return record["metrics"][name] if name in record["metrics"] else record[name]
+
+
+def _axes(record: dict) -> dict:
+    return {**record["overrides"], "printer": record["printer"]}
+
+
+def varying_axes(records: list[dict]) -> list[str]:
+    """The axes whose values differ between jobs, in the sweep's order."""
+    keys = list(dict.fromkeys(k for r in records for k in _axes(r)))
+    seen = {k: {json.dumps(_axes(r).get(k)) for r in records} for k in keys}
+    return [k for k in keys if len(seen[k]) > 1]
+
+
+def configuration(record: dict, axes: list[str]) -> str:
+    """A job's configuration as its values of ``axes`` (``default`` when none vary)."""
+    values = _axes(record)
+    return ", ".join(f"{k}={json.dumps(values[k]) if not isinstance(values[k], str) else values[k]}"
+                     for k in axes if k in values) or "default"
+
+
+def pivot(records: list[dict], name: str) -> tuple[list[str], list[str], np.ndarray]:
+    """Configurations (rows), scenes (columns) and the quantity ``name`` (NaN where missing)."""
+    axes = varying_axes(records)
+    rows = list(dict.fromkeys(configuration(r, axes) for r in records))
+    cols = list(dict.fromkeys(r["scene"] for r in records))
+    values = np.full((len(rows), len(cols)), np.nan)
+    for r in records:
+        value = quantity(r, name)
+        if value is not None:
+            values[rows.index(configuration(r, axes)), cols.index(r["scene"])] = value
+    return rows, cols, values
+
+
+def heat_map(path: Path, title: str, rows: list[str], cols: list[str], values: np.ndarray) -> None:
+    """The grid as a heat map, each cell labelled with its value (empty where NaN)."""
+    fig = new_figure(2.0 + 0.07 * max(map(len, rows)) + 1.1 * len(cols), 1.4 + 0.45 * len(rows))
+    ax = fig.subplots()
+    finite = values[np.isfinite(values)]
+    lo, hi = (0.0, float(finite.max()) if finite.size else 1.0)
+    image = ax.imshow(np.ma.masked_invalid(values), cmap=DELTA_E_CMAP, vmin=lo, vmax=hi or 1.0, aspect="auto")
+    for (i, j), v in np.ndenumerate(values):
+        if np.isfinite(v):
+            ax.text(j, i, f"{v:.3g}", ha="center", va="center", fontsize=8,
+                    color="white" if v < lo + 0.6 * (hi - lo) else "black")
+    ax.set_xticks(range(len(cols)), cols, rotation=30, ha="right", fontsize=8)
+    ax.set_yticks(range(len(rows)), rows, fontsize=8)
+    ax.set_title(title, fontsize=9)
+    fig.colorbar(image, ax=ax, shrink=0.9)
+    save_figure(fig, path)
+
+
+# ---- the documents ------------------------------------------------------------------------------
+
+JOB_HEADER = ("job", "scene", "configuration", "printer", "tier", "seed", "status", "seconds", "peak RSS (MB)",
+              "analytic mean", "analytic worst view", "render mean", "render worst view", "verdict", "error")
+
+
+def _verdict(record: dict) -> str:
+    if record["printable"] is False:
+        return "unprintable"
+    return "not checked" if record["pass"] is None else ("pass" if record["pass"] else "FAIL")
+
+
+def job_rows(records: list[dict], out: Path) -> list[tuple[Cell, ...]]:
+    """The jobs table: one row per job, its id linking its run report when it has one."""
+    axes = varying_axes(records)
+    rows = []
+    for r in records:
+        report = f"jobs/{r['id']}/index.html"
+        m = r["metrics"]
+        rows.append(((r["id"], report) if (out / report).is_file() else r["id"], r["scene"], configuration(r, axes),
+                     r["printer"], r["tier"], str(r["seed"]), r["status"], format_number(r["seconds"]),
+                     format_number(r["peak_rss_mb"]), format_number(m["analytic_mean_delta_e"]),
+                     format_number(m["analytic_worst_view_delta_e"]), format_number(m["render_mean_delta_e"]),
+                     format_number(m["render_worst_view_delta_e"]), _verdict(r), r["error"] or ""))
+    return rows
+
+
+def grid_rows(rows: list[str], values: np.ndarray) -> list[tuple[Cell, ...]]:
+    return [(label, *(format_number(None if np.isnan(v) else float(v)) for v in line))
+            for label, line in zip(rows, values)]
+
+
+def _md_cell(cell: Cell) -> str:
+    text = cell if isinstance(cell, str) else f"[{cell[0]}]({quote(cell[1])})"
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+def md_table(header: tuple[str, ...], rows: list[tuple[Cell, ...]]) -> str:
+    lines = ["| " + " | ".join(map(_md_cell, header)) + " |", "|" + "---|" * len(header)]
+    return "\n".join(lines + ["| " + " | ".join(map(_md_cell, r)) + " |" for r in rows])
+
+
+def _html_cell(cell: Cell) -> str:
+    if isinstance(cell, str):
+        return html.escape(cell)
+    return f'<a href="{html.escape(quote(cell[1]))}">{html.escape(cell[0])}</a>'
+
+
+def html_table(header: tuple[str, ...], rows: list[tuple[Cell, ...]]) -> str:
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
+    body = "".join("<tr>" + "".join(f"<td>{_html_cell(c)}</td>" for c in r) + "</tr>" for r in rows)
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def _intro(records: list[dict], command: str, seconds: float, backend: str) -> list[str]:
+    counts = Counter(r["status"] for r in records)
+    scopes = sorted({r["peak_rss_scope"] for r in records if r["peak_rss_scope"]})
+    return [f"Produced by `{command}` on {backend} in {seconds:.0f} s: {len(records)} jobs, "
+            + ", ".join(f"{counts[s]} {s}" for s in STATUSES) + " (skipped: complete from an earlier run).",
+            "CIEDE2000: means over each view's object pixels; mean over views and worst view. Analytic: "
+            "design/metrics.json; render: the last Mitsuba check (finetune/after, else check). Peak RSS: the "
+            "worker process's resident-set high-water mark while it ran the job"
+            + ("" if scopes in ([], ["job"]) else f" (scope: {', '.join(scopes)}; see vdinv.sweep)") + "."]
+
+
+def write_summary(out: Path, records: list[dict], *, command: str, seconds: float, backend: str) -> None:
+    """``summary.json``, the heat maps, ``summary.md`` and ``index.html`` in ``out``."""
+    out = Path(out)
+    write_json(out / "summary.json", {"command": command, "backend": backend, "seconds": seconds,
+                                      "counts": {s: sum(r["status"] == s for r in records) for s in STATUSES},
+                                      "jobs": records})
+    md, page = ["# vdinv sweep", *_intro(records, command, seconds, backend), "## Heat maps"], []
+    for name, title in QUANTITIES:
+        rows, cols, values = pivot(records, name)
+        if not np.isfinite(values).any():
+            continue
+        figure = f"heatmap_{name}.png"
+        heat_map(out / figure, title, rows, cols, values)
+        table = (("configuration", *cols), grid_rows(rows, values))
+        md += [f"### {title}", md_table(*table), f"![{title}]({figure})"]
+        page += [f"<h3>{html.escape(title)}</h3>", html_table(*table),
+                 f'<div class="wide"><img src="{figure}" alt="{html.escape(title)}"></div>']
+    jobs = (JOB_HEADER, job_rows(records, out))
+    md += ["## Jobs", md_table(*jobs)]
+    write_text(out / "summary.md", "\n\n".join(md) + "\n")
+    intro = "".join(f"<p>{html.escape(t)}</p>" for t in _intro(records, command, seconds, backend))
+    write_text(out / "index.html", "\n".join([
+        "<!DOCTYPE html>", '<html lang="en">', "<head>", '<meta charset="utf-8">', "<title>vdinv sweep</title>",
+        f"<style>{CSS}</style>", "</head>", "<body>", "<h1>vdinv sweep</h1>", intro, "<h2>Heat maps</h2>", *page,
+        "<h2>Jobs</h2>", html_table(*jobs), "</body>", "</html>", ""]))
