@@ -1,11 +1,12 @@
 """The 3D analytic renderer against the brute-force ray caster and finite differences."""
 
+import numba as nb
 import numpy as np
 import pytest
 from raycast3d import cast
 
 from vdinv.cameras import View, rays
-from vdinv.heightfield import Canvas, render_view, render_view_grad
+from vdinv.heightfield import Canvas, face_colors, render_view, render_view_grad
 from vdinv.steps import Step
 
 NY, NX, PITCH = 10, 12, 0.5
@@ -93,3 +94,41 @@ def test_gradients_match_finite_differences(step, projection, per_face):
         fd = (loss(heights, colors + e) - loss(heights, colors - e)) / (2 * eps)
         assert grad_c[idx] == pytest.approx(fd, abs=1e-6 * max(1.0, np.abs(grad_c).max()))
     assert np.abs(grad_h).max() > 0
+
+
+@pytest.mark.parametrize("step", [Step(name="hard"), Step(name="logistic", tau_mm=0.1), Step(name="box")],
+                         ids=lambda s: s.name)
+def test_per_bar_colours_render_as_the_face_colours_they_stand_for(step):
+    """Per-bar colours drop the breakpoint between a wall and the top above it: same image and gradients."""
+    heights, colors = design(11, per_face=False)
+    faces = face_colors(colors)
+    rng = np.random.default_rng(2)
+    for v in (view("perspective", 30, 40), view("orthographic", 200, 65)):
+        image = render_view(heights, colors, v, CANVAS, step)
+        np.testing.assert_allclose(image, render_view(heights, faces, v, CANVAS, step), rtol=0, atol=1e-12)
+        if step.name == "hard":
+            continue
+        g = rng.uniform(-1, 1, image.shape)
+        grad_h, grad_c = render_view_grad(heights, colors, v, CANVAS, step, g)
+        face_h, face_c = render_view_grad(heights, faces, v, CANVAS, step, g)
+        np.testing.assert_allclose(grad_h, face_h, rtol=0, atol=1e-9 * np.abs(face_h).max())
+        np.testing.assert_allclose(grad_c, face_c.sum(axis=2), rtol=0, atol=1e-12)
+
+
+def test_the_result_does_not_depend_on_the_thread_count():
+    """Threads take chunks of pixels in turn; 3500 pixels do not split into whole chunks per thread."""
+    heights, colors = design(5)
+    v = view("perspective", 120, 35, resolution=(70, 50))
+    step = Step(name="logistic", tau_mm=0.1)
+    g = np.random.default_rng(4).uniform(-1, 1, (50, 70, 3))
+    threads = nb.get_num_threads()
+    try:
+        nb.set_num_threads(1)
+        image, (grad_h, grad_c) = render_view(heights, colors, v, CANVAS, step), render_view_grad(
+            heights, colors, v, CANVAS, step, g)
+    finally:
+        nb.set_num_threads(threads)
+    np.testing.assert_array_equal(render_view(heights, colors, v, CANVAS, step), image)
+    many_h, many_c = render_view_grad(heights, colors, v, CANVAS, step, g)
+    np.testing.assert_allclose(many_h, grad_h, rtol=0, atol=1e-12 * np.abs(grad_h).max())
+    np.testing.assert_allclose(many_c, grad_c, rtol=0, atol=1e-12)

@@ -15,23 +15,28 @@ through and the top, and the background once it leaves the footprint. ``S`` is t
 :mod:`vdinv.steps`, evaluated on ``-b`` (the ray passes above breakpoint ``b`` iff ``b < 0``):
 
 - ``hard``: ``S = [b < 0]``;
-- ``logistic``: ``S = sigmoid(-b / tau)``, exactly 1 beyond 36 temperatures;
+- ``logistic``: ``S = sigmoid(-b / tau)``, exactly 0 or 1 beyond ``LOGISTIC_WINDOW`` (16)
+  temperatures, which neglects a tail below 1.2e-7;
 - ``box``: ``S = clip(1/2 - b / (2 w), 0, 1)``, the fraction of the pixel's vertical extent that
   passes above ``b``, where ``w`` is half that extent measured as a height at the breakpoint.
   Orthographic rays of one image column share their cells and differ by a pure height offset, so
   this is exact along the column; for perspective rays ``w`` is the first-order spread of the
   pixel's rays where they cross the cell wall. Lateral sub-samples average across each pixel's width.
 
-Forward and gradient are compiled per-ray loops (numba, parallel): each ray stops as soon as the
-step of its running max is exactly 0, and starts where it first comes within the step's window of
-the tallest bar. The gradient pass re-traces each ray and accumulates into per-thread buffers.
+Summed by parts, that is ``sum_k (S(b_{k-1}) - S(b_k)) L_k``, taking ``S = 1`` below ``L_0`` and
+``S = 0`` above the last level: a level counts only where the steps on either side of it differ,
+and with per-bar colours a wall and the top above it are one level, so the breakpoint ``a_k``
+between them drops out. Forward and gradient are compiled per-ray loops (numba, parallel,
+one variant per step mode and pass): each ray starts where it first comes within the step's window
+of the tallest bar and stops as soon as the step of its running max is exactly 0. The gradient pass
+re-traces each ray and accumulates into per-thread buffers; the threads take chunks of pixels in turn.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache, lru_cache
 
 import numba as nb
 import numpy as np
@@ -44,7 +49,7 @@ MODES = {"hard": 0, "logistic": 1, "box": 2}
 BASE, BACKGROUND = -2, -1
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _step(b, half, mode, tau):
     """S and dS/db for breakpoint ``b`` (mm); ``half`` is the box half-width (mm)."""
     if mode == 0:
@@ -54,8 +59,9 @@ def _step(b, half, mode, tau):
             return 1.0, 0.0
         if b > LOGISTIC_WINDOW * tau:
             return 0.0, 0.0
-        s = 0.5 * (1.0 + math.tanh(-0.5 * b / tau))
-        return s, -s * (1.0 - s) / tau
+        e = math.exp(b / tau)
+        s = 1.0 / (1.0 + e)
+        return s, -s * s * e / tau
     if b <= -half:
         return 1.0, 0.0
     if b >= half:
@@ -63,120 +69,140 @@ def _step(b, half, mode, tau):
     return 0.5 - 0.5 * b / half, -0.5 / half
 
 
-@nb.njit(cache=True, inline="always")
-def _half_width(t, axis, d, up, persp, half_ds):
-    """Half the pixel's vertical spread, as a height (mm) where the ray crosses a wall of ``axis``
-    (0 where no box step needs it: ``half_ds`` is 0)."""
+@nb.njit(cache=True)
+def _half_width(t, axis, d0, d1, d2, up, persp, half_ds):
+    """Half the pixel's vertical spread, as a height (mm) where the ray (direction ``d``) crosses a
+    wall of ``axis`` or, with ``axis`` -1, the top (0 where no box step needs it: ``half_ds`` is 0)."""
     if half_ds == 0.0:
         return 0.0
     scale = t if persp else 1.0
     if axis < 0:
         return half_ds * scale * abs(up[2])
-    return half_ds * scale * abs(up[2] - up[axis] * d[2] / d[axis])
-
-
-@nb.njit(cache=True, inline="always")
-def _jump(value, grad, g, grad_faces, faces, base, background, prev, new, s):
-    """Add ``s`` times the jump from level ``prev`` to level ``new`` (codes: face row, BASE or
-    BACKGROUND); returns ``g . jump`` for the breakpoint's gradient."""
-    dot = 0.0
-    for c in range(value.shape[0]):
-        lo = faces[prev, c] if prev >= 0 else (base[c] if prev == BASE else background[c])
-        hi = faces[new, c] if new >= 0 else (base[c] if new == BASE else background[c])
-        value[c] += s * (hi - lo)
-        dot += g[c] * (hi - lo)
-    if grad and s != 0.0:
-        for c in range(value.shape[0]):
-            if new >= 0:
-                grad_faces[new, c] += s * g[c]
-            if prev >= 0:
-                grad_faces[prev, c] -= s * g[c]
-    return dot
+    return half_ds * scale * abs(up[2] - up[axis] * d2 / (d0 if axis == 0 else d1))
 
 
 @nb.njit(cache=True)
-def _trace(o, d, up, persp, half_ds, h, faces, per_face, pitch, zmax, mode, tau, base, base_depth, background,
-           value, grad, g, grad_h, grad_faces):
-    """One ray: writes its colour into ``value`` (C,); with ``grad``, adds ``g``-weighted gradients.
+def _slab(o, d, extent):
+    """Parameters where a ray (origin ``o``, direction ``d`` along one axis) enters and leaves
+    ``[0, extent]`` along that axis."""
+    if d != 0.0:
+        ta, tb = (0.0 - o) / d, (extent - o) / d
+        return min(ta, tb), max(ta, tb)
+    if o < 0.0 or o > extent:
+        return -np.inf, -np.inf
+    return -np.inf, np.inf
 
-    Level codes are rows of ``faces``: ``cell * 5 + face`` with per-face colours, ``cell`` otherwise.
+
+@nb.njit(cache=True)
+def _level(code, c, faces, base, background):
+    """Channel ``c`` of level ``code`` (a row of ``faces``, BASE or BACKGROUND)."""
+    if code >= 0:
+        return faces[code, c]
+    return base[c] if code == BASE else background[c]
+
+
+@nb.njit(cache=True, inline="always")
+def _cross(lo, hi, s_lo, s, ds, src, weight, faces, base, background, grad, nc, pixels, p, grad_h, grad_faces):
+    """The ray crosses the breakpoint from level ``lo`` to level ``hi`` (codes: rows of ``faces``,
+    BASE or BACKGROUND) with step ``s`` and ``ds = dS/db``, ``b`` depending on height ``src`` (-1:
+    none). The ray sees ``lo`` with weight ``s_lo - s``, ``s_lo`` being the step of the breakpoint
+    below it; without ``grad`` that adds to the colour ``pixels[p]``, with ``grad`` ``pixels[p]``
+    is the colour's gradient and this adds to those of ``lo`` and of the height. Returns ``s``."""
+    w = weight * (s_lo - s)
+    if grad:
+        if w != 0.0 and lo >= 0:
+            for c in range(nc):
+                grad_faces[lo, c] += w * pixels[p, c]
+        if ds != 0.0 and src >= 0:
+            dot = 0.0
+            for c in range(nc):
+                dot += pixels[p, c] * (_level(hi, c, faces, base, background) - _level(lo, c, faces, base, background))
+            grad_h[src] += weight * ds * dot
+    elif w != 0.0:
+        for c in range(nc):
+            pixels[p, c] += w * _level(lo, c, faces, base, background)
+    return s
+
+
+@nb.njit(cache=True, inline="always")
+def _trace(origins, directions, r, up, persp, half_ds, h, faces, per_face, pitch, zmax, mode, tau, base, base_depth,
+           background, grad, weight, nc, pixels, p, grad_h, grad_faces):
+    """Ray ``r`` of pixel ``p``, with weight ``weight``: adds to the pixel's colour or, with ``grad``,
+    to the gradients (see :func:`_cross`).
+
+    Level codes are rows of ``faces``: ``cell * 5 + face`` with per-face colours, ``cell`` otherwise;
+    per-bar colours make a wall and the top above it one level, so the breakpoint between them drops out.
     """
     ny, nx = h.shape
     nf = 5 if per_face else 1
     inf = np.inf
-    t0, t1, ax_in = 0.0, inf, -1
-    for a in range(2):
-        extent = (nx if a == 0 else ny) * pitch
-        if d[a] != 0.0:
-            ta, tb = (0.0 - o[a]) / d[a], (extent - o[a]) / d[a]
-            lo, hi = min(ta, tb), max(ta, tb)
-            if lo > t0:
-                t0, ax_in = lo, a
-            t1 = min(t1, hi)
-        elif o[a] < 0.0 or o[a] > extent:
-            t1 = -inf
-    for c in range(value.shape[0]):
-        value[c] = background[c]
-    if not t1 > t0:
-        return  # misses the footprint
-    # window (mm) within which a breakpoint's step is neither 0 nor 1
-    if mode == 1:
-        window = LOGISTIC_WINDOW * tau
-    elif mode == 2:
-        window = _half_width(t1, -1, d, up, persp, half_ds)
-        for a in range(2):
-            if d[a] != 0.0:
-                window = max(window, _half_width(t1, a, d, up, persp, half_ds))
-    else:
-        window = 0.0
+    o0, o1, o2 = origins[r, 0], origins[r, 1], origins[r, 2]
+    d0, d1, d2 = directions[r, 0], directions[r, 1], directions[r, 2]
+    t0, t1 = _slab(o0, d0, nx * pitch)
+    ax_in = 0 if t0 > 0.0 else -1
+    t0 = max(t0, 0.0)
+    lo, hi = _slab(o1, d1, ny * pitch)
+    if lo > t0:
+        t0, ax_in = lo, 1
+    t1 = min(t1, hi)
     t_start = t0
-    if d[2] < 0.0:
-        t_z = (zmax + window + 1e-9 - o[2]) / d[2]
-        if t_z > t0:
-            t_start = t_z
-    if not t1 > t_start:
+    if t1 > t0 and d2 < 0.0:
+        # window (mm) within which a breakpoint's step is neither 0 nor 1
+        if mode == 1:
+            window = LOGISTIC_WINDOW * tau
+        elif mode == 2:
+            window = _half_width(t1, -1, d0, d1, d2, up, persp, half_ds)
+            if d0 != 0.0:
+                window = max(window, _half_width(t1, 0, d0, d1, d2, up, persp, half_ds))
+            if d1 != 0.0:
+                window = max(window, _half_width(t1, 1, d0, d1, d2, up, persp, half_ds))
+        else:
+            window = 0.0
+        t_start = max(t0, (zmax + window + 1e-9 - o2) / d2)
+    if not t1 > t_start:  # misses the footprint, or passes above everything on it
+        _cross(BACKGROUND, BACKGROUND, 1.0, 0.0, 0.0, -1, weight, faces, base, background, grad, nc, pixels, p, grad_h,
+               grad_faces)
         return
     mid = t_start > t0
-    px, py = o[0] + t_start * d[0], o[1] + t_start * d[1]
-    ix = min(max(int(math.floor(px / pitch)), 0), nx - 1)
-    iy = min(max(int(math.floor(py / pitch)), 0), ny - 1)
-    step_x = 1 if d[0] > 0.0 else -1
-    step_y = 1 if d[1] > 0.0 else -1
-    tmax_x = ((ix + (1 if d[0] > 0.0 else 0)) * pitch - o[0]) / d[0] if d[0] != 0.0 else inf
-    tmax_y = ((iy + (1 if d[1] > 0.0 else 0)) * pitch - o[1]) / d[1] if d[1] != 0.0 else inf
-    tdx = pitch / abs(d[0]) if d[0] != 0.0 else inf
-    tdy = pitch / abs(d[1]) if d[1] != 0.0 else inf
+    ix = min(max(int(math.floor((o0 + t_start * d0) / pitch)), 0), nx - 1)
+    iy = min(max(int(math.floor((o1 + t_start * d1) / pitch)), 0), ny - 1)
+    step_x = 1 if d0 > 0.0 else -1
+    step_y = 1 if d1 > 0.0 else -1
+    tmax_x = ((ix + (1 if d0 > 0.0 else 0)) * pitch - o0) / d0 if d0 != 0.0 else inf
+    tmax_y = ((iy + (1 if d1 > 0.0 else 0)) * pitch - o1) / d1 if d1 != 0.0 else inf
+    tdx = pitch / abs(d0) if d0 != 0.0 else inf
+    tdy = pitch / abs(d1) if d1 != 0.0 else inf
     if mid:
         # every breakpoint so far is cleared: the ray is over the top of its first cell
         running, arg = -inf, -1
-        s, ds = 1.0, 0.0
+        s, ds, s_prev = 1.0, 0.0, 1.0
         prev = (iy * nx + ix) * nf
-        _jump(value, grad, g, grad_faces, faces, base, background, BACKGROUND, prev, 1.0)
     else:
         # below the base plate (background), its side (base), then the wall of the first cell
-        running, arg = -(o[2] + t0 * d[2]), -1
-        half = _half_width(t0, ax_in, d, up, persp, half_ds)
+        running, arg = -(o2 + t0 * d2), -1
+        half = _half_width(t0, ax_in, d0, d1, d2, up, persp, half_ds)
         s, ds = _step(running - base_depth, half, mode, tau)
+        s_prev = _cross(BACKGROUND, BASE, 1.0, s, ds, -1, weight, faces, base, background, grad, nc, pixels, p, grad_h,
+                        grad_faces)
         if s == 0.0 and ds == 0.0:
             return
-        _jump(value, grad, g, grad_faces, faces, base, background, BACKGROUND, BASE, s)
-        face = 0 if ax_in < 0 else (1 if d[0] > 0.0 else 2) if ax_in == 0 else (3 if d[1] > 0.0 else 4)
+        face = 0 if ax_in < 0 else (1 if d0 > 0.0 else 2) if ax_in == 0 else (3 if d1 > 0.0 else 4)
         prev = (iy * nx + ix) * nf + (face if per_face else 0)
         s, ds = _step(running, half, mode, tau)
-        _jump(value, grad, g, grad_faces, faces, base, background, BASE, prev, s)
+        s_prev = _cross(BASE, prev, s_prev, s, ds, -1, weight, faces, base, background, grad, nc, pixels, p, grad_h,
+                        grad_faces)
     t_in, axis_in = t_start, ax_in
     near = running  # with (s, ds) the step of the last breakpoint, reused while it repeats
     while True:
         cell = iy * nx + ix
         hc = h[iy, ix]
-        if not mid:
-            nu = hc - (o[2] + t_in * d[2])
+        if per_face and not mid:
+            nu = hc - (o2 + t_in * d2)
             near, src = (nu, cell) if nu >= running else (running, arg)
             if near != running or mode == 2:  # a hidden near corner repeats the running max's step
-                s, ds = _step(near, _half_width(t_in, axis_in, d, up, persp, half_ds), mode, tau)
-            dot = _jump(value, grad, g, grad_faces, faces, base, background, prev, cell * nf, s)
-            if grad and src >= 0 and ds != 0.0:
-                grad_h[src] += ds * dot
+                s, ds = _step(near, _half_width(t_in, axis_in, d0, d1, d2, up, persp, half_ds), mode, tau)
+            s_prev = _cross(prev, cell * nf, s_prev, s, ds, src, weight, faces, base, background, grad, nc, pixels, p,
+                            grad_h, grad_faces)
             prev = cell * nf
         mid = False
         if tmax_x < tmax_y:
@@ -191,19 +217,21 @@ def _trace(o, d, up, persp, half_ds, h, faces, per_face, pitch, zmax, mode, tau,
             nxt = (cell + step_y * nx) * nf + (face if per_face else 0)
         if leaves:
             nxt = BACKGROUND
-        theta = hc - (o[2] + t_out * d[2]) if t_out < inf else inf
-        if theta > running:
-            running, arg = theta, cell
-            s, ds = _step(running, _half_width(t_out, axis_out, d, up, persp, half_ds) if t_out < inf else 1.0,
-                          mode, tau)
-        elif mode == 2 or near != running:
-            s, ds = _step(running, _half_width(t_out, axis_out, d, up, persp, half_ds) if t_out < inf else 1.0,
-                          mode, tau)
-        dot = _jump(value, grad, g, grad_faces, faces, base, background, prev, nxt, s)
-        if grad and arg >= 0 and ds != 0.0:
-            grad_h[arg] += ds * dot
+        theta = hc - (o2 + t_out * d2) if t_out < inf else inf
+        if theta > running or mode == 2 or near != running:
+            if theta > running:
+                running, arg = theta, cell
+            half = _half_width(t_out, axis_out, d0, d1, d2, up, persp, half_ds) if t_out < inf else 1.0
+            s, ds = _step(running, half, mode, tau)
+        near = running
+        s_prev = _cross(prev, nxt, s_prev, s, ds, arg, weight, faces, base, background, grad, nc, pixels, p, grad_h,
+                        grad_faces)
         prev = nxt
-        if leaves or (s == 0.0 and ds == 0.0):
+        if leaves:  # the background, as if a breakpoint with step 0 followed it
+            _cross(BACKGROUND, BACKGROUND, s, 0.0, 0.0, -1, weight, faces, base, background, grad, nc, pixels, p,
+                   grad_h, grad_faces)
+            return
+        if s == 0.0 and ds == 0.0:
             return
         if axis_out == 0:
             ix += step_x
@@ -214,31 +242,44 @@ def _trace(o, d, up, persp, half_ds, h, faces, per_face, pitch, zmax, mode, tau,
         t_in, axis_in = t_out, axis_out
 
 
-@nb.njit(parallel=True, cache=True)
-def _forward(origins, directions, up, persp, half_ds, h, faces, per_face, pitch, mode, tau, base, base_depth,
-             background, out, blocks):
-    zmax = h.max()
-    count = origins.shape[0]
-    for b in nb.prange(blocks):
-        dummy_g = np.zeros(out.shape[1])
-        dummy_h = np.zeros(1)
-        dummy_f = np.zeros((1, out.shape[1]))
-        for r in range(b * count // blocks, (b + 1) * count // blocks):
-            _trace(origins[r], directions[r], up, persp, half_ds, h, faces, per_face, pitch, zmax, mode, tau, base,
-                   base_depth, background, out[r], False, dummy_g, dummy_h, dummy_f)
+CHUNK = 64  # pixels per work chunk; the threads take chunks in turn, as an image's rows differ in cost
 
 
-@nb.njit(parallel=True, cache=True)
-def _backward(origins, directions, up, persp, half_ds, h, faces, per_face, pitch, mode, tau, base, base_depth,
-              background, grads, grad_h, grad_faces):
-    zmax = h.max()
-    blocks = grad_h.shape[0]
-    count = origins.shape[0]
-    for b in nb.prange(blocks):
-        value = np.empty(grads.shape[1])
-        for r in range(b * count // blocks, (b + 1) * count // blocks):
-            _trace(origins[r], directions[r], up, persp, half_ds, h, faces, per_face, pitch, zmax, mode, tau, base,
-                   base_depth, background, value, True, grads[r], grad_h[b], grad_faces[b])
+@cache
+def _kernel(mode: int, grad: bool, nc: int):
+    """The parallel loop over pixels for one step mode, pass and channel count, compile-time constants
+    of its code: without ``grad`` it writes each pixel's colour, the mean of its rays' (``pixels``
+    (P, nc); rays are row-major over pixels and their sub-samples); with ``grad`` ``pixels`` is the
+    image gradient and it adds to the per-thread gradient buffers ``grad_h`` (threads, ny * nx) and
+    ``grad_faces`` (threads, rows, nc)."""
+
+    # Nothing here allocates: without the runtime's reference counting (numba's own allocation-free
+    # helpers do the same) it does not incref and decref the arrays of every inlined call, per ray.
+    @nb.njit(cache=True, _nrt=False)
+    def chunk(first, last, origins, directions, up, persp, half_ds, h, faces, pitch, zmax, tau, base, base_depth,
+              background, pixels, grad_h, grad_faces):
+        k = origins.shape[0] // pixels.shape[0]
+        weight = 1.0 / k
+        per_face = faces.shape[0] > h.size
+        for p in range(first, last):
+            if not grad:
+                pixels[p] = 0.0
+            for r in range(p * k, (p + 1) * k):
+                _trace(origins, directions, r, up, persp, half_ds, h, faces, per_face, pitch, zmax, mode, tau, base,
+                       base_depth, background, grad, weight, nc, pixels, p, grad_h, grad_faces)
+
+    @nb.njit(parallel=True, cache=True)
+    def run(origins, directions, up, persp, half_ds, h, faces, pitch, tau, base, base_depth, background, pixels,
+            grad_h, grad_faces):
+        zmax = h.max()
+        count = pixels.shape[0]
+        blocks = grad_h.shape[0]
+        for b in nb.prange(blocks):
+            for c in range(b, (count + CHUNK - 1) // CHUNK, blocks):
+                chunk(c * CHUNK, min((c + 1) * CHUNK, count), origins, directions, up, persp, half_ds, h, faces, pitch,
+                      zmax, tau, base, base_depth, background, pixels, grad_h[b], grad_faces[b])
+
+    return run
 
 
 def face_colors(colors: np.ndarray) -> np.ndarray:
@@ -282,15 +323,21 @@ def _prepare(view: View, grid_mm: tuple[float, float], step: Step, lateral_sampl
     return _Prepared(rays(view, grid_mm, lateral_samples=lateral_samples, vertical_samples=rows), MODES["box"], 1.0)
 
 
-def _kernel_args(heights, colors, view, canvas, step, lateral_samples):
+def _run(heights, colors, view, canvas, step, lateral_samples, pixels, grad):
+    """Runs :func:`_kernel` for one view; returns the summed gradient buffers (empty without ``grad``)."""
     ny, nx = heights.shape
     prep = _prepare(view, (nx * canvas.pitch_mm, ny * canvas.pitch_mm), step, lateral_samples)
     faces = np.ascontiguousarray(colors.reshape(-1, colors.shape[-1]), dtype=np.float64)
+    threads = nb.get_num_threads()
+    grad_h = np.zeros((threads, ny * nx if grad else 0))
+    grad_faces = np.zeros((threads, faces.shape[0] if grad else 0, faces.shape[1]))
     b = prep.bundle
-    return prep, (b.origins, b.directions, b.up, b.perspective, 0.5 * b.pixel_height,
-                  np.ascontiguousarray(heights, dtype=np.float64), faces, colors.ndim == 4, canvas.pitch_mm,
-                  prep.mode, prep.tau, np.asarray(canvas.base_color, dtype=np.float64), canvas.base_depth_mm,
-                  np.asarray(canvas.background, dtype=np.float64))
+    _kernel(prep.mode, grad, faces.shape[1])(
+        b.origins, b.directions, b.up, b.perspective, 0.5 * b.pixel_height,
+        np.ascontiguousarray(heights, dtype=np.float64), faces, canvas.pitch_mm, prep.tau,
+        np.asarray(canvas.base_color, dtype=np.float64), canvas.base_depth_mm,
+        np.asarray(canvas.background, dtype=np.float64), pixels, grad_h, grad_faces)
+    return grad_h.sum(0), grad_faces.sum(0)
 
 
 def render_view(heights: np.ndarray, colors: np.ndarray, view: View, canvas: Canvas, step: Step, *,
@@ -300,24 +347,15 @@ def render_view(heights: np.ndarray, colors: np.ndarray, view: View, canvas: Can
     ``heights`` (ny, nx) mm; ``colors`` (ny, nx, C) or (ny, nx, 5, C) linear RGB. A ``box`` step
     averages ``lateral_samples`` sub-columns per pixel; other steps trace the pixel centre.
     """
-    prep, args = _kernel_args(heights, colors, view, canvas, step, lateral_samples)
-    out = np.empty((prep.bundle.origins.shape[0], colors.shape[-1]))
-    _forward(*args, out, nb.get_num_threads())
-    return out.reshape(view.height, view.width, prep.bundle.samples, -1).mean(axis=2)
+    image = np.empty((view.height * view.width, colors.shape[-1]))
+    _run(heights, colors, view, canvas, step, lateral_samples, image, False)
+    return image.reshape(view.height, view.width, -1)
 
 
 def render_view_grad(heights: np.ndarray, colors: np.ndarray, view: View, canvas: Canvas, step: Step,
                      grad_image: np.ndarray, *, lateral_samples: int = 4) -> tuple[np.ndarray, np.ndarray]:
     """Gradients w.r.t. heights (ny, nx) and colours (shaped like ``colors``) of a scalar loss whose
     gradient w.r.t. the image of :func:`render_view` is ``grad_image`` (height, width, C)."""
-    ny, nx = heights.shape
-    prep, args = _kernel_args(heights, colors, view, canvas, step, lateral_samples)
-    k = prep.bundle.samples
-    grads = grad_image.reshape(-1, colors.shape[-1]) / k
-    if k > 1:
-        grads = np.repeat(grads, k, axis=0)
-    blocks = nb.get_num_threads()
-    grad_h = np.zeros((blocks, ny * nx))
-    grad_f = np.zeros((blocks,) + args[6].shape)
-    _backward(*args, np.ascontiguousarray(grads), grad_h, grad_f)
-    return grad_h.sum(0).reshape(ny, nx), grad_f.sum(0).reshape(colors.shape)
+    grads = np.ascontiguousarray(grad_image, dtype=np.float64).reshape(-1, colors.shape[-1])
+    grad_h, grad_faces = _run(heights, colors, view, canvas, step, lateral_samples, grads, True)
+    return grad_h.reshape(heights.shape), grad_faces.reshape(colors.shape)

@@ -11,7 +11,7 @@ or a pixel interval (box) sees the signal through a step ``S`` in place of ``H``
 
 - ``hard``: ``S = 1 if y > b else 0``, at ray heights ``y`` (evaluation; zero gradient).
 - ``logistic``: ``S = sigmoid((y - b) / tau)``, temperature ``tau`` in mm. Terms with
-  ``|y - b| > 36 tau`` are taken as exactly 0 or 1: the neglected tail is below 3e-16.
+  ``|y - b| > LOGISTIC_WINDOW tau`` (16) are taken as exactly 0 or 1: the neglected tail is below 1.2e-7.
 - ``box``: ``S = clip((e_hi - b) / (e_hi - e_lo), 0, 1)``, the exact average of ``H`` over the pixel
   interval ``[e_lo, e_hi]``; piecewise linear in ``b``, no temperature.
 
