@@ -49,21 +49,33 @@ def settings_for(scene: Scene, *, tier: str | None = None, spp: int | None = Non
     return replace(scene.check, tier=tier or scene.check.tier, spp=scene.check.spp if spp is None else spp)
 
 
-def analytic_images(scene: Scene, heights: np.ndarray, colors: np.ndarray, printer: Printer,
-                    base_color: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+def printed_canvas(scene: Scene, printer: Printer) -> Canvas:
+    """The analytic model's canvas of the printed object: the printer's plate (its base colour and
+    thickness) and the scene's background."""
+    return Canvas(pitch_mm=scene.grid.pitch_mm, base_color=tuple(printer.base_color),
+                  base_depth_mm=printer.base_thickness_mm, background=tuple(scene.render.background))
+
+
+def analytic_images(scene: Scene, heights: np.ndarray, colors: np.ndarray,
+                    printer: Printer) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """The analytic ``box`` images of the printed object (snapped ``heights``, mm; ``colors`` per
     face, linear RGB) on the printer's plate, and each view's object mask (pixels more than half
     covered)."""
-    canvas = Canvas(pitch_mm=scene.grid.pitch_mm, base_color=tuple(base_color),
-                    base_depth_mm=printer.base_thickness_mm, background=tuple(scene.render.background))
+    canvas = printed_canvas(scene, printer)
+    n = scene.render.lateral_samples
+    images = [render_view(heights, colors, v.camera(), canvas, Step(name="box"), lateral_samples=n)
+              for v in scene.views]
+    return images, printed_masks(scene, heights, printer)
+
+
+def printed_masks(scene: Scene, heights: np.ndarray, printer: Printer) -> list[np.ndarray]:
+    """Per view, the pixels (h, w) more than half covered by the printed object (snapped
+    ``heights``, mm, on the printer's plate): the pixels every statistic runs over."""
     cover = Canvas(pitch_mm=scene.grid.pitch_mm, base_color=(1.0,), base_depth_mm=printer.base_thickness_mm,
                    background=(0.0,))
-    box = Step(name="box")
     n = scene.render.lateral_samples
-    images = [render_view(heights, colors, v.camera(), canvas, box, lateral_samples=n) for v in scene.views]
-    masks = [render_view(heights, np.ones(heights.shape + (1,)), v.camera(), cover, box, lateral_samples=n)[..., 0] > 0.5
-             for v in scene.views]
-    return images, masks
+    return [render_view(heights, np.ones(heights.shape + (1,)), v.camera(), cover, Step(name="box"),
+                        lateral_samples=n)[..., 0] > 0.5 for v in scene.views]
 
 
 def _view_record(i: int, target: np.ndarray, gamut_target: np.ndarray, analytic: np.ndarray, render: np.ndarray,
@@ -89,16 +101,18 @@ def check(scene: Scene, design: Design, printer: Printer, settings: CheckSpec, o
 
     from vdinv.mitsuba_env import mitsuba
     from vdinv.mitsuba_render import normalised, passes, render_view as mitsuba_view, white_level
-    from vdinv.mitsuba_scene import printed_object, reach, scene_dict, white_reference_dict
+    from vdinv.mitsuba_scene import object_dict, printed_object, reach, white_reference_dict
 
     check_fits(design, scene)
     started = time.perf_counter()
     mi = mitsuba()
     obj = printed_object(design, printer, settings.tier)  # refuses unprintable designs before any output
-    mi_scene = mi.load_dict(scene_dict(design, scene, printer, settings.tier, spp=settings.spp))
-    white_scene = mi.load_dict(white_reference_dict(scene, settings.tier, reach(scene, obj), spp=settings.spp))
+    mi_scene = mi.load_dict(object_dict(obj, scene, printer, spp=settings.spp))
+    white_scene = mi.load_dict(white_reference_dict(scene, settings.tier, reach(scene, float(obj.heights.max()),
+                                                                                printer.base_thickness_mm),
+                                                    spp=settings.spp))
     targets = scene.targets()
-    analytic, masks = analytic_images(scene, obj.heights, obj.faces, printer, obj.base_color)
+    analytic, masks = analytic_images(scene, obj.heights, obj.faces, printer)
     background = np.asarray(scene.render.background)
     bar = tqdm(total=2 * len(scene.views) * passes(settings.spp), desc=f"check {scene.name} ({settings.tier})",
                unit="pass", disable=not progress)

@@ -52,9 +52,9 @@ def printable_mesh(design: Design, printer: Printer, *, border_mm: float = 0.0) 
     fatal = [f for f in check(design, printer, border_mm=border_mm) if f.fatal]
     if fatal:
         raise InputError(fatal[0].check, f"{fatal[0].message} (printer {printer.name})")
-    base = printer.palette.get("white", (1.0, 1.0, 1.0))
     return build_mesh(snap_heights(design.heights, printer.layer_height_mm), design.render_colors, design.pitch_mm,
-                      base_thickness_mm=printer.base_thickness_mm, base_color=base, border_mm=border_mm)
+                      base_thickness_mm=printer.base_thickness_mm, base_color=tuple(printer.base_color),
+                      border_mm=border_mm)
 
 
 @dataclass(frozen=True)

@@ -55,13 +55,12 @@ class DifferentiableScene:
         import mitsuba as mi
 
         from vdinv.mitsuba_env import mitsuba
-        from vdinv.mitsuba_scene import emitters, sensor
+        from vdinv.mitsuba_scene import emitters, reach, sensor
 
         mitsuba()
         self.scene, self.printer, self.spp, self.white, self.loss_name = scene, printer, spp, white, loss
         ny, nx = scene.grid.ny, scene.grid.nx
         self.mesh: RenderMesh = render_mesh(ny, nx, scene.grid.pitch_mm, printer.base_thickness_mm)
-        self.base = np.asarray(printer.palette.get("white", (1.0, 1.0, 1.0)))
         props = mi.Properties()
         props["bsdf"] = mi.load_dict(surface_bsdf("surface", printer.surface.roughness, printer.surface.ior))
         shape = mi.Mesh("design", len(self.mesh.positions), len(self.mesh.faces), props=props)
@@ -70,11 +69,11 @@ class DifferentiableScene:
         params["vertex_positions"] = mi.Float(self.mesh.positions.astype(np.float32).ravel())
         params["faces"] = mi.UInt32(self.mesh.faces.astype(np.uint32).ravel())
         params.update()
-        reach = float(np.hypot(*scene.size_mm) + 2 * scene.grid.max_height_mm + printer.base_thickness_mm)
+        r = reach(scene, scene.grid.max_height_mm, printer.base_thickness_mm)
         d = {"type": "scene", "design": shape}
         d.update(emitters(scene.lighting, scene.size_mm))
         for i, v in enumerate(scene.views):
-            d[f"view_{i}"] = sensor(v.camera(), scene.size_mm, reach, spp=spp, sample_border=True)
+            d[f"view_{i}"] = sensor(v.camera(), scene.size_mm, r, spp=spp, sample_border=True)
         self.mi_scene = mi.load_dict(d)
         self.params = mi.traverse(self.mi_scene)
         self.sensors = {s.id(): s for s in self.mi_scene.sensors()}
@@ -91,7 +90,7 @@ class DifferentiableScene:
 
     def _table(self, faces: np.ndarray) -> np.ndarray:
         """Colour sources (ny nx 5 + 1, 3): every face colour, then the base colour."""
-        return np.concatenate([faces.reshape(-1, 3), self.base[None]])
+        return np.concatenate([faces.reshape(-1, 3), self.printer.base_color[None]])
 
     def _bleed(self, heights: np.ndarray):
         """The bleed matrix (F, F) among the visible triangles (hidden ones keep their colour),
@@ -117,9 +116,10 @@ class DifferentiableScene:
         import mitsuba as mi
 
         faces = face_colors(colors)
-        source_rows = np.where(self.mesh.source == BASE, len(self._table(faces)) - 1, self.mesh.source)
+        table = self._table(faces)
+        source_rows = np.where(self.mesh.source == BASE, len(table) - 1, self.mesh.source)
         bleed = self._bleed(heights)
-        attribute = bleed @ self._table(faces)[source_rows]
+        attribute = bleed @ table[source_rows]
         h = mi.Float(heights.astype(np.float32).ravel())
         if with_heights:
             dr.enable_grad(h)
@@ -142,12 +142,12 @@ class DifferentiableScene:
             surrogate = surrogate + self._surrogate(out, g, i)
         dr.backward(surrogate)
         grad_attr = np.asarray(dr.grad(color_attr), dtype=np.float64).reshape(-1, 3)
-        grad_table = np.zeros((len(self._table(faces)), 3))
+        grad_table = np.zeros_like(table)
         np.add.at(grad_table, source_rows, bleed.T @ grad_attr)
         grad_h = np.zeros(heights.size)
         if with_heights and self.perspective:
             dr.disable_grad(color_attr)
-            for i in self.perspective:
+            for i in self.perspective:  # each backward pass consumes the graph from h to the positions
                 self.params[POSITIONS_KEY] = self._positions(h)
                 self.params.update()
                 out = mi.render(self.mi_scene, self.params, sensor=self.sensors[f"view_{i}"],

@@ -35,7 +35,7 @@ from vdinv.colour_params import PaletteMix
 from vdinv.colorimetry import delta_e_2000
 from vdinv.config import digest, source_digest
 from vdinv.designs import Design, save
-from vdinv.gamut import gamut_map
+from vdinv.gamut import gamut_map, nearest_weights
 from vdinv.heightfield import face_colors
 from vdinv.io import atomic_write, write_json
 from vdinv.optimize import adam_direction
@@ -48,16 +48,9 @@ WEIGHT_FLOOR = 1e-3  # convex weights start at least this large, so no logit sta
 
 def initial_logits(colors: np.ndarray, primaries: np.ndarray) -> np.ndarray:
     """Palette-mix logits (..., k) whose colours are close to ``colors`` (..., 3) mapped into the
-    gamut: non-negative least-squares weights, floored at :data:`WEIGHT_FLOOR` and renormalised."""
-    from scipy.optimize import nnls
-
-    target = gamut_map(colors, primaries).reshape(-1, 3)
-    a = np.vstack([primaries.T, np.full((1, len(primaries)), 100.0)])
-    unique, inverse = np.unique(target, axis=0, return_inverse=True)
-    weights = np.array([nnls(a, np.concatenate([c, [100.0]]))[0] for c in unique])
-    weights = np.maximum(weights, WEIGHT_FLOOR)
-    weights /= weights.sum(axis=1, keepdims=True)
-    return np.log(weights)[inverse.ravel()].reshape(colors.shape[:-1] + (len(primaries),))
+    gamut: :func:`vdinv.gamut.nearest_weights`, floored at :data:`WEIGHT_FLOOR` and renormalised."""
+    weights = np.maximum(nearest_weights(gamut_map(colors, primaries), primaries), WEIGHT_FLOOR)
+    return np.log(weights / weights.sum(axis=-1, keepdims=True))
 
 
 def laplacian_solver(shape: tuple[int, int], weight: float):
@@ -85,11 +78,11 @@ def analytic_height_grad(scene: Scene, printer: Printer, heights: np.ndarray, co
     """Height gradient (ny, nx) of a loss whose gradients w.r.t. the rendered images are
     ``image_grads``, through the analytic ``box`` model of the printed object (exact visibility,
     no Monte Carlo noise; shading differences between the two models are ignored)."""
-    from vdinv.heightfield import Canvas, render_view_grad
+    from vdinv.check_stage import printed_canvas
+    from vdinv.heightfield import render_view_grad
     from vdinv.steps import Step
 
-    canvas = Canvas(pitch_mm=scene.grid.pitch_mm, base_color=tuple(printer.palette.get("white", (1.0, 1.0, 1.0))),
-                    base_depth_mm=printer.base_thickness_mm, background=tuple(scene.render.background))
+    canvas = printed_canvas(scene, printer)
     faces = face_colors(colors)
     return sum(render_view_grad(heights, faces, v.camera(), canvas, Step(name="box"), g,
                                 lateral_samples=scene.render.lateral_samples)[0]
@@ -127,15 +120,13 @@ def _plot(history: dict, path: Path) -> None:
 def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check_spp: int | None = None,
              before: Path | None = None, resume: bool = False, progress: bool = True) -> dict:
     """Run the stage (see the module docstring); returns ``finetune.json``. ``before``: a finished
-    check of ``design`` with the same settings to reuse instead of ``out/before``."""
+    check of ``design`` with the same settings (surface tier) to reuse instead of ``out/before``;
+    its white levels normalise the fine-tuning renders too."""
     from tqdm import tqdm
 
-    from vdinv.check_stage import analytic_images, check, settings_for
+    from vdinv.check_stage import check, printed_masks, settings_for
     from vdinv.exports import export
     from vdinv.finetune import DifferentiableScene
-    from vdinv.mitsuba_env import mitsuba
-    from vdinv.mitsuba_render import render_view, white_level
-    from vdinv.mitsuba_scene import printed_object, reach, white_reference_dict
     from vdinv.predict_stage import check_fits
 
     check_fits(design, scene)
@@ -150,11 +141,8 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
         before_result = check(scene, design, printer, settings, before_dir, progress=progress)
     else:
         before_result = json.loads((before_dir / "check.json").read_text())
-    mi = mitsuba()
-    obj = printed_object(design, printer, "surface")
-    _, masks = analytic_images(scene, obj.heights, obj.faces, printer, obj.base_color)
-    white_scene = mi.load_dict(white_reference_dict(scene, "surface", reach(scene, obj), spp=settings.spp))
-    white = [white_level(render_view(white_scene, i, settings.spp, settings.seed), m) for i, m in enumerate(masks)]
+    masks = printed_masks(scene, snap_heights(design.heights, printer.layer_height_mm), printer)
+    white = [np.asarray(v["white_level"]) for v in before_result["views"]]
     model = PaletteMix(printer.primaries)
     per_face = design.face_colors is not None
     top = min(scene.grid.max_height_mm, printer.max_height_mm)

@@ -25,19 +25,22 @@ MAX_SAMPLES = 60_000
 CANDIDATES = 64
 
 
-def nearest_printable(colors: np.ndarray, primaries: np.ndarray, *, weight: float = 1e4) -> np.ndarray:
-    """The nearest convex mix of ``primaries`` (k, 3) to each colour (..., 3), linear RGB, by
-    non-negative least squares with the sum-to-one constraint as a heavily weighted extra equation
-    (its residual is below 1e-4 of a colour unit)."""
+def nearest_weights(colors: np.ndarray, primaries: np.ndarray, *, weight: float = 1e4) -> np.ndarray:
+    """Convex weights (..., k) over ``primaries`` (k, 3) of the nearest mix to each colour (..., 3),
+    linear RGB, by non-negative least squares with the sum-to-one constraint as a heavily weighted
+    extra equation (its residual is below 1e-4 of a colour unit)."""
     from scipy.optimize import nnls
 
     a = np.vstack([primaries.T, np.full((1, len(primaries)), np.sqrt(weight))])
-    unique, inverse = np.unique(colors.reshape(-1, 3), axis=0, return_inverse=True)
-    out = np.empty_like(unique)
-    for i, c in enumerate(unique):
-        w, _ = nnls(a, np.concatenate([c, [np.sqrt(weight)]]))
-        out[i] = primaries.T @ w
-    return out[inverse.ravel()].reshape(colors.shape)
+    unique, inverse = np.unique(np.reshape(colors, (-1, 3)), axis=0, return_inverse=True)
+    weights = np.array([nnls(a, np.concatenate([c, [np.sqrt(weight)]]))[0] for c in unique])
+    return weights[inverse.ravel()].reshape(np.shape(colors)[:-1] + (len(primaries),))
+
+
+def nearest_printable(colors: np.ndarray, primaries: np.ndarray) -> np.ndarray:
+    """The nearest convex mix of ``primaries`` (k, 3) to each colour (..., 3), linear RGB
+    (:func:`nearest_weights`)."""
+    return nearest_weights(colors, primaries) @ primaries
 
 
 def gamut_samples(primaries: np.ndarray) -> np.ndarray:

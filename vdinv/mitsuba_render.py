@@ -57,11 +57,6 @@ def render_view(mi_scene, index: int, spp: int, seed: int, *, on_pass: Callable[
     return Render(rgb, image[..., 3])
 
 
-def render_centred(mi_scene, index: int) -> Render:
-    """One sample through each pixel centre (the scene must be built with ``centred=True``)."""
-    return render_view(mi_scene, index, 1, 0)
-
-
 def passes(spp: int) -> int:
     """How many passes :func:`render_view` makes for ``spp``."""
     return -(-spp // PASS_SPP)

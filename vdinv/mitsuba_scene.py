@@ -32,13 +32,15 @@ from vdinv.scenes import LightingSpec, Scene
 class PrintedObject:
     """What the renderer sees: the printable mesh (mm) and its rendered per-triangle colours
     (linear RGB, after lateral bleed in the ``surface`` tier); the snapped ``heights`` (ny, nx) mm,
-    the design's ``faces`` colours (ny, nx, 5, 3) and the plate's ``base_color``, linear RGB."""
+    the design's ``faces`` colours (ny, nx, 5, 3) and the plate's ``base_color``, linear RGB; the
+    ``tier`` they are for."""
 
     mesh: BarMesh
     colors: np.ndarray
     heights: np.ndarray
     faces: np.ndarray
     base_color: np.ndarray
+    tier: str
 
 
 def printed_object(design: Design, printer: Printer, tier: str) -> PrintedObject:
@@ -48,14 +50,16 @@ def printed_object(design: Design, printer: Printer, tier: str) -> PrintedObject
     from vdinv.printability import snap_heights
 
     mesh = printable_mesh(design, printer)
-    colors = gamut_map(mesh.face_colors, printer.primaries)
+    faces = face_colors(design.render_colors)
+    # one mapping for the design's faces and the mesh's triangles (their colours, and the base)
+    mapped = gamut_map(np.concatenate([faces.reshape(-1, 3), mesh.face_colors]), printer.primaries)
+    colors = mapped[faces.size // 3:]
     if tier == "surface":
         tri = mesh.vertices[mesh.faces]
         areas = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
         colors = bleed_matrix(tri.mean(axis=1), areas, printer.lateral_bleed_mm) @ colors
-    base = np.asarray(printer.palette.get("white", (1.0, 1.0, 1.0)))
     return PrintedObject(mesh, colors, snap_heights(design.heights, printer.layer_height_mm),
-                         gamut_map(face_colors(design.render_colors), printer.primaries), base)
+                         mapped[:faces.size // 3].reshape(faces.shape), printer.base_color, tier)
 
 
 def _look_at(mi, eye: np.ndarray, target: np.ndarray, up: np.ndarray):
@@ -141,22 +145,27 @@ def _medium(obj: PrintedObject, printer: Printer, grid_size_mm: tuple[float, flo
                        "filter_type": "nearest", "to_world": box}}
 
 
-def reach(scene: Scene, obj: PrintedObject) -> float:
-    """A length (mm) that bounds the printed object and its distance from the look-at points."""
+def reach(scene: Scene, tallest_mm: float, base_thickness_mm: float) -> float:
+    """A length (mm) that bounds a print of bars up to ``tallest_mm`` on a plate ``base_thickness_mm``
+    thick over the scene's grid, and its distance from the look-at points."""
     w, d = scene.size_mm
-    return float(math.hypot(w, d) + obj.heights.max() + np.ptp(obj.mesh.vertices[:, 2]))
+    return float(math.hypot(w, d) + 2.0 * tallest_mm + base_thickness_mm)
 
 
 def scene_dict(design: Design, scene: Scene, printer: Printer, tier: str, *, spp: int,
                centred: bool = False) -> dict:
     """The Mitsuba scene of the printed design: mesh, material, sensors ``view_{i}``, lights."""
-    obj = printed_object(design, printer, tier)
+    return object_dict(printed_object(design, printer, tier), scene, printer, spp=spp, centred=centred)
+
+
+def object_dict(obj: PrintedObject, scene: Scene, printer: Printer, *, spp: int, centred: bool = False) -> dict:
+    """:func:`scene_dict` of an already built :func:`printed_object` (in its tier)."""
     grid = scene.size_mm
-    medium = _medium(obj, printer, grid) if tier == "volume" else None
-    bsdf = surface_bsdf(tier, printer.surface.roughness, printer.surface.ior)
-    out = {"type": "scene", "integrator": integrator(tier), "design": mesh_shape(obj, bsdf, medium)}
+    medium = _medium(obj, printer, grid) if obj.tier == "volume" else None
+    bsdf = surface_bsdf(obj.tier, printer.surface.roughness, printer.surface.ior)
+    out = {"type": "scene", "integrator": integrator(obj.tier), "design": mesh_shape(obj, bsdf, medium)}
     out.update(emitters(scene.lighting, grid))
-    r = reach(scene, obj)
+    r = reach(scene, float(obj.heights.max()), printer.base_thickness_mm)
     for i, v in enumerate(scene.views):
         out[f"view_{i}"] = sensor(v.camera(), grid, r, spp=spp, centred=centred)
     return out

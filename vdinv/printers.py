@@ -68,6 +68,12 @@ class Printer:
         object.__setattr__(self, "sources", MappingProxyType(dict(self.sources)))
 
     @property
+    def base_color(self) -> np.ndarray:
+        """The colour (3,) linear RGB of the base plate and of colour-free interiors: the palette's
+        ``white``, else white."""
+        return np.asarray(self.palette.get("white", (1.0, 1.0, 1.0)))
+
+    @property
     def primaries(self) -> np.ndarray:
         """The palette as an array (k, 3), linear RGB, in the file's order."""
         return np.asarray(list(self.palette.values()))

@@ -78,7 +78,7 @@ def gallery(scene: Scene, design, printer: Printer, out: Path, *, spp: int) -> l
     ``.png``, linear RGB, white-normalised, over the scene's background."""
     from vdinv.mitsuba_env import mitsuba
     from vdinv.mitsuba_render import normalised, render_view, white_level
-    from vdinv.mitsuba_scene import printed_object, reach, scene_dict, white_reference_dict
+    from vdinv.mitsuba_scene import object_dict, printed_object, reach, white_reference_dict
     from vdinv.imaging import write_view
     from vdinv.scenes import ViewSpec
     from vdinv.targets import TargetSpec
@@ -90,9 +90,10 @@ def gallery(scene: Scene, design, printer: Printer, out: Path, *, spp: int) -> l
                            target=TargetSpec(color=(0.0, 0.0, 0.0))) for a in GALLERY_AZIMUTHS)
     oblique = replace(scene, views=views)
     mi = mitsuba()
-    mi_scene = mi.load_dict(scene_dict(design, oblique, printer, "surface", spp=spp))
     obj = printed_object(design, printer, "surface")
-    white_scene = mi.load_dict(white_reference_dict(oblique, "surface", reach(oblique, obj), spp=spp))
+    mi_scene = mi.load_dict(object_dict(obj, oblique, printer, spp=spp))
+    white_scene = mi.load_dict(white_reference_dict(oblique, "surface", reach(oblique, float(obj.heights.max()),
+                                                                              printer.base_thickness_mm), spp=spp))
     paths = []
     for i in range(len(views)):
         white = white_level(render_view(white_scene, i, spp, 0), np.zeros((GALLERY_PIXELS, GALLERY_PIXELS), bool))
@@ -159,7 +160,8 @@ def run(scene: Scene, printer: Printer, out: Path, *, command: str, stages: tupl
         elif stage == "check":
             check(scene, load(out / "design" / "design.npz"), printer, settings, folder, progress=progress)
         elif stage == "finetune":
-            finetune(scene, load(out / "design" / "design.npz"), printer, folder, before=out / "check",
+            reuse = out / "check" if settings.tier == "surface" else None  # finetune's before is a surface check
+            finetune(scene, load(out / "design" / "design.npz"), printer, folder, before=reuse,
                      resume=(folder / "finetune_checkpoint.npz").is_file(), progress=progress)
         elif stage == "gallery":
             final = out / "finetune" / "design.npz"
