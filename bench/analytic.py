@@ -31,6 +31,7 @@ MITSUBA_SPP = 4
 MITSUBA_MAX_BARS = 64 * 64
 CASES = [(64, 3, 128), (256, 4, 256), (32, 3, 128), (128, 3, 128), (64, 3, 64), (64, 3, 256)]
 PITCH, K_H = 0.5, 4.0
+REPEATS = 20  # best of: this machine is shared, single timings vary by up to 30%
 
 
 def problem(bars: int, views: int, pixels: int, rng: np.random.Generator) -> HeightfieldProblem:
@@ -100,7 +101,7 @@ def main():
         h, c = rng.uniform(0, K_H, (bars, bars)), rng.uniform(0, 1, (bars, bars, 3))
         prob.loss_grad(h, c, step)
         times = []
-        for _ in range(5):
+        for _ in range(REPEATS):
             t = time.perf_counter()
             prob.loss_grad(h, c, step)
             times.append(time.perf_counter() - t)

@@ -6,7 +6,8 @@ import pytest
 from raycast3d import cast
 
 from vdinv.cameras import View, rays
-from vdinv.heightfield import Canvas, face_colors, render_view, render_view_grad
+from vdinv.heightfield import Canvas, face_colors, render_view, render_view_grad, render_views_grad
+from vdinv.losses import mse
 from vdinv.steps import Step
 
 NY, NX, PITCH = 10, 12, 0.5
@@ -132,3 +133,27 @@ def test_the_result_does_not_depend_on_the_thread_count():
     many_h, many_c = render_view_grad(heights, colors, v, CANVAS, step, g)
     np.testing.assert_allclose(many_h, grad_h, rtol=0, atol=1e-12 * np.abs(grad_h).max())
     np.testing.assert_allclose(many_c, grad_c, rtol=0, atol=1e-12)
+
+
+def test_views_sharing_gradient_buffers_sum_their_gradients():
+    heights, colors = design(8)
+    step = Step(name="box")
+    views = [view("perspective", 30, 40), view("orthographic", 200, 65), view("perspective", 300, 20)]
+    rng = np.random.default_rng(6)
+    grads = [rng.uniform(-1, 1, (v.height, v.width, 3)) for v in views]
+    grad_h, grad_c = render_views_grad(heights, colors, views, CANVAS, step, grads)
+    single = [render_view_grad(heights, colors, v, CANVAS, step, g) for v, g in zip(views, grads)]
+    np.testing.assert_allclose(grad_h, sum(a for a, _ in single), rtol=0, atol=1e-12 * np.abs(grad_h).max())
+    np.testing.assert_allclose(grad_c, sum(b for _, b in single), rtol=0, atol=1e-12)
+
+
+def test_mse_loss_and_gradient():
+    rng = np.random.default_rng(7)
+    images = [rng.uniform(0, 1, (4, 5, 3)), rng.uniform(0, 1, (6, 2, 3)).astype(np.float32)]
+    targets = [rng.uniform(0, 1, (4, 5, 3)), rng.uniform(0, 1, (2, 6, 3)).transpose(1, 0, 2)]  # not contiguous
+    loss, grads = mse(images, targets)
+    diffs = [np.asarray(i, dtype=np.float64) - t for i, t in zip(images, targets)]
+    count = sum(d.size for d in diffs)
+    assert loss == pytest.approx(sum(float((d**2).sum()) for d in diffs) / count, rel=1e-12)
+    for g, d in zip(grads, diffs):
+        np.testing.assert_allclose(g, 2 * d / count, rtol=1e-12)

@@ -8,7 +8,7 @@ import numpy as np
 
 from vdinv.cameras import View
 from vdinv.errors import InputError, check_choice
-from vdinv.heightfield import Canvas, render_view, render_view_grad
+from vdinv.heightfield import Canvas, render_view, render_views_grad
 from vdinv.losses import LOSSES
 from vdinv.steps import Step
 
@@ -58,9 +58,5 @@ class HeightfieldProblem:
         canvas = self.canvas_for(heights)
         images = self.render(heights, colors, step)
         loss, grads = LOSSES[self.loss_name](images, list(self.targets))
-        gh, gc = np.zeros_like(heights), np.zeros_like(colors)
-        for view, g in zip(self.views, grads):
-            a, b = render_view_grad(heights, colors, view, canvas, step, g, lateral_samples=self.lateral_samples)
-            gh += a
-            gc += b
+        gh, gc = render_views_grad(heights, colors, self.views, canvas, step, grads, lateral_samples=self.lateral_samples)
         return loss, gh, gc

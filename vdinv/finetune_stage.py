@@ -79,14 +79,12 @@ def analytic_height_grad(scene: Scene, printer: Printer, heights: np.ndarray, co
     ``image_grads``, through the analytic ``box`` model of the printed object (exact visibility,
     no Monte Carlo noise; shading differences between the two models are ignored)."""
     from vdinv.check_stage import printed_canvas
-    from vdinv.heightfield import render_view_grad
+    from vdinv.heightfield import render_views_grad
     from vdinv.steps import Step
 
-    canvas = printed_canvas(scene, printer)
-    faces = face_colors(colors)
-    return sum(render_view_grad(heights, faces, v.camera(), canvas, Step(name="box"), g,
-                                lateral_samples=scene.render.lateral_samples)[0]
-               for v, g in zip(scene.views, image_grads))
+    return render_views_grad(heights, face_colors(colors), [v.camera() for v in scene.views],
+                             printed_canvas(scene, printer), Step(name="box"), image_grads,
+                             lateral_samples=scene.render.lateral_samples)[0]
 
 
 def _key(scene: Scene, design: Design, printer: Printer) -> str:

@@ -35,14 +35,18 @@ re-traces each ray and accumulates into per-thread buffers; the threads take chu
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cache, lru_cache
 
 import numba as nb
 import numpy as np
 
+from vdinv.allocator import retain_freed_memory
 from vdinv.cameras import RayBundle, View, rays
 from vdinv.steps import LOGISTIC_WINDOW, Step
+
+retain_freed_memory()  # each render allocates and frees its images: keep them off fresh pages
 
 FACES = ("top", "-x", "+x", "-y", "+y")
 MODES = {"hard": 0, "logistic": 1, "box": 2}
@@ -323,21 +327,18 @@ def _prepare(view: View, grid_mm: tuple[float, float], step: Step, lateral_sampl
     return _Prepared(rays(view, grid_mm, lateral_samples=lateral_samples, vertical_samples=rows), MODES["box"], 1.0)
 
 
-def _run(heights, colors, view, canvas, step, lateral_samples, pixels, grad):
-    """Runs :func:`_kernel` for one view; returns the summed gradient buffers (empty without ``grad``)."""
+def _run(heights, colors, view, canvas, step, lateral_samples, pixels, grad_h, grad_faces):
+    """Runs :func:`_kernel` for one view: writes ``pixels`` or, given the per-thread gradient buffers
+    (threads, ny * nx) and (threads, rows of the colours, C), adds to them (empty buffers: no gradient)."""
     ny, nx = heights.shape
     prep = _prepare(view, (nx * canvas.pitch_mm, ny * canvas.pitch_mm), step, lateral_samples)
     faces = np.ascontiguousarray(colors.reshape(-1, colors.shape[-1]), dtype=np.float64)
-    threads = nb.get_num_threads()
-    grad_h = np.zeros((threads, ny * nx if grad else 0))
-    grad_faces = np.zeros((threads, faces.shape[0] if grad else 0, faces.shape[1]))
     b = prep.bundle
-    _kernel(prep.mode, grad, faces.shape[1])(
+    _kernel(prep.mode, grad_h.shape[1] > 0, faces.shape[1])(
         b.origins, b.directions, b.up, b.perspective, 0.5 * b.pixel_height,
         np.ascontiguousarray(heights, dtype=np.float64), faces, canvas.pitch_mm, prep.tau,
         np.asarray(canvas.base_color, dtype=np.float64), canvas.base_depth_mm,
         np.asarray(canvas.background, dtype=np.float64), pixels, grad_h, grad_faces)
-    return grad_h.sum(0), grad_faces.sum(0)
 
 
 def render_view(heights: np.ndarray, colors: np.ndarray, view: View, canvas: Canvas, step: Step, *,
@@ -348,14 +349,26 @@ def render_view(heights: np.ndarray, colors: np.ndarray, view: View, canvas: Can
     averages ``lateral_samples`` sub-columns per pixel; other steps trace the pixel centre.
     """
     image = np.empty((view.height * view.width, colors.shape[-1]))
-    _run(heights, colors, view, canvas, step, lateral_samples, image, False)
+    none = np.zeros((nb.get_num_threads(), 0))
+    _run(heights, colors, view, canvas, step, lateral_samples, image, none, none[:, :, None])
     return image.reshape(view.height, view.width, -1)
+
+
+def render_views_grad(heights: np.ndarray, colors: np.ndarray, views: Sequence[View], canvas: Canvas, step: Step,
+                      grad_images: Sequence[np.ndarray], *, lateral_samples: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """Gradients w.r.t. heights (ny, nx) and colours (shaped like ``colors``) of a scalar loss whose
+    gradients w.r.t. the images of :func:`render_view` of ``views`` are ``grad_images`` (one
+    (height, width, C) array per view). The views share one set of per-thread buffers."""
+    threads = nb.get_num_threads()
+    grad_h = np.zeros((threads, heights.size))
+    grad_faces = np.zeros((threads, colors.size // colors.shape[-1], colors.shape[-1]))
+    for view, grad_image in zip(views, grad_images, strict=True):
+        grads = np.ascontiguousarray(grad_image, dtype=np.float64).reshape(-1, colors.shape[-1])
+        _run(heights, colors, view, canvas, step, lateral_samples, grads, grad_h, grad_faces)
+    return grad_h.sum(0).reshape(heights.shape), grad_faces.sum(0).reshape(colors.shape)
 
 
 def render_view_grad(heights: np.ndarray, colors: np.ndarray, view: View, canvas: Canvas, step: Step,
                      grad_image: np.ndarray, *, lateral_samples: int = 4) -> tuple[np.ndarray, np.ndarray]:
-    """Gradients w.r.t. heights (ny, nx) and colours (shaped like ``colors``) of a scalar loss whose
-    gradient w.r.t. the image of :func:`render_view` is ``grad_image`` (height, width, C)."""
-    grads = np.ascontiguousarray(grad_image, dtype=np.float64).reshape(-1, colors.shape[-1])
-    grad_h, grad_faces = _run(heights, colors, view, canvas, step, lateral_samples, grads, True)
-    return grad_h.reshape(heights.shape), grad_faces.reshape(colors.shape)
+    """:func:`render_views_grad` of one view."""
+    return render_views_grad(heights, colors, (view,), canvas, step, (grad_image,), lateral_samples=lateral_samples)

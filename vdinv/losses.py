@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 
+import numba as nb
 import numpy as np
 
 _DELTA = 6.0 / 29.0
@@ -23,9 +24,24 @@ def mse(images: list[np.ndarray], targets: list[np.ndarray]) -> tuple[float, lis
     share). The mean runs over all cameras' rays together, so each ray counts equally.
     """
     count = sum(t.size for t in targets)
-    diffs = [img - tgt for img, tgt in zip(images, targets)]
-    loss = sum(float(np.sum(d * d)) for d in diffs) / count  # no BLAS: its spinning threads slow numba's
-    return loss, [d * (2.0 / count) for d in diffs]
+    grads = [np.empty(np.shape(img)) for img in images]
+    loss = sum(_squared_error(np.ascontiguousarray(img, dtype=np.float64),
+                              np.ascontiguousarray(tgt, dtype=np.float64), 2.0 / count, g)
+               for img, tgt, g in zip(images, targets, grads, strict=True))
+    return loss / count, grads
+
+
+@nb.njit(parallel=True, cache=True)
+def _squared_error(image, target, scale, grad):
+    """Sum of squared differences of two equally shaped arrays, writing ``scale * (image - target)``
+    into ``grad``: one pass over memory (numpy's temporaries made the loss cost as much as the render)."""
+    a, b, g = image.reshape(-1), target.reshape(-1), grad.reshape(-1)
+    total = 0.0
+    for i in nb.prange(a.size):
+        d = a[i] - b[i]
+        g[i] = d * scale
+        total += d * d
+    return total
 
 
 def _f(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
