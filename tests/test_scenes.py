@@ -51,6 +51,9 @@ target = { color = [0.0, 1.0, 0.0] }
     (("color = [0.0, 1.0, 0.0]", 'image = "missing.png"'), r"views\[0\].target.image: file not found"),
     (("extent_mm = 4.0", "projection = 'perspective'"), r"views\[0\].distance_mm: a perspective view needs"),
     (("name = \"t\"", "name = \"t\"\n[design]\nconfig = \"clamp+warp\""), "design.config: unknown value 'warp'"),
+    (("name = \"t\"", "name = \"t\"\n[design]\ninit = \"ridges\""), "design.init: 'ridges' starts at full resolution"),
+    (("name = \"t\"", "name = \"t\"\n[design]\nconfig = \"clamp\"\ninit = \"ridges\"\nridge_along = \"z\""),
+     "design.ridge_along: unknown value 'z'"),
 ])
 def test_bad_scenes_name_the_key(tmp_path, edit, message):
     path = tmp_path / "scene.toml"

@@ -44,7 +44,9 @@ from vdinv.steps import Step
 
 TECHNIQUES = ("barrier", "clamp", "subdivide", "perturb", "smooth", "heightsmooth")
 METHODS = ("adam", "gd")
-INITS = ("uniform", "random")
+INITS = ("uniform", "random")  # the seed's starting configurations, the columns of its ablation
+PATTERN_INITS = ("ridges",)  # structured starts for 3D grids (:func:`ridges`)
+RIDGE_ALONG = ("x", "y")
 
 
 def parse_config(config: str) -> tuple[str, ...]:
@@ -165,17 +167,37 @@ def split_axes(shape: tuple[int, ...]) -> tuple[int, ...]:
 
 
 def initial_design(kind: str, shape: tuple[int, ...], color_tail: tuple[int, ...], max_height_mm: float,
-                   rng: np.random.Generator, color_model: ColorModel = RGB) -> tuple[np.ndarray, np.ndarray]:
+                   rng: np.random.Generator, color_model: ColorModel = RGB, *, ridge_period: int = 10,
+                   ridge_along: str = "y") -> tuple[np.ndarray, np.ndarray]:
     """Heights (``shape``, mm) and colour variables (``shape + color_tail[:-1]`` and the model's
     variables) of the start. ``uniform``: every height ``k_h / 2`` and the model's uniform start
     (mid grey 0.5 for :data:`~vdinv.colour_params.RGB`); ``random``: heights uniform in ``[0, k_h]``
     and the model's random draws (colours uniform in [0, 1] per channel for ``RGB``), independently
-    per cell and face."""
-    check_choice("init", kind, INITS)
+    per cell and face; ``ridges``: the heights of :func:`ridges` and the uniform colours."""
+    check_choice("init", kind, INITS + PATTERN_INITS)
     colors_shape = shape + color_tail[:-1]
     if kind == "uniform":
         return np.full(shape, 0.5 * max_height_mm), color_model.uniform(colors_shape)
+    if kind == "ridges":
+        return ridges(shape, max_height_mm, ridge_period, ridge_along), color_model.uniform(colors_shape)
     return rng.uniform(0.0, max_height_mm, shape), color_model.draw(colors_shape, rng)
+
+
+def ridges(shape: tuple[int, int], max_height_mm: float, period: int, along: str) -> np.ndarray:
+    """Heights (ny, nx) mm of one-bar-wide ridges of height ``k_h`` running along ``along`` ("x" or
+    "y"), one every ``period`` bars across it, on a floor of height 0; the pattern is centred on the grid.
+
+    With the ridges along y, views from -x and +x see the ridges' walls and tops only when the gaps
+    are at most ``k_h / tan(elevation)`` wide, and a view along y looks down the channels onto the
+    floor: three wall directions and a floor that the views do not share."""
+    check_choice("ridge_along", along, RIDGE_ALONG)
+    if len(shape) != 2:
+        raise InputError("init", f"ridges need a 2D grid, got shape {shape}")
+    n = shape[1] if along == "y" else shape[0]
+    check_number("ridge_period", period, 2, max(n, 2), integer=True)
+    offset = (n - 1 - (n - 1) // period * period) // 2  # the same margin before the first ridge as after the last
+    profile = np.where((np.arange(n) - offset) % period == 0, max_height_mm, 0.0)
+    return np.broadcast_to(profile[None, :] if along == "y" else profile[:, None], shape).copy()
 
 
 def _outside(x: np.ndarray, lo: float, hi: float) -> np.ndarray:

@@ -3,7 +3,8 @@
     name = "figure1-rgb"
     [grid]      nx, ny, pitch_mm, max_height_mm, colors = "bar" | "faces"
     [render]    background, base_color, base_depth_mm, step, tau_mm, lateral_samples
-    [design]    config, init, loss, seed, checkpoint_every, printer (gamut mode), [design.optimizer] ...
+    [design]    config, init, ridge_period, ridge_along, loss, seed, checkpoint_every, printer (gamut mode),
+                [design.optimizer] ...
     [lighting]  kind = "environment" | "area", radiance, and for "area": azimuth_deg, elevation_deg,
                 distance_mm, size_mm, ambient
     [check]     tier, spp, seed, max_mean_delta_e, max_p95_delta_e
@@ -30,7 +31,7 @@ from vdinv.errors import InputError, check_array, check_choice, check_number
 from vdinv.heightfield import Canvas
 from vdinv.losses import LOSSES
 from vdinv.materials import TIERS
-from vdinv.optimize import INITS, OptimizerSettings, parse_config
+from vdinv.optimize import INITS, PATTERN_INITS, RIDGE_ALONG, OptimizerSettings, parse_config
 from vdinv.printers import Printer, load_printer, shipped_printers
 from vdinv.steps import STEP_NAMES, Step
 from vdinv.targets import TargetSpec, target_image
@@ -101,10 +102,16 @@ class DesignSpec:
     ``printer``: None (default) optimises colours in linear RGB; a shipped printer's name or the
     absolute path of a profile .toml optimises in gamut mode, colours as convex mixes of that
     printer's palette (:class:`vdinv.colour_params.PaletteMix`).
+
+    ``init``: the seed's ``uniform`` or ``random`` start, or ``ridges``
+    (:func:`vdinv.optimize.ridges`: one ridge every ``ridge_period`` bars, running along
+    ``ridge_along``), which starts at full resolution and so excludes ``subdivide``.
     """
 
     config: str = "subdivide+clamp+smooth"
     init: str = "uniform"
+    ridge_period: int = 10
+    ridge_along: str = "y"
     loss: str = "mse"
     seed: int = 0
     checkpoint_every: int = 100
@@ -115,7 +122,12 @@ class DesignSpec:
 
     def __post_init__(self) -> None:
         parse_config(self.config)
-        check_choice("design.init", self.init, INITS)
+        check_choice("design.init", self.init, INITS + PATTERN_INITS)
+        check_number("design.ridge_period", self.ridge_period, 2, integer=True)
+        check_choice("design.ridge_along", self.ridge_along, RIDGE_ALONG)
+        if self.init in PATTERN_INITS and "subdivide" in parse_config(self.config):
+            raise InputError("design.init", f"{self.init!r} starts at full resolution: drop subdivide from "
+                                            f"design.config ({self.config!r})")
         check_choice("design.loss", self.loss, tuple(LOSSES))
         check_number("design.seed", self.seed, 0, integer=True)
         check_number("design.checkpoint_every", self.checkpoint_every, 1, integer=True)
