@@ -3,6 +3,8 @@
 Cases follow issue 3: 64x64 bars with 3 perspective views of 128x128 px, 256x256 bars with 4 views
 of 256x256 px, and sweeps over bars and over pixels. Each case times one MSE loss with its
 gradients w.r.t. heights and colours (best of several repeats, after a warm-up that compiles).
+The analytic cases are all timed before the first Mitsuba step; ``peak_rss_mib`` is the process's
+peak resident size when its case was timed (Mitsuba not yet loaded).
 
     python bench/analytic.py [--json]
 
@@ -96,7 +98,8 @@ def main():
     step = Step(name="logistic", tau_mm=0.05)
     if not args.json:
         print("| bars | views | pixels/view | ms forward+grad | ms Mitsuba | ratio |\n|---|---|---|---|---|---|")
-    for bars, views, pixels in CASES:
+    timed = []
+    for bars, views, pixels in CASES:  # every analytic case first: Dr.Jit's worker threads would compete
         prob = problem(bars, views, pixels, rng)
         h, c = rng.uniform(0, K_H, (bars, bars)), rng.uniform(0, 1, (bars, bars, 3))
         prob.loss_grad(h, c, step)
@@ -105,19 +108,19 @@ def main():
             t = time.perf_counter()
             prob.loss_grad(h, c, step)
             times.append(time.perf_counter() - t)
-        ms = 1e3 * min(times)
+        timed.append((bars, views, pixels, prob, h, c, 1e3 * min(times),
+                      resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024))
+    for bars, views, pixels, prob, h, c, ms, rss in timed:
         ms_mi = None if args.no_mitsuba or bars * bars > MITSUBA_MAX_BARS else mitsuba_step_ms(prob, h, c)
         row = {"case": f"{bars}x{bars} bars, {views} views of {pixels}x{pixels}", "bars": bars * bars, "views": views,
                "pixels": views * pixels * pixels, "ms_forward_grad": round(ms, 2),
                "ms_mitsuba": None if ms_mi is None else round(ms_mi, 1),
-               "ratio": None if ms_mi is None else round(ms_mi / ms, 1),
-               "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)}
+               "ratio": None if ms_mi is None else round(ms_mi / ms, 1), "peak_rss_mib": round(rss, 1)}
         if args.json:
             print(json.dumps(row))
         else:
             mi_cells = "| - | - |" if ms_mi is None else f"| {ms_mi:.0f} | {ms_mi / ms:.0f}x |"
             print(f"| {bars}x{bars} | {views} | {pixels}x{pixels} | {ms:.1f} {mi_cells}")
-
 
 if __name__ == "__main__":
     main()

@@ -7,7 +7,7 @@ from PIL import Image
 from vdinv.colorimetry import delta_e_2000, linear_rgb_to_lab, statistics
 from vdinv.errors import InputError
 from vdinv.imaging import read_exr, write_exr
-from vdinv.losses import lab, lab_loss
+from vdinv.losses import de2000_loss, lab, lab_loss
 from vdinv.targets import TargetSpec, target_image
 
 # Sharma, Wu and Dalal (2005), pairs 1, 7 and 17: Lab 1, Lab 2, CIEDE2000
@@ -50,6 +50,19 @@ def test_differentiable_lab_matches_colour_science_and_finite_differences():
         e[idx] = eps
         fd = (lab_loss([img[0] + e], tgt)[0] - lab_loss([img[0] - e], tgt)[0]) / (2 * eps)
         assert g[idx] == pytest.approx(fd, rel=1e-5)
+
+
+def test_de2000_loss_is_the_mean_score_and_its_gradient_matches_finite_differences():
+    rng = np.random.default_rng(3)
+    img, tgt = [rng.uniform(0.05, 1, (3, 4, 3))], [rng.uniform(0.05, 1, (3, 4, 3))]
+    loss, (g,) = de2000_loss(img, tgt)
+    assert loss == pytest.approx(delta_e_2000(tgt[0], img[0]).mean() / 100.0, rel=1e-12)
+    eps = 1e-6
+    for idx in [(0, 0, 0), (1, 2, 1), (2, 3, 2), (0, 3, 1)]:
+        e = np.zeros_like(img[0])
+        e[idx] = eps
+        fd = (de2000_loss([img[0] + e], tgt)[0] - de2000_loss([img[0] - e], tgt)[0]) / (2 * eps)
+        assert g[idx] == pytest.approx(fd, rel=1e-4, abs=1e-9)
 
 
 def test_colour_and_hex_targets(tmp_path):

@@ -4,6 +4,11 @@
 - ``lab``: mean squared CIE76 colour difference (Delta E*ab) over every pixel, divided by 100**2;
   differentiable CIELAB from linear RGB (sRGB primaries, D65 white), the same conversion that
   :mod:`vdinv.colorimetry` takes from colour-science (tested against it).
+- ``de2000``: mean CIEDE2000 (colour-science's, the score of every report) over every pixel,
+  divided by 100. Its gradient w.r.t. each pixel's CIELAB is taken by central differences of
+  :data:`DE2000_STEP` in L*, a* and b* (the formula is a closed form of those three values per
+  pixel), then chained through the CIELAB Jacobian. Unlike the squared losses it weighs errors as
+  the score does: linearly, and with CIEDE2000's own lightness, chroma and hue weights.
 """
 
 from __future__ import annotations
@@ -84,4 +89,27 @@ def lab_loss(images: list[np.ndarray], targets: list[np.ndarray]) -> tuple[float
     return loss / (count * 1e4), grads
 
 
-LOSSES = {"mse": mse, "lab": lab_loss}
+DE2000_STEP = 1e-3  # CIELAB units
+
+
+def de2000_loss(images: list[np.ndarray], targets: list[np.ndarray]) -> tuple[float, list[np.ndarray]]:
+    """Mean CIEDE2000 / 100 over every pixel of every view, and its gradient."""
+    import colour
+
+    count = sum(t.size // 3 for t in targets)
+    loss, grads = 0.0, []
+    for img, tgt in zip(images, targets, strict=True):
+        li, jac = lab(img)
+        ref = lab(tgt)[0]
+        loss += float(colour.delta_E(ref, li, method="CIE 2000").sum())
+        slope = np.empty_like(li)
+        for k in range(3):
+            step = np.zeros(3)
+            step[k] = DE2000_STEP
+            slope[..., k] = (colour.delta_E(ref, li + step, method="CIE 2000")
+                             - colour.delta_E(ref, li - step, method="CIE 2000")) / (2 * DE2000_STEP)
+        grads.append(np.einsum("...l,...lj->...j", slope, jac) / (count * 100.0))
+    return loss / (count * 100.0), grads
+
+
+LOSSES = {"mse": mse, "lab": lab_loss, "de2000": de2000_loss}
