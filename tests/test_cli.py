@@ -34,3 +34,17 @@ def test_bad_setup_file_through_the_console_script(tmp_path):
     assert proc.stderr.strip() == "vdinv ablation: error: colour: unknown key; valid keys: bands, elevation_left_deg, " \
         "elevation_right_deg, max_height_mm, optimizer, rays, seed, stripe_colors, strips, target_seed, total_width_mm"
     assert "Traceback" not in proc.stderr
+
+
+def test_design_arguments_take_a_file_a_design_folder_or_a_run_folder(tmp_path):
+    from vdinv.cli import _design_path
+
+    run, design = tmp_path / "run", tmp_path / "design_out"
+    (run / "design").mkdir(parents=True)
+    design.mkdir()
+    (run / "design" / "design.npz").touch()
+    (design / "design.npz").touch()
+    assert _design_path(str(run)) == run / "design" / "design.npz"
+    assert _design_path(str(design)) == design / "design.npz"
+    assert _design_path(str(tmp_path / "x.npz")) == tmp_path / "x.npz"
+    assert _design_path(str(tmp_path)) == tmp_path / "design.npz"  # neither: the loader names the missing file

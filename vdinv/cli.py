@@ -130,9 +130,13 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _design_path(path: str) -> Path:
-    """A design file, or the design of a run folder (``DIR/design.npz``)."""
+    """A design file, or the design of a folder: ``DIR/design.npz`` (``vdinv design``), else the
+    analytic design of a ``vdinv run`` folder, ``DIR/design/design.npz``."""
     p = Path(path)
-    return p / "design.npz" if p.is_dir() else p
+    if not p.is_dir():
+        return p
+    run_design = p / "design" / "design.npz"
+    return run_design if not (p / "design.npz").exists() and run_design.exists() else p / "design.npz"
 
 
 def _check(args: argparse.Namespace) -> int:
@@ -265,7 +269,8 @@ def _sweep_options(p: argparse.ArgumentParser) -> None:
 
 
 def _design_and_scene(p: argparse.ArgumentParser) -> None:
-    p.add_argument("design", metavar="DESIGN_OR_RUN_DIR", help="design.npz, or a folder holding one")
+    p.add_argument("design", metavar="DESIGN_OR_RUN_DIR",
+                   help="design.npz, or a folder holding one (a vdinv run folder: its design/design.npz)")
     p.add_argument("scene", metavar="SCENE", help="scene file (TOML)")
 
 
