@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from vdinv.check_stage import check, settings_for
 from vdinv.cli import main
@@ -70,6 +71,8 @@ def test_a_faithful_design_passes_and_writes_the_contract(tmp_path, flat, capsys
         render = read_exr(out / "views" / f"view_{v['index']}_render.exr")
         np.testing.assert_allclose(render, np.broadcast_to(GREY, render.shape), atol=1e-5)
         assert (out / "views" / f"view_{v['index']}_delta_e.exr").is_file()
+        with Image.open(out / "views" / f"view_{v['index']}_mask.png") as im:
+            assert (np.asarray(im)[..., 0] > 127).sum() == v["object_pixels"] > 0
     assert "PASS" in capsys.readouterr().out
 
 

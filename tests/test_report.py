@@ -42,6 +42,9 @@ def _check(folder: Path, views: int, mean: float, rng) -> None:
             write_view(folder / "views" / f"view_{i}_{name}", _image(rng))
         for name in ("delta_e", "delta_e_analytic"):
             write_exr(folder / "views" / f"view_{i}_{name}.exr", rng.uniform(0, 2 * (mean + i), (PIXELS, PIXELS)))
+        mask = np.zeros((PIXELS, PIXELS, 3))
+        mask[:, : PIXELS // 2] = 1.0  # the object: the left half
+        write_png(folder / "views" / f"view_{i}_mask.png", mask)
         record = {"index": i, "pass": mean + i <= 3.0, "seconds": 0.1}
         record.update({p: _stats(mean + i) for p in PAIRS})
         records.append(record)
@@ -146,6 +149,18 @@ def test_a_complete_run_gets_the_three_files_and_every_image_resolves(tmp_path):
         assert f"]({src})" in md
     with Image.open(run / "figures" / "view_0_delta_e.png") as im:
         assert im.width > 400  # four heat maps and a colour bar
+        pixels = np.asarray(im.convert("RGB")).reshape(-1, 3)
+    assert np.all(pixels == (211, 211, 211), axis=1).mean() > 0.05  # light grey: not the object
+
+
+def test_heat_maps_of_checks_without_a_mask_show_every_pixel(tmp_path):
+    run = make_run(tmp_path / "run")
+    for mask in run.glob("**/view_*_mask.png"):
+        mask.unlink()
+    write_report(run)
+    with Image.open(run / "figures" / "view_0_delta_e.png") as im:
+        pixels = np.asarray(im.convert("RGB")).reshape(-1, 3)
+    assert np.all(pixels == (211, 211, 211), axis=1).mean() < 0.01
 
 
 def test_report_md_and_metrics_json_carry_the_verdict_and_numbers(tmp_path):

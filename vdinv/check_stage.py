@@ -10,6 +10,7 @@ Writes, for each view ``i`` in scene order, into ``DIR/views/``:
 - ``view_{i}_target_gamut.exr`` (+ ``.png``): the target mapped into the printer's gamut;
 - ``view_{i}_delta_e.exr``: per-pixel CIEDE2000 of target vs render (one channel ``Y``), and
   ``view_{i}_delta_e_analytic.exr`` (analytic vs render);
+- ``view_{i}_mask.png``: the object's pixels, over which the statistics run (white; black elsewhere);
 
 and ``DIR/check.json``::
 
@@ -34,7 +35,7 @@ from vdinv.colorimetry import delta_e_2000, statistics
 from vdinv.designs import Design
 from vdinv.gamut import gamut_map
 from vdinv.heightfield import Canvas, render_view
-from vdinv.imaging import write_exr, write_view
+from vdinv.imaging import write_exr, write_png, write_view
 from vdinv.io import write_json
 from vdinv.predict_stage import check_fits
 from vdinv.printers import Printer
@@ -86,6 +87,7 @@ def _view_record(i: int, target: np.ndarray, gamut_target: np.ndarray, analytic:
     views = out / "views"
     write_exr(views / f"view_{i}_delta_e.exr", maps["target_vs_render"].astype(np.float32), meta)
     write_exr(views / f"view_{i}_delta_e_analytic.exr", maps["analytic_vs_render"].astype(np.float32), meta)
+    write_png(views / f"view_{i}_mask.png", np.repeat(mask[..., None], 3, axis=-1).astype(np.float64))
     record = {"index": i}
     record.update({k: statistics(maps[k], mask) for k in PAIRS})
     s = record["target_vs_render"]

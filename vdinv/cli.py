@@ -345,8 +345,9 @@ def parser() -> argparse.ArgumentParser:
     c = sub.add_parser("check", help="pre-print fidelity check: render in Mitsuba with the printer material model and score",
                        description="Render the printable DESIGN in Mitsuba for SCENE's views and score it in CIEDE2000 "
                                    "against the targets and the analytic model. Writes DIR/views/view_{i}_render.exr, "
-                                   "view_{i}_delta_e.exr (and previews, the analytic and gamut-mapped images) and "
-                                   "DIR/check.json. Exit code 0 when every view passes, 1 when one fails, 2 on bad input.")
+                                   "view_{i}_delta_e.exr, view_{i}_mask.png (the object's pixels; and previews, the "
+                                   "analytic and gamut-mapped images) and DIR/check.json. Exit code 0 when every view "
+                                   "passes, 1 when one fails, 2 on bad input.")
     _design_and_scene(c)
     _printer_option(c)
     c.add_argument("--tier", choices=["albedo", "surface", "volume"], help="material model (default: the scene's, surface)")

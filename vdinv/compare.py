@@ -28,8 +28,8 @@ import numpy as np
 from vdinv.errors import InputError
 from vdinv.io import write_json, write_text
 from vdinv.report import (Picture, Pictures, Table, Text, colour_bar, format_number, load_run, new_figure,
-                          read_delta_e, read_json, read_png, render_mean, save_figure, show_delta_e, to_markdown,
-                          verdict_check)
+                          read_delta_e, read_json, read_mask, read_png, render_mean, save_figure, show_delta_e,
+                          to_markdown, verdict_check)
 
 
 @dataclass(frozen=True)
@@ -79,7 +79,8 @@ def figure(a: Side, b: Side, path: Path) -> None:
             ax.set_axis_off()
         for ax, s, name in zip(row[2:], (a, b), "AB"):
             image = show_delta_e(ax, read_delta_e(s.folder / "views" / f"view_{i}_delta_e.exr"),
-                                 f"{name}: CIEDE2000 vs target, view {i}\nmean {s.mean(i):.2f} over the object")
+                                 f"{name}: CIEDE2000 vs target, view {i}\nmean {s.mean(i):.2f} over the object",
+                                 read_mask(s.folder / "views", i))
     colour_bar(fig, image, axes[:, 2:])
     fig.suptitle(f"A: {a.folder}\nB: {b.folder}", fontsize=8)
     save_figure(fig, path)

@@ -65,5 +65,6 @@ class HeightfieldProblem:
             return total / count, gh, gc
         images = self.render(heights, colors, step)
         loss, grads = LOSSES[self.loss_name](images, list(self.targets))
-        gh, gc = render_views_grad(heights, colors, self.views, canvas, step, grads, lateral_samples=self.lateral_samples)
+        gh, gc = render_views_grad(heights, colors, self.views, canvas, step, grads,
+                                   lateral_samples=self.lateral_samples)
         return loss, gh, gc

@@ -159,9 +159,21 @@ def read_png(path: Path) -> np.ndarray:
         return np.asarray(im.convert("RGB"))
 
 
-def show_delta_e(ax, delta_e: np.ndarray, title: str):
-    """Draw a CIEDE2000 map on ``ax`` on the fixed scale; returns the image for a colour bar."""
-    image = ax.imshow(delta_e, cmap=DELTA_E_CMAP, vmin=0.0, vmax=DELTA_E_MAX, interpolation="nearest")
+def read_mask(views: Path, i: int) -> np.ndarray | None:
+    """View ``i``'s object pixels (h, w) bool from a check's ``views/view_{i}_mask.png``; None for
+    checks written before the mask existed."""
+    path = views / f"view_{i}_mask.png"
+    return read_png(path)[..., 0] > 127 if path.is_file() else None
+
+
+def show_delta_e(ax, delta_e: np.ndarray, title: str, mask: np.ndarray | None = None):
+    """Draw a CIEDE2000 map on ``ax`` on the fixed scale, pixels outside ``mask`` (the object's, when
+    given) in light grey; returns the image for a colour bar."""
+    from matplotlib import colormaps
+
+    cmap = colormaps[DELTA_E_CMAP].with_extremes(bad="lightgrey")
+    shown = delta_e if mask is None else np.ma.masked_where(~mask, delta_e)
+    image = ax.imshow(shown, cmap=cmap, vmin=0.0, vmax=DELTA_E_MAX, interpolation="nearest")
     ax.set_title(title, fontsize=8)
     ax.set_axis_off()
     return image
@@ -189,17 +201,19 @@ def save_figure(fig, path: Path) -> Path:
 
 def delta_e_figure(run: Run, i: int, path: Path) -> bool:
     """View ``i``'s CIEDE2000 heat maps (those of :data:`DELTA_E_MAPS` the run has) side by side
-    with a colour bar, titled with their means over the object's pixels; ``False`` when it has none."""
+    with a colour bar, titled with their means over the object's pixels, which the check's mask
+    keeps in colour; ``False`` when it has none."""
     checks = {"check": run.before, "finetune/after": run.after}
-    panels = [(checks[folder]["views"][i][pair]["mean"], run.dir / folder / "views" / f"view_{i}_{name}.exr", label)
+    panels = [(checks[folder]["views"][i][pair]["mean"], run.dir / folder / "views", name, label)
               for folder, name, pair, label in DELTA_E_MAPS
               if checks[folder] is not None and (run.dir / folder / "views" / f"view_{i}_{name}.exr").is_file()]
     if not panels:
         return False
     fig = new_figure(2.4 * len(panels) + 1.0, 2.8)
     axes = fig.subplots(1, len(panels), squeeze=False)[0]
-    for ax, (mean, exr, label) in zip(axes, panels):
-        image = show_delta_e(ax, read_delta_e(exr), f"{label}\nmean {mean:.2f} over the object")
+    for ax, (mean, views, name, label) in zip(axes, panels):
+        image = show_delta_e(ax, read_delta_e(views / f"view_{i}_{name}.exr"),
+                             f"{label}\nmean {mean:.2f} over the object", read_mask(views, i))
     colour_bar(fig, image, axes)
     save_figure(fig, path)
     return True
@@ -342,7 +356,8 @@ def _view_title(i: int, view: dict) -> str:
 def view_blocks(run: Run) -> list:
     """Per view: target | analytic prediction | Mitsuba before | after, then the heat maps."""
     blocks = [Heading("Views"), Text(f"Previews (sRGB). Heat maps: CIEDE2000 per pixel on a fixed 0–{DELTA_E_MAX:g} "
-                                     "scale; means over the object's pixels.")]
+                                     "scale over the object's pixels (grey: not the object); means over "
+                                     "the object's pixels.")]
     for i, view in enumerate(run.config["scene"]["views"]):
         blocks += [Heading(_view_title(i, view), 3),
                    Pictures(tuple(picture(run, src.format(i=i), f"view {i}: {caption}")
