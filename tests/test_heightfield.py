@@ -6,7 +6,7 @@ import pytest
 from raycast3d import cast
 
 from vdinv.cameras import View, rays
-from vdinv.heightfield import Canvas, face_colors, mse_views_grad, render_view, render_view_grad, render_views_grad
+from vdinv.heightfield import Canvas, face_colors, render_view, render_view_grad, render_views_grad
 from vdinv.losses import mse
 from vdinv.steps import Step
 
@@ -158,22 +158,3 @@ def test_mse_loss_and_gradient():
     for g, d in zip(grads, diffs):
         np.testing.assert_allclose(g, 2 * d / count, rtol=1e-12)
 
-
-@pytest.mark.parametrize("step", [Step(name="hard"), Step(name="logistic", tau_mm=0.1), Step(name="box")],
-                         ids=lambda s: s.name)
-@pytest.mark.parametrize("per_face", [True, False])
-def test_the_fused_mse_pass_equals_render_loss_and_gradient_pass(step, per_face):
-    """Recording each pixel's crossings and replaying them with its gradient gives the two-pass sums."""
-    heights, colors = design(9, per_face=per_face)
-    views = [view("perspective", 30, 40), view("orthographic", 200, 65), view("orthographic", 90, 90)]
-    rng = np.random.default_rng(8)
-    targets = [rng.uniform(0, 1, (v.height, v.width, 3)) for v in views]
-    total, images, grad_h, grad_c = mse_views_grad(heights, colors, views, CANVAS, step, targets, 0.5)
-    reference = [render_view(heights, colors, v, CANVAS, step) for v in views]
-    for image, ref in zip(images, reference):
-        np.testing.assert_array_equal(image, ref)
-    assert total == pytest.approx(sum(float(((r - t) ** 2).sum()) for r, t in zip(reference, targets)), rel=1e-12)
-    ref_h, ref_c = render_views_grad(heights, colors, views, CANVAS, step,
-                                     [0.5 * (r - t) for r, t in zip(reference, targets)])
-    np.testing.assert_allclose(grad_h, ref_h, rtol=0, atol=1e-12 * max(1.0, np.abs(ref_h).max()))
-    np.testing.assert_allclose(grad_c, ref_c, rtol=0, atol=1e-12)

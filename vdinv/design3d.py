@@ -8,8 +8,8 @@ import numpy as np
 
 from vdinv.cameras import View
 from vdinv.errors import InputError, check_choice
-from vdinv.heightfield import Canvas, mse_views_grad, render_view, render_views_grad
-from vdinv.losses import LOSSES, mse
+from vdinv.heightfield import Canvas, render_view, render_views_grad
+from vdinv.losses import LOSSES
 from vdinv.steps import Step
 
 
@@ -55,14 +55,9 @@ class HeightfieldProblem:
         return LOSSES[self.loss_name](self.render(heights, colors, step), list(self.targets))[0]
 
     def loss_grad(self, heights: np.ndarray, colors: np.ndarray, step: Step) -> tuple[float, np.ndarray, np.ndarray]:
-        """The loss and its gradients w.r.t. heights (mm) and colours; the MSE loss in one fused pass
-        per view (:func:`vdinv.heightfield.mse_views_grad`), the others through their images."""
+        """The loss and its gradients w.r.t. heights (mm) and colours: render, the loss's image
+        gradients, then one gradient pass over all views."""
         canvas = self.canvas_for(heights)
-        if LOSSES[self.loss_name] is mse:
-            count = sum(t.size for t in self.targets)
-            total, _, gh, gc = mse_views_grad(heights, colors, self.views, canvas, step, self.targets, 2.0 / count,
-                                              lateral_samples=self.lateral_samples)
-            return total / count, gh, gc
         images = self.render(heights, colors, step)
         loss, grads = LOSSES[self.loss_name](images, list(self.targets))
         gh, gc = render_views_grad(heights, colors, self.views, canvas, step, grads,

@@ -30,15 +30,13 @@ between them drops out. Forward and gradient are compiled per-ray loops (numba, 
 one variant per step mode and pass): each ray starts where it first comes within the step's window
 of the tallest bar and stops as soon as the step of its running max is exactly 0. The gradient pass
 re-traces each ray and accumulates into per-thread buffers; the threads take chunks of pixels in turn.
-For the MSE loss one fused pass does both (:func:`mse_views_grad`): it records each pixel's
-crossings while tracing its colour and replays them with the pixel's gradient.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from functools import cache, lru_cache
 
 import numba as nb
@@ -53,7 +51,6 @@ retain_freed_memory()  # each render allocates and frees its images: keep them o
 FACES = ("top", "-x", "+x", "-y", "+y")
 MODES = {"hard": 0, "logistic": 1, "box": 2}
 BASE, BACKGROUND = -2, -1
-FORWARD, GRADIENT, FUSED = 0, 1, 2  # the kernel's passes (see _kernel)
 
 
 @nb.njit(cache=True)
@@ -109,18 +106,14 @@ def _level(code, c, faces, base, background):
 
 
 @nb.njit(cache=True, inline="always")
-def _cross(lo, hi, s_lo, s, ds, src, weight, faces, base, background, kind, nc, pixels, p, grad_h, grad_faces,
-           events, amounts, count):
+def _cross(lo, hi, s_lo, s, ds, src, weight, faces, base, background, grad, nc, pixels, p, grad_h, grad_faces):
     """The ray crosses the breakpoint from level ``lo`` to level ``hi`` (codes: rows of ``faces``,
     BASE or BACKGROUND) with step ``s`` and ``ds = dS/db``, ``b`` depending on height ``src`` (-1:
     none). The ray sees ``lo`` with weight ``s_lo - s``, ``s_lo`` being the step of the breakpoint
-    below it. In the ``FORWARD`` and ``FUSED`` passes that adds to the colour ``pixels[p]``; the
-    ``FUSED`` pass also records the crossing for :func:`_replay` (``events`` rows ``lo, hi, src``,
-    ``amounts`` rows ``weight (s_lo - s), weight ds``, ``count[0]`` of them). In the ``GRADIENT``
-    pass ``pixels[p]`` is the colour's gradient and this adds to those of ``lo`` and of the height.
-    Returns ``s``."""
+    below it; without ``grad`` that adds to the colour ``pixels[p]``, with ``grad`` ``pixels[p]``
+    is the colour's gradient and this adds to those of ``lo`` and of the height. Returns ``s``."""
     w = weight * (s_lo - s)
-    if kind == GRADIENT:
+    if grad:
         if w != 0.0 and lo >= 0:
             for c in range(nc):
                 grad_faces[lo, c] += w * pixels[p, c]
@@ -129,40 +122,17 @@ def _cross(lo, hi, s_lo, s, ds, src, weight, faces, base, background, kind, nc, 
             for c in range(nc):
                 dot += pixels[p, c] * (_level(hi, c, faces, base, background) - _level(lo, c, faces, base, background))
             grad_h[src] += weight * ds * dot
-        return s
-    if w != 0.0:
+    elif w != 0.0:
         for c in range(nc):
             pixels[p, c] += w * _level(lo, c, faces, base, background)
-    if kind == FUSED and ((w != 0.0 and lo >= 0) or (ds != 0.0 and src >= 0)):
-        n = count[0]
-        events[n, 0], events[n, 1], events[n, 2] = lo, hi, src
-        amounts[n, 0], amounts[n, 1] = w, weight * ds
-        count[0] = n + 1
     return s
 
 
 @nb.njit(cache=True, inline="always")
-def _replay(events, amounts, n, g, faces, base, background, nc, grad_h, grad_faces):
-    """The ``GRADIENT`` pass of :func:`_cross` over the ``n`` recorded crossings of one pixel whose
-    colour gradient is ``g`` (nc,): the same sums without tracing the rays again."""
-    for e in range(n):
-        lo, hi, src = events[e, 0], events[e, 1], events[e, 2]
-        w, wds = amounts[e, 0], amounts[e, 1]
-        if w != 0.0 and lo >= 0:
-            for c in range(nc):
-                grad_faces[lo, c] += w * g[c]
-        if wds != 0.0 and src >= 0:
-            dot = 0.0
-            for c in range(nc):
-                dot += g[c] * (_level(hi, c, faces, base, background) - _level(lo, c, faces, base, background))
-            grad_h[src] += wds * dot
-
-
-@nb.njit(cache=True, inline="always")
 def _trace(origins, directions, r, up, persp, half_ds, h, faces, per_face, pitch, zmax, mode, tau, base, base_depth,
-           background, kind, weight, nc, pixels, p, grad_h, grad_faces, events, amounts, count):
-    """Ray ``r`` of pixel ``p``, with weight ``weight``: adds to the pixel's colour or, in the
-    ``GRADIENT`` pass, to the gradients (see :func:`_cross`).
+           background, grad, weight, nc, pixels, p, grad_h, grad_faces):
+    """Ray ``r`` of pixel ``p``, with weight ``weight``: adds to the pixel's colour or, with ``grad``,
+    to the gradients (see :func:`_cross`).
 
     Level codes are rows of ``faces``: ``cell * 5 + face`` with per-face colours, ``cell`` otherwise;
     per-bar colours make a wall and the top above it one level, so the breakpoint between them drops out.
@@ -194,8 +164,8 @@ def _trace(origins, directions, r, up, persp, half_ds, h, faces, per_face, pitch
             window = 0.0
         t_start = max(t0, (zmax + window + 1e-9 - o2) / d2)
     if not t1 > t_start:  # misses the footprint, or passes above everything on it
-        _cross(BACKGROUND, BACKGROUND, 1.0, 0.0, 0.0, -1, weight, faces, base, background, kind, nc, pixels, p, grad_h,
-               grad_faces, events, amounts, count)
+        _cross(BACKGROUND, BACKGROUND, 1.0, 0.0, 0.0, -1, weight, faces, base, background, grad, nc, pixels, p, grad_h,
+               grad_faces)
         return
     mid = t_start > t0
     ix = min(max(int(math.floor((o0 + t_start * d0) / pitch)), 0), nx - 1)
@@ -216,15 +186,15 @@ def _trace(origins, directions, r, up, persp, half_ds, h, faces, per_face, pitch
         running, arg = -(o2 + t0 * d2), -1
         half = _half_width(t0, ax_in, d0, d1, d2, up, persp, half_ds)
         s, ds = _step(running - base_depth, half, mode, tau)
-        s_prev = _cross(BACKGROUND, BASE, 1.0, s, ds, -1, weight, faces, base, background, kind, nc, pixels, p, grad_h,
-                        grad_faces, events, amounts, count)
+        s_prev = _cross(BACKGROUND, BASE, 1.0, s, ds, -1, weight, faces, base, background, grad, nc, pixels, p, grad_h,
+                        grad_faces)
         if s == 0.0 and ds == 0.0:
             return
         face = 0 if ax_in < 0 else (1 if d0 > 0.0 else 2) if ax_in == 0 else (3 if d1 > 0.0 else 4)
         prev = (iy * nx + ix) * nf + (face if per_face else 0)
         s, ds = _step(running, half, mode, tau)
-        s_prev = _cross(BASE, prev, s_prev, s, ds, -1, weight, faces, base, background, kind, nc, pixels, p, grad_h,
-                        grad_faces, events, amounts, count)
+        s_prev = _cross(BASE, prev, s_prev, s, ds, -1, weight, faces, base, background, grad, nc, pixels, p, grad_h,
+                        grad_faces)
     t_in, axis_in = t_start, ax_in
     near = running  # with (s, ds) the step of the last breakpoint, reused while it repeats
     while True:
@@ -235,8 +205,8 @@ def _trace(origins, directions, r, up, persp, half_ds, h, faces, per_face, pitch
             near, src = (nu, cell) if nu >= running else (running, arg)
             if near != running or mode == 2:  # a hidden near corner repeats the running max's step
                 s, ds = _step(near, _half_width(t_in, axis_in, d0, d1, d2, up, persp, half_ds), mode, tau)
-            s_prev = _cross(prev, cell * nf, s_prev, s, ds, src, weight, faces, base, background, kind, nc, pixels, p,
-                            grad_h, grad_faces, events, amounts, count)
+            s_prev = _cross(prev, cell * nf, s_prev, s, ds, src, weight, faces, base, background, grad, nc, pixels, p,
+                            grad_h, grad_faces)
             prev = cell * nf
         mid = False
         if tmax_x < tmax_y:
@@ -258,12 +228,12 @@ def _trace(origins, directions, r, up, persp, half_ds, h, faces, per_face, pitch
             half = _half_width(t_out, axis_out, d0, d1, d2, up, persp, half_ds) if t_out < inf else 1.0
             s, ds = _step(running, half, mode, tau)
         near = running
-        s_prev = _cross(prev, nxt, s_prev, s, ds, arg, weight, faces, base, background, kind, nc, pixels, p, grad_h,
-                        grad_faces, events, amounts, count)
+        s_prev = _cross(prev, nxt, s_prev, s, ds, arg, weight, faces, base, background, grad, nc, pixels, p, grad_h,
+                        grad_faces)
         prev = nxt
         if leaves:  # the background, as if a breakpoint with step 0 followed it
-            _cross(BACKGROUND, BACKGROUND, s, 0.0, 0.0, -1, weight, faces, base, background, kind, nc, pixels, p,
-                   grad_h, grad_faces, events, amounts, count)
+            _cross(BACKGROUND, BACKGROUND, s, 0.0, 0.0, -1, weight, faces, base, background, grad, nc, pixels, p,
+                   grad_h, grad_faces)
             return
         if s == 0.0 and ds == 0.0:
             return
@@ -280,49 +250,38 @@ CHUNK = 64  # pixels per work chunk; the threads take chunks in turn, as an imag
 
 
 @cache
-def _kernel(mode: int, kind: int, nc: int):
+def _kernel(mode: int, grad: bool, nc: int):
     """The parallel loop over pixels for one step mode, pass and channel count, compile-time constants
-    of its code. ``FORWARD`` writes each pixel's colour, the mean of its rays' (``pixels`` (P, nc);
-    rays are row-major over pixels and their sub-samples). ``GRADIENT``: ``pixels`` is the image
-    gradient, and it adds to the per-thread gradient buffers ``grad_h`` (threads, ny * nx) and
-    ``grad_faces`` (threads, rows, nc). ``FUSED`` is the MSE loss in one pass: per pixel it traces
-    the colour, recording its crossings in the per-thread ``events`` / ``amounts`` (threads, E, 3 / 2),
-    adds the squared difference to ``targets`` (P, nc) into ``loss[thread]`` and replays the crossings
-    with the gradient ``scale (colour - target)`` into the gradient buffers."""
+    of its code: without ``grad`` it writes each pixel's colour, the mean of its rays' (``pixels``
+    (P, nc); rays are row-major over pixels and their sub-samples); with ``grad`` ``pixels`` is the
+    image gradient and it adds to the per-thread gradient buffers ``grad_h`` (threads, ny * nx) and
+    ``grad_faces`` (threads, rows, nc)."""
 
     # Nothing here allocates: without the runtime's reference counting (numba's own allocation-free
     # helpers do the same) it does not incref and decref the arrays of every inlined call, per ray.
     @nb.njit(cache=True, _nrt=False)
     def chunk(first, last, origins, directions, up, persp, half_ds, h, faces, pitch, zmax, tau, base, base_depth,
-              background, pixels, grad_h, grad_faces, targets, scale, events, amounts, count, g, loss):
+              background, pixels, grad_h, grad_faces):
         k = origins.shape[0] // pixels.shape[0]
         weight = 1.0 / k
         per_face = faces.shape[0] > h.size
         for p in range(first, last):
-            if kind != GRADIENT:
+            if not grad:
                 pixels[p] = 0.0
-            count[0] = 0
             for r in range(p * k, (p + 1) * k):
                 _trace(origins, directions, r, up, persp, half_ds, h, faces, per_face, pitch, zmax, mode, tau, base,
-                       base_depth, background, kind, weight, nc, pixels, p, grad_h, grad_faces, events, amounts, count)
-            if kind == FUSED:
-                for c in range(nc):
-                    d = pixels[p, c] - targets[p, c]
-                    loss[0] += d * d
-                    g[c] = scale * d
-                _replay(events, amounts, count[0], g, faces, base, background, nc, grad_h, grad_faces)
+                       base_depth, background, grad, weight, nc, pixels, p, grad_h, grad_faces)
 
     @nb.njit(parallel=True, cache=True)
     def run(origins, directions, up, persp, half_ds, h, faces, pitch, tau, base, base_depth, background, pixels,
-            grad_h, grad_faces, targets, scale, events, amounts, counts, g, loss):
+            grad_h, grad_faces):
         zmax = h.max()
         count = pixels.shape[0]
         blocks = grad_h.shape[0]
         for b in nb.prange(blocks):
             for c in range(b, (count + CHUNK - 1) // CHUNK, blocks):
                 chunk(c * CHUNK, min((c + 1) * CHUNK, count), origins, directions, up, persp, half_ds, h, faces, pitch,
-                      zmax, tau, base, base_depth, background, pixels, grad_h[b], grad_faces[b], targets, scale,
-                      events[b], amounts[b], counts[b], g[b], loss[b])
+                      zmax, tau, base, base_depth, background, pixels, grad_h[b], grad_faces[b])
 
     return run
 
@@ -368,54 +327,18 @@ def _prepare(view: View, grid_mm: tuple[float, float], step: Step, lateral_sampl
     return _Prepared(rays(view, grid_mm, lateral_samples=lateral_samples, vertical_samples=rows), MODES["box"], 1.0)
 
 
-@dataclass(frozen=True)
-class _Fused:
-    """What the ``FUSED`` pass adds: the targets (P, C), the gradient's scale, per-thread crossing
-    records for ``events_per_pixel`` crossings and the colour gradient and loss of each thread."""
-
-    targets: np.ndarray
-    scale: float
-    events: np.ndarray
-    amounts: np.ndarray
-    counts: np.ndarray
-    g: np.ndarray
-    loss: np.ndarray
-
-    @classmethod
-    def none(cls, threads: int, nc: int) -> "_Fused":
-        return cls(np.zeros((0, nc)), 0.0, np.zeros((threads, 0, 3), dtype=np.int64), np.zeros((threads, 0, 2)),
-                   np.zeros((threads, 1), dtype=np.int64), np.zeros((threads, nc)), np.zeros((threads, 1)))
-
-    @classmethod
-    def scratch(cls, threads: int, events_per_pixel: int, nc: int) -> "_Fused":
-        return cls(np.zeros((0, nc)), 0.0, np.zeros((threads, events_per_pixel, 3), dtype=np.int64),
-                   np.zeros((threads, events_per_pixel, 2)), np.zeros((threads, 1), dtype=np.int64),
-                   np.zeros((threads, nc)), np.zeros((threads, 1)))
-
-
-def _run(heights, colors, view, canvas, step, lateral_samples, pixels, grad_h, grad_faces, fused=None):
+def _run(heights, colors, view, canvas, step, lateral_samples, pixels, grad_h, grad_faces):
     """Runs :func:`_kernel` for one view: writes ``pixels`` or, given the per-thread gradient buffers
-    (threads, ny * nx) and (threads, rows of the colours, C), adds to them (empty buffers: no
-    gradient); with ``fused`` (:class:`_Fused`, its targets set) the ``FUSED`` pass."""
+    (threads, ny * nx) and (threads, rows of the colours, C), adds to them (empty buffers: no gradient)."""
     ny, nx = heights.shape
     prep = _prepare(view, (nx * canvas.pitch_mm, ny * canvas.pitch_mm), step, lateral_samples)
     faces = np.ascontiguousarray(colors.reshape(-1, colors.shape[-1]), dtype=np.float64)
-    kind = FUSED if fused is not None else GRADIENT if grad_h.shape[1] > 0 else FORWARD
-    fused = fused or _Fused.none(grad_h.shape[0], faces.shape[1])
     b = prep.bundle
-    _kernel(prep.mode, kind, faces.shape[1])(
+    _kernel(prep.mode, grad_h.shape[1] > 0, faces.shape[1])(
         b.origins, b.directions, b.up, b.perspective, 0.5 * b.pixel_height,
         np.ascontiguousarray(heights, dtype=np.float64), faces, canvas.pitch_mm, prep.tau,
         np.asarray(canvas.base_color, dtype=np.float64), canvas.base_depth_mm,
-        np.asarray(canvas.background, dtype=np.float64), pixels, grad_h, grad_faces, fused.targets, fused.scale,
-        fused.events, fused.amounts, fused.counts, fused.g, fused.loss)
-
-
-def _events_per_pixel(view: View, grid_mm: tuple[float, float], shape: tuple[int, int], step: Step,
-                      lateral_samples: int) -> int:
-    """An upper bound on the crossings one pixel records: per ray the base and background ones and
-    two per cell (its near corner and its exit) of at most ``nx + ny + 1`` cells crossed."""
-    return _prepare(view, grid_mm, step, lateral_samples).bundle.samples * (2 * (shape[0] + shape[1] + 1) + 4)
+        np.asarray(canvas.background, dtype=np.float64), pixels, grad_h, grad_faces)
 
 
 def render_view(heights: np.ndarray, colors: np.ndarray, view: View, canvas: Canvas, step: Step, *,
@@ -443,28 +366,6 @@ def render_views_grad(heights: np.ndarray, colors: np.ndarray, views: Sequence[V
         grads = np.ascontiguousarray(grad_image, dtype=np.float64).reshape(-1, colors.shape[-1])
         _run(heights, colors, view, canvas, step, lateral_samples, grads, grad_h, grad_faces)
     return grad_h.sum(0).reshape(heights.shape), grad_faces.sum(0).reshape(colors.shape)
-
-
-def mse_views_grad(heights: np.ndarray, colors: np.ndarray, views: Sequence[View], canvas: Canvas, step: Step,
-                   targets: Sequence[np.ndarray], scale: float, *,
-                   lateral_samples: int = 4) -> tuple[float, list[np.ndarray], np.ndarray, np.ndarray]:
-    """The sum of squared differences between the images of :func:`render_view` and ``targets``
-    (one (height, width, C) array per view), the images, and the gradients w.r.t. heights and
-    colours of ``scale`` times that sum, in one pass per view: each pixel's crossings are recorded
-    while its colour is traced and replayed with its gradient, instead of tracing the rays again."""
-    threads, nc = nb.get_num_threads(), colors.shape[-1]
-    grad_h = np.zeros((threads, heights.size))
-    grad_faces = np.zeros((threads, colors.size // nc, nc))
-    grid = (heights.shape[1] * canvas.pitch_mm, heights.shape[0] * canvas.pitch_mm)
-    images, total = [], 0.0
-    for view, target in zip(views, targets, strict=True):
-        scratch = _Fused.scratch(threads, _events_per_pixel(view, grid, heights.shape, step, lateral_samples), nc)
-        fused = replace(scratch, targets=np.ascontiguousarray(target, dtype=np.float64).reshape(-1, nc), scale=scale)
-        image = np.empty((view.height * view.width, nc))
-        _run(heights, colors, view, canvas, step, lateral_samples, image, grad_h, grad_faces, fused)
-        total += float(fused.loss.sum())
-        images.append(image.reshape(view.height, view.width, nc))
-    return total, images, grad_h.sum(0).reshape(heights.shape), grad_faces.sum(0).reshape(colors.shape)
 
 
 def render_view_grad(heights: np.ndarray, colors: np.ndarray, view: View, canvas: Canvas, step: Step,
