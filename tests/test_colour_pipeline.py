@@ -7,7 +7,7 @@ from PIL import Image
 from vdinv.colorimetry import delta_e_2000, linear_rgb_to_lab, statistics
 from vdinv.errors import InputError
 from vdinv.imaging import read_exr, write_exr
-from vdinv.losses import de2000_loss, lab, lab_loss
+from vdinv.losses import LOSSES, de2000_loss, lab, lab_loss, weighted_loss
 from vdinv.targets import TargetSpec, target_image
 
 # Sharma, Wu and Dalal (2005), pairs 1, 7 and 17: Lab 1, Lab 2, CIEDE2000
@@ -63,6 +63,20 @@ def test_de2000_loss_is_the_mean_score_and_its_gradient_matches_finite_differenc
         e[idx] = eps
         fd = (de2000_loss([img[0] + e], tgt)[0] - de2000_loss([img[0] - e], tgt)[0]) / (2 * eps)
         assert g[idx] == pytest.approx(fd, rel=1e-4, abs=1e-9)
+
+
+@pytest.mark.parametrize("name", sorted(LOSSES))
+def test_a_view_of_weight_2_counts_as_the_view_listed_twice(name):
+    rng = np.random.default_rng(4)
+    images = [rng.uniform(0.05, 1, (3, 4, 3)), rng.uniform(0.05, 1, (2, 5, 3))]
+    targets = [rng.uniform(0.05, 1, (3, 4, 3)), rng.uniform(0.05, 1, (2, 5, 3))]
+    loss, grads = weighted_loss(name, images, targets, (2.0, 1.0))
+    twice, twice_grads = LOSSES[name]([images[0]] + images, [targets[0]] + targets)
+    assert loss == pytest.approx(twice, rel=1e-12)
+    np.testing.assert_allclose(grads[0], twice_grads[0] + twice_grads[1], rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(grads[1], twice_grads[2], rtol=1e-10, atol=1e-14)
+    plain = LOSSES[name](images, targets)
+    assert weighted_loss(name, images, targets, (1.0, 1.0))[0] == plain[0]
 
 
 def test_colour_and_hex_targets(tmp_path):

@@ -48,6 +48,7 @@ target = { color = [0.0, 1.0, 0.0] }
     (("nx = 4", "nx = 0"), r"grid.nx: 0 is outside the valid range \[1, 4096\]"),
     (("extent_mm = 4.0", "extent_mm = 4.0\nelevation_deg = 95"), r"views\[0\].elevation_deg: 95 is outside"),
     (("color = [0.0, 1.0, 0.0]", "colr = [0.0, 1.0, 0.0]"), r"views\[0\].target.colr: unknown key"),
+    (("extent_mm = 4.0", "extent_mm = 4.0\nweight = 0"), r"views\[0\].weight: 0 is outside the valid range"),
     (("color = [0.0, 1.0, 0.0]", 'image = "missing.png"'), r"views\[0\].target.image: file not found"),
     (("extent_mm = 4.0", "projection = 'perspective'"), r"views\[0\].distance_mm: a perspective view needs"),
     (("name = \"t\"", "name = \"t\"\n[design]\nconfig = \"clamp+warp\""), "design.config: unknown value 'warp'"),
@@ -78,3 +79,9 @@ def test_shipped_scenes_design(path, tmp_path):
     result, metrics = design(scene, tmp_path, steps=scene.design.settings().subdivide_levels + 1, progress=False)
     assert result.heights.shape == (scene.grid.ny, scene.grid.nx)
     assert len(metrics["views"]) == len(scene.views)
+
+
+def test_view_weights_reach_the_design_problem(tmp_path):
+    path = tmp_path / "scene.toml"
+    path.write_text(BASE.replace("extent_mm = 4.0", "extent_mm = 4.0\nweight = 2.5"))
+    assert load_scene(path).problem().view_weights == (2.5,)

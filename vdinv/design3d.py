@@ -9,7 +9,7 @@ import numpy as np
 from vdinv.cameras import View
 from vdinv.errors import InputError, check_choice
 from vdinv.heightfield import Canvas, render_view, render_views_grad
-from vdinv.losses import LOSSES
+from vdinv.losses import LOSSES, weighted_loss
 from vdinv.steps import Step
 
 
@@ -19,7 +19,8 @@ class HeightfieldProblem:
 
     ``size_mm`` is the grid's extent (x, y) in mm; the pitch follows from the resolution the
     optimiser works at (coarse to fine keeps the grid's size). ``canvas`` gives the base and
-    background; its pitch is ignored. ``loss_name`` selects the loss of :data:`vdinv.losses.LOSSES`.
+    background; its pitch is ignored. ``loss_name`` selects the loss of :data:`vdinv.losses.LOSSES`;
+    ``view_weights`` (one per view, None: all 1) weigh the views in it (:func:`vdinv.losses.weighted_loss`).
     """
 
     views: tuple[View, ...]
@@ -29,11 +30,15 @@ class HeightfieldProblem:
     canvas: Canvas
     lateral_samples: int = 4
     loss_name: str = "mse"
+    view_weights: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         check_choice("loss", self.loss_name, tuple(LOSSES))
         if len(self.views) != len(self.targets):
             raise InputError("targets", f"expected one target per view ({len(self.views)}), got {len(self.targets)}")
+        if self.view_weights is not None and len(self.view_weights) != len(self.views):
+            raise InputError("view_weights", f"expected one weight per view ({len(self.views)}), "
+                                             f"got {len(self.view_weights)}")
         for i, (view, target) in enumerate(zip(self.views, self.targets)):
             if np.shape(target)[:2] != (view.height, view.width):
                 raise InputError(f"views[{i}].target", f"expected {view.height} x {view.width} pixels, got {np.shape(target)}")
@@ -52,14 +57,15 @@ class HeightfieldProblem:
 
     def loss(self, heights: np.ndarray, colors: np.ndarray, step: Step) -> float:
         """The loss over all views' pixels, without gradients."""
-        return LOSSES[self.loss_name](self.render(heights, colors, step), list(self.targets))[0]
+        return weighted_loss(self.loss_name, self.render(heights, colors, step), list(self.targets),
+                             self.view_weights)[0]
 
     def loss_grad(self, heights: np.ndarray, colors: np.ndarray, step: Step) -> tuple[float, np.ndarray, np.ndarray]:
         """The loss and its gradients w.r.t. heights (mm) and colours: render, the loss's image
         gradients, then one gradient pass over all views."""
         canvas = self.canvas_for(heights)
         images = self.render(heights, colors, step)
-        loss, grads = LOSSES[self.loss_name](images, list(self.targets))
+        loss, grads = weighted_loss(self.loss_name, images, list(self.targets), self.view_weights)
         gh, gc = render_views_grad(heights, colors, self.views, canvas, step, grads,
                                    lateral_samples=self.lateral_samples)
         return loss, gh, gc

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vdinv.heightfield import face_colors
-from vdinv.losses import LOSSES
+from vdinv.losses import weighted_loss
 from vdinv.materials import SURFACE_DEPTH, bleed_matrix, surface_bsdf
 from vdinv.printers import Printer
 from vdinv.render_mesh import BASE, RenderMesh, render_mesh, visible_patches
@@ -136,7 +136,7 @@ class DifferentiableScene:
             renders.append(out)
             rgba = np.asarray(out, dtype=np.float64)
             images.append(rgba[..., :3] / self.white[i] + (1.0 - rgba[..., 3:4]) * background)
-        loss, grads = LOSSES[self.loss_name](images, list(self.targets))
+        loss, grads = weighted_loss(self.loss_name, images, list(self.targets), self.scene.view_weights())
         surrogate = 0.0
         for i, (out, g) in enumerate(zip(renders, grads)):
             surrogate = surrogate + self._surrogate(out, g, i)

@@ -113,3 +113,19 @@ def de2000_loss(images: list[np.ndarray], targets: list[np.ndarray]) -> tuple[fl
 
 
 LOSSES = {"mse": mse, "lab": lab_loss, "de2000": de2000_loss}
+
+
+def weighted_loss(name: str, images: list[np.ndarray], targets: list[np.ndarray],
+                  weights: tuple[float, ...] | None = None) -> tuple[float, list[np.ndarray]]:
+    """The loss ``name`` of :data:`LOSSES` with view ``v``'s pixels counting ``weights[v]`` times,
+    as if the view were listed that many times (None or all 1: the plain loss), and its gradients."""
+    if weights is None or all(w == 1.0 for w in weights):
+        return LOSSES[name](images, targets)
+    sizes = [t.size for t in targets]
+    total = sum(w * n for w, n in zip(weights, sizes, strict=True))
+    loss, grads = 0.0, []
+    for img, tgt, w, n in zip(images, targets, weights, sizes):
+        value, (grad,) = LOSSES[name]([img], [tgt])
+        loss += w * n / total * value
+        grads.append(grad * (w * n / total))
+    return loss, grads

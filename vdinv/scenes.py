@@ -11,7 +11,7 @@
     [finetune]  iterations, color_iterations, spp, lr_height_mm, lr_color, loss, height_gradient,
                 laplacian, seed, checkpoint_every, log_every
     [[views]]   azimuth_deg, elevation_deg, projection, resolution, extent_mm | distance_mm + fov_deg,
-                target_mm, target = { color | hex | pattern | image, ... }
+                target_mm, weight, target = { color | hex | pattern | image, ... }
 
 Lengths in mm, angles in degrees, colours linear RGB in [0, 1] (``hex`` is sRGB). Unknown keys and
 bad values are rejected with the key's full name; image paths are relative to the scene file.
@@ -86,9 +86,15 @@ class RenderSpec:
 
 @dataclass(frozen=True, kw_only=True)
 class ViewSpec(View):
-    """A camera (the fields of :class:`vdinv.cameras.View`) and its target."""
+    """A camera (the fields of :class:`vdinv.cameras.View`), its target, and its weight in the
+    design and fine-tuning losses (its pixels count ``weight`` times; default 1)."""
 
     target: TargetSpec
+    weight: float = 1.0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_number("weight", self.weight, 0.0, 1e3, lo_open=True)
 
     def camera(self) -> View:
         return View(**{f.name: getattr(self, f.name) for f in fields(View)})
@@ -280,7 +286,12 @@ class Scene:
     def problem(self) -> HeightfieldProblem:
         return HeightfieldProblem(tuple(v.camera() for v in self.views), self.targets(), self.size_mm,
                                   self.grid.max_height_mm, self.render.canvas(self.grid.pitch_mm),
-                                  lateral_samples=self.render.lateral_samples, loss_name=self.design.loss)
+                                  lateral_samples=self.render.lateral_samples, loss_name=self.design.loss,
+                                  view_weights=self.view_weights())
+
+    def view_weights(self) -> tuple[float, ...]:
+        """Each view's weight in the losses (``[[views]] weight``)."""
+        return tuple(v.weight for v in self.views)
 
 
 def load_scene(path: str | Path) -> Scene:
