@@ -81,11 +81,14 @@ class SharedTopBound:
     color: tuple[float, float, float]
 
 
-def _pair_costs(a: np.ndarray, tops: np.ndarray, candidates: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """CIEDE2000 from ``a`` (3,) and from each top target (T, 3) to every candidate (K, 3)."""
-    to_a = delta_e_2000(np.broadcast_to(a, candidates.shape), candidates)
-    to_b = np.stack([delta_e_2000(np.broadcast_to(t, candidates.shape), candidates) for t in tops])
-    return to_a, to_b
+def _cube(values: np.ndarray) -> np.ndarray:
+    """Every RGB triple (K, 3) with each channel taking one of ``values``."""
+    return np.stack(np.meshgrid(values, values, values, indexing="ij"), -1).reshape(-1, 3)
+
+
+def _to_each(reference: np.ndarray, candidates: np.ndarray) -> np.ndarray:
+    """CIEDE2000 from ``reference`` (3,) to every candidate colour (K, 3)."""
+    return delta_e_2000(np.broadcast_to(reference, candidates.shape), candidates)
 
 
 def _zoom(a: np.ndarray, b: np.ndarray, lam: float, start: np.ndarray) -> tuple[float, np.ndarray]:
@@ -93,11 +96,10 @@ def _zoom(a: np.ndarray, b: np.ndarray, lam: float, start: np.ndarray) -> tuple[
     ``ZOOM_LEVELS**3`` colours around the best so far, a third as wide each round."""
     best, value = start, np.inf
     half = 1.0 / (GRID_LEVELS - 1)
-    offsets = np.stack(np.meshgrid(*[np.linspace(-1.0, 1.0, ZOOM_LEVELS)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    offsets = _cube(np.linspace(-1.0, 1.0, ZOOM_LEVELS))
     for _ in range(ZOOM_ROUNDS):
         trial = np.clip(best + half * offsets, 0.0, 1.0)
-        cost = delta_e_2000(np.broadcast_to(a, trial.shape), trial) + lam * delta_e_2000(
-            np.broadcast_to(b, trial.shape), trial)
+        cost = _to_each(a, trial) + lam * _to_each(b, trial)
         k = int(np.argmin(cost))
         best, value = trial[k], min(value, float(cost[k]))
         half /= 3.0
@@ -118,9 +120,8 @@ def shared_top_bound(color_a: np.ndarray, top_targets: np.ndarray, fraction: flo
     if a.shape != (3,) or not np.all(np.isfinite(a)) or not np.all(np.isfinite(tops)):
         raise InputError("targets", "expected finite linear RGB colours")
     check_number("fraction", fraction, 0.0, 1.0)
-    levels = np.linspace(0.0, 1.0, GRID_LEVELS)
-    candidates = np.stack(np.meshgrid(levels, levels, levels, indexing="ij"), -1).reshape(-1, 3)
-    to_a, to_b = _pair_costs(a, tops, candidates)
+    candidates = _cube(np.linspace(0.0, 1.0, GRID_LEVELS))
+    to_a, to_b = _to_each(a, candidates), np.stack([_to_each(t, candidates) for t in tops])
     best = SharedTopBound(0.0, 0.0, tuple(a))
     for lam in LAMBDAS:
         cost = to_a[None, :] + lam * to_b  # (T, K)

@@ -127,11 +127,11 @@ class DesignSpec:
         smooth_tau_end_mm=0.02))
 
     def __post_init__(self) -> None:
-        parse_config(self.config)
+        techniques = parse_config(self.config)
         check_choice("design.init", self.init, INITS + PATTERN_INITS)
         check_number("design.ridge_period", self.ridge_period, 2, integer=True)
         check_choice("design.ridge_along", self.ridge_along, RIDGE_ALONG)
-        if self.init in PATTERN_INITS and "subdivide" in parse_config(self.config):
+        if self.init in PATTERN_INITS and "subdivide" in techniques:
             raise InputError("design.init", f"{self.init!r} starts at full resolution: drop subdivide from "
                                             f"design.config ({self.config!r})")
         check_choice("design.loss", self.loss, tuple(LOSSES))
