@@ -37,7 +37,7 @@ from vdinv.gamut import gamut_map
 from vdinv.heightfield import Canvas, render_view
 from vdinv.imaging import write_exr, write_png, write_view
 from vdinv.io import write_json
-from vdinv.predict_stage import check_fits
+from vdinv.predict_stage import check_fits, object_masks
 from vdinv.printers import Printer
 from vdinv.scenes import CheckSpec, Scene
 from vdinv.steps import Step
@@ -66,17 +66,7 @@ def analytic_images(scene: Scene, heights: np.ndarray, colors: np.ndarray,
     n = scene.render.lateral_samples
     images = [render_view(heights, colors, v.camera(), canvas, Step(name="box"), lateral_samples=n)
               for v in scene.views]
-    return images, printed_masks(scene, heights, printer)
-
-
-def printed_masks(scene: Scene, heights: np.ndarray, printer: Printer) -> list[np.ndarray]:
-    """Per view, the pixels (h, w) more than half covered by the printed object (snapped
-    ``heights``, mm, on the printer's plate): the pixels every statistic runs over."""
-    cover = Canvas(pitch_mm=scene.grid.pitch_mm, base_color=(1.0,), base_depth_mm=printer.base_thickness_mm,
-                   background=(0.0,))
-    n = scene.render.lateral_samples
-    return [render_view(heights, np.ones(heights.shape + (1,)), v.camera(), cover, Step(name="box"),
-                        lateral_samples=n)[..., 0] > 0.5 for v in scene.views]
+    return images, object_masks(scene, heights, printer.base_thickness_mm)
 
 
 def _view_record(i: int, target: np.ndarray, gamut_target: np.ndarray, analytic: np.ndarray, render: np.ndarray,

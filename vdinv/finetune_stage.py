@@ -122,10 +122,10 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
     its white levels normalise the fine-tuning renders too."""
     from tqdm import tqdm
 
-    from vdinv.check_stage import check, printed_masks, settings_for
+    from vdinv.check_stage import check, settings_for
     from vdinv.exports import export
     from vdinv.finetune import DifferentiableScene
-    from vdinv.predict_stage import check_fits
+    from vdinv.predict_stage import check_fits, object_masks
 
     check_fits(design, scene)
     spec = scene.finetune
@@ -139,7 +139,7 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
         before_result = check(scene, design, printer, settings, before_dir, progress=progress)
     else:
         before_result = json.loads((before_dir / "check.json").read_text())
-    masks = printed_masks(scene, snap_heights(design.heights, printer.layer_height_mm), printer)
+    masks = object_masks(scene, snap_heights(design.heights, printer.layer_height_mm), printer.base_thickness_mm)
     white = [np.asarray(v["white_level"]) for v in before_result["views"]]
     model = PaletteMix(printer.primaries)
     per_face = design.face_colors is not None
