@@ -32,15 +32,19 @@ def check_fits(design: Design, scene: Scene) -> None:
         raise InputError("design.pitch_mm", f"{design.pitch_mm:g} mm, the scene's grid has {scene.grid.pitch_mm:g} mm")
 
 
+MASK_SAMPLES = 4  # sub-columns per pixel of the coverage estimate, whatever the scene renders with
+
+
 def object_masks(scene: Scene, heights: np.ndarray, base_depth_mm: float | None = None) -> list[np.ndarray]:
     """Per view, the pixels (h, w) more than half covered by the design (``heights``, mm) or its base
     (``base_depth_mm`` deep, mm; None: the scene's ``render.base_depth_mm``), by the analytic ``box``
-    model with the scene's lateral samples: the pixels every statistic runs over."""
+    model with :data:`MASK_SAMPLES` sub-columns: the pixels every statistic runs over. (Two
+    sub-columns count a grid edge through a pixel's centre as exactly half covered.)"""
     depth = scene.render.base_depth_mm if base_depth_mm is None else base_depth_mm
     cover = Canvas(pitch_mm=scene.grid.pitch_mm, base_color=(1.0,), base_depth_mm=depth, background=(0.0,))
     ones = np.ones(heights.shape + (1,))
-    return [render_view(heights, ones, v.camera(), cover, Step(name="box"),
-                        lateral_samples=scene.render.lateral_samples)[..., 0] > 0.5 for v in scene.views]
+    return [render_view(heights, ones, v.camera(), cover, Step(name="box"), lateral_samples=MASK_SAMPLES)[..., 0] > 0.5
+            for v in scene.views]
 
 
 def score(scene: Scene, images: list[np.ndarray], targets: tuple[np.ndarray, ...],
