@@ -7,7 +7,7 @@ from PIL import Image
 from vdinv.colorimetry import delta_e_2000, linear_rgb_to_lab, statistics
 from vdinv.errors import InputError
 from vdinv.imaging import read_exr, write_exr
-from vdinv.losses import LOSSES, de2000_loss, lab, lab_loss, weighted_loss
+from vdinv.losses import LOSSES, ciede2000, de2000_loss, lab_loss, weighted_loss
 from vdinv.targets import TargetSpec, target_image
 
 # Sharma, Wu and Dalal (2005), pairs 1, 7 and 17: Lab 1, Lab 2, CIEDE2000
@@ -39,9 +39,10 @@ def test_statistics_over_a_mask():
 
 def test_differentiable_lab_matches_colour_science_and_finite_differences():
     rng = np.random.default_rng(1)
-    rgb = rng.uniform(0, 1, (50, 3))
-    rgb[:5] *= 0.002  # the linear branch of the companding function
-    np.testing.assert_allclose(lab(rgb)[0], linear_rgb_to_lab(rgb), atol=1e-9)
+    rgb = rng.uniform(0, 1, (2, 50, 3))
+    rgb[:, :5] *= 0.002  # the linear branch of the companding function
+    d = linear_rgb_to_lab(rgb[0]) - linear_rgb_to_lab(rgb[1])
+    assert lab_loss([rgb[0]], [rgb[1]])[0] == pytest.approx(np.mean(np.sum(d**2, -1)) / 1e4, rel=1e-12)
     img, tgt = [rng.uniform(size=(3, 4, 3))], [rng.uniform(size=(3, 4, 3))]
     _, (g,) = lab_loss(img, tgt)
     eps = 1e-7
@@ -63,6 +64,23 @@ def test_de2000_loss_is_the_mean_score_and_its_gradient_matches_finite_differenc
         e[idx] = eps
         fd = (de2000_loss([img[0] + e], tgt)[0] - de2000_loss([img[0] - e], tgt)[0]) / (2 * eps)
         assert g[idx] == pytest.approx(fd, rel=1e-4, abs=1e-9)
+
+
+def test_compiled_ciede2000_matches_colour_science():
+    """Random pairs, neutral ones (zero chroma), hues either side of 0/360 and Sharma's pairs."""
+    import colour
+
+    rng = np.random.default_rng(7)
+    ref = np.column_stack([rng.uniform(0, 100, 4000), rng.uniform(-120, 120, (4000, 2))])
+    test = np.column_stack([rng.uniform(0, 100, 4000), rng.uniform(-120, 120, (4000, 2))])
+    ref[:300, 1:] = 0.0
+    test[300:600, 1:] = 0.0
+    ref[600:900, 1:] = np.column_stack([np.full(300, 30.0), rng.uniform(-3, 3, 300)])  # hue near 0
+    test[600:900, 1:] = np.column_stack([np.full(300, 30.0), rng.uniform(-3, 3, 300)])
+    pairs = [(r, t) for r, t in zip(ref, test)] + [(np.array(a), np.array(b)) for a, b, _ in SHARMA]
+    ours = np.array([ciede2000(*r, *t) for r, t in pairs])
+    theirs = colour.delta_E(np.array([r for r, _ in pairs]), np.array([t for _, t in pairs]), method="CIE 2000")
+    np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-9)
 
 
 @pytest.mark.parametrize("name", sorted(LOSSES))
