@@ -7,7 +7,7 @@ geometric bounds of :mod:`vdinv.bounds` for them.
 Each design is the scene's own ``[design]`` run (``vdinv design SCENE``); the per-bar variants
 change only ``grid.colors``. Scores are mean CIEDE2000 over the object's pixels at the scene's
 resolution, and "resolved" scores at RESOLVED_FACTOR times the resolution in each direction (the
-pixel-resolved limit the bounds speak of). Takes about 6 minutes on 2 cores.
+pixel-resolved limit the bounds speak of). Takes about 2 minutes on 2 cores.
 """
 
 from __future__ import annotations
