@@ -27,9 +27,9 @@ import numpy as np
 
 from vdinv.errors import InputError
 from vdinv.io import write_json, write_text
-from vdinv.report import (Picture, Pictures, Table, Text, colour_bar, format_number, load_run, new_figure,
-                          read_delta_e, read_json, read_mask, read_png, render_mean, save_figure, show_delta_e,
-                          to_markdown, verdict_check)
+from vdinv.documents import Picture, Pictures, Table, Text, format_number, to_markdown
+from vdinv.plots import colour_bar, new_figure, read_delta_e, read_mask, read_png, save_figure, show_delta_e
+from vdinv.report import load_run, read_json, render_mean, verdict_check
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ run lacks (a stage skipped, failed or not reached, a file absent) is named in th
 Colour encodings: the images shown are the stages' PNG previews, sRGB-encoded 8-bit, linked in
 place by relative paths (the page opens offline, without external resources); the heat maps are
 drawn (matplotlib, Agg) from the CIEDE2000 maps ``view_{i}_delta_e*.exr`` (one linear float32
-channel, CIEDE2000 units) on the fixed scale ``[0, DELTA_E_MAX]``, so that figures compare across
+channel, CIEDE2000 units) on the fixed scale of :mod:`vdinv.plots`, so that figures compare across
 views and runs.
 
 ``metrics.json``::
@@ -30,22 +30,20 @@ come from each stage's ``stage.json``.
 
 from __future__ import annotations
 
-import html
 import json
 import shlex
 from dataclasses import dataclass
 from pathlib import Path
-from urllib.parse import quote
 
 import numpy as np
 
 from vdinv.check_stage import PAIRS
+from vdinv.documents import Code, Heading, Picture, Pictures, Table, Text, format_number, to_html, to_markdown
 from vdinv.errors import InputError
-from vdinv.io import atomic_write, write_json, write_text
+from vdinv.io import write_json, write_text
+from vdinv.plots import DELTA_E_MAX, colour_bar, new_figure, read_delta_e, read_mask, save_figure, show_delta_e
 from vdinv.run_stage import STAGES
 
-DELTA_E_MAX = 10.0  # top of the heat maps' colour scale, CIEDE2000 (> 5 reads as another colour)
-DELTA_E_CMAP = "inferno"
 RUN_STAGES = tuple(s for s in STAGES if s != "report")
 VIEW_IMAGES = (("design/views/view_{i}_target.png", "target"),
                ("design/views/view_{i}_predicted.png", "analytic prediction"),
@@ -136,68 +134,7 @@ def stage_state(run: Run, stage: str) -> str:
     return run.log.get(stage, "not run")
 
 
-# ---- images and figures -------------------------------------------------------------------------
-
-def read_delta_e(path: Path) -> np.ndarray:
-    """A one-channel CIEDE2000 map (h, w) float64 from ``path`` (EXR channel ``Y``)."""
-    import OpenEXR
-
-    try:
-        with OpenEXR.File(str(path)) as f:
-            return np.asarray(f.channels()["Y"].pixels, dtype=np.float64)
-    except (KeyError, RuntimeError, OSError) as err:
-        raise InputError(str(path), f"cannot read a one-channel CIEDE2000 map from this EXR ({err})") from None
-
-
-def read_png(path: Path) -> np.ndarray:
-    """An image preview (h, w, 3) uint8, sRGB-encoded, as saved."""
-    from PIL import Image
-
-    if not path.is_file():
-        raise InputError(str(path), "image not found")
-    with Image.open(path) as im:
-        return np.asarray(im.convert("RGB"))
-
-
-def read_mask(views: Path, i: int) -> np.ndarray | None:
-    """View ``i``'s object pixels (h, w) bool from a check's ``views/view_{i}_mask.png``; None for
-    checks written before the mask existed."""
-    path = views / f"view_{i}_mask.png"
-    return read_png(path)[..., 0] > 127 if path.is_file() else None
-
-
-def show_delta_e(ax, delta_e: np.ndarray, title: str, mask: np.ndarray | None = None):
-    """Draw a CIEDE2000 map on ``ax`` on the fixed scale, pixels outside ``mask`` (the object's, when
-    given) in light grey; returns the image for a colour bar."""
-    from matplotlib import colormaps
-
-    cmap = colormaps[DELTA_E_CMAP].with_extremes(bad="lightgrey")
-    shown = delta_e if mask is None else np.ma.masked_where(~mask, delta_e)
-    image = ax.imshow(shown, cmap=cmap, vmin=0.0, vmax=DELTA_E_MAX, interpolation="nearest")
-    ax.set_title(title, fontsize=8)
-    ax.set_axis_off()
-    return image
-
-
-def colour_bar(fig, image, axes) -> None:
-    """One CIEDE2000 colour bar beside ``axes``, open-ended above :data:`DELTA_E_MAX`."""
-    fig.colorbar(image, ax=axes, label="CIEDE2000", extend="max", shrink=0.9)
-
-
-def new_figure(width_in: float, height_in: float):
-    """A matplotlib figure on the Agg canvas (no pyplot state), constrained layout."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(width_in, height_in), layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def save_figure(fig, path: Path) -> Path:
-    """Write ``fig`` as PNG (100 dpi), atomically."""
-    return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
-
+# ---- figures (:mod:`vdinv.plots`) --------------------------------------------------------------
 
 def delta_e_figure(run: Run, i: int, path: Path) -> bool:
     """View ``i``'s CIEDE2000 heat maps (those of :data:`DELTA_E_MAPS` the run has) side by side
@@ -284,60 +221,7 @@ def summarise(run: Run) -> dict:
             "stages": states, "missing": [s for s, state in states.items() if state != "done"]}
 
 
-# ---- the document, as blocks both renderers share ----------------------------------------------
-
-@dataclass(frozen=True)
-class Heading:
-    """A section title; level 2 or 3 (the page title is level 1)."""
-
-    text: str
-    level: int = 2
-
-
-@dataclass(frozen=True)
-class Text:
-    """A paragraph; ``tone`` colours it (``pass``, ``fail``) or marks a note."""
-
-    text: str
-    tone: str = ""  # "", "pass", "fail" or "note"
-
-
-@dataclass(frozen=True)
-class Table:
-    """A table of text cells."""
-
-    header: tuple[str, ...]
-    rows: tuple[tuple[str, ...], ...]
-
-
-@dataclass(frozen=True)
-class Picture:
-    """An image file (PNG, sRGB-encoded) by its path relative to the report, POSIX, and whether it exists."""
-
-    src: str
-    caption: str
-    present: bool
-
-
-@dataclass(frozen=True)
-class Pictures:
-    """Images side by side, with captions."""
-
-    items: tuple[Picture, ...]
-    kind: str = "view"  # "view" (small, pixel-exact), "gallery" or "wide" (figures at their size)
-
-
-@dataclass(frozen=True)
-class Code:
-    """Shell command lines."""
-
-    lines: tuple[str, ...]
-
-
-def format_number(x: float | None) -> str:
-    """Two decimals, or a dash for a value the run lacks."""
-    return "–" if x is None else f"{x:.2f}"
-
+# ---- the document (:mod:`vdinv.documents`) ----------------------------------------------------
 
 def _passed(x: bool | None) -> str:
     return "–" if x is None else ("pass" if x else "FAIL")
@@ -505,105 +389,6 @@ def document(run: Run, summary: dict) -> list:
                          "note"))
     return [*head, *view_blocks(run), *gallery_blocks(run), *convergence_blocks(run), *printability_blocks(run),
             *fidelity_blocks(run, summary), *stage_blocks(summary), *reproduce_blocks(run), *version_blocks(run)]
-
-
-# ---- renderers ----------------------------------------------------------------------------------
-
-def _md_cell(text: str) -> str:
-    return text.replace("|", "\\|").replace("\n", " ")
-
-
-def _md_table(header, rows) -> str:
-    lines = ["| " + " | ".join(map(_md_cell, header)) + " |", "|" + "---|" * len(header)]
-    return "\n".join(lines + ["| " + " | ".join(map(_md_cell, r)) + " |" for r in rows])
-
-
-def _md_block(block) -> str:
-    match block:
-        case Heading(text, level):
-            return "#" * level + " " + text
-        case Text(text, tone):
-            return f"**{text}**" if tone in ("pass", "fail") else text
-        case Table(header, rows):
-            return _md_table(header, rows)
-        case Pictures(items, _):
-            return _md_table([p.caption for p in items],
-                             [[f"![{p.caption}]({quote(p.src)})" if p.present else f"*missing: {p.src}*"
-                               for p in items]])
-        case Code(lines):
-            return "```sh\n" + "\n".join(lines) + "\n```"
-    raise TypeError(block)
-
-
-def to_markdown(title: str, blocks: list) -> str:
-    """``report.md``: GitHub-flavoured Markdown, images by relative links."""
-    return "\n\n".join([f"# {title}", *map(_md_block, blocks)]) + "\n"
-
-
-CSS = """
-body { font: 15px/1.45 system-ui, sans-serif; color: #222; max-width: 1180px; margin: 2em auto; padding: 0 1em; }
-h1 { font-size: 1.6em; margin-bottom: .3em; }
-h2 { border-bottom: 1px solid #ddd; padding-bottom: .2em; margin-top: 2em; }
-h3 { margin: 1.4em 0 .5em; font-size: 1.05em; }
-table { border-collapse: collapse; margin: .6em 0; font-size: .9em; font-variant-numeric: tabular-nums; }
-th, td { border: 1px solid #ccc; padding: .25em .6em; text-align: left; vertical-align: top; }
-th { background: #f3f3f3; }
-.row { display: flex; flex-wrap: wrap; gap: 12px; align-items: flex-start; margin: .4em 0; }
-figure { margin: 0; }
-figcaption { font-size: .82em; color: #555; text-align: center; max-width: 220px; margin: .2em auto 0; }
-.view img { width: 220px; image-rendering: pixelated; border: 1px solid #ccc; background: #eee; }
-.gallery img { width: 180px; border: 1px solid #ccc; }
-.wide img { max-width: 100%; }
-.wide figcaption { max-width: none; }
-.missing { width: 220px; height: 110px; display: flex; align-items: center; justify-content: center;
-           border: 1px dashed #b55; color: #a33; font-size: .8em; text-align: center; word-break: break-all;
-           padding: 4px; }
-.pass { color: #176d2c; font-weight: 600; }
-.fail { color: #b0201a; font-weight: 600; }
-.note { color: #8a5a00; }
-pre { background: #f6f6f6; padding: .8em; overflow-x: auto; font-size: .88em; }
-"""
-
-# Marks on <body> whether every image loaded (data-images="ok") or which did not: for a browser check.
-LOAD_CHECK = """
-window.addEventListener("load", function () {
-  var bad = Array.prototype.filter.call(document.images, function (im) { return im.naturalWidth === 0; });
-  document.body.setAttribute("data-images", bad.length ? "broken: " +
-    bad.map(function (im) { return im.getAttribute("src"); }).join(" ") : "ok");
-});
-"""
-
-
-def _html_picture(p: Picture) -> str:
-    body = (f'<img src="{html.escape(quote(p.src))}" alt="{html.escape(p.caption)}">' if p.present
-            else f'<div class="missing">missing: {html.escape(p.src)}</div>')
-    return f"<figure>{body}<figcaption>{html.escape(p.caption)}</figcaption></figure>"
-
-
-def _html_block(block) -> str:
-    e = html.escape
-    match block:
-        case Heading(text, level):
-            return f"<h{level}>{e(text)}</h{level}>"
-        case Text(text, tone):
-            return f'<p class="{tone}">{e(text)}</p>' if tone else f"<p>{e(text)}</p>"
-        case Table(header, rows):
-            head = "".join(f"<th>{e(h)}</th>" for h in header)
-            body = "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in rows)
-            return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
-        case Pictures(items, kind):
-            return f'<div class="row {kind}">' + "".join(map(_html_picture, items)) + "</div>"
-        case Code(lines):
-            return "<pre><code>" + e("\n".join(lines)) + "</code></pre>"
-    raise TypeError(block)
-
-
-def to_html(title: str, blocks: list) -> str:
-    """``index.html``: one static page, CSS inline, images by relative links, no external resources."""
-    return "\n".join(["<!DOCTYPE html>", '<html lang="en">', "<head>", '<meta charset="utf-8">',
-                      f"<title>{html.escape(title)}</title>", f"<style>{CSS}</style>",
-                      f"<script>{LOAD_CHECK}</script>", "</head>", "<body>", f"<h1>{html.escape(title)}</h1>",
-                      *map(_html_block, blocks), "</body>", "</html>", ""])
 
 
 def write_report(run_dir: Path) -> None:

@@ -13,12 +13,12 @@ import html
 import json
 from collections import Counter
 from pathlib import Path
-from urllib.parse import quote
 
 import numpy as np
 
+from vdinv.documents import CSS, Cell, format_number, html_table, markdown_table
 from vdinv.io import write_json, write_text
-from vdinv.report import CSS, DELTA_E_CMAP, format_number, new_figure, save_figure
+from vdinv.plots import DELTA_E_CMAP, new_figure, save_figure
 
 STATUSES = ("done", "skipped", "failed")
 QUANTITIES = (("analytic_mean_delta_e", "mean CIEDE2000, target vs analytic"),
@@ -27,8 +27,6 @@ QUANTITIES = (("analytic_mean_delta_e", "mean CIEDE2000, target vs analytic"),
               ("render_worst_view_delta_e", "worst-view CIEDE2000, target vs Mitsuba render"),
               ("seconds", "seconds per job"),
               ("peak_rss_mb", "peak RSS of the worker (MB)"))
-
-Cell = str | tuple[str, str]  # text, or (text, link)
 
 
 # ---- the grid -----------------------------------------------------------------------------------
@@ -121,28 +119,6 @@ def grid_rows(rows: list[str], values: np.ndarray) -> list[tuple[Cell, ...]]:
             for label, line in zip(rows, values)]
 
 
-def _md_cell(cell: Cell) -> str:
-    text = cell if isinstance(cell, str) else f"[{cell[0]}]({quote(cell[1])})"
-    return text.replace("|", "\\|").replace("\n", " ")
-
-
-def md_table(header: tuple[str, ...], rows: list[tuple[Cell, ...]]) -> str:
-    lines = ["| " + " | ".join(map(_md_cell, header)) + " |", "|" + "---|" * len(header)]
-    return "\n".join(lines + ["| " + " | ".join(map(_md_cell, r)) + " |" for r in rows])
-
-
-def _html_cell(cell: Cell) -> str:
-    if isinstance(cell, str):
-        return html.escape(cell)
-    return f'<a href="{html.escape(quote(cell[1]))}">{html.escape(cell[0])}</a>'
-
-
-def html_table(header: tuple[str, ...], rows: list[tuple[Cell, ...]]) -> str:
-    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
-    body = "".join("<tr>" + "".join(f"<td>{_html_cell(c)}</td>" for c in r) + "</tr>" for r in rows)
-    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
-
-
 def _intro(records: list[dict], command: str, seconds: float, backend: str) -> list[str]:
     counts = Counter(r["status"] for r in records)
     scopes = sorted({r["peak_rss_scope"] for r in records if r["peak_rss_scope"]})
@@ -168,11 +144,11 @@ def write_summary(out: Path, records: list[dict], *, command: str, seconds: floa
         figure = f"heatmap_{name}.png"
         heat_map(out / figure, title, rows, cols, values)
         table = (("configuration", *cols), grid_rows(rows, values))
-        md += [f"### {title}", md_table(*table), f"![{title}]({figure})"]
+        md += [f"### {title}", markdown_table(*table), f"![{title}]({figure})"]
         page += [f"<h3>{html.escape(title)}</h3>", html_table(*table),
                  f'<div class="wide"><img src="{figure}" alt="{html.escape(title)}"></div>']
     jobs = (JOB_HEADER, job_rows(records, out))
-    md += ["## Jobs", md_table(*jobs)]
+    md += ["## Jobs", markdown_table(*jobs)]
     write_text(out / "summary.md", "\n\n".join(md) + "\n")
     intro = "".join(f"<p>{html.escape(t)}</p>" for t in _intro(records, command, seconds, backend))
     write_text(out / "index.html", "\n".join([
