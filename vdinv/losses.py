@@ -5,9 +5,9 @@
   CIELAB from linear RGB (sRGB primaries, D65 white) through colour-science's matrix, the
   conversion :mod:`vdinv.colorimetry` takes from colour-science (tested against it).
 - ``de2000``: mean CIEDE2000 over every pixel, divided by 100: the score of every report. Its
-  gradient w.r.t. each pixel's CIELAB is taken by central differences of :data:`DE2000_STEP` in
-  L*, a* and b* (the formula is a closed form of those three values per pixel), then chained
-  through the CIELAB Jacobian. Unlike the squared losses it weighs errors as the score does:
+  gradient w.r.t. each pixel's CIELAB is closed-form in L* (only the lightness term depends on it)
+  and taken by central differences of :data:`DE2000_STEP` in a* and b* (the formula is a closed
+  form of the three values per pixel), then chained through the CIELAB Jacobian. Unlike the squared losses it weighs errors as the score does:
   linearly, and with CIEDE2000's own lightness, chroma and hue weights.
 
 Both are compiled per-pixel passes (numba, parallel): colour-science's CIEDE2000 took three
@@ -93,6 +93,13 @@ def _pull_back(gl, ga, gb, sx, sy, sz, m, scale, out):
 def ciede2000(l1, a1, b1, l2, a2, b2):
     """CIEDE2000 from reference (l1, a1, b1) to test (l2, a2, b2), CIELAB, with k_L = k_C = k_H = 1
     (Sharma, Wu and Dalal 2005); tested against colour-science's."""
+    return _ciede2000_terms(l1, a1, b1, l2, a2, b2)[0]
+
+
+@nb.njit(cache=True, inline="always")
+def _ciede2000_terms(l1, a1, b1, l2, a2, b2):
+    """CIEDE2000 and its derivative w.r.t. the test's lightness ``l2`` (closed form: only the
+    lightness term depends on it); 0 where the two colours coincide."""
     c_mean = 0.5 * (math.hypot(a1, b1) + math.hypot(a2, b2))
     g = 0.5 * (1.0 - math.sqrt(c_mean**7 / (c_mean**7 + 25.0**7)))
     p1, p2 = (1.0 + g) * a1, (1.0 + g) * a2
@@ -126,7 +133,11 @@ def ciede2000(l1, a1, b1, l2, a2, b2):
     r_t = (-math.sin(math.radians(60.0 * math.exp(-(((h_mean - 275.0) / 25.0) ** 2))))
            * 2.0 * math.sqrt(c_bar**7 / (c_bar**7 + 25.0**7)))
     dl, dc, dhh = (l2 - l1) / s_l, (c2 - c1) / s_c, d_hue / s_h
-    return math.sqrt(dl * dl + dc * dc + dhh * dhh + r_t * dc * dhh)
+    de = math.sqrt(dl * dl + dc * dc + dhh * dhh + r_t * dc * dhh)
+    if de == 0.0:
+        return 0.0, 0.0
+    ds_l = 0.0075 * l_bar * (40.0 + l_bar * l_bar) / (20.0 + l_bar * l_bar) ** 1.5  # d s_l / d l2
+    return de, dl * (1.0 - dl * ds_l) / (s_l * de)
 
 
 @nb.njit(parallel=True, cache=True)
@@ -146,16 +157,17 @@ def _lab_pass(image, target, m, scale, grad):
 @nb.njit(parallel=True, cache=True)
 def _de2000_pass(image, target, m, step, scale, grad):
     """Sum over pixels (P, 3) of CIEDE2000 (target as reference), writing ``scale`` times its
-    gradient w.r.t. ``image`` into ``grad``: central differences of ``step`` in L*, a* and b*."""
+    gradient w.r.t. ``image`` into ``grad``: in L* in closed form, in a* and b* by central
+    differences of ``step``."""
     total = 0.0
     for p in nb.prange(image.shape[0]):
         l1, a1, b1, _, _, _ = _to_lab(target[p], m)
         l2, a2, b2, sx, sy, sz = _to_lab(image[p], m)
-        total += ciede2000(l1, a1, b1, l2, a2, b2)
-        gl = ciede2000(l1, a1, b1, l2 + step, a2, b2) - ciede2000(l1, a1, b1, l2 - step, a2, b2)
-        ga = ciede2000(l1, a1, b1, l2, a2 + step, b2) - ciede2000(l1, a1, b1, l2, a2 - step, b2)
-        gb = ciede2000(l1, a1, b1, l2, a2, b2 + step) - ciede2000(l1, a1, b1, l2, a2, b2 - step)
-        _pull_back(gl, ga, gb, sx, sy, sz, m, scale / (2.0 * step), grad[p])
+        de, gl = _ciede2000_terms(l1, a1, b1, l2, a2, b2)
+        total += de
+        ga = (ciede2000(l1, a1, b1, l2, a2 + step, b2) - ciede2000(l1, a1, b1, l2, a2 - step, b2)) / (2.0 * step)
+        gb = (ciede2000(l1, a1, b1, l2, a2, b2 + step) - ciede2000(l1, a1, b1, l2, a2, b2 - step)) / (2.0 * step)
+        _pull_back(gl, ga, gb, sx, sy, sz, m, scale, grad[p])
     return total
 
 
