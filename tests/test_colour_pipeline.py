@@ -7,7 +7,7 @@ from PIL import Image
 from vdinv.colorimetry import delta_e_2000, linear_rgb_to_lab, statistics
 from vdinv.errors import InputError
 from vdinv.imaging import read_exr, write_exr
-from vdinv.losses import LOSSES, ciede2000, de2000_loss, lab_loss, weighted_loss
+from vdinv.losses import LOSSES, _ciede2000_terms, ciede2000, de2000_loss, lab_loss, weighted_loss
 from vdinv.targets import TargetSpec, target_image
 
 # Sharma, Wu and Dalal (2005), pairs 1, 7 and 17: Lab 1, Lab 2, CIEDE2000
@@ -81,6 +81,12 @@ def test_compiled_ciede2000_matches_colour_science():
     ours = np.array([ciede2000(*r, *t) for r, t in pairs])
     theirs = colour.delta_E(np.array([r for r, _ in pairs]), np.array([t for _, t in pairs]), method="CIE 2000")
     np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-9)
+    # the closed-form lightness derivative against central differences
+    h = 1e-5
+    slope = np.array([_ciede2000_terms(*r, *t)[1] for r, t in pairs])
+    fd = np.array([(ciede2000(*r, t[0] + h, t[1], t[2]) - ciede2000(*r, t[0] - h, t[1], t[2])) / (2 * h)
+                   for r, t in pairs])
+    np.testing.assert_allclose(slope, fd, rtol=1e-5, atol=1e-7)
 
 
 @pytest.mark.parametrize("name", sorted(LOSSES))
