@@ -7,8 +7,9 @@
 - ``de2000``: mean CIEDE2000 over every pixel, divided by 100: the score of every report. Its
   gradient w.r.t. each pixel's CIELAB is closed-form in L* (only the lightness term depends on it)
   and taken by central differences of :data:`DE2000_STEP` in a* and b* (the formula is a closed
-  form of the three values per pixel), then chained through the CIELAB Jacobian. Unlike the squared losses it weighs errors as the score does:
-  linearly, and with CIEDE2000's own lightness, chroma and hue weights.
+  form of the three values per pixel), then chained through the CIELAB Jacobian. Unlike the
+  squared losses it weighs errors as the score does: linearly, and with CIEDE2000's own
+  lightness, chroma and hue weights.
 
 Both are compiled per-pixel passes (numba, parallel): colour-science's CIEDE2000 took three
 quarters of a design step. :func:`ciede2000` is tested against colour-science's to 1e-9.
