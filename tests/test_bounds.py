@@ -1,11 +1,25 @@
-"""The geometric bounds on design quality: the top-area theorem on random designs, the shared-top bound."""
+"""The geometric bounds on design quality: the top-area theorem on random designs, the shared-top
+bound, and the opposite-view bound (tops seen from both ends of a row, checked by ray casting)."""
+
+import json
+import math
 
 import numpy as np
 import pytest
+from raycast3d import cast
 
-from vdinv.bounds import shared_top_bound, targets_at_tops, top_fraction_bound
+from vdinv.bounds import (
+    opposite_top_fraction,
+    rows_from,
+    shared_top_bound,
+    shared_top_lengths,
+    shared_top_shares,
+    targets_at_tops,
+    top_fraction_bound,
+)
 from vdinv.cameras import View
 from vdinv.colorimetry import delta_e_2000
+from vdinv.errors import InputError
 from vdinv.heightfield import Canvas, render_view
 from vdinv.optimize import ridges
 from vdinv.steps import Step
@@ -86,3 +100,190 @@ def test_targets_at_tops_follow_the_straight_down_image():
     at = targets_at_tops(v, target, (6, 8), 0.5)  # the grid fills the image: one pixel per bar
     np.testing.assert_array_equal(at[..., 0], np.broadcast_to(np.arange(8), (6, 8)))
     np.testing.assert_array_equal(at[..., 1], np.broadcast_to(np.arange(6)[::-1, None], (6, 8)))
+
+
+def seen_from(heights, points, elevation, towards_plus_x):
+    """Whether each point (P, 3) just above a top sees an orthographic camera along the rows: by
+    the reference ray caster, a ray from the point towards the camera hits nothing."""
+    el = math.radians(elevation)
+    back = np.array([math.cos(el) if towards_plus_x else -math.cos(el), 0.0, math.sin(el)])
+    hit = cast(heights, np.ones(heights.shape + (1,)), PITCH, points, np.broadcast_to(back, points.shape), [1.0],
+               0.0, [0.0])
+    return hit[:, 0] == 0.0
+
+
+@pytest.mark.parametrize("elevations", [(45.0, 45.0), (40.0, 60.0)])
+def test_shared_top_lengths_match_ray_casting(elevations):
+    """A at the row's start (azimuth 0, looking towards +x), C at its end (azimuth 180)."""
+    rng = np.random.default_rng(int(sum(elevations)))
+    rows, n, samples = 3, 24, 200
+    heights = rng.uniform(0, K_H, (rows, n)) * (rng.random((rows, n)) < 0.6)
+    x = (np.arange(n * samples) + 0.5) * PITCH / samples
+    ix = np.arange(n * samples) // samples
+    measured = []
+    for r in range(rows):
+        points = np.stack([x, np.full_like(x, (r + 0.5) * PITCH), heights[r, ix] + 1e-9], -1)
+        both = seen_from(heights, points, elevations[0], False) & seen_from(heights, points, elevations[1], True)
+        measured.append(both.sum() * PITCH / samples)
+    exact = shared_top_lengths(heights, PITCH, *elevations)
+    np.testing.assert_allclose(exact, measured, atol=2 * n * PITCH / samples)
+    assert exact.min() > 0.0
+
+
+def test_shared_top_shares_use_each_views_image_of_the_rows():
+    """The denominators: each view's image of the bars, measured on a resolved render (all faces one colour)."""
+    rng = np.random.default_rng(3)
+    heights = rng.uniform(0, K_H, (2, 16))
+    elevation = 40.0
+    lengths = shared_top_lengths(heights, PITCH, elevation, elevation).sum()
+    shares = shared_top_shares(heights, PITCH, elevation, elevation)
+    for azimuth, share in zip((0.0, 180.0), shares):
+        v = View(azimuth_deg=azimuth, elevation_deg=elevation, projection="orthographic", resolution=(1200, 1200),
+                 extent_mm=12.0, target_mm=(4.0, 0.5, 0.0))
+        image = render_view(heights, np.ones(heights.shape + (1,)), v, CANVAS, Step(name="box"), lateral_samples=1)
+        pixel = v.extent_mm / v.width
+        rows_image = image.sum() * pixel**2 / PITCH  # summed over the rows: mm on the image plane
+        image_length = rows_image / math.sin(math.radians(elevation))  # in units of top length
+        assert share == pytest.approx(lengths / image_length, rel=2e-3)
+
+
+@pytest.mark.parametrize("elevation", [40.0, 45.0])
+def test_no_design_shows_fewer_shared_tops_than_the_opposite_view_bound(elevation):
+    n = 64
+    bound = opposite_top_fraction(PITCH, K_H, n * PITCH, elevation, elevation)
+    rng = np.random.default_rng(int(elevation))
+    designs = [rng.uniform(0, K_H, (8, n)) * (rng.random((8, n)) < q) for q in (0.1, 0.3, 0.7, 1.0)]
+    fins = []  # full-height one-bar fins every `gap` bars from bar `start`
+    for gap in range(8, 25):
+        for start in range(gap):
+            fins.append(np.zeros(n))
+            fins[-1][start::gap] = K_H
+    fins = np.array(fins)
+    designs.append(fins)
+    for heights in designs:
+        assert min(shared_top_shares(heights, PITCH, elevation, elevation)) >= bound - 1e-12
+    # a descent from the best fins never crosses the bound, and the best design meets it within 3%
+    best = min(fins, key=lambda row: min(shared_top_shares(row[None], PITCH, elevation, elevation)))
+    score = min(shared_top_shares(best[None], PITCH, elevation, elevation))
+    for _ in range(300):
+        trial = best.copy()
+        k = rng.integers(n)
+        trial[k] = rng.uniform(0, K_H) if rng.random() < 0.5 else rng.choice([0.0, K_H])
+        trial_score = min(shared_top_shares(trial[None], PITCH, elevation, elevation))
+        assert trial_score >= bound - 1e-12
+        if trial_score <= score:
+            best, score = trial, trial_score
+    assert score <= 1.03 * bound
+
+
+def test_opposite_top_fraction_values():
+    # Figure 6: rows of 32 mm at 45 degrees: four one-bar peaks, W = 8 mm, M = 2 mm
+    assert opposite_top_fraction(0.5, 4.0, 32.0, 45.0, 45.0) == pytest.approx(2.0 / 34.0)
+    # one long row: K p / (L + K W) with K = L / (p + W) peaks in the limit
+    assert opposite_top_fraction(0.5, 4.0, 1e4, 45.0, 45.0) == pytest.approx(0.5 / 8.5, rel=1e-3)
+    assert opposite_top_fraction(0.5, 4.0, 32.0, 45.0, 45.0, base_depth_mm=2.0) < 2.0 / 34.0
+
+
+def test_shared_top_bound_finds_the_compromise_colour():
+    """White against black: the best shared colour is a grey (chroma only adds to CIEDE2000 from a
+    neutral), so the inner minimum is one-dimensional; green against blue needs the local minima
+    of the grid (the lowest grid point is green itself, the minimum a dark blue-grey)."""
+    f = 0.06
+    lightness = np.linspace(0.0, 1.0, 20001)[:, None] * np.ones(3)
+    exact = max(f * (delta_e_2000(np.ones_like(lightness), lightness)
+                     + lam * delta_e_2000(np.zeros_like(lightness), lightness)).min() / (1 + lam) for lam in [1.0])
+    result = shared_top_bound(np.ones(3), np.zeros((1, 3)), f)
+    assert result.lam == 1.0 and result.bound == pytest.approx(exact, rel=1e-4)
+    green, blue = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
+    result = shared_top_bound(green, blue[None], f)
+    levels = np.linspace(0, 1, 41)
+    grid = np.stack(np.meshgrid(levels, levels, levels, indexing="ij"), -1).reshape(-1, 3)
+    brute = f * (delta_e_2000(np.broadcast_to(green, grid.shape), grid)
+                 + result.lam * delta_e_2000(np.broadcast_to(blue, grid.shape), grid)).min() / (1 + result.lam)
+    assert result.bound <= brute + 1e-9
+    assert result.bound < f * result.lam * float(delta_e_2000(green[None], blue[None])[0]) / (1 + result.lam)
+
+
+def test_rows_from_run_away_from_each_camera():
+    """Seen from the other end, the same tops are shared: swapping A and C swaps the elevations."""
+    rng = np.random.default_rng(5)
+    h = rng.uniform(0, K_H, (5, 7))
+    for a, c in ((0.0, 180.0), (90.0, 270.0)):
+        np.testing.assert_allclose(shared_top_lengths(rows_from(h, a), PITCH, 40.0, 60.0),
+                                   shared_top_lengths(rows_from(h, c), PITCH, 60.0, 40.0))
+    assert rows_from(h, 90.0)[2, 4] == h[4, 2] and rows_from(h, 180.0)[1, 0] == h[1, -1]
+    with pytest.raises(InputError, match="azimuth_deg"):
+        rows_from(h, 45.0)
+
+
+BOUNDS_SCENE = """name = "three-sides"
+[grid]
+nx = 12
+ny = 6
+pitch_mm = 0.5
+max_height_mm = 2.0
+colors = "faces"
+[[views]]
+azimuth_deg = 0.0
+elevation_deg = 45.0
+extent_mm = 9.0
+resolution = [16, 16]
+target = { color = [1.0, 1.0, 1.0] }
+[[views]]
+azimuth_deg = 180.0
+elevation_deg = 45.0
+extent_mm = 9.0
+resolution = [16, 16]
+target = { color = [0.0, 0.0, 0.0] }
+[[views]]
+azimuth_deg = 90.0
+elevation_deg = 90.0
+extent_mm = 9.0
+resolution = [16, 16]
+target = { color = [0.5, 0.5, 0.5] }
+[[views]]
+azimuth_deg = 90.0
+elevation_deg = 30.0
+projection = "perspective"
+distance_mm = 40.0
+fov_deg = 20.0
+resolution = [16, 16]
+target = { color = [1.0, 0.0, 0.0] }
+"""
+
+
+def test_scene_bounds_cover_the_pairs_the_arguments_hold_for(tmp_path):
+    from vdinv.bounds_stage import scene_bounds
+    from vdinv.scenes import load_scene
+
+    (tmp_path / "scene.toml").write_text(BOUNDS_SCENE)
+    scene = load_scene(tmp_path / "scene.toml")
+    heights = ridges((6, 12), 2.0, 4, "y")
+    result = scene_bounds(scene, heights)
+    oblique = round(top_fraction_bound(0.5, 2.0, 45.0), 4)
+    assert [v["top_fraction"] for v in result["views"]] == [oblique, oblique, 1.0, None]
+    pairs = {(p["kind"], tuple(p["views"])): p for p in result["pairs"]}
+    # the perspective view takes part in none
+    assert set(pairs) == {("shared-top", (0, 2)), ("shared-top", (1, 2)), ("opposite", (0, 1))}
+    opposite = pairs["opposite", (0, 1)]
+    fraction = opposite_top_fraction(0.5, 2.0, 6.0, 45.0, 45.0)
+    assert opposite["top_fraction"] == round(fraction, 4)
+    assert opposite["bound"] == pytest.approx(shared_top_bound(np.ones(3), np.zeros((1, 3)), fraction).bound, abs=1e-3)
+    shares = shared_top_shares(rows_from(heights, 0.0), 0.5, 45.0, 45.0)
+    assert opposite["design_shared_top_shares"] == [round(s, 4) for s in shares]
+    assert min(shares) >= fraction - 1e-4
+    assert "design_shared_top_shares" not in scene_bounds(scene)["pairs"][-1]
+
+
+def test_bounds_command_writes_bounds_json_and_refuses_a_design_of_another_grid(tmp_path, capsys):
+    from vdinv.cli import main
+    from vdinv.designs import Design, save
+
+    (tmp_path / "scene.toml").write_text(BOUNDS_SCENE)
+    assert main(["bounds", str(tmp_path / "scene.toml"), "--out", str(tmp_path / "out")]) == 0
+    result = json.loads((tmp_path / "out" / "bounds.json").read_text())
+    assert {p["kind"] for p in result["pairs"]} == {"shared-top", "opposite"}
+    assert "opposite    0, 1" in capsys.readouterr().out
+    save(Design(np.zeros((4, 4)), np.zeros((4, 4, 3)), 0.5), tmp_path / "design.npz")
+    assert main(["bounds", str(tmp_path / "scene.toml"), "--design", str(tmp_path / "design.npz")]) == 2
+    assert "error: design: has 4 x 4 bars, the scene's grid is 12 x 6" in capsys.readouterr().err

@@ -24,6 +24,29 @@ So ``max(E_A, E_B) >= f * mu(lambda) / (1 + lambda)`` for the best ``lambda``. P
 top and a wall can score below this bound at coarse resolutions: CIEDE2000 of a mixture is not
 the mixture of CIEDE2000s.
 
+Opposite-view bound (:func:`opposite_top_fraction`, :func:`shared_top_lengths`). Two orthographic
+views A and C at opposite axis-aligned azimuths (elevations ``el_A``, ``el_C``, slopes
+``s = tan(el)``) look along the same rows of bars from their two ends; with per-face colours a top
+seen by both has one colour for both. Along a row (length ``L``, ``x`` from A's end) take the
+envelope ``g(x) = max(h(x), sup_y c_y(x))`` of the shadow lines ``c_y(x) = h(y) - s_A (x - y)``
+of the bars before ``x`` and ``h(y) - s_C (y - x)`` of those after it: a top point is seen by
+both views exactly where ``g = h``. Elsewhere ``g`` is a max of falling lines (slope ``-s_A``)
+and rising ones (``s_C``), which has no local maximum. So every peak of ``g`` is a flat run from
+a bar's left edge to a bar's right edge, at least one pitch ``p`` long. Between two peaks ``g``
+falls and rises by at most ``k_h`` each way, which takes at most ``W = k_h / s_A + k_h / s_C``
+of row besides flat runs (seen by both); before the first peak it rises from ``g(0)``, after the
+last it falls to ``g(L)``. With ``K`` peaks the tops seen by both are ``Z >= K p`` long and
+``L <= Z + K W - g(0) / s_C - g(L) / s_A``. A's image of the row is ``L + g(L) / s_A`` long in
+units of top length (C's ``L + g(0) / s_C``), plus ``d / s`` for the base plate's side of depth
+``d``. With ``M`` the larger of ``g(L) / s_A`` and ``g(0) / s_C``, both views show tops seen by
+both on at least
+
+    F = min over K >= 1, 0 <= M <= k_h / min(s) of  max(K p, L - K W + M) / (L + M + d / min(s))
+
+of their image of the bars. The shared-top inequality above with ``f = F`` and the C view's solid
+target in place of ``B_t`` then bounds ``max(E_A, E_C)``, the worse of two opposite views. One-bar
+fins spaced so that the two views' shadows just meet between them attain ``F``.
+
 Colours are linear RGB in [0, 1]; lengths in mm; angles in degrees.
 """
 
@@ -40,6 +63,7 @@ from vdinv.errors import InputError, check_number
 
 GRID_LEVELS = 17  # candidate colours per channel before the local refinement
 REFINED_TOPS = 3  # local refinements per weight: the tops with the lowest grid minimum
+REFINED_STARTS = 4  # and from each of its lowest local minima on the grid (the cost is not convex)
 ZOOM_LEVELS, ZOOM_ROUNDS = 7, 7  # the refinement's grids: colours per channel, rounds (last step ~2e-5)
 LAMBDAS = np.concatenate([np.linspace(0.0, 2.0, 21), np.linspace(2.5, 10.0, 6)])  # the weights tried
 
@@ -54,6 +78,75 @@ def top_fraction_bound(pitch_mm: float, max_height_mm: float, elevation_deg: flo
         return 1.0
     run = pitch_mm * math.tan(math.radians(elevation_deg))
     return run / (run + max_height_mm)
+
+
+def opposite_top_fraction(pitch_mm: float, max_height_mm: float, length_mm: float, elevation_a_deg: float,
+                          elevation_c_deg: float, base_depth_mm: float = 0.0) -> float:
+    """Least fraction ``F`` of either view's image of the bars that shows tops seen by both, for two
+    orthographic views at opposite axis-aligned azimuths looking along rows ``length_mm`` long
+    (module docstring); elevations in (0, 90)."""
+    for name, value in (("pitch_mm", pitch_mm), ("max_height_mm", max_height_mm), ("length_mm", length_mm)):
+        check_number(name, value, 0.0, lo_open=True)
+    check_number("base_depth_mm", base_depth_mm, 0.0)
+    slopes = []
+    for name, value in (("elevation_a_deg", elevation_a_deg), ("elevation_c_deg", elevation_c_deg)):
+        check_number(name, value, 0.0, 90.0, lo_open=True, hi_open=True)
+        slopes.append(math.tan(math.radians(value)))
+    p, k_h, length = pitch_mm, max_height_mm, length_mm
+    gap = k_h / slopes[0] + k_h / slopes[1]
+    reach, base = k_h / min(slopes), base_depth_mm / min(slopes)
+    best = 1.0
+    for peaks in range(1, math.ceil(length / p) + 1):
+        # max(K p, L - K W + M) / (L + M + base) falls with M up to M0 = K p - L + K W, then rises
+        m = min(max(peaks * p - length + peaks * gap, 0.0), reach)
+        best = min(best, max(peaks * p, length - peaks * gap + m) / (length + m + base))
+    return best
+
+
+def rows_from(heights: np.ndarray, azimuth_deg: float) -> np.ndarray:
+    """The heights (ny, nx) as rows that run away from an orthographic camera at an axis-aligned
+    ``azimuth_deg`` (method.md: azimuth 0 looks towards +x, 90 towards +y), for
+    :func:`shared_top_lengths` with that camera as view A."""
+    quarter = round(azimuth_deg / 90.0) % 4
+    if not math.isclose(azimuth_deg / 90.0, round(azimuth_deg / 90.0), abs_tol=1e-9):
+        raise InputError("azimuth_deg", f"the opposite-view bound needs a multiple of 90, got {azimuth_deg}")
+    h = np.asarray(heights)
+    return (h, h.T, h[:, ::-1], h.T[:, ::-1])[quarter]
+
+
+def shared_top_lengths(rows: np.ndarray, pitch_mm: float, elevation_a_deg: float, elevation_c_deg: float) -> np.ndarray:
+    """Length (mm) of each row's tops seen by both opposite views, exactly: ``rows`` (R, n) are
+    heights (mm) with index 0 at view A's end (A looks towards higher indices, C the other way)."""
+    h = np.asarray(rows, dtype=np.float64)
+    s_a, s_c = (math.tan(math.radians(e)) for e in (elevation_a_deg, elevation_c_deg))
+    n = h.shape[1]
+    left = np.arange(n) * pitch_mm
+    right = left + pitch_mm
+    j, i = np.arange(n)[:, None], np.arange(n)[None, :]  # the top (j) and the bar that may hide it (i)
+    rise = h[:, None, :] - h[:, :, None]  # (R, j, i): how far bar i stands above top j
+    # A sees top j from x >= right_i + rise / s_A over every bar i before it; C up to left_i - rise / s_C
+    start = np.where(i < j, right[None, None, :] + rise / s_a, -np.inf).max(axis=2)
+    end = np.where(i > j, left[None, None, :] - rise / s_c, np.inf).min(axis=2)
+    seen = np.minimum(end, right) - np.maximum(start, left)
+    return np.clip(seen, 0.0, None).sum(axis=1)
+
+
+def shared_top_shares(rows: np.ndarray, pitch_mm: float, elevation_a_deg: float, elevation_c_deg: float,
+                      base_depth_mm: float = 0.0) -> tuple[float, float]:
+    """Share of view A's and of view C's image of the bars (orthographic, resolved) that shows tops
+    seen by both: what :func:`opposite_top_fraction` bounds from below. ``rows`` as for
+    :func:`shared_top_lengths`."""
+    h = np.asarray(rows, dtype=np.float64)
+    shared = shared_top_lengths(h, pitch_mm, elevation_a_deg, elevation_c_deg).sum()
+    n = h.shape[1]
+    left = np.arange(n) * pitch_mm
+    shares = []
+    for elevation, far in ((elevation_a_deg, left + pitch_mm - n * pitch_mm), (elevation_c_deg, -left)):
+        s = math.tan(math.radians(elevation))
+        # the image of a row, in units of top length: the row, what stands above its far end, the base's side
+        beyond = np.clip((h / s + far[None, :]).max(axis=1), 0.0, None)
+        shares.append(float(shared / (h.shape[0] * n * pitch_mm + beyond.sum() + h.shape[0] * base_depth_mm / s)))
+    return shares[0], shares[1]
 
 
 def targets_at_tops(view: View, target: np.ndarray, shape: tuple[int, int], pitch_mm: float) -> np.ndarray:
@@ -106,14 +199,28 @@ def _zoom(a: np.ndarray, b: np.ndarray, lam: float, start: np.ndarray) -> tuple[
     return value, best
 
 
+def _grid_minima(cost: np.ndarray) -> np.ndarray:
+    """Indices of the lowest :data:`REFINED_STARTS` local minima (against the 6 neighbours) of a
+    cost over the colours of ``_cube(np.linspace(0, 1, GRID_LEVELS))``."""
+    cube = cost.reshape((GRID_LEVELS,) * 3)
+    padded = np.pad(cube, 1, constant_values=np.inf)
+    lowest = np.ones(cube.shape, dtype=bool)
+    for axis in range(3):
+        for shift in (-1, 1):
+            lowest &= cube <= np.roll(padded, shift, axis)[1:-1, 1:-1, 1:-1]
+    index = np.flatnonzero(lowest)
+    return index[np.argsort(cost[index])][:REFINED_STARTS]
+
+
 def shared_top_bound(color_a: np.ndarray, top_targets: np.ndarray, fraction: float) -> SharedTopBound:
     """The shared-top bound (module docstring) for a view of solid target ``color_a`` (3,) whose
     tops cover at least ``fraction`` of its bars' surface, against a straight-down view whose
     targets at the tops are ``top_targets`` (..., 3).
 
-    The inner minimum over colours is numerical: a grid of ``GRID_LEVELS**3`` colours, then a local
-    refinement (:func:`_zoom`) for the :data:`REFINED_TOPS` tops with the lowest grid minimum; a
-    minimum missed would make the bound too high.
+    The inner minimum over colours is numerical: a grid of ``GRID_LEVELS**3`` colours, then local
+    refinements (:func:`_zoom`) for the :data:`REFINED_TOPS` tops with the lowest grid minimum,
+    each from its :data:`REFINED_STARTS` lowest local minima on the grid; a minimum missed would
+    make the bound too high.
     """
     a = np.asarray(color_a, dtype=np.float64)
     tops = np.unique(np.asarray(top_targets, dtype=np.float64).reshape(-1, 3), axis=0)
@@ -127,9 +234,10 @@ def shared_top_bound(color_a: np.ndarray, top_targets: np.ndarray, fraction: flo
         cost = to_a[None, :] + lam * to_b  # (T, K)
         mu, mu_c = np.inf, a
         for t in np.argsort(cost.min(axis=1))[:REFINED_TOPS]:
-            value, color = _zoom(a, tops[t], lam, candidates[int(np.argmin(cost[t]))])
-            if value < mu:
-                mu, mu_c = value, color
+            for start in _grid_minima(cost[t]):
+                value, color = _zoom(a, tops[t], lam, candidates[start])
+                if value < mu:
+                    mu, mu_c = value, color
         value = fraction * mu / (1.0 + lam)
         if value > best.bound:
             best = SharedTopBound(value, float(lam), tuple(float(v) for v in mu_c))

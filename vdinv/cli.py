@@ -252,6 +252,34 @@ def _export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _bounds(args: argparse.Namespace) -> int:
+    from vdinv.bounds_stage import scene_bounds
+    from vdinv.designs import load
+    from vdinv.io import write_json
+    from vdinv.predict_stage import check_fits
+
+    scene = _scene(args.scene)
+    heights = None
+    if args.design:
+        design = load(_design_path(args.design))
+        check_fits(design, scene)
+        heights = design.heights
+    result = scene_bounds(scene, heights)
+    print("view  least top share")
+    for v in result["views"]:
+        print(f"{v['index']:>4}  {'-' if v['top_fraction'] is None else format(v['top_fraction'], '.4f')}")
+    print("pair        views  shared top share  bound on the worse view" + ("  design's shares" if heights is not None else ""))
+    for p in result["pairs"]:
+        shares = " / ".join(f"{s:.4f}" for s in p.get("design_shared_top_shares", []))
+        print(f"{p['kind']:<10}  {p['views'][0]}, {p['views'][1]}  {p['top_fraction']:16.4f}  {p['bound']:23.2f}  {shares}")
+    if not result["pairs"]:
+        print("no pair of views is covered (orthographic views at multiples of 90 degrees with solid targets)")
+    if args.out:
+        write_json(Path(args.out) / "bounds.json", result)
+        print(f"wrote {Path(args.out) / 'bounds.json'}")
+    return 0
+
+
 def _printer_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--printer", default="polyjet-j850", metavar="NAME",
                    help="shipped profile name or a profile .toml (default: polyjet-j850)")
@@ -321,6 +349,18 @@ def parser() -> argparse.ArgumentParser:
     d.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.npz")
     d.add_argument("--steps", type=int, metavar="N", help="optimisation steps (default: the scene's)")
     d.set_defaults(run=_design)
+
+    n = sub.add_parser("bounds", help="what the bar geometry lets any design of a scene reach: lower bounds per view pair",
+                       description="Lower bounds on the views' mean CIEDE2000 (resolved pixels, per-face colours) "
+                                   "that the geometry of square bars imposes on every design of SCENE: the least top "
+                                   "share per view, and for pairs of orthographic views (an oblique view and one "
+                                   "straight down; two views from opposite sides) the least score of the worse view. "
+                                   "With --design, also the share its tops seen by both opposite views take. "
+                                   "Writes DIR/bounds.json with --out.")
+    n.add_argument("scene", metavar="SCENE", nargs="?", help="scene file (TOML; default: the built-in Figure 1 scene)")
+    n.add_argument("--design", metavar="DESIGN_OR_RUN_DIR", help="a design of the scene (design.npz or its folder)")
+    n.add_argument("--out", metavar="DIR", help="write DIR/bounds.json")
+    n.set_defaults(run=_bounds)
 
     r = sub.add_parser("predict", help="render a design with the analytic model and score it",
                        description="Render DESIGN for SCENE's views; writes the same views/ files and metrics.json.")

@@ -9,14 +9,13 @@ Failed jobs leave their cells empty. The jobs table links each job's own report
 
 from __future__ import annotations
 
-import html
 import json
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
 
-from vdinv.documents import CSS, Cell, format_number, html_table, markdown_table
+from vdinv.documents import Cell, Heading, Picture, Pictures, Table, Text, format_number, to_html, to_markdown
 from vdinv.io import write_json, write_text
 from vdinv.plots import DELTA_E_CMAP, new_figure, save_figure
 
@@ -136,22 +135,15 @@ def write_summary(out: Path, records: list[dict], *, command: str, seconds: floa
     write_json(out / "summary.json", {"command": command, "backend": backend, "seconds": seconds,
                                       "counts": {s: sum(r["status"] == s for r in records) for s in STATUSES},
                                       "jobs": records})
-    md, page = ["# vdinv sweep", *_intro(records, command, seconds, backend), "## Heat maps"], []
+    blocks = [*map(Text, _intro(records, command, seconds, backend)), Heading("Heat maps")]
     for name, title in QUANTITIES:
         rows, cols, values = pivot(records, name)
         if not np.isfinite(values).any():
             continue
         figure = f"heatmap_{name}.png"
         heat_map(out / figure, title, rows, cols, values)
-        table = (("configuration", *cols), grid_rows(rows, values))
-        md += [f"### {title}", markdown_table(*table), f"![{title}]({figure})"]
-        page += [f"<h3>{html.escape(title)}</h3>", html_table(*table),
-                 f'<div class="wide"><img src="{figure}" alt="{html.escape(title)}"></div>']
-    jobs = (JOB_HEADER, job_rows(records, out))
-    md += ["## Jobs", markdown_table(*jobs)]
-    write_text(out / "summary.md", "\n\n".join(md) + "\n")
-    intro = "".join(f"<p>{html.escape(t)}</p>" for t in _intro(records, command, seconds, backend))
-    write_text(out / "index.html", "\n".join([
-        "<!DOCTYPE html>", '<html lang="en">', "<head>", '<meta charset="utf-8">', "<title>vdinv sweep</title>",
-        f"<style>{CSS}</style>", "</head>", "<body>", "<h1>vdinv sweep</h1>", intro, "<h2>Heat maps</h2>", *page,
-        "<h2>Jobs</h2>", html_table(*jobs), "</body>", "</html>", ""]))
+        blocks += [Heading(title, 3), Table(("configuration", *cols), tuple(grid_rows(rows, values))),
+                   Pictures((Picture(figure, title, True),), kind="wide")]
+    blocks += [Heading("Jobs"), Table(JOB_HEADER, tuple(job_rows(records, out)))]
+    write_text(out / "summary.md", to_markdown("vdinv sweep", blocks))
+    write_text(out / "index.html", to_html("vdinv sweep", blocks))

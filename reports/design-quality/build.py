@@ -1,19 +1,22 @@
 """Rebuilds reports/design-quality/results.json and its figures: the shipped Figure 1 and Figure 6
 scenes designed with per-face and with per-bar colours, scored by the analytic model, and the
-geometric bounds of :mod:`vdinv.bounds` for them.
+geometric bounds of :mod:`vdinv.bounds` for them (``vdinv bounds``).
 
     python reports/design-quality/build.py [--work DIR]
 
 Each design is the scene's own ``[design]`` run (``vdinv design SCENE``); the per-bar variants
-change only ``grid.colors``. Scores are mean CIEDE2000 over the object's pixels at the scene's
-resolution, and "resolved" scores at RESOLVED_FACTOR times the resolution in each direction (the
-pixel-resolved limit the bounds speak of). Takes about 2 minutes on 2 cores.
+change only ``grid.colors``, and Figure 1's orthographic counterpart only its views (orthographic,
+as wide as the perspective image at its target), the case the opposite-view bound covers. Scores
+are mean CIEDE2000 over the object's pixels at the scene's resolution, and "resolved" scores at
+RESOLVED_FACTOR times the resolution in each direction (the pixel-resolved limit the bounds speak
+of). Takes about 3 minutes on 2 cores.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import tempfile
 import time
 from dataclasses import replace
@@ -21,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vdinv.bounds import shared_top_bound, targets_at_tops, top_fraction_bound
+from vdinv.bounds_stage import scene_bounds
 from vdinv.design_stage import design
 from vdinv.imaging import write_png
 from vdinv.io import write_json
@@ -52,21 +55,12 @@ def figure(scene, result, path: Path) -> None:
     write_png(path, grid.repeat(2, axis=0).repeat(2, axis=1))
 
 
-def figure6_bounds(scene) -> dict:
-    """The shared-top bounds of Figure 6: each oblique view against the view from above."""
-    problem = scene.problem()
-    above = next(i for i, v in enumerate(scene.views) if v.elevation_deg >= 90.0)
-    tops = targets_at_tops(scene.views[above].camera(), problem.targets[above], (scene.grid.ny, scene.grid.nx),
-                           scene.grid.pitch_mm)
-    out = {}
-    for i, v in enumerate(scene.views):
-        if i == above:
-            continue
-        f = top_fraction_bound(scene.grid.pitch_mm, scene.grid.max_height_mm, v.elevation_deg)
-        b = shared_top_bound(problem.targets[i][0, 0], tops, f)
-        out[f"views {i} and {above}"] = {"top_fraction": round(f, 4), "bound": round(b.bound, 2), "lambda": b.lam,
-                                         "compromise_top_color": [round(c, 3) for c in b.color]}
-    return out
+def orthographic_counterpart(scene):
+    """The scene with each perspective view made orthographic, as wide as its image at the target."""
+    views = tuple(replace(v, projection="orthographic", distance_mm=None, fov_deg=None,
+                          extent_mm=2.0 * v.distance_mm * math.tan(math.radians(v.fov_deg) / 2.0))
+                  for v in scene.views)
+    return replace(scene, views=views)
 
 
 def main() -> None:
@@ -74,25 +68,30 @@ def main() -> None:
     p.add_argument("--work", type=Path, default=None, help="where the design runs go (default: a temporary folder)")
     args = p.parse_args()
     work = args.work or Path(tempfile.mkdtemp(prefix="vdinv-quality-"))
-    rows = []
-    for name in ("figure1-rgb", "figure6-white-black"):
-        for colors in ("faces", "bar"):
-            scene = load_scene(SCENES / f"{name}.toml")
-            scene = replace(scene, grid=replace(scene.grid, colors=colors))
-            t = time.perf_counter()
-            result, metrics = design(scene, work / f"{name}-{colors}", progress=False)
-            seconds = time.perf_counter() - t
-            rows.append({"scene": name, "colors": colors, "steps": scene.design.optimizer.steps,
-                         "init": scene.design.init, "loss": scene.design.loss, "seconds": round(seconds, 1),
-                         "view_means": view_means(metrics),
-                         "resolved_view_means": resolved(scene, result, work / f"{name}-{colors}-resolved")})
-            print(json.dumps(rows[-1]), flush=True)
-            if colors == "faces":
-                figure(scene, result, HERE / f"{name.split('-')[0]}-faces.png")
+    rows, designs = [], {}
     f1 = load_scene(SCENES / "figure1-rgb.toml")
-    bounds = {"figure1-rgb": {"top_fraction_orthographic_approximation": round(top_fraction_bound(
-        f1.grid.pitch_mm, f1.grid.max_height_mm, f1.views[0].elevation_deg), 4)},
-        "figure6-white-black": figure6_bounds(load_scene(SCENES / "figure6-white-black.toml"))}
+    variants = [(name, colors, load_scene(SCENES / f"{name}.toml"))
+                for name in ("figure1-rgb", "figure6-white-black") for colors in ("faces", "bar")]
+    variants.append(("figure1-rgb-orthographic", "faces", orthographic_counterpart(f1)))
+    for name, colors, scene in variants:
+        scene = replace(scene, grid=replace(scene.grid, colors=colors))
+        t = time.perf_counter()
+        result, metrics = design(scene, work / f"{name}-{colors}", progress=False)
+        seconds = time.perf_counter() - t
+        designs[name, colors] = (scene, result)
+        rows.append({"scene": name, "colors": colors, "steps": scene.design.optimizer.steps,
+                     "init": scene.design.init, "loss": scene.design.loss, "seconds": round(seconds, 1),
+                     "view_means": view_means(metrics),
+                     "resolved_view_means": resolved(scene, result, work / f"{name}-{colors}-resolved")})
+        print(json.dumps(rows[-1]), flush=True)
+        if colors == "faces" and name != "figure1-rgb-orthographic":
+            figure(scene, result, HERE / f"{name.split('-')[0]}-faces.png")
+    f6_scene, f6 = designs["figure6-white-black", "faces"]
+    ortho_scene, ortho = designs["figure1-rgb-orthographic", "faces"]
+    bounds = {"figure6-white-black": scene_bounds(f6_scene, f6.heights),
+              "figure1-rgb-orthographic": scene_bounds(ortho_scene, ortho.heights),
+              "figure1-rgb seen orthographically": scene_bounds(ortho_scene,
+                                                                designs["figure1-rgb", "faces"][1].heights)}
     write_json(HERE / "results.json", {"designs": rows, "bounds": bounds, "resolved_factor": RESOLVED_FACTOR})
     print(json.dumps(bounds, indent=1))
 

@@ -1,0 +1,89 @@
+"""The geometric bounds of :mod:`vdinv.bounds` for a scene's views (``vdinv bounds``), as one JSON
+document, ``DIR/bounds.json``.
+
+Every bound is on a view's mean CIEDE2000 over its object pixels in the resolved limit (pixels much
+smaller than a bar) for designs with per-face colours (per-bar colours can only do worse):
+
+- ``views[i].top_fraction``: the least share of tops in view ``i``, for orthographic views at an
+  axis-aligned azimuth or straight down (:func:`vdinv.bounds.top_fraction_bound`; 1 straight down);
+- ``pairs`` of kind ``shared-top``: an orthographic axis-aligned view with a solid target and an
+  orthographic view straight down; ``bound`` is the least possible score of the worse of the two;
+- ``pairs`` of kind ``opposite``: two orthographic views with solid targets at opposite
+  axis-aligned azimuths, the same.
+
+Given a design, each ``opposite`` pair also reports ``design_shared_top_shares``: the share of each
+view's image that the design's tops seen by both take (at least ``top_fraction``). Views outside
+these cases (perspective, other azimuths, patterns where a solid target is needed) get no bound.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from vdinv.bounds import (
+    opposite_top_fraction,
+    rows_from,
+    shared_top_bound,
+    shared_top_shares,
+    targets_at_tops,
+    top_fraction_bound,
+)
+from vdinv.scenes import Scene
+
+
+def _axis_aligned(view) -> bool:
+    """Orthographic, oblique, at an azimuth that is a multiple of 90 degrees."""
+    quarter = view.azimuth_deg / 90.0
+    return (view.projection == "orthographic" and view.elevation_deg < 90.0
+            and math.isclose(quarter, round(quarter), abs_tol=1e-9))
+
+
+def _solid(target: np.ndarray) -> np.ndarray | None:
+    """The colour of a solid target image (linear RGB), None for any other."""
+    first = target[0, 0]
+    return first if np.all(target == first) else None
+
+
+def _entry(kind: str, views: tuple[int, int], fraction: float, bound) -> dict:
+    return {"kind": kind, "views": list(views), "top_fraction": round(fraction, 4), "bound": round(bound.bound, 3),
+            "lambda": bound.lam, "compromise_top_color": [round(c, 4) for c in bound.color]}
+
+
+def scene_bounds(scene: Scene, heights: np.ndarray | None = None) -> dict:
+    """The bounds that apply to ``scene`` (module docstring); ``heights`` (ny, nx) mm of a design,
+    optional, add its shared-top shares."""
+    g, base = scene.grid, scene.render.base_depth_mm
+    targets = scene.targets()
+    views = [v.camera() for v in scene.views]
+    above = [i for i, v in enumerate(views) if v.projection == "orthographic" and v.elevation_deg >= 90.0]
+    fractions = [top_fraction_bound(g.pitch_mm, g.max_height_mm, v.elevation_deg)
+                 if _axis_aligned(v) or i in above else None for i, v in enumerate(views)]
+    pairs = []
+    for b in above:
+        tops = targets_at_tops(views[b], targets[b], (g.ny, g.nx), g.pitch_mm)
+        for a, f in enumerate(fractions):
+            if _axis_aligned(views[a]) and (color := _solid(targets[a])) is not None:
+                pairs.append(_entry("shared-top", (a, b), f, shared_top_bound(color, tops, f)))
+    for a, va in enumerate(views):
+        for c in range(a + 1, len(views)):
+            vc = views[c]
+            if not (_axis_aligned(va) and _axis_aligned(vc)
+                    and round((vc.azimuth_deg - va.azimuth_deg) / 90.0) % 4 == 2):
+                continue
+            color_a, color_c = _solid(targets[a]), _solid(targets[c])
+            if color_a is None or color_c is None:
+                continue
+            length = (g.nx if round(va.azimuth_deg / 90.0) % 2 == 0 else g.ny) * g.pitch_mm
+            f = opposite_top_fraction(g.pitch_mm, g.max_height_mm, length, va.elevation_deg, vc.elevation_deg, base)
+            entry = _entry("opposite", (a, c), f, shared_top_bound(color_a, color_c[None], f))
+            if heights is not None:
+                shares = shared_top_shares(rows_from(heights, va.azimuth_deg), g.pitch_mm, va.elevation_deg,
+                                           vc.elevation_deg, base)
+                entry["design_shared_top_shares"] = [round(s, 4) for s in shares]
+            pairs.append(entry)
+    return {"scene": scene.name,
+            "views": [{"index": i, "top_fraction": None if f is None else round(f, 4)}
+                      for i, f in enumerate(fractions)],
+            "pairs": pairs}
