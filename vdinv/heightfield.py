@@ -26,10 +26,12 @@ through and the top, and the background once it leaves the footprint. ``S`` is t
 Summed by parts, that is ``sum_k (S(b_{k-1}) - S(b_k)) L_k``, taking ``S = 1`` below ``L_0`` and
 ``S = 0`` above the last level: a level counts only where the steps on either side of it differ,
 and with per-bar colours a wall and the top above it are one level, so the breakpoint ``a_k``
-between them drops out. Forward and gradient are compiled per-ray loops (numba, parallel,
-one variant per step mode and pass): each ray starts where it first comes within the step's window
+between them drops out. Forward and gradient are compiled per-ray loops (numba, parallel, one variant
+per step mode, pass and colour layout): each ray starts where it first comes within the step's window
 of the tallest bar and stops as soon as the step of its running max is exactly 0. The gradient pass
 re-traces each ray and accumulates into per-thread buffers; the threads take chunks of pixels in turn.
+The loops use numpy's error model (no division in them can be by zero: numba's zero checks go) and
+each ray's setup multiplies by the reciprocals of its direction's components instead of dividing.
 """
 
 from __future__ import annotations
@@ -53,7 +55,7 @@ MODES = {"hard": 0, "logistic": 1, "box": 2}
 BASE, BACKGROUND = -2, -1
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _step(b, half, mode, tau):
     """S and dS/db for breakpoint ``b`` (mm); ``half`` is the box half-width (mm)."""
     if mode == 0:
@@ -63,9 +65,10 @@ def _step(b, half, mode, tau):
             return 1.0, 0.0
         if b > LOGISTIC_WINDOW * tau:
             return 0.0, 0.0
-        e = math.exp(b / tau)
+        inv_tau = 1.0 / tau  # loop-invariant: the compiler hoists it out of the ray loop
+        e = math.exp(b * inv_tau)
         s = 1.0 / (1.0 + e)
-        return s, -s * s * e / tau
+        return s, -s * s * e * inv_tau
     if b <= -half:
         return 1.0, 0.0
     if b >= half:
@@ -86,11 +89,11 @@ def _half_width(t, axis, d0, d1, d2, up, persp, half_ds):
 
 
 @nb.njit(cache=True)
-def _slab(o, d, extent):
-    """Parameters where a ray (origin ``o``, direction ``d`` along one axis) enters and leaves
-    ``[0, extent]`` along that axis."""
+def _slab(o, d, inv_d, extent):
+    """Parameters where a ray (origin ``o``, direction ``d`` along one axis, ``inv_d = 1 / d``) enters
+    and leaves ``[0, extent]`` along that axis."""
     if d != 0.0:
-        ta, tb = (0.0 - o) / d, (extent - o) / d
+        ta, tb = (0.0 - o) * inv_d, (extent - o) * inv_d
         return min(ta, tb), max(ta, tb)
     if o < 0.0 or o > extent:
         return -np.inf, -np.inf
@@ -142,10 +145,12 @@ def _trace(origins, directions, r, up, persp, half_ds, h, faces, per_face, pitch
     inf = np.inf
     o0, o1, o2 = origins[r, 0], origins[r, 1], origins[r, 2]
     d0, d1, d2 = directions[r, 0], directions[r, 1], directions[r, 2]
-    t0, t1 = _slab(o0, d0, nx * pitch)
+    inv0 = 1.0 / d0 if d0 != 0.0 else inf  # reciprocals: inf where the ray does not move along the axis
+    inv1 = 1.0 / d1 if d1 != 0.0 else inf
+    t0, t1 = _slab(o0, d0, inv0, nx * pitch)
     ax_in = 0 if t0 > 0.0 else -1
     t0 = max(t0, 0.0)
-    lo, hi = _slab(o1, d1, ny * pitch)
+    lo, hi = _slab(o1, d1, inv1, ny * pitch)
     if lo > t0:
         t0, ax_in = lo, 1
     t1 = min(t1, hi)
@@ -172,10 +177,9 @@ def _trace(origins, directions, r, up, persp, half_ds, h, faces, per_face, pitch
     iy = min(max(int(math.floor((o1 + t_start * d1) / pitch)), 0), ny - 1)
     step_x = 1 if d0 > 0.0 else -1
     step_y = 1 if d1 > 0.0 else -1
-    tmax_x = ((ix + (1 if d0 > 0.0 else 0)) * pitch - o0) / d0 if d0 != 0.0 else inf
-    tmax_y = ((iy + (1 if d1 > 0.0 else 0)) * pitch - o1) / d1 if d1 != 0.0 else inf
-    tdx = pitch / abs(d0) if d0 != 0.0 else inf
-    tdy = pitch / abs(d1) if d1 != 0.0 else inf
+    tmax_x = ((ix + (1 if d0 > 0.0 else 0)) * pitch - o0) * inv0 if d0 != 0.0 else inf
+    tmax_y = ((iy + (1 if d1 > 0.0 else 0)) * pitch - o1) * inv1 if d1 != 0.0 else inf
+    tdx, tdy = pitch * abs(inv0), pitch * abs(inv1)
     if mid:
         # every breakpoint so far is cleared: the ray is over the top of its first cell
         running, arg = -inf, -1
@@ -250,24 +254,25 @@ CHUNK = 64  # pixels per work chunk; the threads take chunks in turn, as an imag
 
 
 @cache
-def _kernel(mode: int, grad: bool, nc: int):
-    """The parallel loop over pixels for one step mode, pass and channel count, compile-time constants
-    of its code: without ``grad`` it writes each pixel's colour, the mean of its rays' (``pixels``
-    (P, nc); rays are row-major over pixels and their sub-samples); with ``grad`` ``pixels`` is the
-    image gradient and it adds to the per-thread gradient buffers ``grad_h`` (threads, ny * nx) and
-    ``grad_faces`` (threads, rows, nc)."""
+def _kernel(mode: int, grad: bool, nc: int, per_face: bool):
+    """The parallel loop over pixels for one step mode, pass, channel count and colour layout
+    (``per_face``: a row of colours per face, else per bar), compile-time constants of its code:
+    without ``grad`` it writes each pixel's colour, the mean of its rays' (``pixels`` (P, nc); rays
+    are row-major over pixels and their sub-samples); with ``grad`` ``pixels`` is the image gradient
+    and it adds to the per-thread gradient buffers ``grad_h`` (threads, ny * nx) and ``grad_faces``
+    (threads, rows, nc)."""
 
     # Nothing here allocates: without the runtime's reference counting (numba's own allocation-free
     # helpers do the same) it does not incref and decref the arrays of every inlined call, per ray.
-    @nb.njit(cache=True, _nrt=False)
+    @nb.njit(cache=True, _nrt=False, error_model="numpy")
     def chunk(first, last, origins, directions, up, persp, half_ds, h, faces, pitch, zmax, tau, base, base_depth,
               background, pixels, grad_h, grad_faces):
         k = origins.shape[0] // pixels.shape[0]
         weight = 1.0 / k
-        per_face = faces.shape[0] > h.size
         for p in range(first, last):
             if not grad:
-                pixels[p] = 0.0
+                for c in range(nc):  # per channel: assigning the row calls memset, per pixel
+                    pixels[p, c] = 0.0
             for r in range(p * k, (p + 1) * k):
                 _trace(origins, directions, r, up, persp, half_ds, h, faces, per_face, pitch, zmax, mode, tau, base,
                        base_depth, background, grad, weight, nc, pixels, p, grad_h, grad_faces)
@@ -334,7 +339,7 @@ def _run(heights, colors, view, canvas, step, lateral_samples, pixels, grad_h, g
     prep = _prepare(view, (nx * canvas.pitch_mm, ny * canvas.pitch_mm), step, lateral_samples)
     faces = np.ascontiguousarray(colors.reshape(-1, colors.shape[-1]), dtype=np.float64)
     b = prep.bundle
-    _kernel(prep.mode, grad_h.shape[1] > 0, faces.shape[1])(
+    _kernel(prep.mode, grad_h.shape[1] > 0, faces.shape[1], faces.shape[0] > heights.size)(
         b.origins, b.directions, b.up, b.perspective, 0.5 * b.pixel_height,
         np.ascontiguousarray(heights, dtype=np.float64), faces, canvas.pitch_mm, prep.tau,
         np.asarray(canvas.base_color, dtype=np.float64), canvas.base_depth_mm,
