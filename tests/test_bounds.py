@@ -11,6 +11,7 @@ from raycast3d import cast
 from vdinv.bounds import (
     opposite_top_fraction,
     rows_from,
+    shadow_envelope,
     shared_top_bound,
     shared_top_lengths,
     shared_top_shares,
@@ -287,3 +288,13 @@ def test_bounds_command_writes_bounds_json_and_refuses_a_design_of_another_grid(
     save(Design(np.zeros((4, 4)), np.zeros((4, 4, 3)), 0.5), tmp_path / "design.npz")
     assert main(["bounds", str(tmp_path / "scene.toml"), "--design", str(tmp_path / "design.npz")]) == 2
     assert "error: design: has 4 x 4 bars, the scene's grid is 12 x 6" in capsys.readouterr().err
+
+
+def test_tops_are_shared_where_the_shadow_envelope_touches_them():
+    rng = np.random.default_rng(11)
+    row = rng.uniform(0, K_H, 20) * (rng.random(20) < 0.6)
+    samples = 400
+    x = (np.arange(20 * samples) + 0.5) * PITCH / samples
+    touching = np.isclose(shadow_envelope(row, PITCH, 40.0, 55.0, x), row[np.arange(x.size) // samples], atol=0.0)
+    measured = touching.sum() * PITCH / samples
+    assert measured == pytest.approx(shared_top_lengths(row[None], PITCH, 40.0, 55.0)[0], abs=2 * 20 * PITCH / samples)

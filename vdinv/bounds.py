@@ -131,6 +131,20 @@ def shared_top_lengths(rows: np.ndarray, pitch_mm: float, elevation_a_deg: float
     return np.clip(seen, 0.0, None).sum(axis=1)
 
 
+def shadow_envelope(row: np.ndarray, pitch_mm: float, elevation_a_deg: float, elevation_c_deg: float,
+                    x_mm: np.ndarray) -> np.ndarray:
+    """The envelope ``g`` (mm; module docstring) of one row's heights (n,) at positions ``x_mm``
+    along it (from view A's end): the highest of the bar there and every bar's shadow line, A's
+    falling behind it, C's rising before it. Tops are seen by both views where it equals the bar."""
+    h = np.asarray(row, dtype=np.float64)
+    x = np.asarray(x_mm, dtype=np.float64)[:, None]
+    s_a, s_c = (math.tan(math.radians(e)) for e in (elevation_a_deg, elevation_c_deg))
+    left = np.arange(h.size) * pitch_mm
+    right = left + pitch_mm
+    lines = np.where(x >= right, h - s_a * (x - right), np.where(x <= left, h - s_c * (left - x), h))
+    return lines.max(axis=1)
+
+
 def shared_top_shares(rows: np.ndarray, pitch_mm: float, elevation_a_deg: float, elevation_c_deg: float,
                       base_depth_mm: float = 0.0) -> tuple[float, float]:
     """Share of view A's and of view C's image of the bars (orthographic, resolved) that shows tops

@@ -24,10 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
+from vdinv.bounds import shadow_envelope
 from vdinv.bounds_stage import scene_bounds
 from vdinv.design_stage import design
 from vdinv.imaging import write_png
 from vdinv.io import write_json
+from vdinv.plots import new_figure, save_figure
 from vdinv.predict_stage import predict
 from vdinv.scenes import load_scene
 
@@ -53,6 +55,29 @@ def figure(scene, result, path: Path) -> None:
     images = problem.render(result.heights, result.render_colors, scene.render.step_function())
     grid = np.concatenate([np.concatenate(problem.targets, 1), np.concatenate(images, 1)], 0)
     write_png(path, grid.repeat(2, axis=0).repeat(2, axis=1))
+
+
+def opposite_view_figure(path: Path, rows: list[tuple[str, np.ndarray]], pitch: float, elevation: float) -> None:
+    """One panel per row of bars: the bars, their shadow envelope ``g`` for two opposite views at
+    ``elevation`` (A on the left, looking right), and the tops both views see (where ``g`` meets them)."""
+    fig = new_figure(9.0, 1.9 * len(rows))
+    for ax, (title, row) in zip(np.atleast_1d(fig.subplots(len(rows), 1)), rows):
+        x = np.linspace(0.0, row.size * pitch, 40 * row.size + 1)
+        g = shadow_envelope(row, pitch, elevation, elevation, x)
+        bar = row[np.minimum((x / pitch).astype(int), row.size - 1)]
+        ax.bar(np.arange(row.size) * pitch, row, width=pitch, align="edge", color="#bbbbbb", edgecolor="#888888",
+               linewidth=0.4, label="bars")
+        ax.plot(x, g, color="#2060c0", linewidth=1.0, label="shadow envelope g")
+        ax.plot(x, np.where(np.isclose(g, bar, rtol=0.0, atol=1e-12), bar, np.nan), color="#e07000", linewidth=3.0,
+                label="tops both views see")
+        ax.set_title(title, fontsize=9)
+        ax.set_xlim(0.0, row.size * pitch)
+        ax.set_ylim(0.0, 1.5 * max(float(row.max()), pitch))  # room for the legend above the bars
+        ax.set_ylabel("mm", fontsize=8)
+        ax.tick_params(labelsize=7)
+    ax.set_xlabel("along the row (mm): view A looks from the left, view C from the right", fontsize=8)
+    ax.legend(fontsize=7, loc="upper right", ncols=3)
+    save_figure(fig, path)
 
 
 def orthographic_counterpart(scene):
@@ -92,6 +117,12 @@ def main() -> None:
               "figure1-rgb-orthographic": scene_bounds(ortho_scene, ortho.heights),
               "figure1-rgb seen orthographically": scene_bounds(ortho_scene,
                                                                 designs["figure1-rgb", "faces"][1].heights)}
+    fins = np.zeros(f6_scene.grid.nx)
+    fins[4::17] = f6_scene.grid.max_height_mm  # the spacing that attains the least shared share at 45 degrees
+    opposite_view_figure(HERE / "opposite-views.png",
+                         [("one-bar fins every 17 bars: shared tops take the least possible share (45 deg)", fins),
+                          ("Figure 6's per-face design, row 32 (views 0 and 1, 45 deg)", f6.heights[32])],
+                         f6_scene.grid.pitch_mm, f6_scene.views[0].elevation_deg)
     write_json(HERE / "results.json", {"designs": rows, "bounds": bounds, "resolved_factor": RESOLVED_FACTOR})
     print(json.dumps(bounds, indent=1))
 
