@@ -107,11 +107,10 @@ def rows_from(heights: np.ndarray, azimuth_deg: float) -> np.ndarray:
     """The heights (ny, nx) as rows that run away from an orthographic camera at an axis-aligned
     ``azimuth_deg`` (method.md: azimuth 0 looks towards +x, 90 towards +y), for
     :func:`shared_top_lengths` with that camera as view A."""
-    quarter = round(azimuth_deg / 90.0) % 4
     if not math.isclose(azimuth_deg / 90.0, round(azimuth_deg / 90.0), abs_tol=1e-9):
         raise InputError("azimuth_deg", f"the opposite-view bound needs a multiple of 90, got {azimuth_deg}")
     h = np.asarray(heights)
-    return (h, h.T, h[:, ::-1], h.T[:, ::-1])[quarter]
+    return (h, h.T, h[:, ::-1], h.T[:, ::-1])[round(azimuth_deg / 90.0) % 4]
 
 
 def shared_top_lengths(rows: np.ndarray, pitch_mm: float, elevation_a_deg: float, elevation_c_deg: float) -> np.ndarray:
