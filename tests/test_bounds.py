@@ -10,6 +10,7 @@ from raycast3d import cast
 
 from vdinv.bounds import (
     opposite_top_fraction,
+    opposite_view_bound,
     rows_from,
     shadow_envelope,
     shared_top_bound,
@@ -203,6 +204,14 @@ def test_shared_top_bound_finds_the_compromise_colour():
                  + result.lam * delta_e_2000(np.broadcast_to(blue, grid.shape), grid)).min() / (1 + result.lam)
     assert result.bound <= brute + 1e-9
     assert result.bound < f * result.lam * float(delta_e_2000(green[None], blue[None])[0]) / (1 + result.lam)
+    # the samples behind opposite_view_bound: never above the 41^3 grid either
+    from vdinv.bounds import RHOS, _colour_minima
+
+    mus, _ = _colour_minima(tuple(green), tuple(blue))
+    to_green = delta_e_2000(np.broadcast_to(green, grid.shape), grid)
+    to_blue = delta_e_2000(np.broadcast_to(blue, grid.shape), grid)
+    for k in range(0, 60, 3):
+        assert mus[k] <= (to_green + RHOS[k] * to_blue).min() + 1e-9
 
 
 def test_rows_from_run_away_from_each_camera():
@@ -269,7 +278,8 @@ def test_scene_bounds_cover_the_pairs_the_arguments_hold_for(tmp_path):
     opposite = pairs["opposite", (0, 1)]
     fraction = opposite_top_fraction(0.5, 2.0, 6.0, 45.0, 45.0)
     assert opposite["top_fraction"] == round(fraction, 4)
-    assert opposite["bound"] == pytest.approx(shared_top_bound(np.ones(3), np.zeros((1, 3)), fraction).bound, abs=1e-3)
+    assert opposite["bound"] == pytest.approx(
+        opposite_view_bound(np.ones(3), np.zeros(3), 0.5, 2.0, 6.0, 45.0, 45.0).bound, abs=1e-3)
     shares = shared_top_shares(rows_from(heights, 0.0), 0.5, 45.0, 45.0)
     assert opposite["design_shared_top_shares"] == [round(s, 4) for s in shares]
     assert min(shares) >= fraction - 1e-4
@@ -298,3 +308,32 @@ def test_tops_are_shared_where_the_shadow_envelope_touches_them():
     touching = np.isclose(shadow_envelope(row, PITCH, 40.0, 55.0, x), row[np.arange(x.size) // samples], atol=0.0)
     measured = touching.sum() * PITCH / samples
     assert measured == pytest.approx(shared_top_lengths(row[None], PITCH, 40.0, 55.0)[0], abs=2 * 20 * PITCH / samples)
+
+
+def test_the_opposite_view_bound_is_attained_by_fins_with_compromise_tops():
+    """Figure 6's pair: fins every 17 bars from bar 6 leave each far end a shadow line 1 mm high, so
+    both views show tops seen by both on 2 / 33 of their image; grey tops (L* 50) then score
+    2 / 33 of dE(white, grey) = dE(black, grey) in each view, and no design can do better."""
+    n = 64
+    fins = np.zeros((1, n))
+    fins[0, 6::17] = K_H
+    assert shared_top_shares(fins, PITCH, 45.0, 45.0) == pytest.approx((2 / 33, 2 / 33))
+    grey = np.full((1, 3), 0.18418495656149977)
+    attained = 2 / 33 * float(delta_e_2000(np.ones((1, 3)), grey)[0])
+    assert attained == pytest.approx(2 / 33 * float(delta_e_2000(np.zeros((1, 3)), grey)[0]), rel=1e-4)
+    result = opposite_view_bound(np.ones(3), np.zeros(3), PITCH, K_H, n * PITCH, 45.0, 45.0)
+    assert attained * 0.995 <= result.bound <= attained
+    # it sharpens the bound through the shorter of the two images
+    simple = shared_top_bound(np.ones(3), np.zeros((1, 3)), opposite_top_fraction(PITCH, K_H, n * PITCH, 45.0, 45.0))
+    assert result.bound > simple.bound
+
+
+def test_least_shared_length_is_the_convex_envelope_of_the_peak_count_minimum():
+    from vdinv.bounds import _least_shared_length
+
+    s, z = _least_shared_length(0.5, 32.0, 8.0, 8.0)
+    np.testing.assert_allclose(s, [0.0, 2.0, 8.0])
+    np.testing.assert_allclose(z, [2.0, 2.0, 2.5])
+    grid = np.linspace(0.0, 8.0, 801)
+    exact = np.min([np.maximum(k * 0.5, 32.0 - 8.0 * k + grid) for k in range(1, 65)], axis=0)
+    assert np.all(np.interp(grid, s, z) <= exact + 1e-12)

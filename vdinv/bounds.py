@@ -43,9 +43,11 @@ both on at least
 
     F = min over K >= 1, 0 <= M <= k_h / min(s) of  max(K p, L - K W + M) / (L + M + d / min(s))
 
-of their image of the bars. The shared-top inequality above with ``f = F`` and the C view's solid
-target in place of ``B_t`` then bounds ``max(E_A, E_C)``, the worse of two opposite views. One-bar
-fins spaced so that the two views' shadows just meet between them attain ``F``.
+of their image of the bars; one-bar fins spaced so that the two views' shadows just meet between
+them attain ``F``. The shared-top inequality above with ``f = F`` and the C view's solid target in
+place of ``B_t`` then bounds ``max(E_A, E_C)``, the worse of two opposite views;
+:func:`opposite_view_bound` sharpens it by keeping each view's own image length, and fins whose
+tops take the compromise colour attain that bound.
 
 Colours are linear RGB in [0, 1]; lengths in mm; angles in degrees.
 """
@@ -54,6 +56,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -254,4 +257,81 @@ def shared_top_bound(color_a: np.ndarray, top_targets: np.ndarray, fraction: flo
         value = fraction * mu / (1.0 + lam)
         if value > best.bound:
             best = SharedTopBound(value, float(lam), tuple(float(v) for v in mu_c))
+    return best
+
+
+ENVELOPE_CELLS = 160  # cells per axis of the search over the far ends' envelopes (a lower bound on each cell)
+# where the colour minimum mu(rho) is sampled: interpolated linearly in between (mu is concave, so from
+# below) and held beyond the last (mu does not fall)
+RHOS = np.concatenate([np.linspace(0.0, 2.0, 81), np.linspace(2.0, 10.0, 33)[1:], [20.0, 40.0]])
+
+
+@lru_cache(maxsize=16)
+def _colour_minima(color_a: tuple[float, ...], color_c: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """``mu(rho) = min_c [dE(A, c) + rho dE(C, c)]`` at :data:`RHOS` and the colours (linear RGB)
+    that give it, as in :func:`shared_top_bound`: the grid, then refinements from its lowest local minima."""
+    a, c = np.array(color_a), np.array(color_c)
+    candidates = _cube(np.linspace(0.0, 1.0, GRID_LEVELS))
+    to_a, to_c = _to_each(a, candidates), _to_each(c, candidates)
+    best = [min((_zoom(a, c, rho, candidates[start]) for start in _grid_minima(to_a + rho * to_c)), key=lambda r: r[0])
+            for rho in RHOS]
+    return np.array([b[0] for b in best]), np.array([b[1] for b in best])
+
+
+def _least_shared_length(pitch_mm: float, length_mm: float, gap_mm: float, reach_mm: float):
+    """The convex envelope (vertices, mm) of ``z(S) = min_K max(K p, L - K W + S)`` for ``S`` in
+    ``[0, reach_mm]``: the least length of tops seen by both, averaged over rows whose far-end
+    terms ``g(0) / s_C + g(L) / s_A`` average ``S`` (Jensen's inequality needs the convex envelope)."""
+    peaks = np.arange(1, math.ceil(length_mm / pitch_mm) + 1)
+    kinks = np.concatenate([peaks * pitch_mm - length_mm + peaks * gap_mm,
+                            (peaks + 1) * pitch_mm - length_mm + peaks * gap_mm, [0.0, reach_mm]])
+    s = np.unique(np.clip(kinks, 0.0, reach_mm))
+    z = np.maximum(peaks[None, :] * pitch_mm, length_mm - peaks[None, :] * gap_mm + s[:, None]).min(axis=1)
+    hull = [0]
+    for k in range(1, s.size):  # lower convex hull, left to right (the points are sorted in s)
+        while len(hull) >= 2:
+            i, j = hull[-2], hull[-1]
+            if (z[j] - z[i]) * (s[k] - s[i]) >= (z[k] - z[i]) * (s[j] - s[i]):
+                hull.pop()
+            else:
+                break
+        hull.append(k)
+    return s[hull], z[hull]
+
+
+def opposite_view_bound(color_a: np.ndarray, color_c: np.ndarray, pitch_mm: float, max_height_mm: float,
+                        length_mm: float, elevation_a_deg: float, elevation_c_deg: float,
+                        base_depth_mm: float = 0.0) -> SharedTopBound:
+    """Least possible worse score ``max(E_A, E_C)`` of two opposite orthographic views with solid
+    targets ``color_a`` and ``color_c`` (module docstring), each view with its own image length.
+
+    Per row, ``E_A + lambda E_C >= Z [dE(A, c) / (L + w + d_A) + lambda dE(C, c) / (L + u + d_C)]``
+    with ``w = g(L) / s_A``, ``u = g(0) / s_C`` and ``Z >= z(u + w)`` (:func:`_least_shared_length`);
+    over many rows the same holds for the rows' mean ``u`` and ``w`` with ``z``'s convex envelope.
+    The minimum over ``u`` and ``w`` is taken on a grid whose cells are bounded from below (``z``
+    grows and the bracket falls with each); the minimum over colours ``mu(rho)`` of
+    ``dE(A, c) + rho dE(C, c)`` comes from :func:`_colour_minima`."""
+    a, c = (np.asarray(x, dtype=np.float64) for x in (color_a, color_c))
+    if a.shape != (3,) or c.shape != (3,) or not (np.all(np.isfinite(a)) and np.all(np.isfinite(c))):
+        raise InputError("targets", "expected finite linear RGB colours")
+    opposite_top_fraction(pitch_mm, max_height_mm, length_mm, elevation_a_deg, elevation_c_deg, base_depth_mm)
+    s_a, s_c = (math.tan(math.radians(e)) for e in (elevation_a_deg, elevation_c_deg))
+    length, k_h = length_mm, max_height_mm
+    d_a, d_c = base_depth_mm / s_a, base_depth_mm / s_c
+    u_max, w_max = k_h / s_c, k_h / s_a
+    vertices = _least_shared_length(pitch_mm, length, k_h / s_a + k_h / s_c, u_max + w_max)
+    u0, w0 = (np.linspace(0.0, top, ENVELOPE_CELLS + 1) for top in (u_max, w_max))
+    lo_u, lo_w = np.meshgrid(u0[:-1], w0[:-1], indexing="ij")
+    hi_u, hi_w = np.meshgrid(u0[1:], w0[1:], indexing="ij")
+    shared = np.interp(lo_u + lo_w, *vertices)  # a lower bound of z over each cell
+    image_a, image_c = length + hi_w + d_a, length + hi_u + d_c  # upper bounds of the images over each cell
+    mus, colors = _colour_minima(tuple(a), tuple(c))
+    best = SharedTopBound(0.0, 0.0, tuple(a))
+    for lam in LAMBDAS:
+        rho = lam * image_a / image_c
+        value = shared * np.interp(rho, RHOS, mus) / image_a / (1.0 + lam)
+        k = np.unravel_index(int(np.argmin(value)), value.shape)
+        if value[k] > best.bound:
+            color = colors[int(np.argmin(np.abs(RHOS - rho[k])))]
+            best = SharedTopBound(float(value[k]), float(lam), tuple(float(v) for v in color))
     return best

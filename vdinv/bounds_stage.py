@@ -9,7 +9,8 @@ smaller than a bar) for designs with per-face colours (per-bar colours can only 
 - ``pairs`` of kind ``shared-top``: an orthographic axis-aligned view with a solid target and an
   orthographic view straight down; ``bound`` is the least possible score of the worse of the two;
 - ``pairs`` of kind ``opposite``: two orthographic views with solid targets at opposite
-  axis-aligned azimuths, the same.
+  axis-aligned azimuths, the same (:func:`vdinv.bounds.opposite_view_bound`); ``top_fraction`` is
+  the least share of either view that tops seen by both take.
 
 Given a design, each ``opposite`` pair also reports ``design_shared_top_shares``: the share of each
 view's image that the design's tops seen by both take (at least ``top_fraction``). Views outside
@@ -24,6 +25,7 @@ import numpy as np
 
 from vdinv.bounds import (
     opposite_top_fraction,
+    opposite_view_bound,
     rows_from,
     shared_top_bound,
     shared_top_shares,
@@ -77,7 +79,9 @@ def scene_bounds(scene: Scene, heights: np.ndarray | None = None) -> dict:
                 continue
             length = (g.nx if round(va.azimuth_deg / 90.0) % 2 == 0 else g.ny) * g.pitch_mm
             f = opposite_top_fraction(g.pitch_mm, g.max_height_mm, length, va.elevation_deg, vc.elevation_deg, base)
-            entry = _entry("opposite", (a, c), f, shared_top_bound(color_a, color_c[None], f))
+            bound = opposite_view_bound(color_a, color_c, g.pitch_mm, g.max_height_mm, length, va.elevation_deg,
+                                        vc.elevation_deg, base)
+            entry = _entry("opposite", (a, c), f, bound)
             if heights is not None:
                 shares = shared_top_shares(rows_from(heights, va.azimuth_deg), g.pitch_mm, va.elevation_deg,
                                            vc.elevation_deg, base)

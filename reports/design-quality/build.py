@@ -26,7 +26,9 @@ import numpy as np
 
 from vdinv.bounds import shadow_envelope
 from vdinv.bounds_stage import scene_bounds
+from vdinv.colorimetry import delta_e_2000
 from vdinv.design_stage import design
+from vdinv.designs import Design
 from vdinv.imaging import write_png
 from vdinv.io import write_json
 from vdinv.plots import new_figure, save_figure
@@ -80,6 +82,37 @@ def opposite_view_figure(path: Path, rows: list[tuple[str, np.ndarray]], pitch: 
     save_figure(fig, path)
 
 
+ATTAINING_FACTOR = 32  # the attaining design's resolution factor: its top edges' mixed pixels fade slowly
+
+
+def attaining_design(scene, work: Path) -> dict:
+    """Figure 6's white and black views scored for a design that attains the opposite-view bound:
+    one-bar fins every 17 bars from bar 6 (the far ends' shadow lines 1 mm high), grey tops at the
+    white-black compromise (L* 50), white -x walls and black +x walls, and the floor white where
+    only view 0 sees it and black where only view 1 does. Rendered at ATTAINING_FACTOR times the
+    resolution, the resolved limit."""
+    n, k_h = scene.grid.nx, scene.grid.max_height_mm
+    fins = np.arange(6, n, 17)
+    heights = np.zeros((scene.grid.ny, n))
+    heights[:, fins] = k_h
+    levels = np.linspace(0.0, 1.0, 10001)[:, None] * np.ones(3)
+    grey = levels[int(np.argmin(delta_e_2000(np.ones_like(levels), levels)
+                                + delta_e_2000(np.zeros_like(levels), levels)))]
+    white = np.zeros(n, dtype=bool)
+    white[:fins[0]] = True
+    for f in fins:
+        white[f + 9:f + 17] = True  # beyond view 1's shadow (4 mm) and within view 0's sight
+    faces = np.zeros((scene.grid.ny, n, 5, 3))
+    faces[:, white] = 1.0
+    faces[:, fins, 0], faces[:, fins, 1], faces[:, fins, 2] = grey, 1.0, 0.0
+    pair = replace(scene, views=tuple(replace(v, resolution=(v.resolution[0] * ATTAINING_FACTOR,
+                                                             v.resolution[1] * ATTAINING_FACTOR))
+                                      for v in scene.views[:2]))
+    metrics = predict(pair, Design(heights, faces[:, :, 0], scene.grid.pitch_mm, faces), work)
+    return {"fins_at_bars": fins.tolist(), "top_color": [round(float(x), 4) for x in grey],
+            "resolution_factor": ATTAINING_FACTOR, "view_means": view_means(metrics)}
+
+
 def orthographic_counterpart(scene):
     """The scene with each perspective view made orthographic, as wide as its image at the target."""
     views = tuple(replace(v, projection="orthographic", distance_mm=None, fov_deg=None,
@@ -113,7 +146,8 @@ def main() -> None:
             figure(scene, result, HERE / f"{name.split('-')[0]}-faces.png")
     f6_scene, f6 = designs["figure6-white-black", "faces"]
     ortho_scene, ortho = designs["figure1-rgb-orthographic", "faces"]
-    bounds = {"figure6-white-black": scene_bounds(f6_scene, f6.heights),
+    bounds = {"figure6-white-black": {**scene_bounds(f6_scene, f6.heights),
+                                      "attaining design": attaining_design(f6_scene, work / "attaining")},
               "figure1-rgb-orthographic": scene_bounds(ortho_scene, ortho.heights),
               "figure1-rgb seen orthographically": scene_bounds(ortho_scene,
                                                                 designs["figure1-rgb", "faces"][1].heights)}
