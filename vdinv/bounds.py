@@ -200,15 +200,15 @@ def _to_each(reference: np.ndarray, candidates: np.ndarray) -> np.ndarray:
     return delta_e_2000(np.broadcast_to(reference, candidates.shape), candidates)
 
 
-def _zoom(a: np.ndarray, b: np.ndarray, lam: float, start: np.ndarray) -> tuple[float, np.ndarray]:
-    """Local minimum of ``dE(a, c) + lam dE(b, c)`` over ``c`` in [0, 1]^3 near ``start``: grids of
-    ``ZOOM_LEVELS**3`` colours around the best so far, a third as wide each round."""
+def _zoom(refs: np.ndarray, weights, start: np.ndarray) -> tuple[float, np.ndarray]:
+    """Local minimum of ``sum_i weights_i dE(refs_i, c)`` over ``c`` in [0, 1]^3 near ``start``:
+    grids of ``ZOOM_LEVELS**3`` colours around the best so far, a third as wide each round."""
     best, value = start, np.inf
     half = 1.0 / (GRID_LEVELS - 1)
     offsets = _cube(np.linspace(-1.0, 1.0, ZOOM_LEVELS))
     for _ in range(ZOOM_ROUNDS):
         trial = np.clip(best + half * offsets, 0.0, 1.0)
-        cost = _to_each(a, trial) + lam * _to_each(b, trial)
+        cost = sum(w * _to_each(r, trial) for r, w in zip(refs, weights) if w != 0.0)
         k = int(np.argmin(cost))
         best, value = trial[k], min(value, float(cost[k]))
         half /= 3.0
@@ -226,6 +226,14 @@ def _grid_minima(cost: np.ndarray) -> np.ndarray:
             lowest &= cube <= np.roll(padded, shift, axis)[1:-1, 1:-1, 1:-1]
     index = np.flatnonzero(lowest)
     return index[np.argsort(cost[index])][:REFINED_STARTS]
+
+
+def _weighted_minimum(refs: np.ndarray, weights, on_grid: np.ndarray) -> tuple[float, np.ndarray]:
+    """``min_c sum_i weights_i dE(refs_i, c)`` and its colour: the grid (``on_grid``: each
+    reference's CIEDE2000 to the grid colours), then :func:`_zoom` from its lowest local minima."""
+    candidates = _cube(np.linspace(0.0, 1.0, GRID_LEVELS))
+    cost = np.tensordot(np.asarray(weights, dtype=np.float64), on_grid, axes=1)
+    return min((_zoom(refs, weights, candidates[start]) for start in _grid_minima(cost)), key=lambda r: r[0])
 
 
 def shared_top_bound(color_a: np.ndarray, top_targets: np.ndarray, fraction: float) -> SharedTopBound:
@@ -250,10 +258,9 @@ def shared_top_bound(color_a: np.ndarray, top_targets: np.ndarray, fraction: flo
         cost = to_a[None, :] + lam * to_b  # (T, K)
         mu, mu_c = np.inf, a
         for t in np.argsort(cost.min(axis=1))[:REFINED_TOPS]:
-            for start in _grid_minima(cost[t]):
-                value, color = _zoom(a, tops[t], lam, candidates[start])
-                if value < mu:
-                    mu, mu_c = value, color
+            value, color = _weighted_minimum((a, tops[t]), (1.0, lam), np.stack([to_a, to_b[t]]))
+            if value < mu:
+                mu, mu_c = value, color
         value = fraction * mu / (1.0 + lam)
         if value > best.bound:
             best = SharedTopBound(value, float(lam), tuple(float(v) for v in mu_c))
@@ -272,9 +279,8 @@ def _colour_minima(color_a: tuple[float, ...], color_c: tuple[float, ...]) -> tu
     that give it, as in :func:`shared_top_bound`: the grid, then refinements from its lowest local minima."""
     a, c = np.array(color_a), np.array(color_c)
     candidates = _cube(np.linspace(0.0, 1.0, GRID_LEVELS))
-    to_a, to_c = _to_each(a, candidates), _to_each(c, candidates)
-    best = [min((_zoom(a, c, rho, candidates[start]) for start in _grid_minima(to_a + rho * to_c)), key=lambda r: r[0])
-            for rho in RHOS]
+    on_grid = np.stack([_to_each(a, candidates), _to_each(c, candidates)])
+    best = [_weighted_minimum((a, c), (1.0, rho), on_grid) for rho in RHOS]
     return np.array([b[0] for b in best]), np.array([b[1] for b in best])
 
 
