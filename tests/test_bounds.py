@@ -337,3 +337,13 @@ def test_least_shared_length_is_the_convex_envelope_of_the_peak_count_minimum():
     grid = np.linspace(0.0, 8.0, 801)
     exact = np.min([np.maximum(k * 0.5, 32.0 - 8.0 * k + grid) for k in range(1, 65)], axis=0)
     assert np.all(np.interp(grid, s, z) <= exact + 1e-12)
+
+
+def test_scene_bounds_skip_views_that_crop_the_grid(tmp_path):
+    from vdinv.bounds_stage import scene_bounds
+    from vdinv.scenes import load_scene
+
+    (tmp_path / "scene.toml").write_text(BOUNDS_SCENE.replace("extent_mm = 9.0", "extent_mm = 4.0", 1))
+    result = scene_bounds(load_scene(tmp_path / "scene.toml"))
+    assert result["views"][0]["top_fraction"] is None  # view 0 sees only part of the rows
+    assert {(p["kind"], tuple(p["views"])) for p in result["pairs"]} == {("shared-top", (1, 2))}

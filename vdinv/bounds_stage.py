@@ -14,7 +14,8 @@ smaller than a bar) for designs with per-face colours (per-bar colours can only 
 
 Given a design, each ``opposite`` pair also reports ``design_shared_top_shares``: the share of each
 view's image that the design's tops seen by both take (at least ``top_fraction``). Views outside
-these cases (perspective, other azimuths, patterns where a solid target is needed) get no bound.
+these cases (perspective, other azimuths, images that crop the grid, patterns where a solid target
+is needed) get no bound.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from vdinv.bounds import (
     targets_at_tops,
     top_fraction_bound,
 )
+from vdinv.cameras import frame
 from vdinv.scenes import Scene
 
 
@@ -40,6 +42,16 @@ def _axis_aligned(view) -> bool:
     quarter = view.azimuth_deg / 90.0
     return (view.projection == "orthographic" and view.elevation_deg < 90.0
             and math.isclose(quarter, round(quarter), abs_tol=1e-9))
+
+
+def _frames_grid(view, grid, base_depth_mm: float) -> bool:
+    """Whether an orthographic view's image holds the whole grid with its tallest bars and the
+    base's side (the bounds count every top of every row)."""
+    f = frame(view, (grid.nx * grid.pitch_mm, grid.ny * grid.pitch_mm))
+    corners = np.array([[x, y, z] for x in (0.0, grid.nx * grid.pitch_mm) for y in (0.0, grid.ny * grid.pitch_mm)
+                        for z in (-base_depth_mm, grid.max_height_mm)]) - f.target
+    half_width, half_height = view.extent_mm / 2.0, view.extent_mm * view.height / view.width / 2.0
+    return bool(np.all(np.abs(corners @ f.right) <= half_width) and np.all(np.abs(corners @ f.up) <= half_height))
 
 
 def _solid(target: np.ndarray) -> np.ndarray | None:
@@ -59,20 +71,21 @@ def scene_bounds(scene: Scene, heights: np.ndarray | None = None) -> dict:
     g, base = scene.grid, scene.render.base_depth_mm
     targets = scene.targets()
     views = [v.camera() for v in scene.views]
-    above = [i for i, v in enumerate(views) if v.projection == "orthographic" and v.elevation_deg >= 90.0]
+    framed = [v.projection == "orthographic" and _frames_grid(v, g, base) for v in views]
+    oblique = [framed[i] and _axis_aligned(v) for i, v in enumerate(views)]
+    above = [i for i, v in enumerate(views) if framed[i] and v.elevation_deg >= 90.0]
     fractions = [top_fraction_bound(g.pitch_mm, g.max_height_mm, v.elevation_deg)
-                 if _axis_aligned(v) or i in above else None for i, v in enumerate(views)]
+                 if oblique[i] or i in above else None for i, v in enumerate(views)]
     pairs = []
     for b in above:
         tops = targets_at_tops(views[b], targets[b], (g.ny, g.nx), g.pitch_mm)
         for a, f in enumerate(fractions):
-            if _axis_aligned(views[a]) and (color := _solid(targets[a])) is not None:
+            if oblique[a] and (color := _solid(targets[a])) is not None:
                 pairs.append(_entry("shared-top", (a, b), f, shared_top_bound(color, tops, f)))
     for a, va in enumerate(views):
         for c in range(a + 1, len(views)):
             vc = views[c]
-            if not (_axis_aligned(va) and _axis_aligned(vc)
-                    and round((vc.azimuth_deg - va.azimuth_deg) / 90.0) % 4 == 2):
+            if not (oblique[a] and oblique[c] and round((vc.azimuth_deg - va.azimuth_deg) / 90.0) % 4 == 2):
                 continue
             color_a, color_c = _solid(targets[a]), _solid(targets[c])
             if color_a is None or color_c is None:
