@@ -83,18 +83,28 @@ def top_fraction_bound(pitch_mm: float, max_height_mm: float, elevation_deg: flo
     return run / (run + max_height_mm)
 
 
+def _slopes(elevation_a_deg: float, elevation_c_deg: float) -> tuple[float, float]:
+    """``tan`` of the two elevations: how far each view's rays fall per mm they travel."""
+    return math.tan(math.radians(elevation_a_deg)), math.tan(math.radians(elevation_c_deg))
+
+
+def _opposite_slopes(pitch_mm: float, max_height_mm: float, length_mm: float, elevation_a_deg: float,
+                     elevation_c_deg: float, base_depth_mm: float) -> tuple[float, float]:
+    """:func:`_slopes` of two opposite views, after checking the grid's numbers and the elevations."""
+    for name, value in (("pitch_mm", pitch_mm), ("max_height_mm", max_height_mm), ("length_mm", length_mm)):
+        check_number(name, value, 0.0, lo_open=True)
+    check_number("base_depth_mm", base_depth_mm, 0.0)
+    for name, value in (("elevation_a_deg", elevation_a_deg), ("elevation_c_deg", elevation_c_deg)):
+        check_number(name, value, 0.0, 90.0, lo_open=True, hi_open=True)
+    return _slopes(elevation_a_deg, elevation_c_deg)
+
+
 def opposite_top_fraction(pitch_mm: float, max_height_mm: float, length_mm: float, elevation_a_deg: float,
                           elevation_c_deg: float, base_depth_mm: float = 0.0) -> float:
     """Least fraction ``F`` of either view's image of the bars that shows tops seen by both, for two
     orthographic views at opposite axis-aligned azimuths looking along rows ``length_mm`` long
     (module docstring); elevations in (0, 90)."""
-    for name, value in (("pitch_mm", pitch_mm), ("max_height_mm", max_height_mm), ("length_mm", length_mm)):
-        check_number(name, value, 0.0, lo_open=True)
-    check_number("base_depth_mm", base_depth_mm, 0.0)
-    slopes = []
-    for name, value in (("elevation_a_deg", elevation_a_deg), ("elevation_c_deg", elevation_c_deg)):
-        check_number(name, value, 0.0, 90.0, lo_open=True, hi_open=True)
-        slopes.append(math.tan(math.radians(value)))
+    slopes = _opposite_slopes(pitch_mm, max_height_mm, length_mm, elevation_a_deg, elevation_c_deg, base_depth_mm)
     p, k_h, length = pitch_mm, max_height_mm, length_mm
     gap = k_h / slopes[0] + k_h / slopes[1]
     reach, base = k_h / min(slopes), base_depth_mm / min(slopes)
@@ -106,11 +116,16 @@ def opposite_top_fraction(pitch_mm: float, max_height_mm: float, length_mm: floa
     return best
 
 
+def axis_aligned(azimuth_deg: float) -> bool:
+    """Whether an azimuth (degrees) is a multiple of 90: a view that looks along rows or columns."""
+    return math.isclose(azimuth_deg / 90.0, round(azimuth_deg / 90.0), abs_tol=1e-9)
+
+
 def rows_from(heights: np.ndarray, azimuth_deg: float) -> np.ndarray:
     """The heights (ny, nx) as rows that run away from an orthographic camera at an axis-aligned
     ``azimuth_deg`` (method.md: azimuth 0 looks towards +x, 90 towards +y), for
     :func:`shared_top_lengths` with that camera as view A."""
-    if not math.isclose(azimuth_deg / 90.0, round(azimuth_deg / 90.0), abs_tol=1e-9):
+    if not axis_aligned(azimuth_deg):
         raise InputError("azimuth_deg", f"the opposite-view bound needs a multiple of 90, got {azimuth_deg}")
     h = np.asarray(heights)
     return (h, h.T, h[:, ::-1], h.T[:, ::-1])[round(azimuth_deg / 90.0) % 4]
@@ -120,7 +135,7 @@ def shared_top_lengths(rows: np.ndarray, pitch_mm: float, elevation_a_deg: float
     """Length (mm) of each row's tops seen by both opposite views, exactly: ``rows`` (R, n) are
     heights (mm) with index 0 at view A's end (A looks towards higher indices, C the other way)."""
     h = np.asarray(rows, dtype=np.float64)
-    s_a, s_c = (math.tan(math.radians(e)) for e in (elevation_a_deg, elevation_c_deg))
+    s_a, s_c = _slopes(elevation_a_deg, elevation_c_deg)
     n = h.shape[1]
     left = np.arange(n) * pitch_mm
     right = left + pitch_mm
@@ -140,7 +155,7 @@ def shadow_envelope(row: np.ndarray, pitch_mm: float, elevation_a_deg: float, el
     falling behind it, C's rising before it. Tops are seen by both views where it equals the bar."""
     h = np.asarray(row, dtype=np.float64)
     x = np.asarray(x_mm, dtype=np.float64)[:, None]
-    s_a, s_c = (math.tan(math.radians(e)) for e in (elevation_a_deg, elevation_c_deg))
+    s_a, s_c = _slopes(elevation_a_deg, elevation_c_deg)
     left = np.arange(h.size) * pitch_mm
     right = left + pitch_mm
     lines = np.where(x >= right, h - s_a * (x - right), np.where(x <= left, h - s_c * (left - x), h))
@@ -157,8 +172,7 @@ def shared_top_shares(rows: np.ndarray, pitch_mm: float, elevation_a_deg: float,
     n = h.shape[1]
     left = np.arange(n) * pitch_mm
     shares = []
-    for elevation, far in ((elevation_a_deg, left + pitch_mm - n * pitch_mm), (elevation_c_deg, -left)):
-        s = math.tan(math.radians(elevation))
+    for s, far in zip(_slopes(elevation_a_deg, elevation_c_deg), (left + pitch_mm - n * pitch_mm, -left)):
         # the image of a row, in units of top length: the row, what stands above its far end, the base's side
         beyond = np.clip((h / s + far[None, :]).max(axis=1), 0.0, None)
         shares.append(float(shared / (h.shape[0] * n * pitch_mm + beyond.sum() + h.shape[0] * base_depth_mm / s)))
@@ -195,6 +209,9 @@ def _cube(values: np.ndarray) -> np.ndarray:
     return np.stack(np.meshgrid(values, values, values, indexing="ij"), -1).reshape(-1, 3)
 
 
+CANDIDATES = _cube(np.linspace(0.0, 1.0, GRID_LEVELS))  # the colour grid every inner minimum starts from
+
+
 def _to_each(reference: np.ndarray, candidates: np.ndarray) -> np.ndarray:
     """CIEDE2000 from ``reference`` (3,) to every candidate colour (K, 3)."""
     return delta_e_2000(np.broadcast_to(reference, candidates.shape), candidates)
@@ -217,7 +234,7 @@ def _zoom(refs: np.ndarray, weights, start: np.ndarray) -> tuple[float, np.ndarr
 
 def _grid_minima(cost: np.ndarray) -> np.ndarray:
     """Indices of the lowest :data:`REFINED_STARTS` local minima (against the 6 neighbours) of a
-    cost over the colours of ``_cube(np.linspace(0, 1, GRID_LEVELS))``."""
+    cost over the colours of :data:`CANDIDATES`."""
     cube = cost.reshape((GRID_LEVELS,) * 3)
     padded = np.pad(cube, 1, constant_values=np.inf)
     lowest = np.ones(cube.shape, dtype=bool)
@@ -231,9 +248,8 @@ def _grid_minima(cost: np.ndarray) -> np.ndarray:
 def _weighted_minimum(refs: np.ndarray, weights, on_grid: np.ndarray) -> tuple[float, np.ndarray]:
     """``min_c sum_i weights_i dE(refs_i, c)`` and its colour: the grid (``on_grid``: each
     reference's CIEDE2000 to the grid colours), then :func:`_zoom` from its lowest local minima."""
-    candidates = _cube(np.linspace(0.0, 1.0, GRID_LEVELS))
     cost = np.tensordot(np.asarray(weights, dtype=np.float64), on_grid, axes=1)
-    return min((_zoom(refs, weights, candidates[start]) for start in _grid_minima(cost)), key=lambda r: r[0])
+    return min((_zoom(refs, weights, CANDIDATES[start]) for start in _grid_minima(cost)), key=lambda r: r[0])
 
 
 def shared_top_bound(color_a: np.ndarray, top_targets: np.ndarray, fraction: float) -> SharedTopBound:
@@ -251,8 +267,7 @@ def shared_top_bound(color_a: np.ndarray, top_targets: np.ndarray, fraction: flo
     if a.shape != (3,) or not np.all(np.isfinite(a)) or not np.all(np.isfinite(tops)):
         raise InputError("targets", "expected finite linear RGB colours")
     check_number("fraction", fraction, 0.0, 1.0)
-    candidates = _cube(np.linspace(0.0, 1.0, GRID_LEVELS))
-    to_a, to_b = _to_each(a, candidates), np.stack([_to_each(t, candidates) for t in tops])
+    to_a, to_b = _to_each(a, CANDIDATES), np.stack([_to_each(t, CANDIDATES) for t in tops])
     best = SharedTopBound(0.0, 0.0, tuple(a))
     for lam in LAMBDAS:
         cost = to_a[None, :] + lam * to_b  # (T, K)
@@ -278,8 +293,7 @@ def _colour_minima(color_a: tuple[float, ...], color_c: tuple[float, ...]) -> tu
     """``mu(rho) = min_c [dE(A, c) + rho dE(C, c)]`` at :data:`RHOS` and the colours (linear RGB)
     that give it, as in :func:`shared_top_bound`: the grid, then refinements from its lowest local minima."""
     a, c = np.array(color_a), np.array(color_c)
-    candidates = _cube(np.linspace(0.0, 1.0, GRID_LEVELS))
-    on_grid = np.stack([_to_each(a, candidates), _to_each(c, candidates)])
+    on_grid = np.stack([_to_each(a, CANDIDATES), _to_each(c, CANDIDATES)])
     best = [_weighted_minimum((a, c), (1.0, rho), on_grid) for rho in RHOS]
     return np.array([b[0] for b in best]), np.array([b[1] for b in best])
 
@@ -320,8 +334,7 @@ def opposite_view_bound(color_a: np.ndarray, color_c: np.ndarray, pitch_mm: floa
     a, c = (np.asarray(x, dtype=np.float64) for x in (color_a, color_c))
     if a.shape != (3,) or c.shape != (3,) or not (np.all(np.isfinite(a)) and np.all(np.isfinite(c))):
         raise InputError("targets", "expected finite linear RGB colours")
-    opposite_top_fraction(pitch_mm, max_height_mm, length_mm, elevation_a_deg, elevation_c_deg, base_depth_mm)
-    s_a, s_c = (math.tan(math.radians(e)) for e in (elevation_a_deg, elevation_c_deg))
+    s_a, s_c = _opposite_slopes(pitch_mm, max_height_mm, length_mm, elevation_a_deg, elevation_c_deg, base_depth_mm)
     length, k_h = length_mm, max_height_mm
     d_a, d_c = base_depth_mm / s_a, base_depth_mm / s_c
     u_max, w_max = k_h / s_c, k_h / s_a

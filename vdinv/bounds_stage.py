@@ -20,11 +20,10 @@ is needed) get no bound.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from vdinv.bounds import (
+    axis_aligned,
     opposite_top_fraction,
     opposite_view_bound,
     rows_from,
@@ -39,9 +38,7 @@ from vdinv.scenes import Scene
 
 def _axis_aligned(view) -> bool:
     """Orthographic, oblique, at an azimuth that is a multiple of 90 degrees."""
-    quarter = view.azimuth_deg / 90.0
-    return (view.projection == "orthographic" and view.elevation_deg < 90.0
-            and math.isclose(quarter, round(quarter), abs_tol=1e-9))
+    return view.projection == "orthographic" and view.elevation_deg < 90.0 and axis_aligned(view.azimuth_deg)
 
 
 def _frames_grid(view, grid, base_depth_mm: float) -> bool:
@@ -90,7 +87,7 @@ def scene_bounds(scene: Scene, heights: np.ndarray | None = None) -> dict:
             color_a, color_c = _solid(targets[a]), _solid(targets[c])
             if color_a is None or color_c is None:
                 continue
-            length = (g.nx if round(va.azimuth_deg / 90.0) % 2 == 0 else g.ny) * g.pitch_mm
+            length = rows_from(np.empty((g.ny, g.nx)), va.azimuth_deg).shape[1] * g.pitch_mm
             f = opposite_top_fraction(g.pitch_mm, g.max_height_mm, length, va.elevation_deg, vc.elevation_deg, base)
             bound = opposite_view_bound(color_a, color_c, g.pitch_mm, g.max_height_mm, length, va.elevation_deg,
                                         vc.elevation_deg, base)
