@@ -1,5 +1,7 @@
 """The 3D analytic renderer against the brute-force ray caster and finite differences."""
 
+from dataclasses import replace
+
 import numba as nb
 import numpy as np
 import pytest
@@ -29,33 +31,38 @@ def design(seed, per_face=True, zeros=True):
     return heights, colors
 
 
-def reference(heights, colors, v, lateral=1, vertical=1):
+WALLS = replace(CANVAS, plate_sides="walls")  # the printed object's plate: border walls run down its sides
+
+
+def reference(heights, colors, v, lateral=1, vertical=1, canvas=CANVAS):
     b = rays(v, (NX * PITCH, NY * PITCH), lateral_samples=lateral, vertical_samples=vertical)
-    out = cast(heights, colors, PITCH, b.origins, b.directions, CANVAS.base_color, CANVAS.base_depth_mm,
-               CANVAS.background)
+    out = cast(heights, colors, PITCH, b.origins, b.directions, canvas.base_color, canvas.base_depth_mm,
+               canvas.background, canvas.plate_sides)
     return out.reshape(v.height, v.width, lateral * vertical, -1).mean(axis=2)
 
 
+@pytest.mark.parametrize("canvas", [CANVAS, WALLS], ids=lambda c: c.plate_sides)
 @pytest.mark.parametrize("projection", ["orthographic", "perspective"])
 @pytest.mark.parametrize("azimuth", [0, 30, 90, 135, 200, 270, 333])
-def test_hard_mode_matches_ray_caster(projection, azimuth):
+def test_hard_mode_matches_ray_caster(projection, azimuth, canvas):
     """At least 99.9% of pixel centres identical (to 1e-9), elevations 15 to 90, per-face colours."""
     heights, colors = design(azimuth)
     for elevation in (15, 45, 70, 90):
         v = view(projection, azimuth, elevation)
-        image = render_view(heights, colors, v, CANVAS, Step(name="hard"))
-        same = np.abs(image - reference(heights, colors, v)).max(-1) < 1e-9
+        image = render_view(heights, colors, v, canvas, Step(name="hard"))
+        same = np.abs(image - reference(heights, colors, v, canvas=canvas)).max(-1) < 1e-9
         assert same.mean() >= 0.999, (elevation, same.mean())
 
 
+@pytest.mark.parametrize("canvas", [CANVAS, WALLS], ids=lambda c: c.plate_sides)
 @pytest.mark.parametrize("projection", ["orthographic", "perspective"])
 @pytest.mark.parametrize("azimuth, elevation", [(0, 45), (30, 30), (135, 60), (250, 80), (10, 90)])
-def test_box_mode_matches_supersampled_reference(projection, azimuth, elevation):
+def test_box_mode_matches_supersampled_reference(projection, azimuth, elevation, canvas):
     """Mean absolute error at most 2e-3 against 8 x 8 hard samples per pixel (8 lateral columns)."""
     heights, colors = design(7)
     v = view(projection, azimuth, elevation, resolution=(64, 48))
-    image = render_view(heights, colors, v, CANVAS, Step(name="box"), lateral_samples=8)
-    assert np.abs(image - reference(heights, colors, v, 8, 8)).mean() <= 2e-3
+    image = render_view(heights, colors, v, canvas, Step(name="box"), lateral_samples=8)
+    assert np.abs(image - reference(heights, colors, v, 8, 8, canvas=canvas)).mean() <= 2e-3
 
 
 def test_rays_off_the_grid_see_the_background_and_the_base_side_is_seen():
@@ -64,6 +71,22 @@ def test_rays_off_the_grid_see_the_background_and_the_base_side_is_seen():
     image = render_view(heights, colors, v, CANVAS, Step(name="hard"))
     np.testing.assert_allclose(image[0, 0], CANVAS.background, atol=1e-12)
     assert np.any(np.abs(image - np.asarray(CANVAS.base_color)).max(-1) < 1e-12)
+
+
+def test_plate_walls_continue_the_border_bars_outer_walls():
+    """Where the base plate's side shows, ``plate_sides="walls"`` shows the outer wall colour of the
+    border bar above it, and those pixels' gradients reach that wall's colour (exact: the image is
+    linear in the colours)."""
+    heights, colors = design(1)
+    v = View(azimuth_deg=0, elevation_deg=10, projection="orthographic", resolution=(128, 128), extent_mm=30.0)
+    plain, walls = (render_view(heights, colors, v, c, Step(name="hard")) for c in (CANVAS, WALLS))
+    side = np.abs(plain - np.asarray(CANVAS.base_color)).max(-1) < 1e-12
+    assert side.sum() > 40
+    outer = colors[:, 0, 1]  # the -x walls of column 0, which this view faces
+    assert np.all(np.abs(walls[side][:, None] - outer[None]).max(-1).min(-1) < 1e-12)
+    g = np.repeat(side[..., None], 3, axis=-1).astype(np.float64)
+    _, grad_c = render_view_grad(heights, colors, v, WALLS, Step(name="hard"), g)
+    np.testing.assert_allclose(grad_c[:, 0, 1].sum(0), side.sum() * np.ones(3), rtol=1e-12)
 
 
 @pytest.mark.parametrize("step", [Step(name="logistic", tau_mm=0.1), Step(name="box")], ids=lambda s: s.name)

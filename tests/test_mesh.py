@@ -55,17 +55,18 @@ def test_every_face_has_the_colour_of_what_it_shows():
         ix, iy = min(int(x / P), h.shape[1] - 1), min(int(y / P), h.shape[0] - 1)
         if kind == "top":
             assert z == pytest.approx(h[iy, ix]) and np.allclose(mesh.face_colors[k], c[iy, ix, 0])
-        elif kind in ("base", "bottom"):
-            assert z <= 1e-12 and np.allclose(mesh.face_colors[k], BASE)
+        elif kind == "bottom":
+            assert z == pytest.approx(-T) and np.allclose(mesh.face_colors[k], BASE)
         else:
-            # a wall on a cell boundary: it belongs to the taller of the two cells beside it
+            # a wall on a cell boundary: it belongs to the taller of the two cells beside it; below
+            # the plate's top it is the plate's side, which continues the border bar's outer wall
             axis = 0 if kind in ("-x", "+x") else 1
             coord = (x, y)[axis] / P
             edge = int(round(coord))
             side = edge - 1 if kind in ("+x", "+y") else edge  # the cell whose face this is
             cell = (iy, side) if axis == 0 else (side, ix)
-            assert abs(coord - edge) < 1e-9 and z > 0
-            assert h[cell] >= z
+            assert abs(coord - edge) < 1e-9 and kind != "base"
+            assert h[cell] >= z if z > 0 else edge in (0, h.shape[1 - axis])
             np.testing.assert_allclose(mesh.face_colors[k], c[cell][KINDS.index(kind)])
 
 

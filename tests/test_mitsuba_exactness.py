@@ -27,7 +27,7 @@ BOX_SPP, BOX_LATERAL, BOX_MAE = 4096, 64, 2e-3
 def _compare(mi_scene, names, design, step, spp, lateral, tmp_path):
     printer = load_printer("ideal")
     canvas = Canvas(pitch_mm=design.pitch_mm, base_color=(1.0, 1.0, 1.0), base_depth_mm=printer.base_thickness_mm,
-                    background=(0.0, 0.0, 0.0))
+                    plate_sides="walls", background=(0.0, 0.0, 0.0))
     out = []
     for i, name in enumerate(names):
         got = render_view(mi_scene, i, spp, 0).rgb

@@ -106,4 +106,7 @@ def test_the_colour_shell_follows_the_exposed_faces():
     np.testing.assert_allclose(c[z(1.94), 5, 5], 0.0)  # just under its top
     np.testing.assert_allclose(c[z(0.3), 5, 5], 1.0)  # deep inside: the white core
     np.testing.assert_allclose(c[z(-0.5), 2, 2], 1.0)  # the plate
+    np.testing.assert_allclose(c[z(-0.5), 2, 0], 0.2)  # its -x side continues bar (0, 0)'s -x wall
+    np.testing.assert_allclose(c[z(-0.5), 7, 6], 0.8)  # its +y side, bar (1, 1)'s +y wall
+    np.testing.assert_allclose(c[z(-0.94), 2, 1], 1.0)  # nearer the bottom than the side: the base colour
     np.testing.assert_allclose(c[z(-0.06), 1, 5], 0.0)  # the plate's top under a bar of height 0 is its top

@@ -51,10 +51,12 @@ def settings_for(scene: Scene, *, tier: str | None = None, spp: int | None = Non
 
 
 def printed_canvas(scene: Scene, printer: Printer) -> Canvas:
-    """The analytic model's canvas of the printed object: the printer's plate (its base colour and
-    thickness) and the scene's background."""
+    """The analytic model's canvas of the printed object: the printer's plate (its thickness; its
+    sides continue the border bars' outer walls, as :mod:`vdinv.mesh` prints them) and the scene's
+    background."""
     return Canvas(pitch_mm=scene.grid.pitch_mm, base_color=tuple(printer.base_color),
-                  base_depth_mm=printer.base_thickness_mm, background=tuple(scene.render.background))
+                  base_depth_mm=printer.base_thickness_mm, plate_sides="walls",
+                  background=tuple(scene.render.background))
 
 
 def analytic_images(scene: Scene, heights: np.ndarray, colors: np.ndarray,

@@ -11,7 +11,9 @@ the running max ``M_k`` (``M_-1 = -z`` where the ray enters the footprint: posit
 below the base top and sees the base) the breakpoints ``M_-1, a_0, M_0, a_1, M_1, ...`` with
 ``a_k = max(nu_k, M_{k-1})`` are those of the 2D model, and the ray (label 0) sees
 ``L_0 + sum_k S(b_k) (L_{k+1} - L_k)``: the base below ``M_-1``, then per cell the wall it enters
-through and the top, and the background once it leaves the footprint. ``S`` is the step of
+through and the top, and the background once it leaves the footprint. The base plate's side
+(``Canvas.plate_sides``) has the base colour, or continues the wall of the border cell the ray
+enters, as the printed mesh does. ``S`` is the step of
 :mod:`vdinv.steps`, evaluated on ``-b`` (the ray passes above breakpoint ``b`` iff ``b < 0``):
 
 - ``hard``: ``S = [b < 0]``;
@@ -46,6 +48,7 @@ import numpy as np
 
 from vdinv.allocator import retain_freed_memory
 from vdinv.cameras import RayBundle, View, rays
+from vdinv.errors import check_choice
 from vdinv.steps import LOGISTIC_WINDOW, Step
 
 retain_freed_memory()  # each render allocates and frees its images: keep them off fresh pages
@@ -53,6 +56,7 @@ retain_freed_memory()  # each render allocates and frees its images: keep them o
 FACES = ("top", "-x", "+x", "-y", "+y")
 MODES = {"hard": 0, "logistic": 1, "box": 2}
 BASE, BACKGROUND = -2, -1
+PLATE_SIDES = ("base", "walls")
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -133,7 +137,7 @@ def _cross(lo, hi, s_lo, s, ds, src, weight, faces, base, background, grad, nc, 
 
 @nb.njit(cache=True, inline="always")
 def _trace(origins, directions, r, up, persp, half_ds, h, faces, per_face, pitch, zmax, mode, tau, base, base_depth,
-           background, grad, weight, nc, pixels, p, grad_h, grad_faces):
+           plate_walls, background, grad, weight, nc, pixels, p, grad_h, grad_faces):
     """Ray ``r`` of pixel ``p``, with weight ``weight``: adds to the pixel's colour or, with ``grad``,
     to the gradients (see :func:`_cross`).
 
@@ -186,18 +190,20 @@ def _trace(origins, directions, r, up, persp, half_ds, h, faces, per_face, pitch
         s, ds, s_prev = 1.0, 0.0, 1.0
         prev = (iy * nx + ix) * nf
     else:
-        # below the base plate (background), its side (base), then the wall of the first cell
+        # below the base plate (background), its side (the base, or the first cell's wall continued
+        # down with ``plate_walls``), then the wall of the first cell
         running, arg = -(o2 + t0 * d2), -1
+        face = 0 if ax_in < 0 else (1 if d0 > 0.0 else 2) if ax_in == 0 else (3 if d1 > 0.0 else 4)
+        prev = (iy * nx + ix) * nf + (face if per_face else 0)
+        side = prev if plate_walls and ax_in >= 0 else BASE
         half = _half_width(t0, ax_in, d0, d1, d2, up, persp, half_ds)
         s, ds = _step(running - base_depth, half, mode, tau)
-        s_prev = _cross(BACKGROUND, BASE, 1.0, s, ds, -1, weight, faces, base, background, grad, nc, pixels, p, grad_h,
+        s_prev = _cross(BACKGROUND, side, 1.0, s, ds, -1, weight, faces, base, background, grad, nc, pixels, p, grad_h,
                         grad_faces)
         if s == 0.0 and ds == 0.0:
             return
-        face = 0 if ax_in < 0 else (1 if d0 > 0.0 else 2) if ax_in == 0 else (3 if d1 > 0.0 else 4)
-        prev = (iy * nx + ix) * nf + (face if per_face else 0)
         s, ds = _step(running, half, mode, tau)
-        s_prev = _cross(BASE, prev, s_prev, s, ds, -1, weight, faces, base, background, grad, nc, pixels, p, grad_h,
+        s_prev = _cross(side, prev, s_prev, s, ds, -1, weight, faces, base, background, grad, nc, pixels, p, grad_h,
                         grad_faces)
     t_in, axis_in = t_start, ax_in
     near = running  # with (s, ds) the step of the last breakpoint, reused while it repeats
@@ -266,7 +272,7 @@ def _kernel(mode: int, grad: bool, nc: int, per_face: bool):
     # helpers do the same) it does not incref and decref the arrays of every inlined call, per ray.
     @nb.njit(cache=True, _nrt=False, error_model="numpy")
     def chunk(first, last, origins, directions, up, persp, half_ds, h, faces, pitch, zmax, tau, base, base_depth,
-              background, pixels, grad_h, grad_faces):
+              plate_walls, background, pixels, grad_h, grad_faces):
         k = origins.shape[0] // pixels.shape[0]
         weight = 1.0 / k
         for p in range(first, last):
@@ -275,18 +281,18 @@ def _kernel(mode: int, grad: bool, nc: int, per_face: bool):
                     pixels[p, c] = 0.0
             for r in range(p * k, (p + 1) * k):
                 _trace(origins, directions, r, up, persp, half_ds, h, faces, per_face, pitch, zmax, mode, tau, base,
-                       base_depth, background, grad, weight, nc, pixels, p, grad_h, grad_faces)
+                       base_depth, plate_walls, background, grad, weight, nc, pixels, p, grad_h, grad_faces)
 
     @nb.njit(parallel=True, cache=True)
-    def run(origins, directions, up, persp, half_ds, h, faces, pitch, tau, base, base_depth, background, pixels,
-            grad_h, grad_faces):
+    def run(origins, directions, up, persp, half_ds, h, faces, pitch, tau, base, base_depth, plate_walls, background,
+            pixels, grad_h, grad_faces):
         zmax = h.max()
         count = pixels.shape[0]
         blocks = grad_h.shape[0]
         for b in nb.prange(blocks):
             for c in range(b, (count + CHUNK - 1) // CHUNK, blocks):
                 chunk(c * CHUNK, min((c + 1) * CHUNK, count), origins, directions, up, persp, half_ds, h, faces, pitch,
-                      zmax, tau, base, base_depth, background, pixels, grad_h[b], grad_faces[b])
+                      zmax, tau, base, base_depth, plate_walls, background, pixels, grad_h[b], grad_faces[b])
 
     return run
 
@@ -299,12 +305,18 @@ def face_colors(colors: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True, kw_only=True)
 class Canvas:
     """What every render shares: pitch (mm), the base plate under the footprint (its colour, linear
-    RGB, and how far its sides reach below ``z = 0``, mm) and the background colour (linear RGB)."""
+    RGB, and how far its sides reach below ``z = 0``, mm), what its sides show (``plate_sides``:
+    ``"base"``, the base colour; ``"walls"``, each border bar's outer wall continued down, in that
+    wall's colour, as :mod:`vdinv.mesh` prints it) and the background colour (linear RGB)."""
 
     pitch_mm: float
     base_color: tuple[float, ...] = (0.0, 0.0, 0.0)
     base_depth_mm: float = 0.0
+    plate_sides: str = "base"
     background: tuple[float, ...] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        check_choice("plate_sides", self.plate_sides, PLATE_SIDES)
 
 
 @dataclass(frozen=True)
@@ -342,7 +354,7 @@ def _run(heights, colors, view, canvas, step, lateral_samples, pixels, grad_h, g
     _kernel(prep.mode, grad_h.shape[1] > 0, faces.shape[1], faces.shape[0] > heights.size)(
         b.origins, b.directions, b.up, b.perspective, 0.5 * b.pixel_height,
         np.ascontiguousarray(heights, dtype=np.float64), faces, canvas.pitch_mm, prep.tau,
-        np.asarray(canvas.base_color, dtype=np.float64), canvas.base_depth_mm,
+        np.asarray(canvas.base_color, dtype=np.float64), canvas.base_depth_mm, canvas.plate_sides == "walls",
         np.asarray(canvas.background, dtype=np.float64), pixels, grad_h, grad_faces)
 
 

@@ -79,8 +79,9 @@ def shell_voxel_mm(pitch_mm: float, shell_mm: float) -> float:
 def shell_colors(heights: np.ndarray, faces: np.ndarray, pitch_mm: float, base_thickness_mm: float,
                  base_color: np.ndarray, shell_mm: float, voxel_mm: float) -> np.ndarray:
     """The colour (linear RGB) of every voxel of the printed object as a full-colour printer
-    deposits it: within ``shell_mm`` of an exposed face, the colour of the nearest one; deeper
-    inside, and on the plate's sides and bottom, the base colour.
+    deposits it: within ``shell_mm`` of an exposed face, the colour of the nearest one (the plate's
+    sides continue the border bars' outer walls, as :mod:`vdinv.mesh` prints them); deeper inside,
+    and at the plate's bottom, the base colour.
 
     ``heights`` (ny, nx) mm; ``faces`` (ny, nx, 5, 3) per face (top, -x, +x, -y, +y). Returns
     (nz, ny s, nx s, 3) for cubic voxels of ``voxel_mm`` (``s = pitch_mm / voxel_mm`` per bar) from
@@ -94,13 +95,11 @@ def shell_colors(heights: np.ndarray, faces: np.ndarray, pitch_mm: float, base_t
     y = ((np.arange(ny * s) + 0.5) * voxel_mm)[None, :, None]
     ix, iy = np.arange(nx * s) // s, np.arange(ny * s) // s
     ux, uy = x - ix * pitch_mm, y - iy[:, None] * pitch_mm  # position inside the bar, from its low side
-    pad = np.pad(heights, 1, constant_values=0.0)
+    pad = np.pad(heights, 1, constant_values=-base_thickness_mm)  # outside the grid: the plate's sides are exposed
     h = heights[iy][:, ix][None]
     near = [pad[1:-1, :-2], pad[1:-1, 2:], pad[:-2, 1:-1], pad[2:, 1:-1]]  # -x, +x, -y, +y neighbours
     offsets = [ux, pitch_mm - ux, uy, pitch_mm - uy]
-    width, depth = nx * pitch_mm, ny * pitch_mm
-    plate = np.minimum(z + base_thickness_mm,
-                       np.where(z < 0, np.minimum(np.minimum(x, width - x), np.minimum(y, depth - y)), np.inf))
+    plate = np.broadcast_to(z + base_thickness_mm, (nz, ny * s, nx * s))  # to the plate's bottom
     dist = [np.broadcast_to(h - z, plate.shape)]
     for nb, off in zip(near, offsets):
         dist.append(np.where(z > nb[iy][:, ix][None], np.broadcast_to(off, plate.shape), np.inf))

@@ -8,8 +8,9 @@ Every output triangle comes from one input box and one of its faces; that gives 
 - a bar box's top: the bar's top colour; its walls: the bar's colour for that face, so a wall
   between two bars of different heights, which only the taller bar contributes, takes the taller
   bar's colour;
-- a plate box's top (seen where the bar has height 0): the bar's top colour; its other faces (the
-  plate's sides and bottom): the base colour;
+- a plate box's top (seen where the bar has height 0): the bar's top colour; its sides (the
+  plate's sides, on the grid's border): the bar's colour for that face, so each border bar's outer
+  wall runs down to the plate's bottom (kind that face's); its bottom: the base colour;
 - a border box (the optional raised frame around the grid, from the plate's bottom up to
   ``border_height_mm``): the base colour on every face, kind "base" (its underside "bottom").
 
@@ -122,10 +123,9 @@ def build_mesh(heights: np.ndarray, colors: np.ndarray, pitch_mm: float, *, base
         elif role == "border":
             colours[sl] = base
             kinds[sl] = np.where(f == 6, 6, 5)
-        else:
-            top = f == 0
-            colours[sl] = np.where(top[:, None], faces[iy, ix, 0], base)
-            kinds[sl] = np.where(top, 0, np.where(f == 6, 6, 5))
+        else:  # the plate under a bar: its top and sides in the bar's face colours, its bottom in the base colour
+            colours[sl] = np.where((f == 6)[:, None], base, faces[iy, ix][np.minimum(f, 4)])
+            kinds[sl] = f
     return BarMesh(vertices, tris, colours, kinds)
 
 

@@ -3,8 +3,9 @@
 Fine-tuning moves heights continuously, and the printable mesh (:mod:`vdinv.mesh`) changes its
 topology whenever two neighbours swap order. This mesh does not: bar ``(iy, ix)`` is a closed box
 over its cell from the plate's bottom ``z = -t`` to its top ``z = h``, with a ring of vertices at
-the plate's top ``z = 0`` that splits each wall into a plate part (base colour) and a bar part
-(the bar's face colour). Each box is inset by :data:`INSET_MM` from its cell's sides, so
+the plate's top ``z = 0`` that splits each wall into a plate part and a bar part, both in the
+bar's face colour (on the grid's border the plate's side continues the bar's outer wall, as
+:mod:`vdinv.mesh` prints it; the bottom has the base colour). Each box is inset by :data:`INSET_MM` from its cell's sides, so
 neighbours never touch: coplanar touching walls made Mitsuba's projective integrators sample
 spurious silhouette edges along the contacts (height gradients off by a factor of 100 for a bar
 with four neighbours); with the inset they vanish, and the slits (2 um wide) cover about 1% of
@@ -21,13 +22,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-BASE = -1  # colour source of the plate: the base colour
+BASE = -1  # colour source of the plate's bottom: the base colour
 INSET_MM = 1e-3  # how far each box stays inside its cell (1e-4 mm was too little to cure the contacts)
 QUADS = np.array([[8, 9, 10, 11],  # top
                   [0, 3, 2, 1],  # bottom
                   [4, 8, 11, 7], [5, 6, 10, 9], [4, 5, 9, 8], [7, 11, 10, 6],  # bar walls -x, +x, -y, +y
                   [0, 4, 7, 3], [1, 2, 6, 5], [0, 1, 5, 4], [3, 7, 6, 2]])  # plate walls -x, +x, -y, +y
-QUAD_FACE = np.array([0, BASE, 1, 2, 3, 4, BASE, BASE, BASE, BASE])  # face index (top, -x, +x, -y, +y) per quad
+QUAD_FACE = np.array([0, BASE, 1, 2, 3, 4, 1, 2, 3, 4])  # face index (top, -x, +x, -y, +y) per quad
+PLATE_QUAD = np.arange(10) >= 6
 
 
 @dataclass(frozen=True)
@@ -35,7 +37,8 @@ class RenderMesh:
     """``positions`` (V, 3) mm, with ``z`` ignored where ``vertex_bar`` (V,) names a bar (flat index
     ``iy * nx + ix``; -1: a fixed vertex); ``faces`` (F, 3); per triangle its ``bar`` (F,) and
     colour ``source`` (F,): a flat index ``bar * 5 + face`` into per-face colours (top, -x, +x,
-    -y, +y), or :data:`BASE`; ``wall`` (F,) the wall's face index 1-4 for bar walls, else 0."""
+    -y, +y), or :data:`BASE`; ``wall`` (F,) the wall's face index 1-4 for bar walls, else 0; ``plate``
+    (F,) whether the triangle is of the box's plate part (its walls and bottom)."""
 
     positions: np.ndarray
     vertex_bar: np.ndarray
@@ -43,6 +46,7 @@ class RenderMesh:
     bar: np.ndarray
     source: np.ndarray
     wall: np.ndarray
+    plate: np.ndarray
 
     def vertices(self, heights: np.ndarray) -> np.ndarray:
         """Vertex positions (V, 3) mm for ``heights`` (ny, nx) mm."""
@@ -70,7 +74,8 @@ def render_mesh(ny: int, nx: int, pitch_mm: float, base_thickness_mm: float) -> 
     source = np.where(per_quad[None] == BASE, BASE, bar[:, None] * 5 + per_quad[None]).ravel()
     wall = np.broadcast_to(np.tile(np.where((np.arange(10) >= 2) & (np.arange(10) < 6), QUAD_FACE, 0), 2),
                            (len(bar), 20)).ravel()
-    return RenderMesh(positions.reshape(-1, 3), vertex_bar.ravel(), faces, np.repeat(bar, 20), source, wall)
+    plate = np.broadcast_to(np.tile(PLATE_QUAD | (QUAD_FACE == BASE), 2), (len(bar), 20)).ravel()
+    return RenderMesh(positions.reshape(-1, 3), vertex_bar.ravel(), faces, np.repeat(bar, 20), source, wall, plate)
 
 
 def visible_patches(mesh: RenderMesh, heights: np.ndarray, pitch_mm: float) -> tuple[np.ndarray, np.ndarray]:
@@ -93,9 +98,8 @@ def visible_patches(mesh: RenderMesh, heights: np.ndarray, pitch_mm: float) -> t
     area[walls] *= share
     centre[walls, 2] = 0.5 * (top + np.minimum(low, top))
     iy, ix = mesh.bar // nx, mesh.bar % nx
-    plate = mesh.source == BASE
     normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     outward = ((normal[:, 0] < 0) & (ix == 0)) | ((normal[:, 0] > 0) & (ix == nx - 1)) | \
               ((normal[:, 1] < 0) & (iy == 0)) | ((normal[:, 1] > 0) & (iy == ny - 1)) | (normal[:, 2] < 0)
-    area[plate & ~outward] = 0.0
+    area[mesh.plate & ~outward] = 0.0
     return area, centre
