@@ -38,7 +38,7 @@ def test_unknown_printer_and_bad_profiles(tmp_path):
     path = tmp_path / "mine.toml"
     text = (load_printer.__globals__["_shipped"]()["fdm-4color"]).read_text()
     path.write_text(text.replace("layer_height_mm = 0.2", "layer_height_mm = -0.2"))
-    with pytest.raises(InputError, match=r"layer_height_mm: -0.2 is outside the valid range \[0, inf\]"):
+    with pytest.raises(InputError, match=r"layer_height_mm: -0.2 is outside the valid range \[0, 10\]"):
         load_printer(str(path))
     path.write_text(text.replace("[palette]", "[palette]\ngold = [1.2, 0.8, 0.1]"))
     with pytest.raises(InputError, match=r"palette.gold: values must lie in \[0, 1\]"):

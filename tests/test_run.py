@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from vdinv.cli import main
+from vdinv.cli import EXIT_INTERNAL, main
 from vdinv.run_stage import STAGES
 
 SCENE = """
@@ -61,8 +61,8 @@ def test_a_run_writes_every_stage_and_resumes_after_a_failure(scene_file, tmp_pa
         raise RuntimeError("the renderer fell over")
 
     monkeypatch.setattr(run_stage, "gallery", broken)
-    with pytest.raises(RuntimeError):
-        main(["run", str(scene_file), "--printer", "polyjet-j850", "--out", str(out)])
+    assert main(["run", str(scene_file), "--printer", "polyjet-j850", "--out", str(out)]) == EXIT_INTERNAL
+    assert "internal error: RuntimeError: the renderer fell over" in capsys.readouterr().err  # one line, no traceback
     done_before = {s: (out / s / "stage.json").is_file() for s in STAGES[:-1]}
     assert done_before == {"design": True, "printability": True, "export": True, "check": True, "finetune": True,
                            "gallery": False}

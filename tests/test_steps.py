@@ -69,7 +69,7 @@ def test_box_is_the_pixel_average_of_hard_rays():
 
 
 def test_bad_step_and_rays_are_rejected():
-    with pytest.raises(InputError, match="step: unknown value 'smoothstep'; valid: hard, logistic, box"):
+    with pytest.raises(InputError, match="name: unknown value 'smoothstep'; valid: hard, logistic, box"):
         Step(name="smoothstep")
     with pytest.raises(InputError, match="tau_mm"):
         Step(name="logistic", tau_mm=0.0)

@@ -4,6 +4,7 @@ the run's key so that a checkpoint of another run is never resumed."""
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -23,9 +24,15 @@ def load_checkpoint(path: Path, key: str) -> tuple[dict, dict[str, np.ndarray]] 
     of another run (another key) is an error naming ``--resume``."""
     if not path.is_file():
         return None
-    with np.load(path) as data:
-        meta = json.loads(str(data["meta"]))
-        if meta.pop("key") != key:
-            raise InputError("--resume", f"{path} belongs to another run (scene, settings, design or printer); "
-                                         "remove it or drop --resume")
-        return meta, {k: data[k] for k in data.files if k != "meta"}
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(str(data["meta"]))
+            found = meta.pop("key")
+            arrays = {k: data[k] for k in data.files if k != "meta"}
+    except (OSError, ValueError, KeyError, EOFError, TypeError, AttributeError, zipfile.BadZipFile) as err:
+        raise InputError("--resume", f"{path} is not a readable checkpoint ({type(err).__name__}: {err}); "
+                                     "remove it or drop --resume") from None
+    if found != key:
+        raise InputError("--resume", f"{path} belongs to another run (scene, settings, design or printer); "
+                                     "remove it or drop --resume")
+    return meta, arrays

@@ -465,9 +465,26 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+EXIT_INTERNAL = 3  # an error in vdinv itself, not in the input (1 stays a failed check)
+
+
+def check_out_dir(path: str | None) -> None:
+    """Refuse an ``--out`` that cannot become a folder before any work starts: an existing file, a
+    path under a file, or one under a folder that cannot be written (nothing is created here)."""
+    if path is None:
+        return
+    p = Path(path).absolute()
+    existing = next(q for q in (p, *p.parents) if q.exists())
+    if not existing.is_dir():
+        raise InputError("--out", f"{existing} is an existing file; give a folder")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise InputError("--out", f"cannot write into {existing}")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
+        check_out_dir(getattr(args, "out", None))
         return args.run(args)
     except InputError as err:
         print(f"vdinv {args.command}: error: {err}", file=sys.stderr)
@@ -478,6 +495,15 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"vdinv {args.command}: interrupted; rerun the same command to resume", file=sys.stderr)
         return 130
+    except OSError as err:  # the machine refused a read or a write (disk full, permissions)
+        print(f"vdinv {args.command}: error: {err.filename or 'a file'}: {err.strerror or err}", file=sys.stderr)
+        return 2
+    except Exception as err:  # noqa: BLE001 - one line instead of a traceback; VDINV_DEBUG=1 shows it
+        if os.environ.get("VDINV_DEBUG"):
+            raise
+        print(f"vdinv {args.command}: internal error: {type(err).__name__}: {err} (please report it with the command; "
+              f"VDINV_DEBUG=1 shows the traceback)", file=sys.stderr)
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":

@@ -6,6 +6,7 @@ import dataclasses
 import hashlib
 import json
 import tomllib
+import types
 import typing
 from collections.abc import Mapping
 from functools import lru_cache
@@ -24,6 +25,32 @@ def _tupled(value: Any) -> Any:
     return value
 
 
+def _qualified(field: str, where: str) -> str:
+    """``field`` as named by a table's own checks, under the dotted prefix ``where``: a spec may
+    name its fields bare (``color``) or with its table's name (``target.color``)."""
+    if field.startswith(where):
+        return field
+    table = where.rstrip(".").rsplit(".", 1)[-1]
+    if table and where.endswith(table + ".") and (field == table or field.startswith(table + ".")):
+        return where[:-len(table) - 1] + field
+    return where + field
+
+
+def _check_type(field: str, value: Any, kind: Any) -> None:
+    """Reject a TOML value whose type cannot be ``kind``: strings, booleans and arrays are checked
+    here; numbers and their ranges by each spec's own checks."""
+    union = typing.get_origin(kind) in (typing.Union, types.UnionType)
+    if value is None and union and type(None) in typing.get_args(kind):
+        return
+    options = [k for k in typing.get_args(kind) if k is not type(None)] if union else [kind]
+    if all(k is str for k in options) and not isinstance(value, str):
+        raise InputError(field, f"expected a string, got {value!r}")
+    if all(k is bool for k in options) and not isinstance(value, bool):
+        raise InputError(field, f"expected true or false, got {value!r}")
+    if all(typing.get_origin(k) is tuple for k in options) and not isinstance(value, list):
+        raise InputError(field, f"expected an array, got {value!r}")
+
+
 def from_mapping(cls: type[T], data: Mapping[str, Any], where: str = "") -> T:
     """Build dataclass ``cls`` from ``data``; nested dataclass fields come from sub-tables.
 
@@ -36,6 +63,10 @@ def from_mapping(cls: type[T], data: Mapping[str, Any], where: str = "") -> T:
     unknown = sorted(set(data) - set(fields))
     if unknown:
         raise InputError(where + unknown[0], f"unknown key; valid keys: {', '.join(sorted(fields))}")
+    missing = [n for n, f in fields.items() if n not in data and f.default is dataclasses.MISSING
+               and f.default_factory is dataclasses.MISSING]
+    if missing:
+        raise InputError(where + missing[0], "missing: this key is required")
     kwargs = {}
     for name, value in data.items():
         kind = hints[name]
@@ -47,12 +78,12 @@ def from_mapping(cls: type[T], data: Mapping[str, Any], where: str = "") -> T:
                 raise InputError(where + name, "expected an array of tables")
             kwargs[name] = tuple(from_mapping(args[0], v, f"{where}{name}[{i}].") for i, v in enumerate(value))
         else:
+            _check_type(where + name, value, kind)
             kwargs[name] = _tupled(value)
     try:
         return cls(**kwargs)
     except InputError as err:
-        name = err.field if err.field.startswith(where) else where + err.field  # specs may name their table
-        raise InputError(name, str(err).split(": ", 1)[1]) from None
+        raise InputError(_qualified(err.field, where), str(err).split(": ", 1)[1]) from None
     except TypeError as err:
         raise InputError(where.rstrip(".") or cls.__name__, str(err)) from None
 
@@ -63,9 +94,13 @@ def load_toml(cls: type[T], path: str | Path) -> T:
     if not p.is_file():
         raise InputError(str(path), "file not found")
     try:
-        data = tomllib.loads(p.read_text())
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as err:
+        raise InputError(str(path), f"not a UTF-8 text file, as TOML must be ({err.reason} at byte {err.start})") from None
     except tomllib.TOMLDecodeError as err:
         raise InputError(str(path), f"not valid TOML: {err}") from None
+    except OSError as err:
+        raise InputError(str(path), f"cannot read the file ({err.strerror})") from None
     return from_mapping(cls, data)
 
 

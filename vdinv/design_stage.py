@@ -27,7 +27,7 @@ from vdinv.designs import Design, save
 from vdinv.io import atomic_write, write_json
 from vdinv.optimize import (Checkpoint, OptimizerSettings, coarse_shape, initial_design, optimize, project,
                             split_axes)
-from vdinv.predict_stage import predict
+from vdinv.predict_stage import object_masks, predict
 from vdinv.printers import Printer
 from vdinv.scenes import Scene
 
@@ -64,6 +64,7 @@ def design(scene: Scene, out: Path, *, resume: bool = False, steps: int | None =
     """Optimise the scene's design, save it, predict and score it; returns the design and metrics."""
     from tqdm import tqdm
 
+    object_masks(scene, np.zeros((scene.grid.ny, scene.grid.nx)))  # every view must see the grid, before any work
     settings = scene.design.settings()
     if steps is not None:
         settings = replace(settings, steps=steps)

@@ -59,8 +59,8 @@ def load(path: str | Path) -> Design:
     try:
         with np.load(p, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
-    except (OSError, ValueError, zipfile.BadZipFile) as err:
-        raise InputError(str(path), f"not a readable .npz design file ({err})") from None
+    except (OSError, ValueError, EOFError, TypeError, AttributeError, zipfile.BadZipFile) as err:
+        raise InputError(str(path), f"not a readable .npz design file ({type(err).__name__}: {err})") from None
     unknown = sorted(set(arrays) - set(KEYS))
     if unknown:
         raise InputError(f"{path}: {unknown[0]}", f"unknown key; valid keys: {', '.join(KEYS)}")
@@ -68,8 +68,8 @@ def load(path: str | Path) -> Design:
         if key not in arrays:
             raise InputError(f"{path}: {key}", "missing")
     pitch = arrays["pitch_mm"]
-    if pitch.shape != ():
-        raise InputError(f"{path}: pitch_mm", f"expected a scalar, got shape {pitch.shape}")
+    if pitch.shape != () or pitch.dtype.kind not in "iuf":
+        raise InputError(f"{path}: pitch_mm", f"expected a real number (mm), got {pitch.dtype} of shape {pitch.shape}")
     try:
         return Design(arrays["heights"], arrays["colors"], float(pitch), arrays.get("face_colors"))
     except InputError as err:

@@ -34,8 +34,9 @@ def check_number(field: str, value: object, lo: float = -math.inf, hi: float = m
     """Return ``value`` as a float (or int) if it is a finite number in the stated interval."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise InputError(field, f"expected a number, got {value!r}")
-    if integer and float(value) != int(value):
-        raise InputError(field, f"expected an integer, got {value!r}")
+    if integer and not isinstance(value, (int, np.integer)):
+        if not math.isfinite(value) or not float(value).is_integer():
+            raise InputError(field, f"expected an integer, got {value!r}")
     v = int(value) if integer else float(value)
     bad_lo = v <= lo if lo_open else v < lo
     bad_hi = v >= hi if hi_open else v > hi
@@ -46,13 +47,27 @@ def check_number(field: str, value: object, lo: float = -math.inf, hi: float = m
     return v
 
 
+def _short(value: object, limit: int = 60) -> str:
+    """``repr(value)``, cut to ``limit`` characters."""
+    if isinstance(value, np.ndarray):
+        return f"an array of {value.dtype} of shape {value.shape}"
+    text = " ".join(repr(value).split())
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
 def check_array(field: str, value: object, *, ndim: int | tuple[int, ...], lo: float = -math.inf,
                 hi: float = math.inf, shape: dict[int, int] | None = None) -> np.ndarray:
     """Return ``value`` as a float64 array after checking dimensions, NaN/inf and value range.
 
     ``shape`` maps axis index to its required length.
     """
-    arr = np.asarray(value, dtype=np.float64)
+    try:
+        raw = np.asarray(value)
+    except ValueError:  # ragged nesting
+        raw = None
+    if raw is None or raw.dtype.kind not in "iuf":
+        raise InputError(field, f"expected an array of real numbers with rows of equal length, got {_short(value)}")
+    arr = raw.astype(np.float64)
     ndims = (ndim,) if isinstance(ndim, int) else ndim
     if arr.ndim not in ndims:
         raise InputError(field, f"expected {' or '.join(map(str, ndims))} dimensions, got shape {arr.shape}")

@@ -43,8 +43,14 @@ def object_masks(scene: Scene, heights: np.ndarray, base_depth_mm: float | None 
     depth = scene.render.base_depth_mm if base_depth_mm is None else base_depth_mm
     cover = Canvas(pitch_mm=scene.grid.pitch_mm, base_color=(1.0,), base_depth_mm=depth, background=(0.0,))
     ones = np.ones(heights.shape + (1,))
-    return [render_view(heights, ones, v.camera(), cover, Step(name="box"), lateral_samples=MASK_SAMPLES)[..., 0] > 0.5
-            for v in scene.views]
+    masks = [render_view(heights, ones, v.camera(), cover, Step(name="box"), lateral_samples=MASK_SAMPLES)[..., 0] > 0.5
+             for v in scene.views]
+    for i, mask in enumerate(masks):
+        if not mask.any():
+            raise InputError(f"views[{i}]", "no pixel of this view sees the grid: frame it with target_mm, extent_mm "
+                                            "(orthographic) or distance_mm and fov_deg (perspective), or a larger "
+                                            "resolution")
+    return masks
 
 
 def score(scene: Scene, images: list[np.ndarray], targets: tuple[np.ndarray, ...],
@@ -67,6 +73,7 @@ def predict(scene: Scene, design: Design, out: Path, step: Step | None = None, *
     ``problem`` is the scene's (``scene.problem()``) when the caller has it already: its targets are
     then not read again."""
     check_fits(design, scene)
+    masks = object_masks(scene, design.heights)
     if scene.grid.colors == "faces" and design.face_colors is None:
         design = replace(design, face_colors=face_colors(design.colors))
     step = step or scene.render.step_function()
@@ -76,6 +83,6 @@ def predict(scene: Scene, design: Design, out: Path, step: Step | None = None, *
         meta = {"scene": scene.name, "view": i, "step": step.name}
         write_view(out / "views" / f"view_{i}_target", tgt, meta)
         write_view(out / "views" / f"view_{i}_predicted", img, meta)
-    metrics = score(scene, images, problem.targets, object_masks(scene, design.heights))
+    metrics = score(scene, images, problem.targets, masks)
     write_json(out / "metrics.json", metrics)
     return metrics

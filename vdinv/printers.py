@@ -20,6 +20,7 @@ from vdinv.config import load_toml
 from vdinv.errors import InputError, check_array, check_choice, check_number
 
 TECHNOLOGIES = ("ideal", "polyjet", "fdm", "other")
+MAX_FEATURE_MM = 10.0  # no printer resolves, layers or bleeds over more than this (mm): a larger value is a typo
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -56,7 +57,7 @@ class Printer:
             raise InputError("name", "a non-empty string is required")
         check_choice("technology", self.technology, TECHNOLOGIES)
         for key in ("xy_addressability_mm", "layer_height_mm", "min_feature_mm", "lateral_bleed_mm"):
-            check_number(key, getattr(self, key), 0.0)
+            check_number(key, getattr(self, key), 0.0, MAX_FEATURE_MM)
         for key in ("max_height_mm", "base_thickness_mm", "mean_free_path_mm", "color_shell_mm"):
             check_number(key, getattr(self, key), 0.0, lo_open=True)
         check_array("build_volume_mm", self.build_volume_mm, ndim=1, lo=1e-9, shape={0: 3})
@@ -65,6 +66,8 @@ class Printer:
         for name, rgb in self.palette.items():
             check_array(f"palette.{name}", rgb, ndim=1, lo=0.0, hi=1.0, shape={0: 3})
         object.__setattr__(self, "palette", MappingProxyType({k: tuple(map(float, v)) for k, v in self.palette.items()}))
+        if not isinstance(self.sources, Mapping) or not all(isinstance(v, str) for v in self.sources.values()):
+            raise InputError("sources", "a table of strings (where each value comes from) is required")
         object.__setattr__(self, "sources", MappingProxyType(dict(self.sources)))
 
     @property

@@ -82,9 +82,12 @@ def read_json(path: Path) -> dict | None:
     if not path.is_file():
         return None
     try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as err:
+        data = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise InputError(str(path), f"not valid JSON ({err})") from None
+    if not isinstance(data, dict):
+        raise InputError(str(path), f"expected a JSON object, got {type(data).__name__}")
+    return data
 
 
 def last_log_messages(log: Path) -> dict[str, str]:
@@ -94,6 +97,12 @@ def last_log_messages(log: Path) -> dict[str, str]:
         stage, _, message = line.split("  ", 1)[-1].partition(": ")
         messages[stage] = message
     return messages
+
+
+def damaged(run_dir: Path, err: Exception) -> InputError:
+    """The error for a run folder whose saved results lack what a finished stage writes."""
+    return InputError(str(run_dir), f"holds damaged or incomplete results ({type(err).__name__}: {err}); "
+                                    "remove the damaged stage's folder and rerun `vdinv run` with this --out")
 
 
 def load_run(run_dir: Path) -> Run:
@@ -396,9 +405,12 @@ def write_report(run_dir: Path) -> None:
     ``run_dir``, from its saved results; :class:`InputError` naming the path when it is not a run
     folder."""
     run = load_run(run_dir)
-    draw_figures(run)
-    summary = summarise(run)
-    blocks = document(run, summary)
+    try:
+        draw_figures(run)
+        summary = summarise(run)
+        blocks = document(run, summary)
+    except (KeyError, TypeError, IndexError, ValueError) as err:
+        raise damaged(run_dir, err) from None
     title = f"vdinv run: {summary['scene']} on {summary['printer']}"
     write_json(run.dir / "metrics.json", summary)
     write_text(run.dir / "report.md", to_markdown(title, blocks))

@@ -69,8 +69,13 @@ class _Log:
 
 
 def _done(folder: Path, key: str) -> bool:
+    """Whether the stage in ``folder`` finished for this run; an unreadable marker means it did not."""
     marker = folder / "stage.json"
-    return marker.is_file() and json.loads(marker.read_text()).get("key") == key
+    try:
+        record = json.loads(marker.read_text()) if marker.is_file() else None
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        return False
+    return isinstance(record, dict) and record.get("key") == key
 
 
 def gallery(scene: Scene, design, printer: Printer, out: Path, *, spp: int) -> list[Path]:

@@ -42,7 +42,7 @@ class Step:
     tau_mm: float = 0.05
 
     def __post_init__(self) -> None:
-        check_choice("step", self.name, STEP_NAMES)
+        check_choice("name", self.name, STEP_NAMES)
         check_number("tau_mm", self.tau_mm, 0.0, lo_open=True)
 
 

@@ -100,13 +100,18 @@ def _read_image(path: Path) -> np.ndarray:
     if path.suffix.lower() == ".exr":
         from vdinv.imaging import read_exr
 
-        return read_exr(path)
+        try:
+            linear = read_exr(path)
+        except InputError as err:
+            raise InputError("target.image", str(err)) from None
+        check_array(f"target.image ({path})", linear, ndim=3, lo=0.0, hi=1.0)
+        return linear
     from PIL import Image, UnidentifiedImageError
 
     try:
         with Image.open(path) as img:
             encoded = np.asarray(img.convert("RGB"), dtype=np.float64) / 255.0
-    except (UnidentifiedImageError, OSError) as err:
+    except (UnidentifiedImageError, OSError, Image.DecompressionBombError) as err:
         raise InputError("target.image", f"cannot read {path}: {err}") from None
     return srgb_to_linear(encoded)
 

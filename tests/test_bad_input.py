@@ -1,0 +1,148 @@
+"""Bad input anywhere on the command line: one line naming the field, exit code 2, no traceback;
+an error in vdinv itself: one line and exit code 3 (1 stays a failed check)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from vdinv.cli import EXIT_INTERNAL, main
+from vdinv.designs import Design, save
+from vdinv.imaging import write_exr
+
+SCENE = """
+name = "t"
+[grid]
+nx = 4
+ny = 4
+pitch_mm = 0.5
+max_height_mm = 1.0
+[render]
+background = [0.0, 0.0, 0.0]
+[design]
+config = "clamp"
+[[views]]
+elevation_deg = 45.0
+extent_mm = 4.0
+resolution = [16, 16]
+target = { color = [0.0, 1.0, 0.0] }
+"""
+
+
+@pytest.fixture
+def files(tmp_path):
+    design = tmp_path / "design.npz"
+    save(Design(np.full((4, 4), 0.5), np.full((4, 4, 3), 0.5), 0.5), design)
+    return tmp_path, design
+
+
+def _run(args, capsys, code=2):
+    assert main([str(a) for a in args]) == code
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    return err
+
+
+@pytest.mark.parametrize("edit, message", [
+    (("nx = 4", "nx = nan"), "grid.nx: expected an integer, got nan"),
+    (("resolution = [16, 16]", "resolution = [16, inf]"), "views[0].resolution: expected an integer, got inf"),
+    (("background = [0.0, 0.0, 0.0]", 'background = "black"'), "render.background: expected an array, got 'black'"),
+    (('config = "clamp"', "config = 3"), "design.config: expected a string, got 3"),
+    (("color = [0.0, 1.0, 0.0]", "hex = 65280"), "views[0].target.hex: expected a string, got 65280"),
+    (("color = [0.0, 1.0, 0.0]", "color = [0.0, 2.0, 0.0]"), "views[0].target.color: values must lie in [0, 1]"),
+    (("color = [0.0, 1.0, 0.0]", 'pattern = "stripes", colors = [[0.0, 0.0], [1.0, 1.0, 1.0]]'),
+     "views[0].target.colors: expected an array of real numbers with rows of equal length"),
+    (("color = [0.0, 1.0, 0.0]", 'color = ["0", "1", "0"]'), "views[0].target.color: expected an array of real numbers"),
+    (("extent_mm = 4.0", "extent_mm = 4.0\ntarget_mm = [100.0, 0.0, 0.0]"), "views[0]: no pixel of this view sees the grid"),
+    (("pitch_mm = 0.5\n", ""), "grid.pitch_mm: missing: this key is required"),
+])
+def test_bad_scene_values(files, capsys, edit, message):
+    tmp, design = files
+    scene = tmp / "scene.toml"
+    scene.write_text(SCENE.replace(*edit))
+    assert message in _run(["predict", design, scene, "--out", tmp / "out"], capsys)
+    assert not (tmp / "out").exists()
+
+
+def test_a_view_that_misses_the_grid_stops_the_design_before_it_starts(files, capsys):
+    tmp, _ = files
+    scene = tmp / "scene.toml"
+    scene.write_text(SCENE.replace("extent_mm = 4.0", "extent_mm = 4.0\ntarget_mm = [100.0, 0.0, 0.0]"))
+    assert "views[0]: no pixel" in _run(["design", scene, "--out", tmp / "out"], capsys)
+    assert not (tmp / "out" / "design.npz").exists()
+
+
+def test_a_scene_that_is_not_utf8(files, capsys):
+    tmp, design = files
+    scene = tmp / "scene.toml"
+    scene.write_bytes(SCENE.replace('"t"', '"caf\xe9"').encode("latin-1"))
+    assert "not a UTF-8 text file" in _run(["predict", design, scene, "--out", tmp / "out"], capsys)
+
+
+def test_an_exr_target_must_hold_finite_values_in_range(files, capsys):
+    tmp, design = files
+    image = np.full((8, 8, 3), 0.5, dtype=np.float32)
+    image[2, 3, 1] = np.nan
+    write_exr(tmp / "target.exr", image)
+    scene = tmp / "scene.toml"
+    scene.write_text(SCENE.replace("color = [0.0, 1.0, 0.0]", 'image = "target.exr"'))
+    assert "views[0].target.image (" in _run(["predict", design, scene, "--out", tmp / "out"], capsys)
+
+
+@pytest.mark.parametrize("content, message", [
+    (b"", "not a readable .npz design file"),
+    (None, "pitch_mm: expected a real number (mm)"),
+    (np.zeros(3), "not a readable .npz design file"),  # a plain .npy under the name
+])
+def test_bad_design_files(files, capsys, content, message):
+    tmp, _ = files
+    path = tmp / "bad.npz"
+    if content is None:
+        np.savez(path, heights=np.zeros((4, 4)), colors=np.zeros((4, 4, 3)), pitch_mm=np.array("half"))
+    elif isinstance(content, bytes):
+        path.write_bytes(content)
+    else:
+        with path.open("wb") as f:
+            np.save(f, content)
+    assert message in _run(["printability", path, "--printer", "ideal"], capsys)
+
+
+def test_an_out_that_is_a_file(files, capsys):
+    tmp, design = files
+    (tmp / "afile").write_text("x")
+    scene = tmp / "scene.toml"
+    scene.write_text(SCENE)
+    for out in (tmp / "afile", tmp / "afile" / "sub"):
+        assert "--out: " in _run(["predict", design, scene, "--out", out], capsys)
+
+
+def test_a_damaged_checkpoint_names_resume(files, capsys):
+    tmp, _ = files
+    scene = tmp / "scene.toml"
+    scene.write_text(SCENE)
+    (tmp / "out").mkdir()
+    (tmp / "out" / "checkpoint.npz").write_bytes(b"\x00garbage")
+    err = _run(["design", scene, "--steps", "2", "--resume", "--out", tmp / "out"], capsys)
+    assert "--resume: " in err and "not a readable checkpoint" in err
+
+
+def test_a_damaged_run_folder(tmp_path, capsys):
+    (tmp_path / "config.json").write_text("[]")
+    assert "expected a JSON object" in _run(["report", tmp_path], capsys)
+    (tmp_path / "config.json").write_text(json.dumps({"scene": {}}))
+    assert "holds damaged or incomplete results" in _run(["report", tmp_path], capsys)
+
+
+def test_an_internal_error_is_one_line_and_exit_code_3(files, capsys, monkeypatch):
+    import vdinv.predict_stage
+
+    tmp, design = files
+    scene = tmp / "scene.toml"
+    scene.write_text(SCENE)
+
+    def broken(*args, **kwargs):
+        raise ZeroDivisionError("a bug")
+
+    monkeypatch.setattr(vdinv.predict_stage, "predict", broken)
+    err = _run(["predict", design, scene, "--out", tmp / "out"], capsys, code=EXIT_INTERNAL)
+    assert "internal error: ZeroDivisionError: a bug" in err
