@@ -146,3 +146,18 @@ def test_an_internal_error_is_one_line_and_exit_code_3(files, capsys, monkeypatc
     monkeypatch.setattr(vdinv.predict_stage, "predict", broken)
     err = _run(["predict", design, scene, "--out", tmp / "out"], capsys, code=EXIT_INTERNAL)
     assert "internal error: ZeroDivisionError: a bug" in err
+
+
+def test_a_refused_write_names_out(files, capsys, monkeypatch):
+    import vdinv.predict_stage
+
+    tmp, design = files
+    scene = tmp / "scene.toml"
+    scene.write_text(SCENE)
+    out = tmp / "out"
+
+    def refused(*args, **kwargs):
+        raise PermissionError(13, "Permission denied", str(out / "views" / "view_0_target.exr"))
+
+    monkeypatch.setattr(vdinv.predict_stage, "predict", refused)
+    assert "error: --out: " in _run(["predict", design, scene, "--out", out], capsys)

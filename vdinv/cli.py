@@ -496,7 +496,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"vdinv {args.command}: interrupted; rerun the same command to resume", file=sys.stderr)
         return 130
     except OSError as err:  # the machine refused a read or a write (disk full, permissions)
-        print(f"vdinv {args.command}: error: {err.filename or 'a file'}: {err.strerror or err}", file=sys.stderr)
+        out = getattr(args, "out", None)
+        under_out = out is not None and str(err.filename or "").startswith(str(Path(out)))
+        print(f"vdinv {args.command}: error: {'--out: ' if under_out else ''}{err.filename or 'a file'}: "
+              f"{err.strerror or err}", file=sys.stderr)
         return 2
     except Exception as err:  # noqa: BLE001 - one line instead of a traceback; VDINV_DEBUG=1 shows it
         if os.environ.get("VDINV_DEBUG"):
