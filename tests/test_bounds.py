@@ -71,6 +71,10 @@ def test_ridges_centre_their_pattern():
     h = ridges((2, 23), K_H, 10, "y")
     assert np.flatnonzero(h[0]).tolist() == [1, 11, 21] and np.all(h[0] == h[1])
     assert np.array_equal(ridges((23, 2), K_H, 10, "x"), h.T)
+    wide = ridges((1, 64), K_H, 10, "y", 2)[0]
+    assert np.flatnonzero(wide).tolist() == [c + k for c in range(1, 62, 10) for k in (0, 1)]  # one floor bar each side
+    wide = ridges((1, 25), K_H, 10, "y", 9)[0]
+    assert np.flatnonzero(wide).tolist() == list(range(3, 12)) + list(range(13, 22))  # no ridge cut by the grid's ends
 
 
 def test_top_fraction_bound_values():

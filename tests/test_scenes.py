@@ -55,6 +55,8 @@ target = { color = [0.0, 1.0, 0.0] }
     (("name = \"t\"", "name = \"t\"\n[design]\ninit = \"ridges\""), "design.init: 'ridges' starts at full resolution"),
     (("name = \"t\"", "name = \"t\"\n[design]\nconfig = \"clamp\"\ninit = \"ridges\"\nridge_along = \"z\""),
      "design.ridge_along: unknown value 'z'"),
+    (("name = \"t\"", "name = \"t\"\n[design]\nconfig = \"clamp\"\ninit = \"ridges\"\nridge_period = 4\nridge_width = 4"),
+     r"design.ridge_width: 4 is outside the valid range \[1, 3\]"),
 ])
 def test_bad_scenes_name_the_key(tmp_path, edit, message):
     path = tmp_path / "scene.toml"

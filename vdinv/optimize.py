@@ -168,7 +168,7 @@ def split_axes(shape: tuple[int, ...]) -> tuple[int, ...]:
 
 def initial_design(kind: str, shape: tuple[int, ...], color_tail: tuple[int, ...], max_height_mm: float,
                    rng: np.random.Generator, color_model: ColorModel = RGB, *, ridge_period: int = 10,
-                   ridge_along: str = "y") -> tuple[np.ndarray, np.ndarray]:
+                   ridge_along: str = "y", ridge_width: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Heights (``shape``, mm) and colour variables (``shape + color_tail[:-1]`` and the model's
     variables) of the start. ``uniform``: every height ``k_h / 2`` and the model's uniform start
     (mid grey 0.5 for :data:`~vdinv.colour_params.RGB`); ``random``: heights uniform in ``[0, k_h]``
@@ -179,13 +179,15 @@ def initial_design(kind: str, shape: tuple[int, ...], color_tail: tuple[int, ...
     if kind == "uniform":
         return np.full(shape, 0.5 * max_height_mm), color_model.uniform(colors_shape)
     if kind == "ridges":
-        return ridges(shape, max_height_mm, ridge_period, ridge_along), color_model.uniform(colors_shape)
+        return ridges(shape, max_height_mm, ridge_period, ridge_along, ridge_width), color_model.uniform(colors_shape)
     return rng.uniform(0.0, max_height_mm, shape), color_model.draw(colors_shape, rng)
 
 
-def ridges(shape: tuple[int, int], max_height_mm: float, period: int, along: str) -> np.ndarray:
-    """Heights (ny, nx) mm of one-bar-wide ridges of height ``k_h`` running along ``along`` ("x" or
-    "y"), one every ``period`` bars across it, on a floor of height 0; the pattern is centred on the grid.
+def ridges(shape: tuple[int, int], max_height_mm: float, period: int, along: str, width: int = 1) -> np.ndarray:
+    """Heights (ny, nx) mm of ridges ``width`` bars wide and ``k_h`` tall running along ``along``
+    ("x" or "y"), one every ``period`` bars across it, on a floor of height 0; the pattern is
+    centred on the grid. Wider ridges keep lateral bleed from mixing their two walls, at the cost of
+    more tops that every view shares.
 
     With the ridges along y, views from -x and +x see the ridges' walls and tops only when the gaps
     are at most ``k_h / tan(elevation)`` wide, and a view along y looks down the channels onto the
@@ -195,8 +197,12 @@ def ridges(shape: tuple[int, int], max_height_mm: float, period: int, along: str
         raise InputError("init", f"ridges need a 2D grid, got shape {shape}")
     n = shape[1] if along == "y" else shape[0]
     check_number("ridge_period", period, 2, max(n, 2), integer=True)
-    offset = (n - 1 - (n - 1) // period * period) // 2  # the same margin before the first ridge as after the last
-    profile = np.where((np.arange(n) - offset) % period == 0, max_height_mm, 0.0)
+    check_number("ridge_width", width, 1, period - 1, integer=True)
+    span = n - width  # where a ridge may start
+    offset = (span - span // period * period) // 2  # the same margin before the first ridge as after the last
+    i = np.arange(n) - offset
+    last = (span - offset) // period * period  # the last ridge's start, from the first's
+    profile = np.where((i >= 0) & (i < last + width) & (i % period < width), max_height_mm, 0.0)
     return np.broadcast_to(profile[None, :] if along == "y" else profile[:, None], shape).copy()
 
 

@@ -3,7 +3,7 @@
     name = "figure1-rgb"
     [grid]      nx, ny, pitch_mm, max_height_mm, colors = "bar" | "faces"
     [render]    background, base_color, base_depth_mm, step, tau_mm, lateral_samples
-    [design]    config, init, ridge_period, ridge_along, loss, seed, checkpoint_every, printer (gamut mode),
+    [design]    config, init, ridge_period, ridge_along, ridge_width, loss, seed, checkpoint_every, printer (gamut mode),
                 [design.optimizer] ...
     [lighting]  kind = "environment" | "area", radiance, and for "area": azimuth_deg, elevation_deg,
                 distance_mm, size_mm, ambient
@@ -110,14 +110,16 @@ class DesignSpec:
     printer's palette (:class:`vdinv.colour_params.PaletteMix`).
 
     ``init``: the seed's ``uniform`` or ``random`` start, or ``ridges``
-    (:func:`vdinv.optimize.ridges`: one ridge every ``ridge_period`` bars, running along
-    ``ridge_along``), which starts at full resolution and so excludes ``subdivide``.
+    (:func:`vdinv.optimize.ridges`: one ridge ``ridge_width`` bars wide every ``ridge_period``
+    bars, running along ``ridge_along``), which starts at full resolution and so excludes
+    ``subdivide``.
     """
 
     config: str = "subdivide+clamp+smooth"
     init: str = "uniform"
     ridge_period: int = 10
     ridge_along: str = "y"
+    ridge_width: int = 1
     loss: str = "mse"
     seed: int = 0
     checkpoint_every: int = 100
@@ -131,6 +133,7 @@ class DesignSpec:
         check_choice("design.init", self.init, INITS + PATTERN_INITS)
         check_number("design.ridge_period", self.ridge_period, 2, integer=True)
         check_choice("design.ridge_along", self.ridge_along, RIDGE_ALONG)
+        check_number("design.ridge_width", self.ridge_width, 1, self.ridge_period - 1, integer=True)
         if self.init in PATTERN_INITS and "subdivide" in techniques:
             raise InputError("design.init", f"{self.init!r} starts at full resolution: drop subdivide from "
                                             f"design.config ({self.config!r})")
