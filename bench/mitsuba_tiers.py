@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from vdinv.check_stage import check, settings_for
+from vdinv.check_stage import check, printed_canvas, settings_for
 from vdinv.designs import Design, load
-from vdinv.heightfield import Canvas, face_colors, render_view
+from vdinv.heightfield import face_colors, render_view
 from vdinv.materials import TIERS
 from vdinv.printers import load_printer
 from vdinv.scenes import load_scene
@@ -47,7 +47,7 @@ def timing(design: Design, spp: int) -> list[dict]:
     for res in (128, 256):
         view = replace(base.views[0], resolution=(res, res))
         scene = replace(base, views=(view,))
-        canvas = Canvas(pitch_mm=design.pitch_mm, base_color=(1.0, 1.0, 1.0), base_depth_mm=1.0, plate_sides="walls")
+        canvas = printed_canvas(scene, printer)
         analytic = lambda: render_view(design.heights, face_colors(design.render_colors), view.camera(),  # noqa: E731
                                        canvas, Step(name="box"), lateral_samples=base.render.lateral_samples)
         analytic()  # compiles

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from mitsuba_cases import VIEWS, random_design, scene
-from vdinv.heightfield import Canvas, render_view as analytic
+from vdinv.check_stage import printed_canvas
+from vdinv.heightfield import render_view as analytic
 from vdinv.imaging import write_exr
 from vdinv.mitsuba_env import mitsuba
 from vdinv.mitsuba_render import render_view
@@ -25,9 +26,7 @@ BOX_SPP, BOX_LATERAL, BOX_MAE = 4096, 64, 2e-3
 
 
 def _compare(mi_scene, names, design, step, spp, lateral, tmp_path):
-    printer = load_printer("ideal")
-    canvas = Canvas(pitch_mm=design.pitch_mm, base_color=(1.0, 1.0, 1.0), base_depth_mm=printer.base_thickness_mm,
-                    plate_sides="walls", background=(0.0, 0.0, 0.0))
+    canvas = printed_canvas(scene(*names), load_printer("ideal"))  # the object the Mitsuba scene holds
     out = []
     for i, name in enumerate(names):
         got = render_view(mi_scene, i, spp, 0).rgb

@@ -96,7 +96,8 @@ def load_toml(cls: type[T], path: str | Path) -> T:
     try:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
     except UnicodeDecodeError as err:
-        raise InputError(str(path), f"not a UTF-8 text file, as TOML must be ({err.reason} at byte {err.start})") from None
+        raise InputError(str(path), f"not a UTF-8 text file, as TOML must be ({err.reason} at byte {err.start})") \
+            from None
     except tomllib.TOMLDecodeError as err:
         raise InputError(str(path), f"not valid TOML: {err}") from None
     except OSError as err:

@@ -117,13 +117,10 @@ def build_mesh(heights: np.ndarray, colors: np.ndarray, pitch_mm: float, *, base
         role, iy, ix = owner[int(original)]
         sl = slice(run_index[run], run_index[run + 1])
         f = face[sl]
-        if role == "bar":
-            colours[sl] = faces[iy, ix][np.minimum(f, 4)]
-            kinds[sl] = f
-        elif role == "border":
+        if role == "border":
             colours[sl] = base
             kinds[sl] = np.where(f == 6, 6, 5)
-        else:  # the plate under a bar: its top and sides in the bar's face colours, its bottom in the base colour
+        else:  # a bar or the plate under it: its top and sides in the bar's face colours, a bottom in the base colour
             colours[sl] = np.where((f == 6)[:, None], base, faces[iy, ix][np.minimum(f, 4)])
             kinds[sl] = f
     return BarMesh(vertices, tris, colours, kinds)

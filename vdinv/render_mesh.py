@@ -5,8 +5,9 @@ topology whenever two neighbours swap order. This mesh does not: bar ``(iy, ix)`
 over its cell from the plate's bottom ``z = -t`` to its top ``z = h``, with a ring of vertices at
 the plate's top ``z = 0`` that splits each wall into a plate part and a bar part, both in the
 bar's face colour (on the grid's border the plate's side continues the bar's outer wall, as
-:mod:`vdinv.mesh` prints it; the bottom has the base colour). Each box is inset by :data:`INSET_MM` from its cell's sides, so
-neighbours never touch: coplanar touching walls made Mitsuba's projective integrators sample
+:mod:`vdinv.mesh` prints it; the bottom has the base colour). Each box is inset by
+:data:`INSET_MM` from its cell's sides, so neighbours never touch: coplanar touching walls made
+Mitsuba's projective integrators sample
 spurious silhouette edges along the contacts (height gradients off by a factor of 100 for a bar
 with four neighbours); with the inset they vanish, and the slits (2 um wide) cover about 1% of
 a 0.15 mm pixel along each bar edge. The visible surface is otherwise that of the printable
@@ -29,7 +30,7 @@ QUADS = np.array([[8, 9, 10, 11],  # top
                   [4, 8, 11, 7], [5, 6, 10, 9], [4, 5, 9, 8], [7, 11, 10, 6],  # bar walls -x, +x, -y, +y
                   [0, 4, 7, 3], [1, 2, 6, 5], [0, 1, 5, 4], [3, 7, 6, 2]])  # plate walls -x, +x, -y, +y
 QUAD_FACE = np.array([0, BASE, 1, 2, 3, 4, 1, 2, 3, 4])  # face index (top, -x, +x, -y, +y) per quad
-PLATE_QUAD = np.arange(10) >= 6
+PLATE_QUAD = np.array([False, True] + [False] * 4 + [True] * 4)  # the box's plate part: its bottom and plate walls
 
 
 @dataclass(frozen=True)
@@ -70,12 +71,15 @@ def render_mesh(ny: int, nx: int, pitch_mm: float, base_thickness_mm: float) -> 
     vertex_bar = np.where(np.arange(12) >= 8, bar[:, None], -1)
     quads = bar[:, None, None] * 12 + QUADS[None]  # (n, 10, 4)
     faces = np.concatenate([quads[..., [0, 1, 2]], quads[..., [0, 2, 3]]], axis=1).reshape(-1, 3)
-    per_quad = np.tile(QUAD_FACE, 2)
-    source = np.where(per_quad[None] == BASE, BASE, bar[:, None] * 5 + per_quad[None]).ravel()
-    wall = np.broadcast_to(np.tile(np.where((np.arange(10) >= 2) & (np.arange(10) < 6), QUAD_FACE, 0), 2),
-                           (len(bar), 20)).ravel()
-    plate = np.broadcast_to(np.tile(PLATE_QUAD | (QUAD_FACE == BASE), 2), (len(bar), 20)).ravel()
-    return RenderMesh(positions.reshape(-1, 3), vertex_bar.ravel(), faces, np.repeat(bar, 20), source, wall, plate)
+
+    def per_triangle(per_quad: np.ndarray) -> np.ndarray:  # both triangles of every box's quads, box by box
+        return np.broadcast_to(np.tile(per_quad, 2), (len(bar), 2 * len(QUADS))).ravel()
+
+    face, tri_bar = per_triangle(QUAD_FACE), np.repeat(bar, 2 * len(QUADS))
+    source = np.where(face == BASE, BASE, tri_bar * 5 + face)
+    wall = per_triangle(np.where(PLATE_QUAD, 0, QUAD_FACE))
+    return RenderMesh(positions.reshape(-1, 3), vertex_bar.ravel(), faces, tri_bar, source, wall,
+                      per_triangle(PLATE_QUAD))
 
 
 def visible_patches(mesh: RenderMesh, heights: np.ndarray, pitch_mm: float) -> tuple[np.ndarray, np.ndarray]:
