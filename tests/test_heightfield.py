@@ -8,8 +8,9 @@ import pytest
 from raycast3d import cast
 
 from vdinv.cameras import View, rays
-from vdinv.heightfield import Canvas, face_colors, render_view, render_view_grad, render_views_grad
-from vdinv.losses import mse
+from vdinv.heightfield import (Canvas, face_colors, render_view, render_view_grad, render_views_grad,
+                               render_views_loss_grad)
+from vdinv.losses import mse, weighted_loss
 from vdinv.steps import Step
 
 NY, NX, PITCH = 10, 12, 0.5
@@ -168,6 +169,33 @@ def test_views_sharing_gradient_buffers_sum_their_gradients():
     single = [render_view_grad(heights, colors, v, CANVAS, step, g) for v, g in zip(views, grads)]
     np.testing.assert_allclose(grad_h, sum(a for a, _ in single), rtol=0, atol=1e-12 * np.abs(grad_h).max())
     np.testing.assert_allclose(grad_c, sum(b for _, b in single), rtol=0, atol=1e-12)
+
+
+# each step mode, loss and colour layout once (every variant is a kernel of its own to compile)
+FUSED_CASES = [(Step(name="logistic", tau_mm=0.1), "mse", True), (Step(name="box"), "de2000", False),
+               (Step(name="hard"), "lab", True)]
+
+
+@pytest.mark.parametrize(("step", "loss", "per_face"), FUSED_CASES, ids=lambda c: getattr(c, "name", str(c)))
+def test_the_fused_loss_pass_equals_the_separate_passes(step, loss, per_face):
+    """One trace per ray with a replayed tape gives the images, loss and gradients of render, loss
+    and gradient pass, views weighted; a grazing view's rays cross whole rows of cells."""
+    heights, colors = design(11, per_face)
+    views = [view("perspective", 30, 40), view("orthographic", 200, 65), view("orthographic", 0.0, 3.0)]
+    rng = np.random.default_rng(12)
+    targets = [rng.uniform(0.02, 1, (v.height, v.width, 3)) for v in views]
+    weights = (1.0, 2.5, 0.5)
+    images = [render_view(heights, colors, v, WALLS, step) for v in views]
+    value, grads = weighted_loss(loss, images, targets, weights)
+    grad_h, grad_c = render_views_grad(heights, colors, views, WALLS, step, grads)
+    fused, fused_images, fused_h, fused_c = render_views_loss_grad(heights, colors, views, WALLS, step, targets, loss,
+                                                                   weights)
+    for a, b in zip(fused_images, images):
+        np.testing.assert_array_equal(a, b)
+    assert fused == pytest.approx(value, rel=1e-12)
+    np.testing.assert_allclose(fused_h, grad_h, rtol=0, atol=1e-12 * max(np.abs(grad_h).max(), 1e-300))
+    np.testing.assert_allclose(fused_c, grad_c, rtol=0, atol=1e-12 * np.abs(grad_c).max())
+    assert (np.abs(grad_h).max() > 0) == (step.name != "hard")
 
 
 def test_mse_loss_and_gradient():

@@ -8,7 +8,7 @@ import numpy as np
 
 from vdinv.cameras import View
 from vdinv.errors import InputError, check_choice
-from vdinv.heightfield import Canvas, render_view, render_views_grad
+from vdinv.heightfield import Canvas, render_view, render_views_loss_grad
 from vdinv.losses import LOSSES, weighted_loss
 from vdinv.steps import Step
 
@@ -61,11 +61,9 @@ class HeightfieldProblem:
                              self.view_weights)[0]
 
     def loss_grad(self, heights: np.ndarray, colors: np.ndarray, step: Step) -> tuple[float, np.ndarray, np.ndarray]:
-        """The loss and its gradients w.r.t. heights (mm) and colours: render, the loss's image
-        gradients, then one gradient pass over all views."""
-        canvas = self.canvas_for(heights)
-        images = self.render(heights, colors, step)
-        loss, grads = weighted_loss(self.loss_name, images, list(self.targets), self.view_weights)
-        gh, gc = render_views_grad(heights, colors, self.views, canvas, step, grads,
-                                   lateral_samples=self.lateral_samples)
+        """The loss and its gradients w.r.t. heights (mm) and colours, in one fused pass per view
+        (:func:`vdinv.heightfield.render_views_loss_grad`)."""
+        loss, _, gh, gc = render_views_loss_grad(heights, colors, self.views, self.canvas_for(heights), step,
+                                                 self.targets, self.loss_name, self.view_weights,
+                                                 lateral_samples=self.lateral_samples)
         return loss, gh, gc

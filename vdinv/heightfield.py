@@ -32,6 +32,12 @@ between them drops out. Forward and gradient are compiled per-ray loops (numba, 
 per step mode, pass and colour layout): each ray starts where it first comes within the step's window
 of the tallest bar and stops as soon as the step of its running max is exactly 0. The gradient pass
 re-traces each ray and accumulates into per-thread buffers; the threads take chunks of pixels in turn.
+The fused pass of an optimiser's step (:func:`render_views_loss_grad`) traces each ray once: it
+records the crossings that carry a gradient on a small per-thread tape, evaluates the loss's
+per-pixel function (:func:`vdinv.losses.pixel_loss`) on the finished pixel, and replays the tape with
+that pixel's gradient (1.6 times faster than render, loss and gradient pass in ``bench/analytic.py``).
+Level codes index one table of colours, the bars' or faces', then the base's and the background's,
+and the gradient buffers have a row for each and a slot for "no height", so no branch picks them.
 The loops use numpy's error model (no division in them can be by zero: numba's zero checks go) and
 each ray's setup multiplies by the reciprocals of its direction's components instead of dividing.
 """
@@ -49,13 +55,13 @@ import numpy as np
 from vdinv.allocator import retain_freed_memory
 from vdinv.cameras import RayBundle, View, rays
 from vdinv.errors import check_choice
+from vdinv.losses import LOSS_CODES, loss_matrix, pixel_loss, view_scales
 from vdinv.steps import LOGISTIC_WINDOW, Step
 
 retain_freed_memory()  # each render allocates and frees its images: keep them off fresh pages
 
 FACES = ("top", "-x", "+x", "-y", "+y")
 MODES = {"hard": 0, "logistic": 1, "box": 2}
-BASE, BACKGROUND = -2, -1
 PLATE_SIDES = ("base", "walls")
 
 
@@ -104,40 +110,59 @@ def _slab(o, d, inv_d, extent):
     return -np.inf, np.inf
 
 
-@nb.njit(cache=True)
-def _level(code, c, faces, base, background):
-    """Channel ``c`` of level ``code`` (a row of ``faces``, BASE or BACKGROUND)."""
-    if code >= 0:
-        return faces[code, c]
-    return base[c] if code == BASE else background[c]
-
-
 @nb.njit(cache=True, inline="always")
-def _cross(lo, hi, s_lo, s, ds, src, weight, faces, base, background, grad, nc, pixels, p, grad_h, grad_faces):
-    """The ray crosses the breakpoint from level ``lo`` to level ``hi`` (codes: rows of ``faces``,
-    BASE or BACKGROUND) with step ``s`` and ``ds = dS/db``, ``b`` depending on height ``src`` (-1:
-    none). The ray sees ``lo`` with weight ``s_lo - s``, ``s_lo`` being the step of the breakpoint
-    below it; without ``grad`` that adds to the colour ``pixels[p]``, with ``grad`` ``pixels[p]``
-    is the colour's gradient and this adds to those of ``lo`` and of the height. Returns ``s``."""
+def _cross(lo, hi, s_lo, s, ds, src, weight, levels, grad, nc, pixels, p, grad_h, grad_faces, record, tape):
+    """The ray crosses the breakpoint from level ``lo`` to level ``hi`` (rows of ``levels``) with
+    step ``s`` and ``ds = dS/db``, ``b`` depending on height ``src`` (``h.size``: none). The ray sees
+    ``lo`` with weight ``s_lo - s``, ``s_lo`` being the step of the breakpoint below it; without
+    ``grad`` that adds to the colour ``pixels[p]``, with ``grad`` ``pixels[p]`` is the colour's
+    gradient and this adds to those of ``lo`` and of the height (the gradient buffers have a row
+    for every level and a slot for "none", which the caller drops). With ``record`` (and without
+    ``grad``) a crossing that has a gradient is also appended to ``tape`` (see :func:`_replay`).
+    Returns ``s``."""
     w = weight * (s_lo - s)
     if grad:
-        if w != 0.0 and lo >= 0:
+        if w != 0.0:
             for c in range(nc):
                 grad_faces[lo, c] += w * pixels[p, c]
-        if ds != 0.0 and src >= 0:
+        if ds != 0.0:
             dot = 0.0
             for c in range(nc):
-                dot += pixels[p, c] * (_level(hi, c, faces, base, background) - _level(lo, c, faces, base, background))
+                dot += pixels[p, c] * (levels[hi, c] - levels[lo, c])
             grad_h[src] += weight * ds * dot
-    elif w != 0.0:
-        for c in range(nc):
-            pixels[p, c] += w * _level(lo, c, faces, base, background)
+    else:
+        if w != 0.0:
+            for c in range(nc):
+                pixels[p, c] += w * levels[lo, c]
+        if record and (ds != 0.0 or (w != 0.0 and lo < levels.shape[0] - 2)):  # the base and background are fixed
+            codes, weights, cursor = tape
+            n = cursor[0]
+            if n < codes.shape[0]:
+                codes[n, 0], codes[n, 1], codes[n, 2] = lo, hi, src
+                weights[n, 0], weights[n, 1] = w, weight * ds
+            cursor[0] = n + 1
     return s
 
 
 @nb.njit(cache=True, inline="always")
-def _trace(origins, directions, r, up, persp, half_ds, h, faces, per_face, pitch, zmax, mode, tau, base, base_depth,
-           plate_walls, background, grad, weight, nc, pixels, p, grad_h, grad_faces):
+def _replay(tape, levels, nc, grad_pixel, grad_h, grad_faces):
+    """What :func:`_cross` with ``grad`` adds, for the crossings ``tape`` recorded: ``codes`` (n, 3)
+    rows ``lo, hi, src`` and ``weights`` (n, 2) rows ``w, weight * ds``, the first ``cursor[0]``
+    of them; ``grad_pixel`` (nc,) is the pixel colour's gradient."""
+    codes, weights, cursor = tape
+    for e in range(cursor[0]):
+        lo, hi, src = codes[e, 0], codes[e, 1], codes[e, 2]
+        w, g = weights[e, 0], weights[e, 1]
+        dot = 0.0
+        for c in range(nc):
+            grad_faces[lo, c] += w * grad_pixel[c]
+            dot += grad_pixel[c] * (levels[hi, c] - levels[lo, c])
+        grad_h[src] += g * dot
+
+
+@nb.njit(cache=True, inline="always")
+def _trace(origins, directions, r, up, persp, half_ds, h, levels, per_face, pitch, zmax, mode, tau, base_depth,
+           plate_walls, grad, weight, nc, pixels, p, grad_h, grad_faces, record, tape):
     """Ray ``r`` of pixel ``p``, with weight ``weight``: adds to the pixel's colour or, with ``grad``,
     to the gradients (see :func:`_cross`).
 
@@ -145,6 +170,7 @@ def _trace(origins, directions, r, up, persp, half_ds, h, faces, per_face, pitch
     per-bar colours make a wall and the top above it one level, so the breakpoint between them drops out.
     """
     ny, nx = h.shape
+    base, background, none = levels.shape[0] - 2, levels.shape[0] - 1, h.size  # level codes; no height
     nf = 5 if per_face else 1
     inf = np.inf
     o0, o1, o2 = origins[r, 0], origins[r, 1], origins[r, 2]
@@ -173,8 +199,8 @@ def _trace(origins, directions, r, up, persp, half_ds, h, faces, per_face, pitch
             window = 0.0
         t_start = max(t0, (zmax + window + 1e-9 - o2) / d2)
     if not t1 > t_start:  # misses the footprint, or passes above everything on it
-        _cross(BACKGROUND, BACKGROUND, 1.0, 0.0, 0.0, -1, weight, faces, base, background, grad, nc, pixels, p, grad_h,
-               grad_faces)
+        _cross(background, background, 1.0, 0.0, 0.0, none, weight, levels, grad, nc, pixels, p, grad_h,
+               grad_faces, record, tape)
         return
     mid = t_start > t0
     ix = min(max(int(math.floor((o0 + t_start * d0) / pitch)), 0), nx - 1)
@@ -186,25 +212,25 @@ def _trace(origins, directions, r, up, persp, half_ds, h, faces, per_face, pitch
     tdx, tdy = pitch * abs(inv0), pitch * abs(inv1)
     if mid:
         # every breakpoint so far is cleared: the ray is over the top of its first cell
-        running, arg = -inf, -1
+        running, arg = -inf, none
         s, ds, s_prev = 1.0, 0.0, 1.0
         prev = (iy * nx + ix) * nf
     else:
         # below the base plate (background), its side (the base, or the first cell's wall continued
         # down with ``plate_walls``), then the wall of the first cell
-        running, arg = -(o2 + t0 * d2), -1
+        running, arg = -(o2 + t0 * d2), none
         face = 0 if ax_in < 0 else (1 if d0 > 0.0 else 2) if ax_in == 0 else (3 if d1 > 0.0 else 4)
         prev = (iy * nx + ix) * nf + (face if per_face else 0)
-        side = prev if plate_walls and ax_in >= 0 else BASE
+        side = prev if plate_walls and ax_in >= 0 else base
         half = _half_width(t0, ax_in, d0, d1, d2, up, persp, half_ds)
         s, ds = _step(running - base_depth, half, mode, tau)
-        s_prev = _cross(BACKGROUND, side, 1.0, s, ds, -1, weight, faces, base, background, grad, nc, pixels, p, grad_h,
-                        grad_faces)
+        s_prev = _cross(background, side, 1.0, s, ds, none, weight, levels, grad, nc, pixels, p, grad_h,
+                        grad_faces, record, tape)
         if s == 0.0 and ds == 0.0:
             return
         s, ds = _step(running, half, mode, tau)
-        s_prev = _cross(side, prev, s_prev, s, ds, -1, weight, faces, base, background, grad, nc, pixels, p, grad_h,
-                        grad_faces)
+        s_prev = _cross(side, prev, s_prev, s, ds, none, weight, levels, grad, nc, pixels, p, grad_h,
+                        grad_faces, record, tape)
     t_in, axis_in = t_start, ax_in
     near = running  # with (s, ds) the step of the last breakpoint, reused while it repeats
     while True:
@@ -215,8 +241,8 @@ def _trace(origins, directions, r, up, persp, half_ds, h, faces, per_face, pitch
             near, src = (nu, cell) if nu >= running else (running, arg)
             if near != running or mode == 2:  # a hidden near corner repeats the running max's step
                 s, ds = _step(near, _half_width(t_in, axis_in, d0, d1, d2, up, persp, half_ds), mode, tau)
-            s_prev = _cross(prev, cell * nf, s_prev, s, ds, src, weight, faces, base, background, grad, nc, pixels, p,
-                            grad_h, grad_faces)
+            s_prev = _cross(prev, cell * nf, s_prev, s, ds, src, weight, levels, grad, nc, pixels, p,
+                            grad_h, grad_faces, record, tape)
             prev = cell * nf
         mid = False
         if tmax_x < tmax_y:
@@ -230,7 +256,7 @@ def _trace(origins, directions, r, up, persp, half_ds, h, faces, per_face, pitch
             face = 3 if step_y > 0 else 4
             nxt = (cell + step_y * nx) * nf + (face if per_face else 0)
         if leaves:
-            nxt = BACKGROUND
+            nxt = background
         theta = hc - (o2 + t_out * d2) if t_out < inf else inf
         if theta > running or mode == 2 or near != running:
             if theta > running:
@@ -238,12 +264,12 @@ def _trace(origins, directions, r, up, persp, half_ds, h, faces, per_face, pitch
             half = _half_width(t_out, axis_out, d0, d1, d2, up, persp, half_ds) if t_out < inf else 1.0
             s, ds = _step(running, half, mode, tau)
         near = running
-        s_prev = _cross(prev, nxt, s_prev, s, ds, arg, weight, faces, base, background, grad, nc, pixels, p, grad_h,
-                        grad_faces)
+        s_prev = _cross(prev, nxt, s_prev, s, ds, arg, weight, levels, grad, nc, pixels, p, grad_h,
+                        grad_faces, record, tape)
         prev = nxt
         if leaves:  # the background, as if a breakpoint with step 0 followed it
-            _cross(BACKGROUND, BACKGROUND, s, 0.0, 0.0, -1, weight, faces, base, background, grad, nc, pixels, p,
-                   grad_h, grad_faces)
+            _cross(background, background, s, 0.0, 0.0, none, weight, levels, grad, nc, pixels, p,
+                   grad_h, grad_faces, record, tape)
             return
         if s == 0.0 and ds == 0.0:
             return
@@ -257,6 +283,7 @@ def _trace(origins, directions, r, up, persp, half_ds, h, faces, per_face, pitch
 
 
 CHUNK = 64  # pixels per work chunk; the threads take chunks in turn, as an image's rows differ in cost
+PAD = 8  # rows of per-thread scalars are 8 values (64 bytes) long, so that no two threads write one cache line
 
 
 @cache
@@ -265,14 +292,14 @@ def _kernel(mode: int, grad: bool, nc: int, per_face: bool):
     (``per_face``: a row of colours per face, else per bar), compile-time constants of its code:
     without ``grad`` it writes each pixel's colour, the mean of its rays' (``pixels`` (P, nc); rays
     are row-major over pixels and their sub-samples); with ``grad`` ``pixels`` is the image gradient
-    and it adds to the per-thread gradient buffers ``grad_h`` (threads, ny * nx) and ``grad_faces``
-    (threads, rows, nc)."""
+    and it adds to the per-thread gradient buffers of :func:`_buffers`. ``levels`` are the colours
+    of :func:`_levels`."""
 
     # Nothing here allocates: without the runtime's reference counting (numba's own allocation-free
     # helpers do the same) it does not incref and decref the arrays of every inlined call, per ray.
     @nb.njit(cache=True, _nrt=False, error_model="numpy")
-    def chunk(first, last, origins, directions, up, persp, half_ds, h, faces, pitch, zmax, tau, base, base_depth,
-              plate_walls, background, pixels, grad_h, grad_faces):
+    def chunk(first, last, origins, directions, up, persp, half_ds, h, levels, pitch, zmax, tau, base_depth,
+              plate_walls, pixels, grad_h, grad_faces, tape):
         k = origins.shape[0] // pixels.shape[0]
         weight = 1.0 / k
         for p in range(first, last):
@@ -280,19 +307,61 @@ def _kernel(mode: int, grad: bool, nc: int, per_face: bool):
                 for c in range(nc):  # per channel: assigning the row calls memset, per pixel
                     pixels[p, c] = 0.0
             for r in range(p * k, (p + 1) * k):
-                _trace(origins, directions, r, up, persp, half_ds, h, faces, per_face, pitch, zmax, mode, tau, base,
-                       base_depth, plate_walls, background, grad, weight, nc, pixels, p, grad_h, grad_faces)
+                _trace(origins, directions, r, up, persp, half_ds, h, levels, per_face, pitch, zmax, mode, tau,
+                       base_depth, plate_walls, grad, weight, nc, pixels, p, grad_h, grad_faces, False, tape)
 
     @nb.njit(parallel=True, cache=True)
-    def run(origins, directions, up, persp, half_ds, h, faces, pitch, tau, base, base_depth, plate_walls, background,
-            pixels, grad_h, grad_faces):
+    def run(origins, directions, up, persp, half_ds, h, levels, pitch, tau, base_depth, plate_walls, pixels, grad_h,
+            grad_faces):
+        zmax = h.max()
+        count = pixels.shape[0]
+        blocks = grad_h.shape[0]
+        unused = (np.empty((0, 3), np.int32), np.empty((0, 2)), np.zeros(1, np.int64))  # no tape: nothing recorded
+        for b in nb.prange(blocks):
+            for c in range(b, (count + CHUNK - 1) // CHUNK, blocks):
+                chunk(c * CHUNK, min((c + 1) * CHUNK, count), origins, directions, up, persp, half_ds, h, levels, pitch,
+                      zmax, tau, base_depth, plate_walls, pixels, grad_h[b], grad_faces[b], unused)
+
+    return run
+
+
+@cache
+def _fused_kernel(mode: int, nc: int, per_face: bool, loss: int):
+    """The pass of :func:`render_views_loss_grad` over one view, compile-time constants as in
+    :func:`_kernel` and the loss's code (:data:`vdinv.losses.LOSS_CODES`). Per pixel it traces the
+    rays, recording the crossings that carry a gradient on its thread's tape (``codes`` (threads, n, 3),
+    ``weights`` (threads, n, 2), ``cursors`` (threads, PAD); ``n`` bounds a pixel's crossings),
+    writes the colour into ``pixels`` (P, nc), adds ``scale`` times the pixel's loss against
+    ``targets`` (P, nc) to ``totals`` (threads, PAD), and replays the tape with the loss's gradient
+    w.r.t. the pixel (``grad_pixels`` (threads, PAD, nc)) into the gradient buffers. Each ray is
+    traced once, where render and gradient pass trace it twice."""
+
+    @nb.njit(cache=True, _nrt=False, error_model="numpy")
+    def chunk(first, last, origins, directions, up, persp, half_ds, h, levels, pitch, zmax, tau, base_depth,
+              plate_walls, pixels, targets, m, scale, grad_h, grad_faces, tape, grad_pixel, total):
+        k = origins.shape[0] // pixels.shape[0]
+        weight = 1.0 / k
+        for p in range(first, last):
+            for c in range(nc):
+                pixels[p, c] = 0.0
+            tape[2][0] = 0
+            for r in range(p * k, (p + 1) * k):
+                _trace(origins, directions, r, up, persp, half_ds, h, levels, per_face, pitch, zmax, mode, tau,
+                       base_depth, plate_walls, False, weight, nc, pixels, p, grad_h, grad_faces, True, tape)
+            total[0] += scale * pixel_loss(loss, pixels[p], targets[p], m, scale, grad_pixel[0])
+            _replay(tape, levels, nc, grad_pixel[0], grad_h, grad_faces)
+
+    @nb.njit(parallel=True, cache=True)
+    def run(origins, directions, up, persp, half_ds, h, levels, pitch, tau, base_depth, plate_walls, pixels,
+            targets, m, scale, grad_h, grad_faces, codes, weights, cursors, grad_pixels, totals):
         zmax = h.max()
         count = pixels.shape[0]
         blocks = grad_h.shape[0]
         for b in nb.prange(blocks):
             for c in range(b, (count + CHUNK - 1) // CHUNK, blocks):
-                chunk(c * CHUNK, min((c + 1) * CHUNK, count), origins, directions, up, persp, half_ds, h, faces, pitch,
-                      zmax, tau, base, base_depth, plate_walls, background, pixels, grad_h[b], grad_faces[b])
+                chunk(c * CHUNK, min((c + 1) * CHUNK, count), origins, directions, up, persp, half_ds, h, levels,
+                      pitch, zmax, tau, base_depth, plate_walls, pixels, targets, m, scale, grad_h[b], grad_faces[b],
+                      (codes[b], weights[b], cursors[b]), grad_pixels[b], totals[b])
 
     return run
 
@@ -344,18 +413,41 @@ def _prepare(view: View, grid_mm: tuple[float, float], step: Step, lateral_sampl
     return _Prepared(rays(view, grid_mm, lateral_samples=lateral_samples, vertical_samples=rows), MODES["box"], 1.0)
 
 
-def _run(heights, colors, view, canvas, step, lateral_samples, pixels, grad_h, grad_faces):
-    """Runs :func:`_kernel` for one view: writes ``pixels`` or, given the per-thread gradient buffers
-    (threads, ny * nx) and (threads, rows of the colours, C), adds to them (empty buffers: no gradient)."""
+def _tape(threads: int, entries: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-thread tapes of ``entries`` crossings for :func:`_fused_kernel` (see :func:`_cross`)."""
+    return (np.empty((threads, entries, 3), np.int32), np.empty((threads, entries, 2)),
+            np.zeros((threads, PAD), np.int64))
+
+
+def _levels(colors: np.ndarray, canvas: Canvas) -> np.ndarray:
+    """The colour (linear RGB) of every level code, (rows + 2, C): the rows of ``colors`` (per bar
+    or per face), then the base, then the background (single-channel renders, such as masks, take
+    the first channel of the canvas's colours)."""
+    nc = colors.shape[-1]
+    return np.concatenate([colors.reshape(-1, nc), np.asarray(canvas.base_color, dtype=np.float64)[None, :nc],
+                           np.asarray(canvas.background, dtype=np.float64)[None, :nc]]).astype(np.float64)
+
+
+def _arguments(heights, levels, view, canvas, step, lateral_samples):
+    """The leading arguments of both kernels, and the step mode their variant takes."""
     ny, nx = heights.shape
     prep = _prepare(view, (nx * canvas.pitch_mm, ny * canvas.pitch_mm), step, lateral_samples)
-    faces = np.ascontiguousarray(colors.reshape(-1, colors.shape[-1]), dtype=np.float64)
     b = prep.bundle
-    _kernel(prep.mode, grad_h.shape[1] > 0, faces.shape[1], faces.shape[0] > heights.size)(
-        b.origins, b.directions, b.up, b.perspective, 0.5 * b.pixel_height,
-        np.ascontiguousarray(heights, dtype=np.float64), faces, canvas.pitch_mm, prep.tau,
-        np.asarray(canvas.base_color, dtype=np.float64), canvas.base_depth_mm, canvas.plate_sides == "walls",
-        np.asarray(canvas.background, dtype=np.float64), pixels, grad_h, grad_faces)
+    return (b.origins, b.directions, b.up, b.perspective, 0.5 * b.pixel_height,
+            np.ascontiguousarray(heights, dtype=np.float64), levels, canvas.pitch_mm, prep.tau, canvas.base_depth_mm,
+            canvas.plate_sides == "walls"), prep.mode
+
+
+def _buffers(heights: np.ndarray, colors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-thread gradient buffers: heights (threads, ny * nx + 1), the last slot taking what
+    depends on no height, and levels (threads, rows + 2, C), as :func:`_levels` orders them."""
+    threads, nc = nb.get_num_threads(), colors.shape[-1]
+    return np.zeros((threads, heights.size + 1)), np.zeros((threads, colors.size // nc + 2, nc))
+
+
+def _gradients(grad_h: np.ndarray, grad_levels: np.ndarray, heights: np.ndarray, colors: np.ndarray):
+    """The gradients w.r.t. heights and colours from the per-thread buffers of :func:`_buffers`."""
+    return grad_h[:, :-1].sum(0).reshape(heights.shape), grad_levels[:, :-2].sum(0).reshape(colors.shape)
 
 
 def render_view(heights: np.ndarray, colors: np.ndarray, view: View, canvas: Canvas, step: Step, *,
@@ -365,10 +457,39 @@ def render_view(heights: np.ndarray, colors: np.ndarray, view: View, canvas: Can
     ``heights`` (ny, nx) mm; ``colors`` (ny, nx, C) or (ny, nx, 5, C) linear RGB. A ``box`` step
     averages ``lateral_samples`` sub-columns per pixel; other steps trace the pixel centre.
     """
+    threads = nb.get_num_threads()
     image = np.empty((view.height * view.width, colors.shape[-1]))
-    none = np.zeros((nb.get_num_threads(), 0))
-    _run(heights, colors, view, canvas, step, lateral_samples, image, none, none[:, :, None])
+    args, mode = _arguments(heights, _levels(colors, canvas), view, canvas, step, lateral_samples)
+    none = np.zeros((threads, 0))
+    _kernel(mode, False, colors.shape[-1], colors.ndim == 4)(*args, image, none, none[:, :, None])
     return image.reshape(view.height, view.width, -1)
+
+
+def render_views_loss_grad(heights: np.ndarray, colors: np.ndarray, views: Sequence[View], canvas: Canvas,
+                           step: Step, targets: Sequence[np.ndarray], loss: str,
+                           weights: tuple[float, ...] | None = None, *, lateral_samples: int = 4
+                           ) -> tuple[float, list[np.ndarray], np.ndarray, np.ndarray]:
+    """The loss ``loss`` (:data:`vdinv.losses.LOSSES`, views weighted by ``weights``) of the
+    images of :func:`render_view` against ``targets`` (one (height, width, C) array per view,
+    linear RGB), the images, and the loss's gradients w.r.t. heights (ny, nx) and colours (shaped
+    like ``colors``): equal to :func:`vdinv.losses.weighted_loss` followed by
+    :func:`render_views_grad`, in one fused pass per view that traces each ray once."""
+    threads, nc = nb.get_num_threads(), colors.shape[-1]
+    levels = _levels(colors, canvas)
+    grad_h, grad_levels = _buffers(heights, colors)
+    grad_pixels, totals = np.empty((threads, PAD, nc)), np.zeros((threads, PAD))
+    m = loss_matrix(loss)
+    images = []
+    for view, target, scale in zip(views, targets, view_scales(loss, list(targets), weights), strict=True):
+        args, mode = _arguments(heights, levels, view, canvas, step, lateral_samples)
+        image = np.empty((view.height * view.width, nc))
+        # a ray crosses at most nx + ny - 1 cells, each with two breakpoints, and three more
+        tape = _tape(threads, args[0].shape[0] // image.shape[0] * (2 * sum(heights.shape) + 3))
+        _fused_kernel(mode, nc, colors.ndim == 4, LOSS_CODES[loss])(
+            *args, image, np.ascontiguousarray(target, dtype=np.float64).reshape(image.shape), m, scale, grad_h,
+            grad_levels, *tape, grad_pixels, totals)
+        images.append(image.reshape(view.height, view.width, nc))
+    return (float(totals[:, 0].sum()), images, *_gradients(grad_h, grad_levels, heights, colors))
 
 
 def render_views_grad(heights: np.ndarray, colors: np.ndarray, views: Sequence[View], canvas: Canvas, step: Step,
@@ -376,13 +497,13 @@ def render_views_grad(heights: np.ndarray, colors: np.ndarray, views: Sequence[V
     """Gradients w.r.t. heights (ny, nx) and colours (shaped like ``colors``) of a scalar loss whose
     gradients w.r.t. the images of :func:`render_view` of ``views`` are ``grad_images`` (one
     (height, width, C) array per view). The views share one set of per-thread buffers."""
-    threads = nb.get_num_threads()
-    grad_h = np.zeros((threads, heights.size))
-    grad_faces = np.zeros((threads, colors.size // colors.shape[-1], colors.shape[-1]))
+    levels = _levels(colors, canvas)
+    grad_h, grad_levels = _buffers(heights, colors)
     for view, grad_image in zip(views, grad_images, strict=True):
+        args, mode = _arguments(heights, levels, view, canvas, step, lateral_samples)
         grads = np.ascontiguousarray(grad_image, dtype=np.float64).reshape(-1, colors.shape[-1])
-        _run(heights, colors, view, canvas, step, lateral_samples, grads, grad_h, grad_faces)
-    return grad_h.sum(0).reshape(heights.shape), grad_faces.sum(0).reshape(colors.shape)
+        _kernel(mode, True, colors.shape[-1], colors.ndim == 4)(*args, grads, grad_h, grad_levels)
+    return _gradients(grad_h, grad_levels, heights, colors)
 
 
 def render_view_grad(heights: np.ndarray, colors: np.ndarray, view: View, canvas: Canvas, step: Step,

@@ -11,14 +11,16 @@
   squared losses it weighs errors as the score does: linearly, and with CIEDE2000's own
   lightness, chroma and hue weights.
 
-Both are compiled per-pixel passes (numba, parallel): colour-science's CIEDE2000 took three
-quarters of a design step. :func:`ciede2000` is tested against colour-science's to 1e-9.
+Each is a compiled per-pixel function (:func:`pixel_loss`, numba) that one parallel pass runs over
+an image's pixels, and that the analytic renderer runs inside its fused loss-and-gradient pass
+(:func:`vdinv.heightfield.render_views_loss_grad`): colour-science's CIEDE2000 took three quarters
+of a design step. :func:`ciede2000` is tested against colour-science's to 1e-9.
 """
 
 from __future__ import annotations
 
 import math
-from functools import lru_cache
+from functools import cache, lru_cache
 
 import numba as nb
 import numpy as np
@@ -26,36 +28,10 @@ import numpy as np
 _DELTA = 6.0 / 29.0
 
 
-def mse(images: list[np.ndarray], targets: list[np.ndarray]) -> tuple[float, list[np.ndarray]]:
-    """Mean squared error over every ray (pixel) and channel of every camera, and its gradient.
-
-    ``images`` and ``targets``: lists of arrays of equal shapes, linear RGB (or any encoding both
-    share). The mean runs over all cameras' rays together, so each ray counts equally.
-    """
-    count = sum(t.size for t in targets)
-    grads = [np.empty(np.shape(img)) for img in images]
-    loss = sum(_squared_error(np.ascontiguousarray(img, dtype=np.float64),
-                              np.ascontiguousarray(tgt, dtype=np.float64), 2.0 / count, g)
-               for img, tgt, g in zip(images, targets, grads, strict=True))
-    return loss / count, grads
-
-
-@nb.njit(parallel=True, cache=True)
-def _squared_error(image, target, scale, grad):
-    """Sum of squared differences of two equally shaped arrays, writing ``scale * (image - target)``
-    into ``grad``: one pass over memory (numpy's temporaries made the loss cost as much as the render)."""
-    a, b, g = image.reshape(-1), target.reshape(-1), grad.reshape(-1)
-    total = 0.0
-    for i in nb.prange(a.size):
-        d = a[i] - b[i]
-        g[i] = d * scale
-        total += d * d
-    return total
-
-
 @lru_cache(maxsize=1)
-def _rgb_to_xyz_over_white() -> np.ndarray:
-    """colour-science's linear sRGB -> XYZ matrix, rows divided by the D65 white's XYZ."""
+def rgb_to_xyz_over_white() -> np.ndarray:
+    """colour-science's linear sRGB -> XYZ matrix (3, 3), rows divided by the D65 white's XYZ: the
+    ``m`` every per-pixel loss takes."""
     import colour
 
     d65 = colour.CCS_ILLUMINANTS["CIE 1931 2 Degree Standard Observer"]["D65"]
@@ -141,80 +117,128 @@ def _ciede2000_terms(l1, a1, b1, l2, a2, b2):
     return de, dl * (1.0 - dl * ds_l) / (s_l * de)
 
 
-@nb.njit(parallel=True, cache=True)
-def _lab_pass(image, target, m, scale, grad):
-    """Sum over pixels (P, 3) of the squared CIE76 difference, writing ``scale`` times its
-    gradient w.r.t. ``image`` into ``grad``."""
+@nb.njit(cache=True, inline="always")
+def _mse_pixel(rgb, target, m, scale, grad):
+    """The squared error of one pixel ``rgb`` (C,) against ``target`` (C,), any encoding both share,
+    summed over channels; writes ``scale`` times its gradient w.r.t. ``rgb`` into ``grad`` (``m`` unused)."""
     total = 0.0
-    for p in nb.prange(image.shape[0]):
-        l1, a1, b1, _, _, _ = _to_lab(target[p], m)
-        l2, a2, b2, sx, sy, sz = _to_lab(image[p], m)
-        dl, da, db = l2 - l1, a2 - a1, b2 - b1
-        total += dl * dl + da * da + db * db
-        _pull_back(2.0 * dl, 2.0 * da, 2.0 * db, sx, sy, sz, m, scale, grad[p])
+    for c in range(rgb.shape[0]):
+        d = rgb[c] - target[c]
+        grad[c] = 2.0 * scale * d
+        total += d * d
     return total
 
 
-@nb.njit(parallel=True, cache=True)
-def _de2000_pass(image, target, m, step, scale, grad):
-    """Sum over pixels (P, 3) of CIEDE2000 (target as reference), writing ``scale`` times its
-    gradient w.r.t. ``image`` into ``grad``: in L* in closed form, in a* and b* by central
-    differences of ``step``."""
-    total = 0.0
-    for p in nb.prange(image.shape[0]):
-        l1, a1, b1, _, _, _ = _to_lab(target[p], m)
-        l2, a2, b2, sx, sy, sz = _to_lab(image[p], m)
-        de, gl = _ciede2000_terms(l1, a1, b1, l2, a2, b2)
-        total += de
-        ga = (ciede2000(l1, a1, b1, l2, a2 + step, b2) - ciede2000(l1, a1, b1, l2, a2 - step, b2)) / (2.0 * step)
-        gb = (ciede2000(l1, a1, b1, l2, a2, b2 + step) - ciede2000(l1, a1, b1, l2, a2, b2 - step)) / (2.0 * step)
-        _pull_back(gl, ga, gb, sx, sy, sz, m, scale, grad[p])
-    return total
-
-
-def _per_pixel(kernel, images: list[np.ndarray], targets: list[np.ndarray], norm: float,
-               *args) -> tuple[float, list[np.ndarray]]:
-    """Runs a per-pixel pass over every view; the loss is its sum over all pixels divided by
-    ``norm`` times the pixel count, and so is each gradient."""
-    count = sum(t.size // 3 for t in targets)
-    m = _rgb_to_xyz_over_white()
-    loss, grads = 0.0, []
-    for img, tgt in zip(images, targets, strict=True):
-        flat = np.ascontiguousarray(img, dtype=np.float64).reshape(-1, 3)
-        grad = np.empty_like(flat)
-        loss += kernel(flat, np.ascontiguousarray(tgt, dtype=np.float64).reshape(-1, 3), m, *args,
-                       1.0 / (count * norm), grad)
-        grads.append(grad.reshape(np.shape(img)))
-    return loss / (count * norm), grads
-
-
-def lab_loss(images: list[np.ndarray], targets: list[np.ndarray]) -> tuple[float, list[np.ndarray]]:
-    """Mean squared CIE76 difference / 100**2 over every pixel of every view, and its gradient."""
-    return _per_pixel(_lab_pass, images, targets, 1e4)
+@nb.njit(cache=True, inline="always")
+def _lab_pixel(rgb, target, m, scale, grad):
+    """The squared CIE76 difference of one linear-RGB pixel ``rgb`` (3,) from ``target`` (3,);
+    writes ``scale`` times its gradient w.r.t. ``rgb`` into ``grad``."""
+    l1, a1, b1, _, _, _ = _to_lab(target, m)
+    l2, a2, b2, sx, sy, sz = _to_lab(rgb, m)
+    dl, da, db = l2 - l1, a2 - a1, b2 - b1
+    _pull_back(2.0 * dl, 2.0 * da, 2.0 * db, sx, sy, sz, m, scale, grad)
+    return dl * dl + da * da + db * db
 
 
 DE2000_STEP = 1e-3  # CIELAB units
 
 
-def de2000_loss(images: list[np.ndarray], targets: list[np.ndarray]) -> tuple[float, list[np.ndarray]]:
-    """Mean CIEDE2000 / 100 over every pixel of every view, and its gradient."""
-    return _per_pixel(_de2000_pass, images, targets, 100.0, DE2000_STEP)
+@nb.njit(cache=True, inline="always")
+def _de2000_pixel(rgb, target, m, scale, grad):
+    """CIEDE2000 of one linear-RGB pixel ``rgb`` (3,) against ``target`` (3,), the reference;
+    writes ``scale`` times its gradient w.r.t. ``rgb`` into ``grad``: in L* in closed form, in a*
+    and b* by central differences of :data:`DE2000_STEP`."""
+    l1, a1, b1, _, _, _ = _to_lab(target, m)
+    l2, a2, b2, sx, sy, sz = _to_lab(rgb, m)
+    de, gl = _ciede2000_terms(l1, a1, b1, l2, a2, b2)
+    step = DE2000_STEP
+    ga = (ciede2000(l1, a1, b1, l2, a2 + step, b2) - ciede2000(l1, a1, b1, l2, a2 - step, b2)) / (2.0 * step)
+    gb = (ciede2000(l1, a1, b1, l2, a2, b2 + step) - ciede2000(l1, a1, b1, l2, a2, b2 - step)) / (2.0 * step)
+    _pull_back(gl, ga, gb, sx, sy, sz, m, scale, grad)
+    return de
 
 
-LOSSES = {"mse": mse, "lab": lab_loss, "de2000": de2000_loss}
+LOSS_CODES = {"mse": 0, "lab": 1, "de2000": 2}
+
+
+@nb.njit(cache=True, inline="always")
+def pixel_loss(code, rgb, target, m, scale, grad):
+    """The per-pixel loss of :data:`LOSS_CODES` ``code``, ``f(rgb, target, m, scale, grad) -> value``:
+    what :func:`weighted_loss`'s pass and the analytic renderer's fused pass run per pixel (a
+    compile-time constant ``code`` in both, so the branch goes)."""
+    if code == 0:
+        return _mse_pixel(rgb, target, m, scale, grad)
+    if code == 1:
+        return _lab_pixel(rgb, target, m, scale, grad)
+    return _de2000_pixel(rgb, target, m, scale, grad)
+
+
+_NORMS = {"mse": None, "lab": 1e4, "de2000": 100.0}  # None: the channel count (a mean over channels)
+
+
+def loss_matrix(name: str) -> np.ndarray:
+    """The ``m`` that :func:`pixel_loss` takes for the loss ``name``: :func:`rgb_to_xyz_over_white`
+    for the CIELAB losses; ``mse`` reads none (a placeholder, so that it loads no colour-science)."""
+    return np.eye(3) if name == "mse" else rgb_to_xyz_over_white()
+
+
+def view_scales(name: str, targets: list[np.ndarray], weights: tuple[float, ...] | None = None) -> list[float]:
+    """Per view, what one pixel's value of the loss ``name`` counts in the total: view ``v``'s
+    pixels count ``weights[v]`` times (None: once), as if the view were listed that many times,
+    and the total is the mean over all pixels so counted, divided by the loss's norm."""
+    weights = (1.0,) * len(targets) if weights is None else weights
+    pixels = [t.size // t.shape[-1] for t in targets]
+    norm = _NORMS[name] or targets[0].shape[-1]
+    total = sum(w * n for w, n in zip(weights, pixels, strict=True))
+    return [w / (total * norm) for w in weights]
+
+
+@cache
+def _image_pass(name: str):
+    """The parallel loop of the loss ``name`` over an image's pixels (P, C): returns the sum of
+    ``scale`` times each pixel's value and writes ``scale`` times its gradient into ``grad`` (P, C)."""
+    code = LOSS_CODES[name]
+
+    @nb.njit(parallel=True, cache=True)
+    def run(image, target, m, scale, grad):
+        total = 0.0
+        for p in nb.prange(image.shape[0]):
+            total += scale * pixel_loss(code, image[p], target[p], m, scale, grad[p])
+        return total
+
+    return run
 
 
 def weighted_loss(name: str, images: list[np.ndarray], targets: list[np.ndarray],
                   weights: tuple[float, ...] | None = None) -> tuple[float, list[np.ndarray]]:
-    """The loss ``name`` of :data:`LOSSES` with view ``v``'s pixels counting ``weights[v]`` times,
-    as if the view were listed that many times (None or all 1: the plain loss), and its gradients."""
-    if weights is None or all(w == 1.0 for w in weights):
-        return LOSSES[name](images, targets)
-    sizes = [t.size for t in targets]
-    total = sum(w * n for w, n in zip(weights, sizes, strict=True))
+    """The loss ``name`` of :data:`LOSSES` of ``images`` against ``targets`` (lists of equally
+    shaped (height, width, C) arrays), the views weighted as :func:`view_scales` says, and its
+    gradients w.r.t. the images."""
+    m = loss_matrix(name)
     loss, grads = 0.0, []
-    for img, tgt, w, n in zip(images, targets, weights, sizes):
-        value, (grad,) = LOSSES[name]([img], [tgt])
-        loss += w * n / total * value
-        grads.append(grad * (w * n / total))
+    for img, tgt, scale in zip(images, targets, view_scales(name, targets, weights), strict=True):
+        flat = np.ascontiguousarray(img, dtype=np.float64).reshape(-1, np.shape(img)[-1])
+        grad = np.empty_like(flat)
+        loss += _image_pass(name)(flat, np.ascontiguousarray(tgt, dtype=np.float64).reshape(flat.shape), m, scale,
+                                  grad)
+        grads.append(grad.reshape(np.shape(img)))
     return loss, grads
+
+
+def mse(images: list[np.ndarray], targets: list[np.ndarray]) -> tuple[float, list[np.ndarray]]:
+    """Mean squared error over every pixel and channel of every view, and its gradient
+    (``images`` and ``targets``: lists of equally shaped arrays in any encoding both share)."""
+    return weighted_loss("mse", images, targets)
+
+
+def lab_loss(images: list[np.ndarray], targets: list[np.ndarray]) -> tuple[float, list[np.ndarray]]:
+    """Mean squared CIE76 difference / 100**2 over every pixel of every view, and its gradient."""
+    return weighted_loss("lab", images, targets)
+
+
+def de2000_loss(images: list[np.ndarray], targets: list[np.ndarray]) -> tuple[float, list[np.ndarray]]:
+    """Mean CIEDE2000 / 100 over every pixel of every view, and its gradient."""
+    return weighted_loss("de2000", images, targets)
+
+
+LOSSES = {"mse": mse, "lab": lab_loss, "de2000": de2000_loss}
