@@ -91,3 +91,29 @@ def test_an_unprintable_design_stops_before_rendering_and_still_reports(tmp_path
     assert main(["run", str(scene_file), "--printer", "fdm-4color", "--out", str(out)]) == 1  # 0.3 mm < one line
     assert json.loads((out / "printability" / "printability.json").read_text())["printable"] is False
     assert not (out / "export").exists() and not (out / "check").exists() and (out / "index.html").is_file()
+
+
+def test_a_folder_of_an_earlier_run_is_cleared_and_one_of_another_scene_refused(tmp_path, capsys):
+    """An earlier run of this scene with another key leaves nothing to resume or report (here a
+    passing check and a damaged checkpoint); the run folder of another scene is left alone."""
+    scene_file = tmp_path / "thin.toml"
+    scene_file.write_text(SCENE.replace("pitch_mm = 0.5", "pitch_mm = 0.3"))
+    out = tmp_path / "run"
+    for name in ("check/check.json", "finetune/after/check.json"):
+        (out / name).parent.mkdir(parents=True)
+        (out / name).write_text(json.dumps({"pass": True}))
+    (out / "design").mkdir()
+    (out / "design" / "checkpoint.npz").write_bytes(b"not a checkpoint")
+    (out / "config.json").write_text(json.dumps({"key": "an earlier key", "scene": {"name": "tiny-run"}}))
+    assert main(["run", str(scene_file), "--printer", "fdm-4color", "--out", str(out)]) == 1  # unprintable
+    assert not (out / "check").exists() and not (out / "finetune").exists()
+    assert "unprintable on fdm-4color" in capsys.readouterr().out
+    assert "removed the stages of an earlier run" in (out / "run.log").read_text()
+
+    other = tmp_path / "other"
+    (other / "check").mkdir(parents=True)
+    (other / "config.json").write_text(json.dumps({"key": "k", "scene": {"name": "figure1-rgb"}}))
+    assert main(["run", str(scene_file), "--printer", "fdm-4color", "--out", str(other)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "--out" in err and "'figure1-rgb'" in err
+    assert sorted(p.name for p in other.iterdir()) == ["check", "config.json"]

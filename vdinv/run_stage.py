@@ -15,12 +15,16 @@ A run folder holds:
 - ``index.html``, ``report.md`` and ``metrics.json``: the report (:mod:`vdinv.report`).
 
 The key hashes the scene, the printer and vdinv's sources: a stage whose ``stage.json`` holds
-another key is redone, as is every stage after it.
+another key is redone, as is every stage after it. A folder whose ``config.json`` holds another
+key (the scene edited, another printer, another vdinv) loses its stage folders first, checkpoints
+included, so that nothing of the earlier run is resumed or reported; a folder that holds the run
+of another scene (by name) is refused.
 """
 
 from __future__ import annotations
 
 import json
+import shutil
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -66,6 +70,28 @@ class _Log:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         with self.path.open("a") as f:
             f.write(line)
+
+
+def _claim(out: Path, scene: Scene, key: str, log: _Log) -> None:
+    """Makes ``out`` this run's folder: refuses the run folder of another scene, and removes the
+    stage folders of an earlier run of this scene with another key (an unreadable ``config.json``
+    leaves the stages' own markers to decide)."""
+    from vdinv.errors import InputError
+
+    try:
+        previous = json.loads((out / "config.json").read_text())
+        name, found = previous["scene"]["name"], previous["key"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return
+    if name != scene.name:
+        raise InputError("--out", f"{out} holds the run of scene {name!r} ({out / 'config.json'}), not of "
+                                  f"{scene.name!r}; give another folder, or remove that one")
+    if found != key:
+        stale = [s for s in STAGES[:-1] if (out / s).is_dir()]
+        for stage in stale:
+            shutil.rmtree(out / stage)
+        if stale:
+            log(f"removed the stages of an earlier run with another key ({found[:8]}): {', '.join(stale)}")
 
 
 def _done(folder: Path, key: str) -> bool:
@@ -126,6 +152,7 @@ def run(scene: Scene, printer: Printer, out: Path, *, command: str, stages: tupl
 
     key = run_key(scene, printer)
     log = _Log(out / "run.log")
+    _claim(out, scene, key, log)
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "config.json", {"key": key, "command": command, "scene": to_mapping(scene),
                                      "printer": to_mapping(printer), "versions": versions(),
