@@ -150,3 +150,13 @@ def test_bad_targets(kwargs, message):
 def test_missing_image(tmp_path):
     with pytest.raises(InputError, match="target.image: file not found"):
         target_image(TargetSpec(image="nope.png"), 2, 2, tmp_path)
+
+
+def test_losses_mean_over_every_value_and_refuse_mixed_channel_counts():
+    rng = np.random.default_rng(9)
+    images = [rng.uniform(size=(5, 2)), rng.uniform(size=(3, 2))]
+    targets = [rng.uniform(size=(5, 2)), rng.uniform(size=(3, 2))]
+    loss, _ = LOSSES["mse"](images, targets)
+    assert loss == pytest.approx(sum(((i - t) ** 2).sum() for i, t in zip(images, targets)) / 16, rel=1e-12)
+    with pytest.raises(InputError, match="channel count"):
+        LOSSES["mse"]([images[0], images[1][:, :1]], [targets[0], targets[1][:, :1]])

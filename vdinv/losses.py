@@ -25,6 +25,8 @@ from functools import cache, lru_cache
 import numba as nb
 import numpy as np
 
+from vdinv.errors import InputError
+
 _DELTA = 6.0 / 29.0
 
 
@@ -187,6 +189,9 @@ def view_scales(name: str, targets: list[np.ndarray], weights: tuple[float, ...]
     pixels count ``weights[v]`` times (None: once), as if the view were listed that many times,
     and the total is the mean over all pixels so counted, divided by the loss's norm."""
     weights = (1.0,) * len(targets) if weights is None else weights
+    channels = {np.shape(t)[-1] for t in targets}
+    if len(channels) > 1:
+        raise InputError("targets", f"the views' images differ in their channel count (last axis): {sorted(channels)}")
     pixels = [t.size // t.shape[-1] for t in targets]
     norm = _NORMS[name] or targets[0].shape[-1]
     total = sum(w * n for w, n in zip(weights, pixels, strict=True))
