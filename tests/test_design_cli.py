@@ -127,6 +127,22 @@ def test_resume_refuses_another_scenes_checkpoint(scene_file, tmp_path, capsys, 
     assert "belongs to another run" in capsys.readouterr().err
 
 
+def test_a_folder_rewritten_half_way_keeps_no_summary_of_the_run_before(scene_file, tmp_path, monkeypatch, capsys):
+    """metrics.json goes first and comes back last: a predict that stops after its first image
+    leaves no metrics.json beside files of two runs."""
+    out = tmp_path / "out"
+    assert main(["design", str(scene_file), "--out", str(out), "--steps", "2"]) == 0
+    import vdinv.predict_stage as predict_stage
+
+    def full(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(predict_stage, "write_view", full)
+    assert main(["predict", str(out / "design.npz"), str(scene_file), "--out", str(out)]) == 2
+    assert "No space left on device" in capsys.readouterr().err
+    assert not (out / "metrics.json").exists() and (out / "design.npz").is_file()
+
+
 def test_predict_rejects_a_design_of_another_grid(scene_file, tmp_path, capsys):
     out = tmp_path / "out"
     main(["design", str(scene_file), "--out", str(out), "--steps", "2"])

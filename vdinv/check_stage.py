@@ -36,7 +36,7 @@ from vdinv.designs import Design
 from vdinv.gamut import gamut_map
 from vdinv.heightfield import Canvas, render_view
 from vdinv.imaging import write_exr, write_png, write_view
-from vdinv.io import write_json
+from vdinv.io import withdraw, write_json
 from vdinv.predict_stage import check_fits, object_masks
 from vdinv.printers import Printer
 from vdinv.scenes import CheckSpec, Scene
@@ -98,6 +98,7 @@ def check(scene: Scene, design: Design, printer: Printer, settings: CheckSpec, o
     from vdinv.mitsuba_scene import object_dict, printed_object, reach, white_reference_dict
 
     check_fits(design, scene)
+    withdraw(out / "check.json")
     started = time.perf_counter()
     mi = mitsuba()
     obj = printed_object(design, printer, settings.tier)  # refuses unprintable designs before any output

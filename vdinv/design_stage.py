@@ -24,7 +24,7 @@ from vdinv.colour_params import RGB, PaletteMix, mix_weights
 from vdinv.checkpoints import load_checkpoint, save_checkpoint
 from vdinv.config import digest, source_digest, to_mapping
 from vdinv.designs import Design, save
-from vdinv.io import atomic_write, write_json
+from vdinv.io import atomic_write, withdraw, write_json
 from vdinv.optimize import (Checkpoint, OptimizerSettings, coarse_shape, initial_design, optimize, project,
                             split_axes)
 from vdinv.predict_stage import object_masks, predict
@@ -81,6 +81,7 @@ def design(scene: Scene, out: Path, *, resume: bool = False, steps: int | None =
     ckpt_path = out / "checkpoint.npz"
     start = _load_checkpoint(ckpt_path, key) if resume else None
     out.mkdir(parents=True, exist_ok=True)
+    withdraw(out / "metrics.json")
     write_json(out / "scene.json", to_mapping(scene))
     bar = tqdm(total=settings.steps, initial=start.step if start else 0, desc=f"design {scene.name}", unit="step",
                disable=not progress)

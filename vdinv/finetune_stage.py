@@ -37,7 +37,7 @@ from vdinv.config import digest, source_digest
 from vdinv.designs import Design, save
 from vdinv.gamut import gamut_map, nearest_weights
 from vdinv.heightfield import face_colors
-from vdinv.io import atomic_write, write_json
+from vdinv.io import atomic_write, withdraw, write_json
 from vdinv.optimize import adam_direction
 from vdinv.printability import snap_heights
 from vdinv.printers import Printer
@@ -128,6 +128,7 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
     from vdinv.predict_stage import check_fits, object_masks
 
     check_fits(design, scene)
+    withdraw(out / "finetune.json")
     spec = scene.finetune
     started = time.perf_counter()
     settings = settings_for(scene, tier="surface", spp=check_spp)

@@ -1,4 +1,6 @@
-"""Atomic file output: every file appears whole or not at all."""
+"""Atomic file output: every file appears whole or not at all, and a folder's summary file (its
+``metrics.json``, ``check.json``, ``finetune.json``) is removed before the folder's other files are
+rewritten and written last, so that a folder with a summary holds the files of one run only."""
 
 from __future__ import annotations
 
@@ -38,3 +40,9 @@ def write_text(path: str | Path, text: str) -> Path:
 
 def write_json(path: str | Path, obj: Any) -> Path:
     return write_text(path, json.dumps(obj, indent=2) + "\n")
+
+
+def withdraw(summary: str | Path) -> None:
+    """Removes a folder's summary file before the folder's other files are rewritten (a run that
+    stops half-way then leaves no summary beside files of two runs); the run writes it last."""
+    Path(summary).unlink(missing_ok=True)

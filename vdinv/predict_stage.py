@@ -18,7 +18,7 @@ from vdinv.designs import Design
 from vdinv.errors import InputError
 from vdinv.heightfield import Canvas, face_colors, render_view
 from vdinv.imaging import write_view
-from vdinv.io import write_json
+from vdinv.io import withdraw, write_json
 from vdinv.scenes import Scene
 from vdinv.steps import Step
 
@@ -73,6 +73,7 @@ def predict(scene: Scene, design: Design, out: Path, step: Step | None = None, *
     ``problem`` is the scene's (``scene.problem()``) when the caller has it already: its targets are
     then not read again."""
     check_fits(design, scene)
+    withdraw(out / "metrics.json")
     masks = object_masks(scene, design.heights)
     if scene.grid.colors == "faces" and design.face_colors is None:
         design = replace(design, face_colors=face_colors(design.colors))
