@@ -3,6 +3,8 @@ an error in vdinv itself: one line and exit code 3 (1 stays a failed check)."""
 
 import json
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -114,6 +116,17 @@ def test_an_out_that_is_a_file(files, capsys):
     scene.write_text(SCENE)
     for out in (tmp / "afile", tmp / "afile" / "sub"):
         assert "--out: " in _run(["predict", design, scene, "--out", out], capsys)
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux's /proc")
+def test_an_out_where_no_file_can_be_made_is_refused_before_any_work(files, capsys, monkeypatch):
+    import vdinv.predict_stage
+
+    tmp, design = files
+    scene = tmp / "scene.toml"
+    scene.write_text(SCENE)
+    monkeypatch.setattr(vdinv.predict_stage, "predict", lambda *a, **k: pytest.fail("work started"))
+    assert "--out: cannot write into /proc" in _run(["predict", design, scene, "--out", "/proc/vdinv-out"], capsys)
 
 
 def test_a_damaged_checkpoint_names_resume(files, capsys):

@@ -6,6 +6,7 @@ import argparse
 import os
 import shlex
 import sys
+import tempfile
 from pathlib import Path
 
 from importlib.resources import as_file as resources_path
@@ -470,15 +471,20 @@ EXIT_INTERNAL = 3  # an error in vdinv itself, not in the input (1 stays a faile
 
 def check_out_dir(path: str | None) -> None:
     """Refuse an ``--out`` that cannot become a folder before any work starts: an existing file, a
-    path under a file, or one under a folder that cannot be written (nothing is created here)."""
+    path under a file, or one under a folder where no file can be made (permissions, a read-only or
+    virtual file system such as /proc): an anonymous file is made and dropped in the nearest folder
+    that exists, and nothing is left behind."""
     if path is None:
         return
     p = Path(path).absolute()
     existing = next(q for q in (p, *p.parents) if q.exists())
     if not existing.is_dir():
         raise InputError("--out", f"{existing} is an existing file; give a folder")
-    if not os.access(existing, os.W_OK | os.X_OK):
-        raise InputError("--out", f"cannot write into {existing}")
+    try:
+        with tempfile.TemporaryFile(dir=existing):
+            pass
+    except OSError as err:
+        raise InputError("--out", f"cannot write into {existing} ({err.strerror or type(err).__name__})") from None
 
 
 def main(argv: list[str] | None = None) -> int:
