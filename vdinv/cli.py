@@ -484,7 +484,8 @@ def check_out_dir(path: str | None) -> None:
         with tempfile.TemporaryFile(dir=existing):
             pass
     except OSError as err:
-        raise InputError("--out", f"cannot write into {existing} ({err.strerror or type(err).__name__})") from None
+        raise InputError("--out", f"cannot write into {existing}: making a file there failed "
+                                  f"({err.strerror or type(err).__name__})") from None
 
 
 def main(argv: list[str] | None = None) -> int:
