@@ -23,7 +23,7 @@ from vdinv.cameras import View
 from vdinv.colorimetry import delta_e_2000
 from vdinv.errors import InputError
 from vdinv.heightfield import Canvas, render_view
-from vdinv.optimize import ridges
+from vdinv.optimize import ridge_lines, ridges
 from vdinv.steps import Step
 
 PITCH, K_H, N = 0.5, 4.0, 16
@@ -75,6 +75,42 @@ def test_ridges_centre_their_pattern():
     assert np.flatnonzero(wide).tolist() == [c + k for c in range(1, 62, 10) for k in (0, 1)]  # one floor bar each side
     wide = ridges((1, 25), K_H, 10, "y", 9)[0]
     assert np.flatnonzero(wide).tolist() == list(range(3, 12)) + list(range(13, 22))  # no ridge cut by the grid's ends
+
+
+def test_ridges_along_an_orthographic_view_are_straight_along_its_azimuth():
+    for azimuth, axis in ((90.0, "y"), (270.0, "y"), (0.0, "x"), (180.0, "x")):
+        v = View(azimuth_deg=azimuth, elevation_deg=40.0, extent_mm=20.0)
+        lines = ridge_lines(v, (23 * PITCH, 21 * PITCH))
+        assert lines.focus is None and lines.axis == axis
+        for width in (1, 2):
+            np.testing.assert_array_equal(ridges((21, 23), K_H, 10, "view", width, lines=lines, pitch_mm=PITCH),
+                                          ridges((21, 23), K_H, 10, axis, width))
+
+
+def test_ridges_along_a_perspective_view_fan_out_from_below_its_eye_and_hide_its_side_walls():
+    """Figure 1's view 1: its rays cross straight ridges at up to 10 degrees and see their side walls;
+    ridges through the ground point below its eye run along its rays, connected row to row."""
+    v = View(azimuth_deg=90.0, elevation_deg=40.0, projection="perspective", resolution=(128, 128),
+             distance_mm=120.0, fov_deg=20.0)
+    lines = ridge_lines(v, (64 * PITCH, 64 * PITCH))
+    eye = np.array([16.0, 16.0 - 120.0 * math.cos(math.radians(40.0))])
+    np.testing.assert_allclose(lines.focus, eye, atol=1e-9)
+    faces = np.zeros((64, 64, 5, 2))
+    faces[..., [0, 3, 4], 0] = 1.0  # tops, -y and +y walls
+    faces[..., 1:3, 1] = 1.0  # -x and +x walls: the side walls for this view
+    side = {}
+    for along in ("y", "view"):
+        heights = ridges((64, 64), K_H, 10, along, lines=lines, pitch_mm=PITCH)
+        image = render_view(heights, faces, v, CANVAS, Step(name="hard"))
+        side[along] = image[..., 1].sum() / (image.sum(-1) > 0).sum()
+    assert side["view"] < 0.5 * side["y"]
+    fan = ridges((64, 64), K_H, 10, "view", 2, lines=lines, pitch_mm=PITCH) > 0
+    middle = np.flatnonzero(fan[32])
+    assert middle.tolist() == np.flatnonzero(ridges((1, 64), K_H, 10, "y", 2)[0]).tolist()
+    for row, below in zip(fan[1:], fan[:-1]):  # each run of 2 moves by at most one cell a row: no gaps
+        assert np.all(row <= (below | np.roll(below, 1) | np.roll(below, -1)) | ~below.any())
+    spacing = [np.diff(np.flatnonzero(np.diff(fan[j].astype(int)) == 1)[1:-1]).mean() for j in (0, 32, 63)]
+    assert spacing[0] < 10 < spacing[2]  # closer towards the eye, wider away from it (interior ridges)
 
 
 def test_top_fraction_bound_values():

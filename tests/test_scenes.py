@@ -2,6 +2,7 @@
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from vdinv.errors import InputError
@@ -42,7 +43,6 @@ extent_mm = 4.0
 target = { color = [0.0, 1.0, 0.0] }
 """
 
-
 @pytest.mark.parametrize("edit, message", [
     (("[grid]", "[grid]\ncolour = 1"), "grid.colour: unknown key; valid keys: colors, max_height_mm, nx, ny, pitch_mm"),
     (("nx = 4", "nx = 0"), r"grid.nx: 0 is outside the valid range \[1, 4096\]"),
@@ -57,12 +57,31 @@ target = { color = [0.0, 1.0, 0.0] }
      "design.ridge_along: unknown value 'z'"),
     (("name = \"t\"", "name = \"t\"\n[design]\nconfig = \"clamp\"\ninit = \"ridges\"\nridge_period = 4\nridge_width = 4"),
      r"design.ridge_width: 4 is outside the valid range \[1, 3\]"),
+    (("name = \"t\"", "name = \"t\"\n[design]\nconfig = \"clamp\"\ninit = \"ridges\"\nridge_along = \"view\""),
+     'design.ridge_view: .* required with ridge_along = "view"'),
+    (("name = \"t\"", "name = \"t\"\n[design]\nconfig = \"clamp\"\ninit = \"ridges\"\nridge_view = 0"),
+     "design.ridge_view: .* and only then \\(ridge_along = 'y'\\)"),
+    (("name = \"t\"", "name = \"t\"\n[design]\nconfig = \"clamp\"\ninit = \"ridges\"\nridge_along = \"view\"\nridge_view = 1"),
+     r"design.ridge_view: 1 is outside the valid range \[0, 0\]"),
 ])
 def test_bad_scenes_name_the_key(tmp_path, edit, message):
     path = tmp_path / "scene.toml"
     path.write_text(BASE.replace(*edit))
     with pytest.raises(InputError, match=message):
         load_scene(path).targets()
+
+
+@pytest.mark.parametrize("view, message", [
+    ("elevation_deg = 90.0", "a view from straight above"),
+    ("projection = 'perspective'\ndistance_mm = 1.0\nfov_deg = 30.0\nelevation_deg = 80.0",
+     "the view's eye is above the grid's band"),
+])
+def test_ridges_refuse_a_view_whose_rays_they_cannot_follow(tmp_path, view, message):
+    path = tmp_path / "scene.toml"
+    path.write_text(BASE.replace("extent_mm = 4.0", f"extent_mm = 4.0\n{view}")
+                    + '[design]\nconfig = "clamp"\ninit = "ridges"\nridge_along = "view"\nridge_view = 0\n')
+    with pytest.raises(InputError, match=f"design.ridge_view: {message}"):
+        load_scene(path)
 
 
 def test_not_toml(tmp_path):
@@ -87,3 +106,22 @@ def test_view_weights_reach_the_design_problem(tmp_path):
     path = tmp_path / "scene.toml"
     path.write_text(BASE.replace("extent_mm = 4.0", "extent_mm = 4.0\nweight = 2.5"))
     assert load_scene(path).problem().view_weights == (2.5,)
+
+
+def test_the_design_run_starts_from_ridges_along_the_named_view(tmp_path, monkeypatch):
+    """``ridge_along = "view"`` reaches the design run: its start is the fan of that view's rays."""
+    import vdinv.design_stage as stage
+    from vdinv.optimize import ridges
+
+    path = tmp_path / "scene.toml"
+    path.write_text(BASE.replace("nx = 4\nny = 4", "nx = 24\nny = 24").replace(
+        "extent_mm = 4.0", "azimuth_deg = 90.0\nprojection = 'perspective'\ndistance_mm = 30.0\nfov_deg = 30.0")
+        + '[design]\nconfig = "clamp"\ninit = "ridges"\nridge_period = 6\nridge_along = "view"\nridge_view = 0\n')
+    scene = load_scene(path)
+    starts = []
+    real = stage.initial_design
+    monkeypatch.setattr(stage, "initial_design", lambda *a, **k: starts.append(real(*a, **k)) or starts[-1])
+    stage.design(scene, tmp_path / "out", steps=1, progress=False)
+    fan = ridges((24, 24), 2.0, 6, "view", lines=scene.ridge_lines(), pitch_mm=0.5)
+    assert not np.array_equal(fan, ridges((24, 24), 2.0, 6, "y"))  # the fan, not straight ridges
+    np.testing.assert_array_equal(starts[0][0], fan)

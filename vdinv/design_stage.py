@@ -76,7 +76,8 @@ def design(scene: Scene, out: Path, *, resume: bool = False, steps: int | None =
     h0, c0 = initial_design(scene.design.init, coarse_shape(shape, settings, refine), scene.color_tail,
                             scene.grid.max_height_mm, np.random.default_rng([scene.design.seed, 0]), color_model,
                             ridge_period=scene.design.ridge_period, ridge_along=scene.design.ridge_along,
-                            ridge_width=scene.design.ridge_width)
+                            ridge_width=scene.design.ridge_width, ridge_lines=scene.ridge_lines(),
+                            pitch_mm=scene.grid.pitch_mm)
     key = run_key(scene, settings)
     ckpt_path = out / "checkpoint.npz"
     start = _load_checkpoint(ckpt_path, key) if resume else None

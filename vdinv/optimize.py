@@ -38,6 +38,7 @@ from typing import Protocol
 
 import numpy as np
 
+from vdinv.cameras import View, frame
 from vdinv.colour_params import RGB, ColorModel
 from vdinv.errors import InputError, check_choice, check_number
 from vdinv.steps import Step
@@ -46,7 +47,7 @@ TECHNIQUES = ("barrier", "clamp", "subdivide", "perturb", "smooth", "heightsmoot
 METHODS = ("adam", "gd")
 INITS = ("uniform", "random")  # the seed's starting configurations, the columns of its ablation
 PATTERN_INITS = ("ridges",)  # structured starts for 3D grids (:func:`ridges`)
-RIDGE_ALONG = ("x", "y")
+RIDGE_ALONG = ("x", "y", "view")  # "view": along the ground traces of one view's rays (:func:`ridge_lines`)
 
 
 def parse_config(config: str) -> tuple[str, ...]:
@@ -168,7 +169,8 @@ def split_axes(shape: tuple[int, ...]) -> tuple[int, ...]:
 
 def initial_design(kind: str, shape: tuple[int, ...], color_tail: tuple[int, ...], max_height_mm: float,
                    rng: np.random.Generator, color_model: ColorModel = RGB, *, ridge_period: int = 10,
-                   ridge_along: str = "y", ridge_width: int = 1) -> tuple[np.ndarray, np.ndarray]:
+                   ridge_along: str = "y", ridge_width: int = 1, ridge_lines: RidgeLines | None = None,
+                   pitch_mm: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Heights (``shape``, mm) and colour variables (``shape + color_tail[:-1]`` and the model's
     variables) of the start. ``uniform``: every height ``k_h / 2`` and the model's uniform start
     (mid grey 0.5 for :data:`~vdinv.colour_params.RGB`); ``random``: heights uniform in ``[0, k_h]``
@@ -179,31 +181,88 @@ def initial_design(kind: str, shape: tuple[int, ...], color_tail: tuple[int, ...
     if kind == "uniform":
         return np.full(shape, 0.5 * max_height_mm), color_model.uniform(colors_shape)
     if kind == "ridges":
-        return ridges(shape, max_height_mm, ridge_period, ridge_along, ridge_width), color_model.uniform(colors_shape)
+        return (ridges(shape, max_height_mm, ridge_period, ridge_along, ridge_width, lines=ridge_lines,
+                       pitch_mm=pitch_mm), color_model.uniform(colors_shape))
     return rng.uniform(0.0, max_height_mm, shape), color_model.draw(colors_shape, rng)
 
 
-def ridges(shape: tuple[int, int], max_height_mm: float, period: int, along: str, width: int = 1) -> np.ndarray:
+@dataclass(frozen=True)
+class RidgeLines:
+    """The lines that ridges following a view run along: the ground traces of its rays. They meet
+    at ``focus`` (x, y) mm, the ground point below a perspective view's eye, or are parallel to
+    ``direction`` (x, y) for an orthographic view (``focus`` None). ``axis``: the grid axis they
+    run closer to, "x" or "y"."""
+
+    focus: tuple[float, float] | None
+    direction: tuple[float, float]
+    axis: str
+
+
+def ridge_lines(view: View, grid_size_mm: tuple[float, float], field: str = "design.ridge_view") -> RidgeLines:
+    """The :class:`RidgeLines` of ``view`` over a grid of ``grid_size_mm`` (mm). A view from straight
+    above has no ground direction, and a perspective eye above the grid's band across its ridges
+    sends rays every way: both are refused, naming ``field``."""
+    f = frame(view, grid_size_mm)
+    d = f.forward[:2]
+    if np.hypot(*d) < 1e-9:
+        raise InputError(field, "a view from straight above (elevation 90) has no ground direction for ridges")
+    axis = "y" if abs(d[1]) >= abs(d[0]) else "x"
+    if view.projection == "orthographic":
+        return RidgeLines(None, (float(d[0]), float(d[1])), axis)
+    eye = f.target - view.distance_mm * f.forward
+    a = 1 if axis == "y" else 0
+    if 0.0 <= eye[a] <= grid_size_mm[a]:
+        raise InputError(field, f"the view's eye is above the grid's band ({axis} = {eye[a]:.1f} mm in "
+                                f"[0, {grid_size_mm[a]:.1f}]): its rays fan out every way, so no ridges follow them")
+    return RidgeLines((float(eye[0]), float(eye[1])), (float(d[0]), float(d[1])), axis)
+
+
+def ridges(shape: tuple[int, int], max_height_mm: float, period: int, along: str, width: int = 1, *,
+           lines: RidgeLines | None = None, pitch_mm: float = 1.0) -> np.ndarray:
     """Heights (ny, nx) mm of ridges ``width`` bars wide and ``k_h`` tall running along ``along``
     ("x" or "y"), one every ``period`` bars across it, on a floor of height 0; the pattern is
     centred on the grid. Wider ridges keep lateral bleed from mixing their two walls, at the cost of
-    more tops that every view shares.
+    more tops that every view shares. ``along = "view"`` runs them along ``lines`` instead (bars of
+    ``pitch_mm``): each ridge is the line through the cell where the straight ridge along
+    ``lines.axis`` crosses the grid's middle, rasterised one run of ``width`` cells per row (or
+    column), so a perspective view's ridges fan out from below its eye.
 
     With the ridges along y, views from -x and +x see the ridges' walls and tops only when the gaps
     are at most ``k_h / tan(elevation)`` wide, and a view along y looks down the channels onto the
-    floor: three wall directions and a floor that the views do not share."""
+    floor: three wall directions and a floor that the views do not share. Along a perspective
+    view's rays, that view sees no side walls even at the edges of its image."""
     check_choice("ridge_along", along, RIDGE_ALONG)
     if len(shape) != 2:
         raise InputError("init", f"ridges need a 2D grid, got shape {shape}")
-    n = shape[1] if along == "y" else shape[0]
+    if along == "view" and lines is None:
+        raise InputError("ridge_along", "\"view\" needs the view's ridge lines")
+    axis = lines.axis if along == "view" else along
+    n, m = (shape[1], shape[0]) if axis == "y" else (shape[0], shape[1])  # cells across, cells along
     check_number("ridge_period", period, 2, max(n, 2), integer=True)
     check_number("ridge_width", width, 1, period - 1, integer=True)
     span = n - width  # where a ridge may start
     offset = (span - span // period * period) // 2  # the same margin before the first ridge as after the last
-    i = np.arange(n) - offset
-    last = (span - offset) // period * period  # the last ridge's start, from the first's
-    profile = np.where((i >= 0) & (i < last + width) & (i % period < width), max_height_mm, 0.0)
-    return np.broadcast_to(profile[None, :] if along == "y" else profile[:, None], shape).copy()
+    starts = np.arange(offset, span + 1, period)  # first cell of each ridge across the grid's middle
+    # each ridge's cell across, per cell along: straight, or along its line through the middle
+    across = np.broadcast_to(starts[:, None], (len(starts), m)).astype(np.float64)
+    if along == "view":
+        a, b = (0, 1) if axis == "y" else (1, 0)  # across, along (x, y indices)
+        middle = 0.5 * m * pitch_mm
+        centres = (starts + 0.5) * pitch_mm  # where each ridge crosses the middle, mm across
+        along_mm = (np.arange(m) + 0.5) * pitch_mm
+        if lines.focus is None:
+            slope = np.full_like(centres, lines.direction[a] / lines.direction[b])
+        else:
+            slope = (centres - lines.focus[a]) / (middle - lines.focus[b])
+        across = (centres[:, None] + slope[:, None] * (along_mm[None, :] - middle)) / pitch_mm - 0.5
+    first = np.floor(across + 0.5).astype(int)  # (ridges, m)
+    profile = np.zeros((m, n))
+    rows = np.arange(m)
+    for k in range(width):
+        cells = first + k
+        inside = (cells >= 0) & (cells < n)
+        profile[np.broadcast_to(rows, cells.shape)[inside], cells[inside]] = max_height_mm
+    return profile.copy() if axis == "y" else profile.T.copy()
 
 
 def _outside(x: np.ndarray, lo: float, hi: float) -> np.ndarray:

@@ -3,7 +3,7 @@
     name = "figure1-rgb"
     [grid]      nx, ny, pitch_mm, max_height_mm, colors = "bar" | "faces"
     [render]    background, base_color, base_depth_mm, step, tau_mm, lateral_samples
-    [design]    config, init, ridge_period, ridge_along, ridge_width, loss, seed, checkpoint_every, printer (gamut mode),
+    [design]    config, init, ridge_period, ridge_along, ridge_width, ridge_view, loss, seed, checkpoint_every, printer (gamut mode),
                 [design.optimizer] ...
     [lighting]  kind = "environment" | "area", radiance, and for "area": azimuth_deg, elevation_deg,
                 distance_mm, size_mm, ambient
@@ -31,7 +31,8 @@ from vdinv.errors import InputError, check_array, check_choice, check_number
 from vdinv.heightfield import Canvas
 from vdinv.losses import LOSSES
 from vdinv.materials import TIERS
-from vdinv.optimize import INITS, PATTERN_INITS, RIDGE_ALONG, OptimizerSettings, parse_config
+from vdinv.optimize import (INITS, PATTERN_INITS, RIDGE_ALONG, OptimizerSettings, RidgeLines, parse_config,
+                            ridge_lines)
 from vdinv.printers import Printer, load_printer, shipped_printers
 from vdinv.steps import STEP_NAMES, Step
 from vdinv.targets import TargetSpec, target_image
@@ -111,8 +112,9 @@ class DesignSpec:
 
     ``init``: the seed's ``uniform`` or ``random`` start, or ``ridges``
     (:func:`vdinv.optimize.ridges`: one ridge ``ridge_width`` bars wide every ``ridge_period``
-    bars, running along ``ridge_along``), which starts at full resolution and so excludes
-    ``subdivide``.
+    bars, running along ``ridge_along``: "x", "y", or "view", along the rays of view ``ridge_view``
+    (its index in scene order; :func:`vdinv.optimize.ridge_lines`)), which starts at full
+    resolution and so excludes ``subdivide``.
     """
 
     config: str = "subdivide+clamp+smooth"
@@ -120,6 +122,7 @@ class DesignSpec:
     ridge_period: int = 10
     ridge_along: str = "y"
     ridge_width: int = 1
+    ridge_view: int | None = None
     loss: str = "mse"
     seed: int = 0
     checkpoint_every: int = 100
@@ -134,6 +137,9 @@ class DesignSpec:
         check_number("design.ridge_period", self.ridge_period, 2, integer=True)
         check_choice("design.ridge_along", self.ridge_along, RIDGE_ALONG)
         check_number("design.ridge_width", self.ridge_width, 1, self.ridge_period - 1, integer=True)
+        if (self.ridge_view is None) != (self.ridge_along != "view"):
+            raise InputError("design.ridge_view", 'the index of the view whose rays the ridges follow: required with '
+                                                  f'ridge_along = "view" and only then (ridge_along = {self.ridge_along!r})')
         if self.init in PATTERN_INITS and "subdivide" in techniques:
             raise InputError("design.init", f"{self.init!r} starts at full resolution: drop subdivide from "
                                             f"design.config ({self.config!r})")
@@ -266,6 +272,9 @@ class Scene:
             raise InputError("name", "a non-empty string is required")
         if not self.views:
             raise InputError("views", "at least one [[views]] table is required")
+        if self.design.ridge_view is not None:
+            check_number("design.ridge_view", self.design.ridge_view, 0, len(self.views) - 1, integer=True)
+            self.ridge_lines()
 
     @property
     def size_mm(self) -> tuple[float, float]:
@@ -291,6 +300,12 @@ class Scene:
                                   self.grid.max_height_mm, self.render.canvas(self.grid.pitch_mm),
                                   lateral_samples=self.render.lateral_samples, loss_name=self.design.loss,
                                   view_weights=self.view_weights())
+
+    def ridge_lines(self) -> RidgeLines | None:
+        """The lines the ridge start follows (``design.ridge_along = "view"``), else None."""
+        if self.design.ridge_view is None:
+            return None
+        return ridge_lines(self.views[self.design.ridge_view].camera(), self.size_mm)
 
     def view_weights(self) -> tuple[float, ...]:
         """Each view's weight in the losses (``[[views]] weight``)."""

@@ -6,7 +6,9 @@ geometric bounds of :mod:`vdinv.bounds` for them (``vdinv bounds``).
 
 Each design is the scene's own ``[design]`` run (``vdinv design SCENE``); the per-bar variants
 change only ``grid.colors``, and Figure 1's orthographic counterpart only its views (orthographic,
-as wide as the perspective image at its target), the case the opposite-view bound covers. Scores
+as wide as the perspective image at its target), the case the opposite-view bound covers, and its
+fan variants only the ridge start (``ridge_along = "view"`` along view 1's rays, then also view 1's
+weight). Scores
 are mean CIEDE2000 over the object's pixels at the scene's resolution, and "resolved" scores at
 RESOLVED_FACTOR times the resolution in each direction (the pixel-resolved limit the bounds speak
 of). Takes about 3 minutes on 2 cores.
@@ -38,6 +40,9 @@ from vdinv.scenes import load_scene
 HERE = Path(__file__).resolve().parent
 SCENES = HERE.parents[1] / "scenes"
 RESOLVED_FACTOR = 4
+FAN_WEIGHT = 1.5  # view 1's weight in the weighted fan variant
+FIGURES = {"figure1-rgb": "figure1-faces.png", "figure6-white-black": "figure6-faces.png",
+           "figure1-rgb-fan": "figure1-fan-faces.png"}
 
 
 def view_means(metrics: dict) -> list[float]:
@@ -131,6 +136,11 @@ def main() -> None:
     variants = [(name, colors, load_scene(SCENES / f"{name}.toml"))
                 for name in ("figure1-rgb", "figure6-white-black") for colors in ("faces", "bar")]
     variants.append(("figure1-rgb-orthographic", "faces", orthographic_counterpart(f1)))
+    fan = replace(f1, design=replace(f1.design, ridge_along="view", ridge_view=1))
+    variants.append(("figure1-rgb-fan", "faces", fan))
+    variants.append(("figure1-rgb-fan-weighted", "faces",
+                     replace(fan, views=tuple(replace(v, weight=FAN_WEIGHT if i == 1 else v.weight)
+                                              for i, v in enumerate(fan.views)))))
     for name, colors, scene in variants:
         scene = replace(scene, grid=replace(scene.grid, colors=colors))
         t = time.perf_counter()
@@ -142,8 +152,8 @@ def main() -> None:
                      "view_means": view_means(metrics),
                      "resolved_view_means": resolved(scene, result, work / f"{name}-{colors}-resolved")})
         print(json.dumps(rows[-1]), flush=True)
-        if colors == "faces" and name != "figure1-rgb-orthographic":
-            figure(scene, result, HERE / f"{name.split('-')[0]}-faces.png")
+        if colors == "faces" and name in FIGURES:
+            figure(scene, result, HERE / FIGURES[name])
     f6_scene, f6 = designs["figure6-white-black", "faces"]
     ortho_scene, ortho = designs["figure1-rgb-orthographic", "faces"]
     bounds = {"figure6-white-black": {**scene_bounds(f6_scene, f6.heights),
