@@ -57,10 +57,6 @@ target = { color = [0.0, 1.0, 0.0] }
      "design.ridge_along: unknown value 'z'"),
     (("name = \"t\"", "name = \"t\"\n[design]\nconfig = \"clamp\"\ninit = \"ridges\"\nridge_period = 4\nridge_width = 4"),
      r"design.ridge_width: 4 is outside the valid range \[1, 3\]"),
-    (("name = \"t\"", "name = \"t\"\n[design]\nconfig = \"clamp\"\ninit = \"ridges\"\nridge_along = \"view\""),
-     'design.ridge_view: .* required with ridge_along = "view"'),
-    (("name = \"t\"", "name = \"t\"\n[design]\nconfig = \"clamp\"\ninit = \"ridges\"\nridge_view = 0"),
-     "design.ridge_view: .* and only then \\(ridge_along = 'y'\\)"),
     (("name = \"t\"", "name = \"t\"\n[design]\nconfig = \"clamp\"\ninit = \"ridges\"\nridge_along = \"view\"\nridge_view = 1"),
      r"design.ridge_view: 1 is outside the valid range \[0, 0\]"),
 ])

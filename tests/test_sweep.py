@@ -144,12 +144,30 @@ def test_jobs_are_the_product_with_overrides_applied(sweep_file):
 
 def test_override_converts_and_checks_values(sweep_file):
     scene = load_scene(sweep_file.parent / "scenes" / "red-green.toml")
-    assert override(scene, "design.optimizer.steps", 7).design.optimizer.steps == 7
-    assert override(scene, "render.background", [0.5, 0.5, 0.5]).render.background == (0.5, 0.5, 0.5)
-    changed = override(scene, "views.1.elevation_deg", 30.0)
+    assert override(scene, [("design.optimizer.steps", 7)]).design.optimizer.steps == 7
+    assert override(scene, [("render.background", [0.5, 0.5, 0.5])]).render.background == (0.5, 0.5, 0.5)
+    changed = override(scene, [("views.1.elevation_deg", 30.0)])
     assert changed.views[1].elevation_deg == 30.0 and changed.views[0] == scene.views[0]
-    assert override(scene, "views.0.target", {"hex": "#ff0000"}).views[0].target.hex == "#ff0000"
-    assert override(scene, "check.tier", "albedo").check.tier == "albedo"
+    assert override(scene, [("views.0.target", {"hex": "#ff0000"})]).views[0].target.hex == "#ff0000"
+    assert override(scene, [("check.tier", "albedo")]).check.tier == "albedo"
+
+
+def test_keys_checked_against_each_other_change_together(sweep_file):
+    """One key at a time, a ``ridge_period`` of 4 would be refused with the scene's ``ridge_width``
+    (1 to 3 allowed), or a ``ridge_width`` of 3 with its period of 3: the keys of one table are set
+    together."""
+    scene = load_scene(sweep_file.parent / "scenes" / "red-green.toml")
+    fan = override(scene, [("design.ridge_along", "view"), ("design.ridge_view", 1), ("views.0.elevation_deg", 30.0)])
+    assert (fan.design.ridge_along, fan.design.ridge_view, fan.views[0].elevation_deg) == ("view", 1, 30.0)
+    scene = override(scene, [("design.ridge_period", 3), ("design.ridge_width", 2)])
+    narrow = override(scene, [("design.ridge_width", 3), ("design.ridge_period", 4)])
+    assert (narrow.design.ridge_period, narrow.design.ridge_width) == (4, 3)
+    with pytest.raises(InputError, match=r"^design.ridge_view: 5 is outside the valid range \[0, 1\]"):
+        override(scene, [("design.ridge_along", "view"), ("design.ridge_view", 5)])
+    with pytest.raises(InputError, match=r"^design.ridge_width: 3 is outside the valid range \[1, 2\]"):
+        override(scene, [("design.ridge_width", 3)])
+    with pytest.raises(InputError, match="^design.ridge_wdth: unknown key 'design.ridge_wdth'"):
+        override(scene, [("design.ridge_period", 4), ("design.ridge_wdth", 3)])
 
 
 @pytest.mark.parametrize("text, field", [

@@ -113,8 +113,8 @@ class DesignSpec:
     ``init``: the seed's ``uniform`` or ``random`` start, or ``ridges``
     (:func:`vdinv.optimize.ridges`: one ridge ``ridge_width`` bars wide every ``ridge_period``
     bars, running along ``ridge_along``: "x", "y", or "view", along the rays of view ``ridge_view``
-    (its index in scene order; :func:`vdinv.optimize.ridge_lines`)), which starts at full
-    resolution and so excludes ``subdivide``.
+    (its index in scene order, default 0; :func:`vdinv.optimize.ridge_lines`)), which starts at full
+    resolution and so excludes ``subdivide``. The ridge keys matter only for ``init = "ridges"``.
     """
 
     config: str = "subdivide+clamp+smooth"
@@ -122,7 +122,7 @@ class DesignSpec:
     ridge_period: int = 10
     ridge_along: str = "y"
     ridge_width: int = 1
-    ridge_view: int | None = None
+    ridge_view: int = 0
     loss: str = "mse"
     seed: int = 0
     checkpoint_every: int = 100
@@ -137,9 +137,6 @@ class DesignSpec:
         check_number("design.ridge_period", self.ridge_period, 2, integer=True)
         check_choice("design.ridge_along", self.ridge_along, RIDGE_ALONG)
         check_number("design.ridge_width", self.ridge_width, 1, self.ridge_period - 1, integer=True)
-        if (self.ridge_view is None) != (self.ridge_along != "view"):
-            raise InputError("design.ridge_view", 'the index of the view whose rays the ridges follow: required with '
-                                                  f'ridge_along = "view" and only then (ridge_along = {self.ridge_along!r})')
         if self.init in PATTERN_INITS and "subdivide" in techniques:
             raise InputError("design.init", f"{self.init!r} starts at full resolution: drop subdivide from "
                                             f"design.config ({self.config!r})")
@@ -272,9 +269,8 @@ class Scene:
             raise InputError("name", "a non-empty string is required")
         if not self.views:
             raise InputError("views", "at least one [[views]] table is required")
-        if self.design.ridge_view is not None:
-            check_number("design.ridge_view", self.design.ridge_view, 0, len(self.views) - 1, integer=True)
-            self.ridge_lines()
+        check_number("design.ridge_view", self.design.ridge_view, 0, len(self.views) - 1, integer=True)
+        self.ridge_lines()
 
     @property
     def size_mm(self) -> tuple[float, float]:
@@ -303,7 +299,7 @@ class Scene:
 
     def ridge_lines(self) -> RidgeLines | None:
         """The lines the ridge start follows (``design.ridge_along = "view"``), else None."""
-        if self.design.ridge_view is None:
+        if self.design.ridge_along != "view":
             return None
         return ridge_lines(self.views[self.design.ridge_view].camera(), self.size_mm)
 

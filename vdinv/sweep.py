@@ -16,7 +16,7 @@ A sweep file (TOML; paths relative to it)::
 
 The jobs are the product scenes x printers x every axis (``tiers`` and ``seeds`` are the axes
 ``check.tier`` and ``design.seed``); each is the staged run of its scene with the axes' values set
-(:func:`override`). Every scene, key and value is checked when the sweep is resolved, before
+(:func:`override`, the keys of one table together). Every scene, key and value is checked when the sweep is resolved, before
 anything runs: :class:`InputError` names the key.
 
 Output ``DIR``:
@@ -64,7 +64,7 @@ import time
 import tomllib
 import traceback
 from collections import Counter
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import BrokenExecutor, Executor, Future, ProcessPoolExecutor, as_completed, wait
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field, fields, is_dataclass, replace
@@ -175,38 +175,52 @@ def _is_table(value: Any) -> bool:
     return is_dataclass(value) or isinstance(value, tuple) and bool(value) and is_dataclass(value[0])
 
 
-def _set(obj: Any, parts: list[str], value: Any, key: str, where: str) -> Any:
-    """``obj`` with the dotted path ``parts`` (below ``where``) set to ``value``: every level above
-    the leaf by :func:`dataclasses.replace`; the leaf's dataclass rebuilt by :func:`from_mapping`
-    from its mapping, so that the TOML value is converted (arrays to tuples, tables to dataclasses)
-    and checked, errors named by their full dotted key."""
-    head, rest = parts[0], parts[1:]
+def _set(obj: Any, parts: list[str], leaves: dict[str, Any], key: str, where: str) -> Any:
+    """``obj`` with the keys ``leaves`` of the table at the dotted path ``parts`` (below ``where``)
+    set to their values: every level above that table by :func:`dataclasses.replace`; the table's
+    dataclass rebuilt by :func:`from_mapping` from its mapping, so that the TOML values are
+    converted (arrays to tuples, tables to dataclasses) and checked together, errors named by their
+    full dotted key (``key``: the first one, for errors above the table)."""
     if isinstance(obj, tuple):
-        if not head.isdigit() or int(head) >= len(obj) or not rest:
+        head = parts[0] if parts else ""
+        if not head.isdigit() or int(head) >= len(obj):
             raise InputError(key, f"{where[:-1]} holds {len(obj)} tables: give an index below {len(obj)}, "
                                   "then a key of that table")
         i = int(head)
-        return obj[:i] + (_set(obj[i], rest, value, key, f"{where}{i}."),) + obj[i + 1:]
-    if head not in _keys_of(obj):
-        raise InputError(key, f"unknown key {where + head!r}; valid keys under {where[:-1] or 'the scene'}: "
-                              f"{', '.join(_keys_of(obj))}")
-    if not rest:
-        return from_mapping(type(obj), {**to_mapping(obj), head: value}, where)
-    child = getattr(obj, head)
+        return obj[:i] + (_set(obj[i], parts[1:], leaves, key, f"{where}{i}."),) + obj[i + 1:]
+    for head in parts[:1] or leaves:
+        if head not in _keys_of(obj):
+            raise InputError(key if parts else where + head,
+                             f"unknown key {where + head!r}; valid keys under {where[:-1] or 'the scene'}: "
+                             f"{', '.join(_keys_of(obj))}")
+    if not parts:
+        return from_mapping(type(obj), {**to_mapping(obj), **leaves}, where)
+    child = getattr(obj, parts[0])
     if not _is_table(child):
-        raise InputError(key, f"{where + head!r} is a value, not a table")
-    return replace(obj, **{head: _set(child, rest, value, key, f"{where}{head}.")})
+        raise InputError(key, f"{where + parts[0]!r} is a value, not a table")
+    return replace(obj, **{parts[0]: _set(child, parts[1:], leaves, key, f"{where}{parts[0]}.")})
 
 
-def override(scene: Scene, key: str, value: Any) -> Scene:
-    """``scene`` with the dotted ``key`` (``design.optimizer.steps``, ``views.0.elevation_deg``) set
-    to ``value``; :class:`InputError` naming ``key`` and the scene when it is no scene key or the
-    value is invalid there."""
-    try:
-        return _set(scene, key.split("."), value, key, "")
-    except InputError as err:
-        detail = str(err).split(": ", 1)[1] if err.field == key else f"{value!r} is not valid: {err}"
-        raise InputError(key, f"{detail} (scene {scene.name!r})") from None
+def override(scene: Scene, settings: Sequence[tuple[str, Any]]) -> Scene:
+    """``scene`` with each dotted key of ``settings`` (``(key, value)`` pairs: ``design.optimizer.steps``,
+    ``views.0.elevation_deg``) set to its value. The keys of one table are set together, so that
+    values checked against each other (``design.ridge_period`` and ``design.ridge_width``) can
+    change in one job. :class:`InputError`
+    names the key and the scene when it is no scene key or the value is invalid there."""
+    tables: dict[tuple[str, ...], dict[str, Any]] = {}
+    for key, value in settings:
+        *parent, leaf = key.split(".")
+        tables.setdefault(tuple(parent), {})[leaf] = value
+    for parent, leaves in tables.items():
+        keys = {".".join((*parent, leaf)): value for leaf, value in leaves.items()}
+        first = next(iter(keys))
+        try:
+            scene = _set(scene, list(parent), leaves, first, "")
+        except InputError as err:
+            key = err.field if err.field in keys else first
+            detail = str(err).split(": ", 1)[1] if err.field in keys else f"{keys[first]!r} is not valid: {err}"
+            raise InputError(key, f"{detail} (scene {scene.name!r})") from None
+    return scene
 
 
 # ---- jobs ---------------------------------------------------------------------------------------
@@ -279,9 +293,7 @@ def resolve(spec: SweepSpec) -> list[Job]:
     for path in scene_files(spec):
         base = _load(path)
         for values in itertools.product(*(values for _, values in spec.axes)):
-            scene = base
-            for key, value in zip(keys, values):
-                scene = override(scene, key, value)
+            scene = override(base, tuple(zip(keys, values)))
             if names.setdefault(scene.name, path) != path:
                 raise InputError("scenes", f"{names[scene.name]} and {path} both hold scene {scene.name!r}; "
                                            "the summary tells scenes by name")
