@@ -1,0 +1,91 @@
+"""How much signal fine-tuning's two height gradients carry on a real design, and what they cost.
+
+    python bench/height_gradients.py [--spp 8 32 128] [--design DESIGN.npz] [--json]
+
+On the Figure 1 scene (PolyJet profile, surface tier) and its analytic design (``--design``, or
+designed here by the scene's own ``[design]`` run, about 45 s), each ``spp`` takes two
+fine-tuning steps with independent seeds, at the design's own colours. Each step gives the height
+gradient of Mitsuba's ``direct_projective`` (``finetune.height_gradient = "projective"``) and the
+one through the analytic model's visibility Jacobian from the same image gradients (``"analytic"``).
+Reported per ``spp``:
+
+- ``agreement_projective`` / ``agreement_analytic``: the cosine between the two seeds' gradients.
+  Near 1, a step follows the loss; near 0, it is a random walk;
+- ``projective_vs_analytic``: the cosine between the two methods' mean gradients;
+- ``s_colour_step``: one colour-only step (the baseline, the same run), and the ratios of the
+  projective height pass and of the analytic one to it (``ratio_projective``, ``ratio_analytic``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from vdinv.check_stage import check, settings_for
+from vdinv.design_stage import design as run_design
+from vdinv.designs import load
+from vdinv.finetune import DifferentiableScene
+from vdinv.finetune_stage import analytic_height_grad
+from vdinv.printers import load_printer
+from vdinv.scenes import load_scene
+
+ROOT = Path(__file__).resolve().parents[1]
+PRINTER = "polyjet-j850"
+
+
+def cosine(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.dot(a.ravel(), b.ravel()) / (np.linalg.norm(a) * np.linalg.norm(b) + 1e-300))
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--spp", type=int, nargs="+", default=[8, 32, 128])
+    p.add_argument("--design", type=Path, default=None, help="design.npz (default: design the scene here)")
+    p.add_argument("--json", action="store_true", help="one JSON object per spp")
+    args = p.parse_args()
+    scene = load_scene(ROOT / "scenes" / "figure1-rgb.toml")
+    printer = load_printer(PRINTER)
+    work = Path(tempfile.mkdtemp(prefix="vdinv-height-grads-"))
+    d = load(args.design) if args.design else run_design(scene, work / "design", progress=False)[0]
+    before = check(scene, d, printer, settings_for(scene, tier="surface"), work / "check", progress=False)
+    white = [np.asarray(v["white_level"]) for v in before["views"]]
+    colors = np.clip(d.render_colors, 0.0, 1.0)
+    if not args.json:
+        print("| spp | agreement projective | agreement analytic | projective vs analytic | s colour step "
+              "| projective / colour | analytic / colour |\n|---|---|---|---|---|---|---|")
+    for spp in args.spp:
+        diff = DifferentiableScene(scene, printer, spp=spp, white=white, loss=scene.finetune.loss)
+        diff.step(d.heights, colors, 0, with_heights=True)  # compiles both integrators' kernels
+        projective, analytic, colour_s, projective_s, analytic_s = [], [], [], [], []
+        for seed in (1, 2):
+            t = time.perf_counter()
+            diff.step(d.heights, colors, seed, with_heights=False)
+            colour_s.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            step = diff.step(d.heights, colors, seed, with_heights=True)
+            projective_s.append(time.perf_counter() - t - colour_s[-1])
+            t = time.perf_counter()
+            analytic.append(analytic_height_grad(scene, printer, d.heights, colors, step.image_grads))
+            analytic_s.append(time.perf_counter() - t)
+            projective.append(step.grad_heights)
+        row = {"spp": spp, "agreement_projective": round(cosine(*projective), 3),
+               "agreement_analytic": round(cosine(*analytic), 3),
+               "projective_vs_analytic": round(cosine(sum(projective), sum(analytic)), 3),
+               "s_colour_step": round(min(colour_s), 2),
+               "ratio_projective": round(min(projective_s) / min(colour_s), 2),
+               "ratio_analytic": round(min(analytic_s) / min(colour_s), 3)}
+        if args.json:
+            print(json.dumps(row), flush=True)
+        else:
+            print(f"| {spp} | {row['agreement_projective']} | {row['agreement_analytic']} | "
+                  f"{row['projective_vs_analytic']} | {row['s_colour_step']} | {row['ratio_projective']} | "
+                  f"{row['ratio_analytic']} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
