@@ -2,7 +2,8 @@
 
 Cases follow issue 3: 64x64 bars with 3 perspective views of 128x128 px, 256x256 bars with 4 views
 of 256x256 px, and sweeps over bars and over pixels. Each case times one MSE loss with its
-gradients w.r.t. heights and colours (best of several repeats, after a warm-up that compiles).
+gradients w.r.t. heights and colours (best of the repeats that fit in :data:`MIN_SECONDS`, at least
+:data:`MIN_REPEATS`, after a warm-up that compiles).
 The analytic cases are all timed before the first Mitsuba step; ``peak_rss_mib`` is the process's
 peak resident size when its case was timed (Mitsuba not yet loaded).
 
@@ -33,7 +34,9 @@ MITSUBA_SPP = 4
 MITSUBA_MAX_BARS = 64 * 64
 CASES = [(64, 3, 128), (256, 4, 256), (32, 3, 128), (128, 3, 128), (64, 3, 64), (64, 3, 256)]
 PITCH, K_H = 0.5, 4.0
-REPEATS = 20  # best of: this machine is shared, single timings vary by up to 30%
+# best of: this machine is shared, and single timings vary by up to 30%
+MIN_REPEATS, MIN_SECONDS = 20, 1.0  # the analytic model's repeats: a 2 ms case gets about 400
+MITSUBA_REPEATS = 10  # Mitsuba's steps, 0.1-0.8 s each
 
 
 def problem(bars: int, views: int, pixels: int, rng: np.random.Generator) -> HeightfieldProblem:
@@ -44,7 +47,8 @@ def problem(bars: int, views: int, pixels: int, rng: np.random.Generator) -> Hei
     return HeightfieldProblem(vs, targets, (size, size), K_H, Canvas(pitch_mm=PITCH))
 
 
-def mitsuba_step_ms(prob: HeightfieldProblem, heights: np.ndarray, colors: np.ndarray, repeats: int = 3) -> float:
+def mitsuba_step_ms(prob: HeightfieldProblem, heights: np.ndarray, colors: np.ndarray,
+                    repeats: int = MITSUBA_REPEATS) -> float:
     """Best time (ms) of one ``direct_projective`` forward + backward step over every view."""
     import drjit as dr
 
@@ -104,7 +108,7 @@ def main():
         h, c = rng.uniform(0, K_H, (bars, bars)), rng.uniform(0, 1, (bars, bars, 3))
         prob.loss_grad(h, c, step)
         times = []
-        for _ in range(REPEATS):
+        while len(times) < MIN_REPEATS or sum(times) < MIN_SECONDS:
             t = time.perf_counter()
             prob.loss_grad(h, c, step)
             times.append(time.perf_counter() - t)

@@ -118,8 +118,9 @@ def _cross(lo, hi, s_lo, s, ds, src, weight, levels, grad, nc, pixels, p, grad_h
     ``grad`` that adds to the colour ``pixels[p]``, with ``grad`` ``pixels[p]`` is the colour's
     gradient and this adds to those of ``lo`` and of the height (the gradient buffers have a row
     for every level and a slot for "none", which the caller drops). With ``record`` (and without
-    ``grad``) a crossing that has a gradient is also appended to ``tape`` (see :func:`_replay`).
-    Returns ``s``."""
+    ``grad``) a crossing that has a gradient is also appended to ``tape`` (see :func:`_replay`), or,
+    when it only repeats the last entry's height term from where that one ended (no colour weight,
+    the same height and ``weight * ds``), merged into it: the terms telescope. Returns ``s``."""
     w = weight * (s_lo - s)
     if grad:
         if w != 0.0:
@@ -137,9 +138,15 @@ def _cross(lo, hi, s_lo, s, ds, src, weight, levels, grad, nc, pixels, p, grad_h
         if record and (ds != 0.0 or (w != 0.0 and lo < levels.shape[0] - 2)):  # the base and background are fixed
             codes, weights, cursor = tape
             n = cursor[0]
+            g = weight * ds
+            if (w == 0.0 and 0 < n <= codes.shape[0] and codes[n - 1, 1] == lo and codes[n - 1, 2] == src
+                    and weights[n - 1, 1] == g):
+                # the same step again: its height terms telescope, so the last entry spans both levels
+                codes[n - 1, 1] = hi
+                return s
             if n < codes.shape[0]:
                 codes[n, 0], codes[n, 1], codes[n, 2] = lo, hi, src
-                weights[n, 0], weights[n, 1] = w, weight * ds
+                weights[n, 0], weights[n, 1] = w, g
             cursor[0] = n + 1
     return s
 
