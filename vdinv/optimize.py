@@ -225,7 +225,9 @@ def ridges(shape: tuple[int, int], max_height_mm: float, period: int, along: str
     more tops that every view shares. ``along = "view"`` runs them along ``lines`` instead (bars of
     ``pitch_mm``): each ridge is the line through the cell where the straight ridge along
     ``lines.axis`` crosses the grid's middle, rasterised one run of ``width`` cells per row (or
-    column), so a perspective view's ridges fan out from below its eye.
+    column), so a perspective view's ridges fan out from below its eye. Runs in neighbouring rows
+    overlap or meet at a corner; ridges one bar wide along a diagonal meet only at corners, so give
+    such views ``width`` 2.
 
     With the ridges along y, views from -x and +x see the ridges' walls and tops only when the gaps
     are at most ``k_h / tan(elevation)`` wide, and a view along y looks down the channels onto the
