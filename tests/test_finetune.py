@@ -12,7 +12,7 @@ from vdinv.cli import main
 from vdinv.designs import Design, load, save
 from vdinv.exports import printable_mesh
 from vdinv.finetune import DifferentiableScene
-from vdinv.finetune_stage import finetune, initial_logits
+from vdinv.finetune_stage import analytic_height_grad, finetune, initial_logits
 from vdinv.colour_params import to_colors
 from vdinv.mitsuba_env import mitsuba
 from vdinv.mitsuba_render import render_view
@@ -25,6 +25,7 @@ from vdinv.targets import TargetSpec
 COLOR_RTOL = 0.02  # colour gradients: prb re-traces the same paths, so the estimate is exact per sample set
 COLOR_ATOL = 2e-5  # ... up to Russian roulette, which depends on the albedo (gradients here are 1e-3 to 1e-2)
 HEIGHT_RTOL = 0.15  # one isolated bar: direct_projective at 64 spp against central differences at 4096 spp
+EDGE_RTOL = 0.25  # the analytic Jacobian of a two-colour bar: it sees visibility, not the shading it changes (16% here)
 
 
 @pytest.fixture(scope="module")
@@ -97,6 +98,23 @@ def test_height_gradient_of_an_isolated_bar_matches_finite_differences(mi):
     fine = DifferentiableScene(sc, printer, spp=4096, white=[np.ones(3)])
     fd = (fine.step(h + 0.1, c, 7, with_heights=False).loss - fine.step(h - 0.1, c, 7, with_heights=False).loss) / 0.2
     assert np.mean(grads) == pytest.approx(fd, rel=HEIGHT_RTOL)
+
+
+def test_the_default_height_gradient_counts_the_colour_edge_between_top_and_walls(mi):
+    """A black-topped bar with white walls: raising it moves the edge between its two colours on
+    the image, with no change of visibility there. Mitsuba's ``direct_projective`` samples
+    silhouettes only and misses that term (it measured -0.003 here against 0.057); the default
+    height gradient, the same image gradients through the analytic visibility Jacobian, keeps it."""
+    sc, printer = _tiny(1)
+    h, c = np.array([[1.5]]), np.zeros((1, 1, 5, 3))
+    c[0, 0, 1:] = 1.0
+    assert FinetuneSpec().height_gradient == "analytic"
+    diff = DifferentiableScene(sc, printer, spp=64, white=[np.ones(3)])
+    grads = [analytic_height_grad(sc, printer, h, c, diff.step(h, c, s, with_heights=False).image_grads).item()
+             for s in range(3)]
+    fine = DifferentiableScene(sc, printer, spp=4096, white=[np.ones(3)])
+    fd = (fine.step(h + 0.1, c, 7, with_heights=False).loss - fine.step(h - 0.1, c, 7, with_heights=False).loss) / 0.2
+    assert np.mean(grads) == pytest.approx(fd, rel=EDGE_RTOL)
 
 
 def test_initial_logits_reproduce_printable_colours():

@@ -398,7 +398,8 @@ def parser() -> argparse.ArgumentParser:
 
     f = sub.add_parser("finetune", help="fine-tune a design by differentiable rendering in Mitsuba",
                        description="Optimise DESIGN against SCENE's targets under the printer material model "
-                                   "(surface tier): colours with prb, then heights with direct_projective too, kept "
+                                   "(surface tier): colours with prb, then heights too (through the analytic visibility "
+                                   "Jacobian, or direct_projective with finetune.height_gradient), kept "
                                    "printable. Writes DIR/design.npz, DIR/mesh/, DIR/before/ and DIR/after/ (fidelity "
                                    "checks), DIR/finetune.json, DIR/history.json and DIR/convergence.png.")
     _design_and_scene(f)

@@ -11,8 +11,12 @@ through Mitsuba by a linear surrogate ``sum(image * dL/dimage)``:
   matrix (over the visible part of each face) onto the design's per-face colours;
 - heights (optional, perspective views only): through ``direct_projective`` (visibility
   gradients, ``sppc = sppp = spp``, ``sppi = 0``) into the vertex positions, which gather the
-  heights, so the gradient lands on the heights directly. (:mod:`vdinv.finetune_stage` can
-  instead pull the same image gradients through the analytic model's exact visibility Jacobian.)
+  heights, so the gradient lands on the heights directly. Its boundary samples follow silhouettes
+  only: where a bar's top and wall differ in colour, the colour edge between them moves with the
+  height without any visibility change, and that term is missing (measured: a black-topped white
+  bar's height gradient -0.003 against finite differences of 0.057). By default
+  :mod:`vdinv.finetune_stage` therefore pulls the same image gradients through the analytic
+  model's visibility Jacobian instead, which counts every colour edge (0.047 there).
 
 Every render gets a fresh seed from the run's seed, the iteration and the view. Mitsuba and
 Dr.Jit are imported only here and by the other rendering modules.

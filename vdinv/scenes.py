@@ -220,8 +220,10 @@ class FinetuneSpec:
     colours alone for the first ``color_iterations``, then heights and colours; ``spp`` samples per
     pixel per render (a fresh seed each iteration); step sizes ``lr_height_mm`` (mm) and
     ``lr_color`` (palette-mix logits); the loss by name (:data:`vdinv.losses.LOSSES`); where the
-    height gradient comes from (``projective``: Mitsuba's ``direct_projective``; ``analytic``: the
-    rendered images' loss gradients through the analytic ``box`` model's visibility Jacobian); the
+    height gradient comes from (``analytic``, the default: the rendered images' loss gradients
+    through the analytic ``box`` model's visibility Jacobian; ``projective``: Mitsuba's
+    ``direct_projective``, which misses the colour change at an edge between two visible faces and
+    so is right only where a moving edge's faces share a colour); the
     grid-Laplacian preconditioner ``(I + laplacian L)`` of the height gradient (0: none); a
     checkpoint every ``checkpoint_every`` iterations and CIEDE2000 logged every ``log_every``."""
 
@@ -231,7 +233,7 @@ class FinetuneSpec:
     lr_height_mm: float = 0.01
     lr_color: float = 0.1
     loss: str = "mse"
-    height_gradient: str = "projective"
+    height_gradient: str = "analytic"
     laplacian: float = 0.0
     seed: int = 0
     checkpoint_every: int = 10
