@@ -264,7 +264,7 @@ def ridges(shape: tuple[int, int], max_height_mm: float, period: int, along: str
         cells = first + k
         inside = (cells >= 0) & (cells < n)
         profile[np.broadcast_to(rows, cells.shape)[inside], cells[inside]] = max_height_mm
-    return profile.copy() if axis == "y" else profile.T.copy()
+    return profile if axis == "y" else profile.T.copy()
 
 
 def _outside(x: np.ndarray, lo: float, hi: float) -> np.ndarray:

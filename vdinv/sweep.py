@@ -16,8 +16,8 @@ A sweep file (TOML; paths relative to it)::
 
 The jobs are the product scenes x printers x every axis (``tiers`` and ``seeds`` are the axes
 ``check.tier`` and ``design.seed``); each is the staged run of its scene with the axes' values set
-(:func:`override`, the keys of one table together). Every scene, key and value is checked when the sweep is resolved, before
-anything runs: :class:`InputError` names the key.
+(:func:`override`, the keys of one table together). Every scene, key and value is checked when
+the sweep is resolved, before anything runs: :class:`InputError` names the key.
 
 Output ``DIR``:
 
@@ -205,8 +205,8 @@ def override(scene: Scene, settings: Sequence[tuple[str, Any]]) -> Scene:
     """``scene`` with each dotted key of ``settings`` (``(key, value)`` pairs: ``design.optimizer.steps``,
     ``views.0.elevation_deg``) set to its value. The keys of one table are set together, so that
     values checked against each other (``design.ridge_period`` and ``design.ridge_width``) can
-    change in one job. :class:`InputError`
-    names the key and the scene when it is no scene key or the value is invalid there."""
+    change in one job. :class:`InputError` names the key and the scene when it is no scene key or
+    the value is invalid there."""
     tables: dict[tuple[str, ...], dict[str, Any]] = {}
     for key, value in settings:
         *parent, leaf = key.split(".")
