@@ -111,6 +111,18 @@ def _slab(o, d, inv_d, extent):
 
 
 @nb.njit(cache=True, inline="always")
+def _scatter(lo, hi, src, w, g, levels, nc, grad_pixel, grad_h, grad_faces):
+    """Adds one crossing's share of the gradients, given the pixel colour's gradient ``grad_pixel``
+    (nc,): ``w`` times it to level ``lo``'s colour, and ``g = weight * dS/db`` times its dot product
+    with the colour step ``levels[hi] - levels[lo]`` to height ``src``."""
+    dot = 0.0
+    for c in range(nc):
+        grad_faces[lo, c] += w * grad_pixel[c]
+        dot += grad_pixel[c] * (levels[hi, c] - levels[lo, c])
+    grad_h[src] += g * dot
+
+
+@nb.njit(cache=True, inline="always")
 def _cross(lo, hi, s_lo, s, ds, src, weight, levels, grad, nc, pixels, p, grad_h, grad_faces, record, tape):
     """The ray crosses the breakpoint from level ``lo`` to level ``hi`` (rows of ``levels``) with
     step ``s`` and ``ds = dS/db``, ``b`` depending on height ``src`` (``h.size``: none). The ray sees
@@ -123,14 +135,8 @@ def _cross(lo, hi, s_lo, s, ds, src, weight, levels, grad, nc, pixels, p, grad_h
     the same height and ``weight * ds``), merged into it: the terms telescope. Returns ``s``."""
     w = weight * (s_lo - s)
     if grad:
-        if w != 0.0:
-            for c in range(nc):
-                grad_faces[lo, c] += w * pixels[p, c]
-        if ds != 0.0:
-            dot = 0.0
-            for c in range(nc):
-                dot += pixels[p, c] * (levels[hi, c] - levels[lo, c])
-            grad_h[src] += weight * ds * dot
+        if w != 0.0 or ds != 0.0:
+            _scatter(lo, hi, src, w, weight * ds, levels, nc, pixels[p], grad_h, grad_faces)
     else:
         if w != 0.0:
             for c in range(nc):
@@ -153,18 +159,13 @@ def _cross(lo, hi, s_lo, s, ds, src, weight, levels, grad, nc, pixels, p, grad_h
 
 @nb.njit(cache=True, inline="always")
 def _replay(tape, levels, nc, grad_pixel, grad_h, grad_faces):
-    """What :func:`_cross` with ``grad`` adds, for the crossings ``tape`` recorded: ``codes`` (n, 3)
-    rows ``lo, hi, src`` and ``weights`` (n, 2) rows ``w, weight * ds``, the first ``cursor[0]``
-    of them; ``grad_pixel`` (nc,) is the pixel colour's gradient."""
+    """What :func:`_cross` with ``grad`` adds (:func:`_scatter`), for the crossings ``tape``
+    recorded: ``codes`` (n, 3) rows ``lo, hi, src`` and ``weights`` (n, 2) rows ``w, weight * ds``,
+    the first ``cursor[0]`` of them; ``grad_pixel`` (nc,) is the pixel colour's gradient."""
     codes, weights, cursor = tape
     for e in range(cursor[0]):
-        lo, hi, src = codes[e, 0], codes[e, 1], codes[e, 2]
-        w, g = weights[e, 0], weights[e, 1]
-        dot = 0.0
-        for c in range(nc):
-            grad_faces[lo, c] += w * grad_pixel[c]
-            dot += grad_pixel[c] * (levels[hi, c] - levels[lo, c])
-        grad_h[src] += g * dot
+        _scatter(codes[e, 0], codes[e, 1], codes[e, 2], weights[e, 0], weights[e, 1], levels, nc, grad_pixel,
+                 grad_h, grad_faces)
 
 
 @nb.njit(cache=True, inline="always")
