@@ -90,14 +90,18 @@ def test_colour_gradient_matches_finite_differences(mi):
         assert grad[k] == pytest.approx(fd, rel=COLOR_RTOL, abs=COLOR_ATOL), k
 
 
+def _height_difference(sc, printer, h, c):
+    """The loss's central difference (4096 spp, one seed for both sides) for every height moved by 0.1 mm."""
+    fine = DifferentiableScene(sc, printer, spp=4096, white=[np.ones(3)])
+    return (fine.step(h + 0.1, c, 7, with_heights=False).loss - fine.step(h - 0.1, c, 7, with_heights=False).loss) / 0.2
+
+
 def test_height_gradient_of_an_isolated_bar_matches_finite_differences(mi):
     sc, printer = _tiny(1)
     h, c = np.array([[1.5]]), np.full((1, 1, 5, 3), 0.8)
     grads = [DifferentiableScene(sc, printer, spp=64, white=[np.ones(3)]).step(h, c, s, with_heights=True).grad_heights
              for s in range(3)]
-    fine = DifferentiableScene(sc, printer, spp=4096, white=[np.ones(3)])
-    fd = (fine.step(h + 0.1, c, 7, with_heights=False).loss - fine.step(h - 0.1, c, 7, with_heights=False).loss) / 0.2
-    assert np.mean(grads) == pytest.approx(fd, rel=HEIGHT_RTOL)
+    assert np.mean(grads) == pytest.approx(_height_difference(sc, printer, h, c), rel=HEIGHT_RTOL)
 
 
 def test_the_default_height_gradient_counts_the_colour_edge_between_top_and_walls(mi):
@@ -112,9 +116,7 @@ def test_the_default_height_gradient_counts_the_colour_edge_between_top_and_wall
     diff = DifferentiableScene(sc, printer, spp=64, white=[np.ones(3)])
     grads = [analytic_height_grad(sc, printer, h, c, diff.step(h, c, s, with_heights=False).image_grads).item()
              for s in range(3)]
-    fine = DifferentiableScene(sc, printer, spp=4096, white=[np.ones(3)])
-    fd = (fine.step(h + 0.1, c, 7, with_heights=False).loss - fine.step(h - 0.1, c, 7, with_heights=False).loss) / 0.2
-    assert np.mean(grads) == pytest.approx(fd, rel=EDGE_RTOL)
+    assert np.mean(grads) == pytest.approx(_height_difference(sc, printer, h, c), rel=EDGE_RTOL)
 
 
 def test_initial_logits_reproduce_printable_colours():
