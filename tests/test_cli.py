@@ -25,6 +25,21 @@ def test_bad_input_gives_one_line_and_exit_code_2(tmp_path, capsys, args, messag
     assert message in err and len(err.splitlines()) == 1
 
 
+@pytest.mark.parametrize("args, message", [
+    (["predict", "d.npz", "s.toml", "--out", "x", "--step", "foo"],
+     "vdinv predict: error: argument --step: invalid choice: 'foo' (choose from 'hard', 'logistic', 'box')"),
+    (["check", "d.npz", "s.toml", "--out", "x", "--tier", "foo"], "vdinv check: error: argument --tier: invalid choice"),
+    (["design", "s.toml"], "vdinv design: error: the following arguments are required: --out"),
+    (["bogus"], "vdinv: error: argument COMMAND: invalid choice: 'bogus'"),
+])
+def test_usage_errors_are_one_line_with_exit_code_2(capsys, args, message):
+    with pytest.raises(SystemExit) as exit_info:
+        main(args)
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith(message) and err.strip().endswith("--help)") and len(err.strip().splitlines()) == 1
+
+
 def test_bad_setup_file_through_the_console_script(tmp_path):
     setup = tmp_path / "setup.toml"
     setup.write_text("strips = 128\ncolour = 'red'\n")

@@ -84,7 +84,7 @@ def test_design_writes_the_contract(scene_file, tmp_path, capsys):
 
 
 @pytest.mark.parametrize("printer", [None, "polyjet-j850"])
-def test_interrupted_design_resumes_to_the_same_result(colors, printer, tmp_path, monkeypatch):
+def test_interrupted_design_resumes_to_the_same_result(colors, printer, tmp_path, monkeypatch, capsys):
     scene_file = write_scene(tmp_path / "tiny.toml", colors, printer)
     full = tmp_path / "full"
     assert main(["design", str(scene_file), "--out", str(full)]) == 0
@@ -98,6 +98,8 @@ def test_interrupted_design_resumes_to_the_same_result(colors, printer, tmp_path
 
     monkeypatch.setattr(design_stage, "_save_checkpoint", save_then_die)
     assert main(["design", str(scene_file), "--out", str(cut)]) == 130
+    assert capsys.readouterr().err.strip().endswith("interrupted; rerun it with --resume to continue from its last "
+                                                    "checkpoint")
     assert (cut / "checkpoint.npz").is_file() and not (cut / "design.npz").exists()
     monkeypatch.setattr(design_stage, "_save_checkpoint", real)
     starts, optimize = [], design_stage.optimize
@@ -141,6 +143,19 @@ def test_a_folder_rewritten_half_way_keeps_no_summary_of_the_run_before(scene_fi
     assert main(["predict", str(out / "design.npz"), str(scene_file), "--out", str(out)]) == 2
     assert "No space left on device" in capsys.readouterr().err
     assert not (out / "metrics.json").exists() and (out / "design.npz").is_file()
+
+
+def test_a_scene_with_fewer_views_leaves_no_view_files_of_the_run_before(scene_file, tmp_path):
+    out = tmp_path / "out"
+    assert main(["design", str(scene_file), "--out", str(out), "--steps", "2"]) == 0
+    (out / "views" / "notes.txt").write_text("a user's file")
+    one_view = tmp_path / "one.toml"
+    text = scene_file.read_text()
+    one_view.write_text(text[:text.rindex("[[views]]")])
+    assert main(["predict", str(out / "design.npz"), str(one_view), "--out", str(out)]) == 0
+    assert sorted(p.name for p in (out / "views").iterdir()) == [
+        "notes.txt", "view_0_predicted.exr", "view_0_predicted.png", "view_0_target.exr", "view_0_target.png"]
+    assert len(json.loads((out / "metrics.json").read_text())["views"]) == 1
 
 
 def test_predict_rejects_a_design_of_another_grid(scene_file, tmp_path, capsys):

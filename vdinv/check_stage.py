@@ -42,6 +42,7 @@ from vdinv.printers import Printer
 from vdinv.scenes import CheckSpec, Scene
 from vdinv.steps import Step
 
+CHECK_IMAGES = ("render", "analytic", "target_gamut", "delta_e", "delta_e_analytic", "mask")  # view_{i}_<kind>.*
 PAIRS = ("target_vs_render", "target_vs_analytic", "analytic_vs_render", "gamut_target_vs_render")
 
 
@@ -98,7 +99,7 @@ def check(scene: Scene, design: Design, printer: Printer, settings: CheckSpec, o
     from vdinv.mitsuba_scene import object_dict, printed_object, reach, white_reference_dict
 
     check_fits(design, scene)
-    withdraw(out / "check.json")
+    withdraw(out / "check.json", *(f"views/view_*_{kind}.*" for kind in CHECK_IMAGES))
     started = time.perf_counter()
     mi = mitsuba()
     obj = printed_object(design, printer, settings.tier)  # refuses unprintable designs before any output
@@ -109,26 +110,25 @@ def check(scene: Scene, design: Design, printer: Printer, settings: CheckSpec, o
     targets = scene.targets()
     analytic, masks = analytic_images(scene, obj.heights, obj.faces, printer)
     background = np.asarray(scene.render.background)
-    bar = tqdm(total=2 * len(scene.views) * passes(settings.spp), desc=f"check {scene.name} ({settings.tier})",
-               unit="pass", disable=not progress)
-    views = []
-    for i, (target, mask) in enumerate(zip(targets, masks)):
-        t0 = time.perf_counter()
-        white = white_level(mitsuba_view(white_scene, i, settings.spp, settings.seed, on_pass=lambda: bar.update(1)),
-                            mask)
-        render = normalised(mitsuba_view(mi_scene, i, settings.spp, settings.seed, on_pass=lambda: bar.update(1)),
-                            white, background)
-        meta = {"scene": scene.name, "view": i, "spp": settings.spp, "variant": mi.variant(), "seed": settings.seed,
-                "tier": settings.tier, "printer": printer.name}
-        gamut_target = gamut_map(target, printer.primaries)
-        write_view(out / "views" / f"view_{i}_render", render, meta)
-        write_view(out / "views" / f"view_{i}_analytic", analytic[i], meta)
-        write_view(out / "views" / f"view_{i}_target_gamut", gamut_target, meta)
-        record = _view_record(i, target, gamut_target, analytic[i], render, mask, settings, out, meta)
-        record["white_level"] = [float(v) for v in white]
-        record["seconds"] = time.perf_counter() - t0
-        views.append(record)
-    bar.close()
+    with tqdm(total=2 * len(scene.views) * passes(settings.spp), desc=f"check {scene.name} ({settings.tier})",
+              unit="pass", disable=not progress) as bar:
+        views = []
+        for i, (target, mask) in enumerate(zip(targets, masks)):
+            t0 = time.perf_counter()
+            white = white_level(mitsuba_view(white_scene, i, settings.spp, settings.seed, on_pass=lambda: bar.update(1)),
+                                mask)
+            render = normalised(mitsuba_view(mi_scene, i, settings.spp, settings.seed, on_pass=lambda: bar.update(1)),
+                                white, background)
+            meta = {"scene": scene.name, "view": i, "spp": settings.spp, "variant": mi.variant(), "seed": settings.seed,
+                    "tier": settings.tier, "printer": printer.name}
+            gamut_target = gamut_map(target, printer.primaries)
+            write_view(out / "views" / f"view_{i}_render", render, meta)
+            write_view(out / "views" / f"view_{i}_analytic", analytic[i], meta)
+            write_view(out / "views" / f"view_{i}_target_gamut", gamut_target, meta)
+            record = _view_record(i, target, gamut_target, analytic[i], render, mask, settings, out, meta)
+            record["white_level"] = [float(v) for v in white]
+            record["seconds"] = time.perf_counter() - t0
+            views.append(record)
     result = {"views": views, "pass": all(v["pass"] for v in views), "tier": settings.tier, "spp": settings.spp,
               "seed": settings.seed, "printer": printer.name, "variant": mi.variant(),
               "thresholds": {"max_mean_delta_e": settings.max_mean_delta_e,

@@ -16,6 +16,7 @@ from vdinv.errors import InputError, check_number
 from vdinv.mitsuba_env import MitsubaUnavailable
 
 DEFAULT_SCENE = "figure1-rgb.toml"
+RESUMED_BY_RERUN = ("run", "sweep", "suite", "ablation")  # they keep what they finished and skip it when rerun
 SCHEDULER_HELP = ("run on Dask instead of local processes: tcp://HOST:PORT, a running scheduler (its workers need "
                   "vdinv and DIR on a shared file system); local:N, a LocalCluster of N workers on loopback; "
                   "the dashboard's address is printed")
@@ -303,8 +304,24 @@ def _design_and_scene(p: argparse.ArgumentParser) -> None:
     p.add_argument("scene", metavar="SCENE", help="scene file (TOML)")
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its usage errors on one line (the usage block stays with ``--help``)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _after_interrupt(args: argparse.Namespace) -> str:
+    """What to do after Ctrl-C: how this command continues where it stopped, if it can."""
+    if hasattr(args, "resume"):
+        return "rerun it with --resume to continue from its last checkpoint"
+    if args.command in RESUMED_BY_RERUN:
+        return "rerun the same command to resume"
+    return "rerun the same command"
+
+
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="vdinv", description=__doc__.splitlines()[0] if __doc__ else None)
+    p = _Parser(prog="vdinv", description=__doc__.splitlines()[0] if __doc__ else None)
     p.add_argument("--version", action="version", version=f"vdinv {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     a = sub.add_parser("ablation", help="reproduce the seed's 2D ablation grid (5 target pairs x 2 inits x 7 configs)",
@@ -501,7 +518,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"vdinv {args.command}: error: Mitsuba cannot run here: {err} (see `vdinv doctor`)", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"vdinv {args.command}: interrupted; rerun the same command to resume", file=sys.stderr)
+        print(f"\nvdinv {args.command}: interrupted; {_after_interrupt(args)}", file=sys.stderr)
         return 130
     except OSError as err:  # the machine refused a read or a write (disk full, permissions)
         out = getattr(args, "out", None)

@@ -84,14 +84,13 @@ def design(scene: Scene, out: Path, *, resume: bool = False, steps: int | None =
     out.mkdir(parents=True, exist_ok=True)
     withdraw(out / "metrics.json")
     write_json(out / "scene.json", to_mapping(scene))
-    bar = tqdm(total=settings.steps, initial=start.step if start else 0, desc=f"design {scene.name}", unit="step",
-               disable=not progress)
-    result = optimize(problem, h0, c0, settings, rng=np.random.default_rng([scene.design.seed, 1]),
-                      progress=lambda t, loss: (bar.update(1), bar.set_postfix(loss=f"{loss:.4g}", refresh=False)),
-                      resume=start, checkpoint_every=scene.design.checkpoint_every,
-                      on_checkpoint=lambda ckpt: _save_checkpoint(ckpt_path, ckpt, key), refine=refine,
-                      color_model=color_model)
-    bar.close()
+    with tqdm(total=settings.steps, initial=start.step if start else 0, desc=f"design {scene.name}", unit="step",
+              disable=not progress) as bar:
+        result = optimize(problem, h0, c0, settings, rng=np.random.default_rng([scene.design.seed, 1]),
+                          progress=lambda t, loss: (bar.update(1), bar.set_postfix(loss=f"{loss:.4g}", refresh=False)),
+                          resume=start, checkpoint_every=scene.design.checkpoint_every,
+                          on_checkpoint=lambda ckpt: _save_checkpoint(ckpt_path, ckpt, key), refine=refine,
+                          color_model=color_model)
     heights, colors = project(result.heights, result.colors, scene.grid.max_height_mm)
     faces = colors if colors.ndim == 4 else None
     result_design = Design(heights, colors[:, :, 0] if faces is not None else colors, scene.grid.pitch_mm, faces)

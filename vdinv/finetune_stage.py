@@ -156,38 +156,37 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
             state[name] = np.zeros_like(state["logits"])
     diff = DifferentiableScene(scene, printer, spp=spec.spp, white=white, loss=spec.loss)
     precondition = laplacian_solver(design.heights.shape, spec.laplacian)
-    bar = tqdm(total=spec.iterations, initial=state["it"], desc=f"finetune {scene.name}", unit="it",
-               disable=not progress)
-    t0 = time.perf_counter() - state["elapsed"]
-    hist = state["history"]
-    for it in range(state["it"], spec.iterations):
-        with_heights = it >= spec.color_iterations and spec.lr_height_mm > 0
-        colors = model.colors(state["logits"])
-        step = diff.step(state["heights"], colors, int(spec.seed * 1_000_003 + it),
-                         with_heights=with_heights and spec.height_gradient == "projective")
-        grad_heights = (analytic_height_grad(scene, printer, state["heights"], colors, step.image_grads)
-                        if with_heights and spec.height_gradient == "analytic" else step.grad_heights)
-        grad_colors = step.grad_faces if per_face else step.grad_faces.sum(axis=2)
-        dc, state["mc"], state["vc"] = adam_direction(model.grad(state["logits"], grad_colors), state["mc"],
-                                                      state["vc"], it + 1)
-        state["logits"] = state["logits"] - spec.lr_color * dc
-        if with_heights:
-            dh, state["mh"], state["vh"] = adam_direction(precondition(grad_heights), state["mh"], state["vh"],
-                                                          it + 1 - spec.color_iterations)
-            state["heights"] = np.clip(state["heights"] - spec.lr_height_mm * dh, 0.0, top)
-        hist["loss"].append(step.loss)
-        hist["seconds"].append(time.perf_counter() - t0)
-        if it % spec.log_every == 0 or it == spec.iterations - 1:
-            hist["logged"].append(it)
-            hist["delta_e"].append([float(delta_e_2000(t, img)[m].mean()) for t, img, m in
-                                    zip(diff.targets, step.images, masks)])
-        bar.update(1)
-        bar.set_postfix(loss=f"{step.loss:.4g}", refresh=False)
-        state["it"] = it + 1
-        state["elapsed"] = time.perf_counter() - t0
-        if state["it"] % spec.checkpoint_every == 0 and state["it"] < spec.iterations:
-            _save(ckpt_path, state, key)
-    bar.close()
+    with tqdm(total=spec.iterations, initial=state["it"], desc=f"finetune {scene.name}", unit="it",
+              disable=not progress) as bar:
+        t0 = time.perf_counter() - state["elapsed"]
+        hist = state["history"]
+        for it in range(state["it"], spec.iterations):
+            with_heights = it >= spec.color_iterations and spec.lr_height_mm > 0
+            colors = model.colors(state["logits"])
+            step = diff.step(state["heights"], colors, int(spec.seed * 1_000_003 + it),
+                             with_heights=with_heights and spec.height_gradient == "projective")
+            grad_heights = (analytic_height_grad(scene, printer, state["heights"], colors, step.image_grads)
+                            if with_heights and spec.height_gradient == "analytic" else step.grad_heights)
+            grad_colors = step.grad_faces if per_face else step.grad_faces.sum(axis=2)
+            dc, state["mc"], state["vc"] = adam_direction(model.grad(state["logits"], grad_colors), state["mc"],
+                                                          state["vc"], it + 1)
+            state["logits"] = state["logits"] - spec.lr_color * dc
+            if with_heights:
+                dh, state["mh"], state["vh"] = adam_direction(precondition(grad_heights), state["mh"], state["vh"],
+                                                              it + 1 - spec.color_iterations)
+                state["heights"] = np.clip(state["heights"] - spec.lr_height_mm * dh, 0.0, top)
+            hist["loss"].append(step.loss)
+            hist["seconds"].append(time.perf_counter() - t0)
+            if it % spec.log_every == 0 or it == spec.iterations - 1:
+                hist["logged"].append(it)
+                hist["delta_e"].append([float(delta_e_2000(t, img)[m].mean()) for t, img, m in
+                                        zip(diff.targets, step.images, masks)])
+            bar.update(1)
+            bar.set_postfix(loss=f"{step.loss:.4g}", refresh=False)
+            state["it"] = it + 1
+            state["elapsed"] = time.perf_counter() - t0
+            if state["it"] % spec.checkpoint_every == 0 and state["it"] < spec.iterations:
+                _save(ckpt_path, state, key)
     colors = np.clip(model.colors(state["logits"]), 0.0, 1.0)  # convex mixes: in [0, 1] but for rounding
     heights = snap_heights(state["heights"], printer.layer_height_mm)
     refined = Design(heights, colors[:, :, 0] if per_face else colors, design.pitch_mm, colors if per_face else None)

@@ -42,7 +42,13 @@ def write_json(path: str | Path, obj: Any) -> Path:
     return write_text(path, json.dumps(obj, indent=2) + "\n")
 
 
-def withdraw(summary: str | Path) -> None:
+def withdraw(summary: str | Path, *stale: str) -> None:
     """Removes a folder's summary file before the folder's other files are rewritten (a run that
-    stops half-way then leaves no summary beside files of two runs); the run writes it last."""
-    Path(summary).unlink(missing_ok=True)
+    stops half-way then leaves no summary beside files of two runs); the run writes it last. With
+    ``stale``, glob patterns relative to the summary's folder, also the per-view files an earlier run
+    wrote there, so that a scene with fewer views leaves none of them beside the new summary."""
+    summary = Path(summary)
+    summary.unlink(missing_ok=True)
+    for pattern in stale:
+        for old in summary.parent.glob(pattern):
+            old.unlink()

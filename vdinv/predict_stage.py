@@ -73,7 +73,7 @@ def predict(scene: Scene, design: Design, out: Path, step: Step | None = None, *
     ``problem`` is the scene's (``scene.problem()``) when the caller has it already: its targets are
     then not read again."""
     check_fits(design, scene)
-    withdraw(out / "metrics.json")
+    withdraw(out / "metrics.json", "views/view_*_target.*", "views/view_*_predicted.*")
     masks = object_masks(scene, design.heights)
     if scene.grid.colors == "faces" and design.face_colors is None:
         design = replace(design, face_colors=face_colors(design.colors))
