@@ -57,6 +57,10 @@ def _run(args, capsys, code=2):
     (("color = [0.0, 1.0, 0.0]", 'color = ["0", "1", "0"]'), "views[0].target.color: expected an array of real numbers"),
     (("extent_mm = 4.0", "extent_mm = 4.0\ntarget_mm = [100.0, 0.0, 0.0]"), "views[0]: no pixel of this view sees the grid"),
     (("pitch_mm = 0.5\n", ""), "grid.pitch_mm: missing: this key is required"),
+    (("nx = 4", "nx = 4.0"), "grid.nx: expected an integer, got 4.0 (write it without a decimal point)"),
+    (('name = "t"', 'name = "../escape"'), "name: '../escape': 1 to 100 letters, digits"),
+    (('config = "clamp"', 'config = "clamp"\n[check]\nseed = 50000000000000000000'),
+     "check.seed: 50000000000000000000 is outside the valid range [0, 4.29497e+09]"),
 ])
 def test_bad_scene_values(files, capsys, edit, message):
     tmp, design = files
@@ -64,6 +68,17 @@ def test_bad_scene_values(files, capsys, edit, message):
     scene.write_text(SCENE.replace(*edit))
     assert message in _run(["predict", design, scene, "--out", tmp / "out"], capsys)
     assert not (tmp / "out").exists()
+
+
+@pytest.mark.parametrize("optimizer, message", [
+    ("subdivide_levels = 3", "design.optimizer.subdivide_levels: grid axis 0 has 4 cells, not divisible by 2**3"),
+    ("steps = 2", "design.optimizer.steps: 2 steps cannot reach full resolution"),
+])
+def test_optimizer_settings_that_do_not_fit_coarse_to_fine_name_their_table(files, capsys, optimizer, message):
+    tmp, _ = files
+    scene = tmp / "scene.toml"
+    scene.write_text(SCENE.replace('config = "clamp"', f'config = "subdivide+clamp"\n[design.optimizer]\n{optimizer}'))
+    assert message in _run(["design", scene, "--out", tmp / "out"], capsys)
 
 
 def test_a_view_that_misses_the_grid_stops_the_design_before_it_starts(files, capsys):
@@ -146,6 +161,18 @@ def test_a_damaged_run_folder(tmp_path, capsys):
     assert "holds damaged or incomplete results" in _run(["report", tmp_path], capsys)
 
 
+def test_compare_refuses_an_incomplete_check_and_report_reads_any_log(tmp_path, capsys):
+    for side in ("a", "b"):
+        (tmp_path / side).mkdir()
+        (tmp_path / side / "check.json").write_text(json.dumps({"pass": False, "views": []}))
+    err = _run(["compare", tmp_path / "a", tmp_path / "b", "--out", tmp_path / "c"], capsys)
+    assert "check.json: not a complete vdinv check.json: 'views' is not a non-empty list" in err
+    from vdinv.report import last_log_messages
+
+    (tmp_path / "run.log").write_bytes(b"2026-12-14 10:00:00  design: done \xff\n")
+    assert last_log_messages(tmp_path / "run.log") == {"design": "done \ufffd"}
+
+
 def test_an_internal_error_is_one_line_and_exit_code_3(files, capsys, monkeypatch):
     import vdinv.predict_stage
 
@@ -174,3 +201,61 @@ def test_a_refused_write_names_out(files, capsys, monkeypatch):
 
     monkeypatch.setattr(vdinv.predict_stage, "predict", refused)
     assert "error: --out: " in _run(["predict", design, scene, "--out", out], capsys)
+
+
+def test_a_scene_with_a_byte_order_mark_reads(files, capsys):
+    tmp, design = files
+    scene = tmp / "scene.toml"
+    scene.write_bytes(b"\xef\xbb\xbf" + SCENE.encode())
+    assert main(["predict", str(design), str(scene), "--out", str(tmp / "out")]) == 0
+
+
+def test_folders_given_as_files_are_named_as_folders(files, capsys):
+    tmp, design = files
+    assert "a folder, not a TOML file" in _run(["predict", design, tmp, "--out", tmp / "out"], capsys)
+    assert _run(["export", design, "--printer", "", "--format", "ply", "--out", tmp / "e"], capsys).endswith(
+        "--printer: empty; shipped: fdm-4color, ideal, polyjet-j850 (or give the path of a profile .toml)")
+    assert "--out: empty; give a folder" in _run(["export", design, "--printer", "ideal", "--format", "ply",
+                                                  "--out", ""], capsys)
+
+
+def test_an_npz_whose_members_are_not_arrays(files, capsys):
+    import zipfile
+
+    tmp, _ = files
+    bad = tmp / "junk.npz"
+    with zipfile.ZipFile(bad, "w") as z:
+        for key in ("heights", "colors", "pitch_mm"):
+            z.writestr(f"{key}.npy", b"junk")
+    (tmp / "scene.toml").write_text(SCENE)
+    assert "heights: not a numpy array (.npy) inside the .npz file" in _run(
+        ["predict", bad, tmp / "scene.toml", "--out", tmp / "out"], capsys)
+
+
+@pytest.mark.parametrize("edit, message", [
+    (("max_height_mm = 200.0", "max_height_mm = 1000.0"), "max_height_mm: 1000.0 is outside the valid range [0.014, 200]"),
+    (("min_feature_mm = 0.1", "min_feature_mm = 0.001"), "min_feature_mm: 0.001 is outside the valid range [0.0423, "),
+    (("base_thickness_mm = 1.0", "base_thickness_mm = 500.0"), "base_thickness_mm: 500.0 is outside the valid range (0, "),
+    (('name = "polyjet-j850"', "name = 3"), "name: expected a string, got 3"),
+])
+def test_impossible_printer_profiles_name_the_profile_and_the_key(files, capsys, edit, message):
+    from vdinv.printers import _shipped
+
+    tmp, design = files
+    profile = tmp / "p.toml"
+    profile.write_text(_shipped()["polyjet-j850"].read_text().replace(*edit))
+    err = _run(["printability", design, "--printer", profile], capsys)
+    assert f"printer profile {profile}: {message}" in err
+
+
+def test_a_16_bit_grey_png_target_keeps_its_levels(tmp_path):
+    from PIL import Image
+
+    from vdinv.targets import _read_image
+
+    ramp = np.tile(np.linspace(0, 65535, 64).astype(np.uint16), (8, 1))
+    Image.fromarray(ramp).save(tmp_path / "ramp.png")
+    linear = _read_image(tmp_path / "ramp.png")
+    assert linear.shape == (8, 64, 3) and linear[..., 0].min() == 0.0 and linear[..., 0].max() == 1.0
+    np.testing.assert_allclose(linear[0, 32, 0], linear[0, 32, 2])
+    assert 0.2 < linear[0, 32, 0] < 0.25  # sRGB 0.51 decodes to about 0.22 in linear light

@@ -204,6 +204,36 @@ def test_an_interrupted_finetune_resumes_to_the_same_result(tmp_path, monkeypatc
     assert len(history["loss"]) == 6
 
 
+def test_resume_refuses_a_damaged_checkpoint_or_before_check_of_this_run(tmp_path, capsys):
+    from vdinv.checkpoints import save_checkpoint
+    from vdinv.finetune_stage import _key
+    from vdinv.scenes import load_scene
+
+    scene_file, design_path = _gloss(tmp_path, iterations=6)
+    sc, design, printer = load_scene(scene_file), load(design_path), load_printer("polyjet-j850")
+    out = tmp_path / "out"
+    out.mkdir()
+    logits = initial_logits(design.render_colors, printer.primaries)
+    history = {"loss": [], "seconds": [], "logged": [], "delta_e": [], "loss_name": "mse"}
+    good = {"heights": design.heights, "mh": design.heights, "vh": design.heights, "logits": logits, "mc": logits,
+            "vc": logits}
+
+    def resume_with(meta, arrays):
+        save_checkpoint(out / "finetune_checkpoint.npz", _key(sc, design, printer), meta, arrays)
+        code = main(["finetune", str(design_path), str(scene_file), "--resume", "--out", str(out)])
+        err = capsys.readouterr().err.strip()
+        assert code == 2 and len(err.splitlines()) == 1, err
+        return err
+
+    meta = {"it": 2, "elapsed": 1.0, "history": history}
+    assert "is damaged (heights: expected a float array of shape" in resume_with(meta, {**good, "heights": np.ones((3, 3))})
+    assert "is damaged (it: missing or of the wrong type)" in resume_with({**meta, "it": "2"}, good)
+    assert "is damaged (it: 7 iterations done, outside [0, 6])" in resume_with({**meta, "it": 7}, good)
+    (out / "before").mkdir()
+    (out / "before" / "check.json").write_text('{"pass": false, "views": [{}]}')
+    assert "check.json: not a complete vdinv check.json: views[0] lacks its index 0" in resume_with(meta, good)
+
+
 def test_bad_input_exits_2(tmp_path, capsys):
     scene_file, design = _gloss(tmp_path)
     assert main(["finetune", str(design), str(scene_file), "--iterations", "0", "--out", str(tmp_path / "o")]) == 2

@@ -31,12 +31,13 @@ from pathlib import Path
 
 import numpy as np
 
-from vdinv.colorimetry import delta_e_2000, statistics
+from vdinv.colorimetry import STAT_KEYS, delta_e_2000, statistics
 from vdinv.designs import Design
 from vdinv.gamut import gamut_map
 from vdinv.heightfield import Canvas, render_view
 from vdinv.imaging import write_exr, write_png, write_view
-from vdinv.io import withdraw, write_json
+from vdinv.errors import InputError
+from vdinv.io import read_json, withdraw, write_json
 from vdinv.predict_stage import check_fits, object_masks
 from vdinv.printers import Printer
 from vdinv.scenes import CheckSpec, Scene
@@ -44,6 +45,43 @@ from vdinv.steps import Step
 
 CHECK_IMAGES = ("render", "analytic", "target_gamut", "delta_e", "delta_e_analytic", "mask")  # view_{i}_<kind>.*
 PAIRS = ("target_vs_render", "target_vs_analytic", "analytic_vs_render", "gamut_target_vs_render")
+
+
+def _number(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _check_problem(data: dict, white_levels: bool) -> str | None:
+    """What a ``check.json`` lacks of what :func:`check` writes (the white levels only if
+    ``white_levels``), or None."""
+    views = data.get("views")
+    if not isinstance(data.get("pass"), bool):
+        return "'pass' is not true or false"
+    if not isinstance(views, list) or not views:
+        return "'views' is not a non-empty list"
+    for i, v in enumerate(views):
+        if not isinstance(v, dict) or v.get("index") != i or not isinstance(v.get("pass"), bool):
+            return f"views[{i}] lacks its index {i} or its pass"
+        for pair in PAIRS:
+            stats = v.get(pair)
+            if not isinstance(stats, dict) or not all(_number(stats.get(k)) for k in STAT_KEYS):
+                return f"views[{i}].{pair} lacks a number among {', '.join(STAT_KEYS)}"
+        white = v.get("white_level")
+        if white_levels and not (isinstance(white, list) and len(white) == 3
+                                 and all(_number(w) and w > 0 for w in white)):
+            return f"views[{i}].white_level is not three positive numbers"
+    return None
+
+
+def read_check(path: Path, *, white_levels: bool = False) -> dict | None:
+    """A ``check.json`` (see the module docstring), ``None`` when there is no such file;
+    :class:`InputError` naming the file when it lacks what a check writes (with ``white_levels``,
+    also each view's white level, which fine-tuning divides by)."""
+    data = read_json(path)
+    problem = None if data is None else _check_problem(data, white_levels)
+    if problem is not None:
+        raise InputError(str(path), f"not a complete vdinv check.json: {problem}")
+    return data
 
 
 def settings_for(scene: Scene, *, tier: str | None = None, spp: int | None = None) -> CheckSpec:

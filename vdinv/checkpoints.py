@@ -19,9 +19,17 @@ def save_checkpoint(path: Path, key: str, meta: dict, arrays: dict[str, np.ndarr
     atomic_write(path, lambda p: np.savez(p, meta=header, **arrays))
 
 
-def load_checkpoint(path: Path, key: str) -> tuple[dict, dict[str, np.ndarray]] | None:
+def damaged(path: Path, what: str) -> InputError:
+    """The error for a checkpoint of this run whose contents are not what the run writes."""
+    return InputError("--resume", f"{path} is damaged ({what}); remove it to start afresh")
+
+
+def load_checkpoint(path: Path, key: str, shapes: dict[str, tuple[int, ...]] | None = None,
+                    meta_types: dict[str, type | tuple[type, ...]] | None = None
+                    ) -> tuple[dict, dict[str, np.ndarray]] | None:
     """``(meta, arrays)`` of the checkpoint at ``path``, or None when there is none; a checkpoint
-    of another run (another key) is an error naming ``--resume``."""
+    of another run (another key), or one without the arrays of ``shapes`` in those shapes or the
+    header entries of ``meta_types`` of those types, is an error naming ``--resume``."""
     if not path.is_file():
         return None
     try:
@@ -35,4 +43,10 @@ def load_checkpoint(path: Path, key: str) -> tuple[dict, dict[str, np.ndarray]] 
     if found != key:
         raise InputError("--resume", f"{path} belongs to another run (scene, settings, design or printer); "
                                      "remove it or drop --resume")
+    for name, shape in (shapes or {}).items():
+        if name not in arrays or arrays[name].shape != shape or arrays[name].dtype.kind != "f":
+            raise damaged(path, f"{name}: expected a float array of shape {shape}")
+    for name, kind in (meta_types or {}).items():
+        if not isinstance(meta.get(name), kind) or isinstance(meta.get(name), bool):
+            raise damaged(path, f"{name}: missing or of the wrong type")
     return meta, arrays

@@ -494,6 +494,8 @@ def check_out_dir(path: str | None) -> None:
     that exists, and nothing is left behind."""
     if path is None:
         return
+    if not str(path).strip():
+        raise InputError("--out", "empty; give a folder")
     p = Path(path).absolute()
     existing = next(q for q in (p, *p.parents) if q.exists())
     if not existing.is_dir():

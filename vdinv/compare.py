@@ -29,7 +29,8 @@ from vdinv.errors import InputError
 from vdinv.io import write_json, write_text
 from vdinv.documents import Picture, Pictures, Table, Text, format_number, to_markdown
 from vdinv.plots import colour_bar, new_figure, read_delta_e, read_mask, read_png, save_figure, show_delta_e
-from vdinv.report import damaged, load_run, read_json, render_mean, verdict_check
+from vdinv.check_stage import read_check
+from vdinv.report import load_run, render_mean, verdict_check
 
 
 @dataclass(frozen=True)
@@ -48,18 +49,13 @@ class Side:
 def side(path: Path) -> Side:
     """A check folder as it is, or a run folder's verdict check."""
     path = Path(path)
-    folder, check = path, read_json(path / "check.json") if path.is_dir() else None
+    folder, check = path, read_check(path / "check.json") if path.is_dir() else None
     if check is None:
         name, check = verdict_check(load_run(path))
         if check is None:
             raise InputError(str(path), "has no fidelity check (finetune/after/check.json or check/check.json) to "
                                         "compare")
         folder = path / name
-    try:
-        for v in check["views"]:
-            float(v["target_vs_render"]["mean"])
-    except (KeyError, TypeError, ValueError) as err:
-        raise damaged(folder, err) from None
     return Side(path, folder, check)
 
 

@@ -92,9 +92,9 @@ def load_toml(cls: type[T], path: str | Path) -> T:
     """Read a TOML file into dataclass ``cls``."""
     p = Path(path)
     if not p.is_file():
-        raise InputError(str(path), "file not found")
+        raise InputError(str(path), "a folder, not a TOML file" if p.is_dir() else "file not found")
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
+        data = tomllib.loads(p.read_text(encoding="utf-8-sig"))  # a byte-order mark is not TOML's, but harmless
     except UnicodeDecodeError as err:
         raise InputError(str(path), f"not a UTF-8 text file, as TOML must be ({err.reason} at byte {err.start})") \
             from None

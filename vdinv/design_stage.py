@@ -24,6 +24,7 @@ from vdinv.colour_params import RGB, PaletteMix, mix_weights
 from vdinv.checkpoints import load_checkpoint, save_checkpoint
 from vdinv.config import digest, source_digest, to_mapping
 from vdinv.designs import Design, save
+from vdinv.errors import InputError
 from vdinv.io import atomic_write, withdraw, write_json
 from vdinv.optimize import (Checkpoint, OptimizerSettings, coarse_shape, initial_design, optimize, project,
                             split_axes)
@@ -73,7 +74,11 @@ def design(scene: Scene, out: Path, *, resume: bool = False, steps: int | None =
     color_model = RGB if printer is None else PaletteMix(printer.primaries)
     shape = (scene.grid.ny, scene.grid.nx)
     refine = split_axes(shape)
-    h0, c0 = initial_design(scene.design.init, coarse_shape(shape, settings, refine), scene.color_tail,
+    try:  # coarse to fine must be able to halve the grid subdivide_levels times
+        start_shape = coarse_shape(shape, settings, refine)
+    except InputError as err:
+        raise err.within("design.optimizer") from None
+    h0, c0 = initial_design(scene.design.init, start_shape, scene.color_tail,
                             scene.grid.max_height_mm, np.random.default_rng([scene.design.seed, 0]), color_model,
                             ridge_period=scene.design.ridge_period, ridge_along=scene.design.ridge_along,
                             ridge_width=scene.design.ridge_width, ridge_lines=scene.ridge_lines(),

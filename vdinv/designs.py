@@ -55,12 +55,15 @@ def load(path: str | Path) -> Design:
     """Read and validate a design file; every problem names the file and the key."""
     p = Path(path)
     if not p.is_file():
-        raise InputError(str(path), "design file not found")
+        raise InputError(str(path), "a folder, not a design file" if p.is_dir() else "design file not found")
     try:
         with np.load(p, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
     except (OSError, ValueError, EOFError, TypeError, AttributeError, zipfile.BadZipFile) as err:
         raise InputError(str(path), f"not a readable .npz design file ({type(err).__name__}: {err})") from None
+    damaged = [k for k, v in arrays.items() if not isinstance(v, np.ndarray)]  # members that are not .npy arrays
+    if damaged:
+        raise InputError(f"{path}: {damaged[0]}", "not a numpy array (.npy) inside the .npz file: the file is damaged")
     unknown = sorted(set(arrays) - set(KEYS))
     if unknown:
         raise InputError(f"{path}: {unknown[0]}", f"unknown key; valid keys: {', '.join(KEYS)}")

@@ -17,8 +17,13 @@ class InputError(ValueError):
     """Bad user input: ``field`` names what was wrong, the message says what is valid."""
 
     def __init__(self, field: str, message: str):
-        self.field = field
+        self.field, self.message = field, message
         super().__init__(f"{field}: {message}")
+
+    def within(self, prefix: str) -> InputError:
+        """The same error with its field named from ``prefix`` (``prefix.field``, or ``prefix: field``
+        when ``prefix`` ends with a colon: a file)."""
+        return InputError(f"{prefix} {self.field}" if prefix.endswith(":") else f"{prefix}.{self.field}", self.message)
 
 
 def check_choice(field: str, value: object, choices: Iterable[str]) -> str:
@@ -34,9 +39,9 @@ def check_number(field: str, value: object, lo: float = -math.inf, hi: float = m
     """Return ``value`` as a float (or int) if it is a finite number in the stated interval."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise InputError(field, f"expected a number, got {value!r}")
-    if integer and not isinstance(value, (int, np.integer)):
-        if not math.isfinite(value) or not float(value).is_integer():
-            raise InputError(field, f"expected an integer, got {value!r}")
+    if integer and not isinstance(value, (int, np.integer)):  # 8.0 too: the value is used as it was given
+        hint = " (write it without a decimal point)" if math.isfinite(value) and float(value).is_integer() else ""
+        raise InputError(field, f"expected an integer, got {value!r}{hint}")
     v = int(value) if integer else float(value)
     bad_lo = v <= lo if lo_open else v < lo
     bad_hi = v >= hi if hi_open else v > hi

@@ -22,7 +22,6 @@ continue where an interrupted run stopped; it is removed when the run completes.
 from __future__ import annotations
 
 import hashlib
-import json
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -30,18 +29,19 @@ from pathlib import Path
 import numpy as np
 
 from vdinv import __version__
-from vdinv.checkpoints import load_checkpoint, save_checkpoint
+from vdinv.checkpoints import damaged, load_checkpoint, save_checkpoint
 from vdinv.colour_params import PaletteMix
 from vdinv.colorimetry import delta_e_2000
 from vdinv.config import digest, source_digest
 from vdinv.designs import Design, save
+from vdinv.errors import InputError
 from vdinv.gamut import gamut_map, nearest_weights
 from vdinv.heightfield import face_colors
 from vdinv.io import atomic_write, withdraw, write_json
 from vdinv.optimize import adam_direction
 from vdinv.printability import snap_heights
 from vdinv.printers import Printer
-from vdinv.scenes import Scene
+from vdinv.scenes import SEED_MAX, Scene
 
 WEIGHT_FLOOR = 1e-3  # convex weights start at least this large, so no logit starts saturated
 
@@ -122,7 +122,7 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
     its white levels normalise the fine-tuning renders too."""
     from tqdm import tqdm
 
-    from vdinv.check_stage import check, settings_for
+    from vdinv.check_stage import check, read_check, settings_for
     from vdinv.exports import export
     from vdinv.finetune import DifferentiableScene
     from vdinv.predict_stage import check_fits, object_masks
@@ -134,20 +134,23 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
     settings = settings_for(scene, tier="surface", spp=check_spp)
     key = _key(scene, design, printer)
     ckpt_path = out / "finetune_checkpoint.npz"
-    state = _load(ckpt_path, key) if resume else None
+    logits = initial_logits(design.render_colors, printer.primaries)
+    state = _load(ckpt_path, key, design.heights.shape, logits.shape, spec.iterations) if resume else None
     before_dir = before or out / "before"
     if before is None and state is None:
         before_result = check(scene, design, printer, settings, before_dir, progress=progress)
     else:
-        before_result = json.loads((before_dir / "check.json").read_text())
+        before_result = read_check(before_dir / "check.json", white_levels=True)
+        if before_result is None or len(before_result["views"]) != len(scene.views):
+            raise InputError(str(before_dir / "check.json"), f"missing, or not a check of the scene's "
+                                                              f"{len(scene.views)} views")
     masks = object_masks(scene, snap_heights(design.heights, printer.layer_height_mm), printer.base_thickness_mm)
     white = [np.asarray(v["white_level"]) for v in before_result["views"]]
     model = PaletteMix(printer.primaries)
     per_face = design.face_colors is not None
     top = min(scene.grid.max_height_mm, printer.max_height_mm)
     if state is None:
-        state = {"it": 0, "heights": np.clip(design.heights, 0.0, top), "logits": initial_logits(design.render_colors,
-                                                                                               printer.primaries),
+        state = {"it": 0, "heights": np.clip(design.heights, 0.0, top), "logits": logits,
                  "history": {"loss": [], "seconds": [], "logged": [], "delta_e": [], "loss_name": spec.loss},
                  "elapsed": 0.0}
         for name in ("mh", "vh"):
@@ -163,7 +166,7 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
         for it in range(state["it"], spec.iterations):
             with_heights = it >= spec.color_iterations and spec.lr_height_mm > 0
             colors = model.colors(state["logits"])
-            step = diff.step(state["heights"], colors, int(spec.seed * 1_000_003 + it),
+            step = diff.step(state["heights"], colors, (spec.seed * 1_000_003 + it) % (SEED_MAX + 1),
                              with_heights=with_heights and spec.height_gradient == "projective")
             grad_heights = (analytic_height_grad(scene, printer, state["heights"], colors, step.image_grads)
                             if with_heights and spec.height_gradient == "analytic" else step.grad_heights)
@@ -211,9 +214,17 @@ def _save(path: Path, state: dict, key: str) -> None:
                     {k: state[k] for k in ("heights", "logits", "mh", "vh", "mc", "vc")})
 
 
-def _load(path: Path, key: str) -> dict | None:
-    loaded = load_checkpoint(path, key)
+def _load(path: Path, key: str, heights: tuple[int, ...], logits: tuple[int, ...], iterations: int) -> dict | None:
+    """The saved state, checked against the run: heights and their moments of shape ``heights``,
+    colour logits and theirs of shape ``logits``, at most ``iterations`` done."""
+    loaded = load_checkpoint(path, key, {"heights": heights, "mh": heights, "vh": heights, "logits": logits,
+                                         "mc": logits, "vc": logits},
+                             {"it": int, "elapsed": (int, float), "history": dict})
     if loaded is None:
         return None
     meta, arrays = loaded
+    if not 0 <= meta["it"] <= iterations:
+        raise damaged(path, f"it: {meta['it']} iterations done, outside [0, {iterations}]")
+    if set(meta["history"]) != {"loss", "seconds", "logged", "delta_e", "loss_name"}:
+        raise damaged(path, "history: not the fine-tuning's")
     return {**arrays, **meta}

@@ -11,6 +11,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from vdinv.errors import InputError
+
 
 def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
     """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it onto ``path``."""
@@ -52,3 +54,16 @@ def withdraw(summary: str | Path, *stale: str) -> None:
     for pattern in stale:
         for old in summary.parent.glob(pattern):
             old.unlink()
+
+
+def read_json(path: Path) -> dict | None:
+    """The JSON object in ``path``, ``None`` when there is no such file."""
+    if not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise InputError(str(path), f"not valid JSON ({err})") from None
+    if not isinstance(data, dict):
+        raise InputError(str(path), f"expected a JSON object, got {type(data).__name__}")
+    return data

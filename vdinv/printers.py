@@ -61,6 +61,10 @@ class Printer:
         for key in ("max_height_mm", "base_thickness_mm", "mean_free_path_mm", "color_shell_mm"):
             check_number(key, getattr(self, key), 0.0, lo_open=True)
         check_array("build_volume_mm", self.build_volume_mm, ndim=1, lo=1e-9, shape={0: 3})
+        build_z = float(self.build_volume_mm[2])
+        check_number("min_feature_mm", self.min_feature_mm, self.xy_addressability_mm, MAX_FEATURE_MM)  # >= a pixel
+        check_number("max_height_mm", self.max_height_mm, self.layer_height_mm, build_z)  # one layer to the volume
+        check_number("base_thickness_mm", self.base_thickness_mm, 0.0, build_z - self.layer_height_mm, lo_open=True)
         if not isinstance(self.palette, Mapping) or not self.palette:
             raise InputError("palette", "a table of at least one named linear-RGB colour is required")
         for name, rgb in self.palette.items():
@@ -94,9 +98,16 @@ def shipped_printers() -> list[str]:
 def load_printer(name_or_path: str) -> Printer:
     """A shipped profile by name, or a user's profile by path."""
     shipped = _shipped()
+    if not name_or_path:
+        raise InputError("--printer", f"empty; shipped: {', '.join(sorted(shipped))} (or give the path of a profile .toml)")
     if name_or_path in shipped:
         return load_toml(Printer, shipped[name_or_path])
     if Path(name_or_path).suffix == ".toml" or Path(name_or_path).exists():
-        return load_toml(Printer, name_or_path)
+        try:
+            return load_toml(Printer, name_or_path)
+        except InputError as err:  # name the profile: its keys are not the scene's
+            if err.field == str(name_or_path):
+                raise
+            raise err.within(f"printer profile {name_or_path}:") from None
     raise InputError("--printer", f"unknown printer {name_or_path!r}; shipped: {', '.join(sorted(shipped))} "
                                   "(or give the path of a profile .toml)")

@@ -30,17 +30,16 @@ come from each stage's ``stage.json``.
 
 from __future__ import annotations
 
-import json
 import shlex
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from vdinv.check_stage import PAIRS
+from vdinv.check_stage import PAIRS, read_check
 from vdinv.documents import Code, Heading, Picture, Pictures, Table, Text, format_number, to_html, to_markdown
 from vdinv.errors import InputError
-from vdinv.io import write_json, write_text
+from vdinv.io import read_json, write_json, write_text
 from vdinv.plots import DELTA_E_MAX, colour_bar, new_figure, read_delta_e, read_mask, save_figure, show_delta_e
 from vdinv.run_stage import STAGES
 
@@ -77,23 +76,11 @@ class Run:
         return len(self.config["scene"]["views"])
 
 
-def read_json(path: Path) -> dict | None:
-    """The JSON object in ``path``, ``None`` when there is no such file."""
-    if not path.is_file():
-        return None
-    try:
-        data = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise InputError(str(path), f"not valid JSON ({err})") from None
-    if not isinstance(data, dict):
-        raise InputError(str(path), f"expected a JSON object, got {type(data).__name__}")
-    return data
-
-
 def last_log_messages(log: Path) -> dict[str, str]:
-    """Each stage's last message in ``run.log`` (lines ``TIMESTAMP  stage: message``)."""
+    """Each stage's last message in ``run.log`` (lines ``TIMESTAMP  stage: message``; bytes that
+    are not UTF-8 are replaced)."""
     messages = {}
-    for line in log.read_text().splitlines() if log.is_file() else ():
+    for line in log.read_text(errors="replace").splitlines() if log.is_file() else ():
         stage, _, message = line.split("  ", 1)[-1].partition(": ")
         messages[stage] = message
     return messages
@@ -119,8 +106,8 @@ def load_run(run_dir: Path) -> Run:
                design_metrics=read_json(run_dir / "design" / "metrics.json"),
                design_history=read_json(run_dir / "design" / "history.json"),
                printability=read_json(run_dir / "printability" / "printability.json"),
-               before=read_json(run_dir / "check" / "check.json"),
-               after=read_json(run_dir / "finetune" / "after" / "check.json"),
+               before=read_check(run_dir / "check" / "check.json"),
+               after=read_check(run_dir / "finetune" / "after" / "check.json"),
                finetune=read_json(run_dir / "finetune" / "finetune.json"))
 
 

@@ -19,6 +19,7 @@ bad values are rejected with the key's full name; image paths are relative to th
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
@@ -39,6 +40,8 @@ from vdinv.targets import TargetSpec, target_image
 
 COLOR_MODES = ("bar", "faces")
 LIGHTS = ("environment", "area")
+SCENE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
+SEED_MAX = 2**32 - 1  # Mitsuba's sampler seeds are 32-bit
 HEIGHT_GRADIENTS = ("projective", "analytic")
 
 
@@ -148,7 +151,10 @@ class DesignSpec:
         self.printer_profile()
 
     def settings(self) -> OptimizerSettings:
-        return replace(self.optimizer, techniques=parse_config(self.config), seed=self.seed)
+        try:
+            return replace(self.optimizer, techniques=parse_config(self.config), seed=self.seed)
+        except InputError as err:  # a setting that does not fit the techniques of `config`
+            raise err.within("design.optimizer") from None
 
     def printer_profile(self) -> Printer | None:
         """The printer of gamut mode, loaded, or None; errors name ``design.printer``."""
@@ -209,7 +215,7 @@ class CheckSpec:
     def __post_init__(self) -> None:
         check_choice("check.tier", self.tier, TIERS)
         check_number("check.spp", self.spp, 1, 65536, integer=True)
-        check_number("check.seed", self.seed, 0, integer=True)
+        check_number("check.seed", self.seed, 0, SEED_MAX, integer=True)
         check_number("check.max_mean_delta_e", self.max_mean_delta_e, 0.0, lo_open=True)
         check_number("check.max_p95_delta_e", self.max_p95_delta_e, 0.0, lo_open=True)
 
@@ -248,7 +254,7 @@ class FinetuneSpec:
         check_choice("finetune.loss", self.loss, tuple(LOSSES))
         check_choice("finetune.height_gradient", self.height_gradient, HEIGHT_GRADIENTS)
         check_number("finetune.laplacian", self.laplacian, 0.0)
-        check_number("finetune.seed", self.seed, 0, integer=True)
+        check_number("finetune.seed", self.seed, 0, SEED_MAX, integer=True)
         check_number("finetune.checkpoint_every", self.checkpoint_every, 1, integer=True)
         check_number("finetune.log_every", self.log_every, 1, integer=True)
 
@@ -267,8 +273,9 @@ class Scene:
     base_dir: str = "."
 
     def __post_init__(self) -> None:
-        if not isinstance(self.name, str) or not self.name:
-            raise InputError("name", "a non-empty string is required")
+        if not isinstance(self.name, str) or not SCENE_NAME.fullmatch(self.name):
+            raise InputError("name", f"{self.name!r}: 1 to 100 letters, digits, '.', '_' or '-', starting with a letter or "
+                                     "digit, is required (run folders are named after it)")
         if not self.views:
             raise InputError("views", "at least one [[views]] table is required")
         check_number("design.ridge_view", self.design.ridge_view, 0, len(self.views) - 1, integer=True)

@@ -110,7 +110,11 @@ def _read_image(path: Path) -> np.ndarray:
 
     try:
         with Image.open(path) as img:
-            encoded = np.asarray(img.convert("RGB"), dtype=np.float64) / 255.0
+            if img.mode.startswith("I"):  # 16-bit greyscale: 0 to 65535 (convert("RGB") would clip it at 255)
+                grey = np.clip(np.asarray(img, dtype=np.float64) / 65535.0, 0.0, 1.0)
+                encoded = np.repeat(grey[..., None], 3, axis=-1)
+            else:
+                encoded = np.asarray(img.convert("RGB"), dtype=np.float64) / 255.0
     except (UnidentifiedImageError, OSError, Image.DecompressionBombError) as err:
         raise InputError("target.image", f"cannot read {path}: {err}") from None
     return srgb_to_linear(encoded)
