@@ -107,9 +107,10 @@ def test_an_exr_target_must_hold_finite_values_in_range(files, capsys):
 
 
 @pytest.mark.parametrize("content, message", [
-    (b"", "not a readable .npz design file"),
+    (b"", "not an .npz design file (a zip archive of .npy arrays)"),
+    (b"heights = 1\n", "not an .npz design file (a zip archive of .npy arrays)"),  # text, not pickled data
     (None, "pitch_mm: expected a real number (mm)"),
-    (np.zeros(3), "not a readable .npz design file"),  # a plain .npy under the name
+    (np.zeros(3), "not an .npz design file"),  # a plain .npy under the name
 ])
 def test_bad_design_files(files, capsys, content, message):
     tmp, _ = files

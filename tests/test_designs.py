@@ -1,5 +1,7 @@
 """Design files: round trip and validation."""
 
+import zipfile
+
 import numpy as np
 import pytest
 
@@ -39,5 +41,9 @@ def test_missing_and_corrupt_files(tmp_path):
     with pytest.raises(InputError, match="design file not found"):
         load(tmp_path / "nope.npz")
     (tmp_path / "junk.npz").write_bytes(b"not a zip")
-    with pytest.raises(InputError, match="not a readable .npz design file"):
+    with pytest.raises(InputError, match="not an .npz design file"):
         load(tmp_path / "junk.npz")
+    with zipfile.ZipFile(tmp_path / "cut.npz", "w") as z:  # a zip, but its member is cut short
+        z.writestr("heights.npy", b"\x93NUMPY\x01\x00")
+    with pytest.raises(InputError, match="not a readable .npz design file"):
+        load(tmp_path / "cut.npz")

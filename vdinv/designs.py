@@ -56,6 +56,8 @@ def load(path: str | Path) -> Design:
     p = Path(path)
     if not p.is_file():
         raise InputError(str(path), "a folder, not a design file" if p.is_dir() else "design file not found")
+    if not zipfile.is_zipfile(p):
+        raise InputError(str(path), "not an .npz design file (a zip archive of .npy arrays)")
     try:
         with np.load(p, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}

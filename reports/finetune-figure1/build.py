@@ -13,7 +13,9 @@ with the scene's ``[finetune]`` settings (``vdinv finetune``) and checks the res
 - ``optimiser``: the shipped profile with the colour step doubled or quadrupled, or 150 iterations
   instead of 90 (does fine-tuning stop early?);
 - ``geometry``: other ridge starts of the design stage: two bars wide every 11 bars (the best print
-  of the spacings tried), and ridges along x (view 1's red walls then face walls that no view sees).
+  of the spacings tried), and ridges along x (view 1's red walls then face walls that no view sees);
+- ``one colour per view`` (``one_colour``): the shipped design with every face in one view's target
+  colour, checked, that view's score.
 
 Scores are mean CIEDE2000 over the object's pixels, target against the Mitsuba render (linear RGB
 divided by a white diffuser's render under the same sky). ``channel_light`` adds what the shipped
@@ -32,7 +34,9 @@ from pathlib import Path
 import numpy as np
 
 from vdinv.colorimetry import delta_e_2000
+from vdinv.check_stage import check, settings_for
 from vdinv.design_stage import design
+from vdinv.designs import Design
 from vdinv.finetune_stage import finetune
 from vdinv.io import write_json
 from vdinv.plots import new_figure, save_figure
@@ -42,6 +46,7 @@ from vdinv.scenes import load_scene
 HERE = Path(__file__).resolve().parent
 SCENE = HERE.parents[1] / "scenes" / "figure1-rgb.toml"
 PRINTER = "polyjet-j850"
+ONE_COLOUR = "one colour per view"  # results.json key, and its name for --only
 
 
 def cases() -> dict[str, dict]:
@@ -114,6 +119,23 @@ def run_case(name: str, case: dict, work: Path, designs: dict) -> dict:
             "lateral_bleed_mm": printer.lateral_bleed_mm, "ior": printer.surface.ior}
 
 
+def one_colour(work: Path, designs: dict) -> list[float]:
+    """View i's mean CIEDE2000 when every face of the shipped design has view i's (solid) target
+    colour, one check per view: what the geometry and the light allow each view alone."""
+    scene, printer = load_scene(SCENE), load_printer(PRINTER)
+    result, _ = designs.get(json.dumps(repr(scene.design), sort_keys=True)) or design(scene, work / "design-one",
+                                                                                      progress=False)
+    settings = settings_for(scene, tier="surface")
+    scores = []
+    for i, view in enumerate(scene.views):
+        colour = np.asarray(view.target.color, dtype=float)
+        faces = np.broadcast_to(colour, result.face_colors.shape).copy()
+        one = Design(result.heights, faces[:, :, 0], result.pitch_mm, faces)
+        scores.append(round(check(scene, one, printer, settings, work / f"one-colour-{i}",
+                                  progress=False)["views"][i]["target_vs_render"]["mean"], 2))
+    return scores
+
+
 def plot(results: dict, path: Path) -> None:
     """Mean CIEDE2000 of the three views before and after fine-tuning, one pair of bars per case."""
     names = list(results)
@@ -140,7 +162,8 @@ def main() -> None:
                         help="rebuild only these cases (none: redraw from the saved results)")
     args = parser.parse_args()
     saved = HERE / "results.json"
-    results = json.loads(saved.read_text())["cases"] if args.only is not None else {}
+    kept = json.loads(saved.read_text()) if args.only is not None else {}
+    results, single = kept.get("cases", {}), kept.get(ONE_COLOUR)
     with tempfile.TemporaryDirectory() as tmp:
         work = args.work or Path(tmp)
         designs: dict = {}
@@ -148,12 +171,16 @@ def main() -> None:
             if args.only is None or name in args.only:
                 results[name] = run_case(name, case, work, designs)
                 print(name, results[name], flush=True)
+        if args.only is None or ONE_COLOUR in args.only:
+            single = one_colour(work, designs)
+            print(ONE_COLOUR, single, flush=True)
     order = list(cases())
     results = {n: results[n] for n in order if n in results}
     scene = load_scene(SCENE)
     period, pitch = scene.design.ridge_period, scene.grid.pitch_mm
     channel = channel_light((period - scene.design.ridge_width) * pitch, scene.grid.max_height_mm)
-    write_json(saved, {"scene": SCENE.name, "printer": PRINTER, "cases": results, "channel": channel})
+    write_json(saved, {"scene": SCENE.name, "printer": PRINTER, "cases": results, ONE_COLOUR: single,
+                       "channel": channel})
     plot(results, HERE / "before-after.png")
 
 
