@@ -13,7 +13,9 @@ with the scene's ``[finetune]`` settings (``vdinv finetune``) and checks the res
 - ``optimiser``: the shipped profile with the colour step doubled or quadrupled, or 150 iterations
   instead of 90 (does fine-tuning stop early?);
 - ``geometry``: other ridge starts of the design stage: two bars wide every 11 bars (the best print
-  of the spacings tried), and ridges along x (view 1's red walls then face walls that no view sees);
+  of the spacings tried), ridges along x (view 1's red walls then face walls that no view sees), and
+  ridges twice as far apart (9.5 mm: the floor between two is half seen by view 0 only and half by
+  view 2 only, and its walls see more sky);
 - ``one colour per view`` (``one_colour``): the shipped design with every face in one view's target
   colour, checked, that view's score.
 
@@ -72,6 +74,8 @@ def cases() -> dict[str, dict]:
                                         "scene": replace(scene, design=replace(ds, ridge_period=11, ridge_width=2))},
         "ridges along x": {"group": "geometry", "printer": printer,
                            "scene": replace(scene, design=replace(ds, ridge_along="x"))},
+        "ridges every 20 bars": {"group": "geometry", "printer": printer,
+                                 "scene": replace(scene, design=replace(ds, ridge_period=20))},
     }
 
 
