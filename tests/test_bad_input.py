@@ -89,6 +89,15 @@ def test_a_view_that_misses_the_grid_stops_the_design_before_it_starts(files, ca
     assert not (tmp / "out" / "design.npz").exists()
 
 
+def test_a_run_whose_view_misses_the_grid_makes_no_folder(files, capsys, monkeypatch):
+    tmp, _ = files
+    scene = tmp / "scene.toml"
+    scene.write_text(SCENE.replace("extent_mm = 4.0", "extent_mm = 4.0\ntarget_mm = [100.0, 0.0, 0.0]"))
+    monkeypatch.chdir(tmp)
+    assert "views[0]: no pixel" in _run(["run", scene], capsys)
+    assert not (tmp / "runs").exists()
+
+
 def test_a_scene_that_is_not_utf8(files, capsys):
     tmp, design = files
     scene = tmp / "scene.toml"

@@ -116,12 +116,18 @@ def _run(args: argparse.Namespace) -> int:
     from vdinv.printers import load_printer
     from vdinv.run_stage import run, run_key
 
+    import numpy as np
+
+    from vdinv.predict_stage import object_masks
+
     scene = _scene(args.scene)
     printer = load_printer(args.printer)
+    object_masks(scene, np.zeros((scene.grid.ny, scene.grid.nx)))  # every view sees the grid: before any folder
     if args.out:
         out = Path(args.out)
     else:
         out = Path("runs") / scene.name / f"{time.strftime('%Y%m%d-%H%M%S')}-{run_key(scene, printer)[:8]}"
+        check_out_dir(str(out))
     result = run(scene, printer, out, command="vdinv " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
     for stage, state in result["stages"].items():
         print(f"{stage:<13} {state}")

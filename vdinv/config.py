@@ -83,7 +83,7 @@ def from_mapping(cls: type[T], data: Mapping[str, Any], where: str = "") -> T:
     try:
         return cls(**kwargs)
     except InputError as err:
-        raise InputError(_qualified(err.field, where), str(err).split(": ", 1)[1]) from None
+        raise InputError(_qualified(err.field, where), err.message) from None
     except TypeError as err:
         raise InputError(where.rstrip(".") or cls.__name__, str(err)) from None
 

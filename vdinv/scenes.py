@@ -297,7 +297,7 @@ class Scene:
             try:
                 out.append(target_image(v.target, v.camera().width, v.camera().height, Path(self.base_dir)))
             except InputError as err:
-                raise InputError(f"views[{i}].{err.field}", str(err).split(": ", 1)[1]) from None
+                raise InputError(f"views[{i}].{err.field}", err.message) from None
         return tuple(out)
 
     def problem(self) -> HeightfieldProblem:

@@ -218,7 +218,7 @@ def override(scene: Scene, settings: Sequence[tuple[str, Any]]) -> Scene:
             scene = _set(scene, list(parent), leaves, first, "")
         except InputError as err:
             key = err.field if err.field in keys else first
-            detail = str(err).split(": ", 1)[1] if err.field in keys else f"{keys[first]!r} is not valid: {err}"
+            detail = err.message if err.field in keys else f"{keys[first]!r} is not valid: {err}"
             raise InputError(key, f"{detail} (scene {scene.name!r})") from None
     return scene
 
@@ -271,8 +271,9 @@ def _printers(spec: SweepSpec) -> dict[str, Printer]:
         ref = str((Path(spec.base_dir) / name).resolve()) if is_path else name
         try:
             loaded[ref] = load_printer(ref)
-        except InputError as err:
-            raise InputError("printers", str(err).split(": ", 1)[1]) from None
+        except InputError as err:  # an unknown name, or what is wrong in the profile it names
+            raise (InputError("printers", err.message) if err.field == "--printer" else err.within("printers:")) \
+                from None
     return loaded
 
 
