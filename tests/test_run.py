@@ -75,6 +75,9 @@ def test_a_run_writes_every_stage_and_resumes_after_a_failure(scene_file, tmp_pa
         assert f"{stage:<13} reused" in printed
         assert (out / stage / "stage.json").stat().st_mtime_ns == mtimes[stage]  # not redone
     assert "gallery       done" in printed
+    verdict = json.loads((out / "metrics.json").read_text())["verdict"]
+    assert main(["run", str(scene_file), "--printer", "polyjet-j850", "--out", str(out), "--fail-on-check"]) == (
+        1 if verdict == "fail" else 0)
     config = json.loads((out / "config.json").read_text())
     assert set(config) >= {"key", "command", "scene", "printer", "versions", "seeds"}
     assert set(config["versions"]) == {"vdinv", "mitsuba", "drjit", "variant", "llvm"}

@@ -134,7 +134,7 @@ def _run(args: argparse.Namespace) -> int:
     verdict = ("unprintable on " + args.printer if not result["printable"] else
                "fidelity check " + ("PASS" if result["pass"] else "FAIL"))
     print(f"{verdict}; report: {out / 'index.html'}")
-    return 0 if result["printable"] else 1
+    return 0 if result["printable"] and (result["pass"] or not args.fail_on_check) else 1
 
 
 def _design_path(path: str) -> Path:
@@ -399,11 +399,14 @@ def parser() -> argparse.ArgumentParser:
                                    "analytic model, export, printability, the Mitsuba fidelity check, fine-tuning "
                                    "(with its check), oblique renders and the report (DIR/index.html, report.md, "
                                    "metrics.json). Rerun with the same --out to resume from the last finished stage. "
-                                   "Exit code 0 when every stage ran (the fidelity verdict is in the report), 1 when "
-                                   "the design is unprintable on the printer, 2 on bad input.")
+                                   "Exit code 0 when every stage ran (the fidelity verdict is in the report; with "
+                                   "--fail-on-check, 1 when it is FAIL), 1 when the design is unprintable on the "
+                                   "printer, 2 on bad input.")
     u.add_argument("scene", metavar="SCENE", nargs="?", help="scene file (default: the Figure 1 demo scene)")
     _printer_option(u)
     u.add_argument("--out", metavar="DIR", help="output folder (default: runs/<scene>/<timestamp>-<hash>/)")
+    u.add_argument("--fail-on-check", action="store_true",
+                   help="exit with code 1 when the fidelity check fails, as `vdinv check` does (for scripts)")
     u.set_defaults(run=_run)
 
     c = sub.add_parser("check", help="pre-print fidelity check: render in Mitsuba with the printer material model and score",
