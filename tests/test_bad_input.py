@@ -58,6 +58,8 @@ def _run(args, capsys, code=2):
     (("extent_mm = 4.0", "extent_mm = 4.0\ntarget_mm = [100.0, 0.0, 0.0]"), "views[0]: no pixel of this view sees the grid"),
     (("pitch_mm = 0.5\n", ""), "grid.pitch_mm: missing: this key is required"),
     (("nx = 4", "nx = 4.0"), "grid.nx: expected an integer, got 4.0 (write it without a decimal point)"),
+    (("color = [0.0, 1.0, 0.0]", 'pattern = "stripes", period_px = 1e-310'),
+     "views[0].target.period_px: 1e-310 is outside the valid range [1, 1e+06]"),
     (('name = "t"', 'name = "../escape"'), "name: '../escape': 1 to 100 letters, digits"),
     (('config = "clamp"', 'config = "clamp"\n[check]\nseed = 50000000000000000000'),
      "check.seed: 50000000000000000000 is outside the valid range [0, 4.29497e+09]"),

@@ -19,7 +19,7 @@ class TargetSpec:
     (PNG/JPEG, sRGB-decoded, or EXR, linear; a path relative to the scene file).
 
     Pattern parameters: ``colors`` (two linear-RGB colours; default black and white), ``period_px``
-    (stripes and checker; default an eighth of the width), ``angle_deg`` (stripes and gradient; 0:
+    (stripes and checker, 1 to 1e6 pixels; default an eighth of the width), ``angle_deg`` (stripes and gradient; 0:
     the colour changes from left to right), ``cells`` and ``cells_y`` (random: blocks along the width,
     default 8, and down the height, default square blocks) and ``seed`` (random).
     """
@@ -47,7 +47,7 @@ class TargetSpec:
             check_choice("target.pattern", self.pattern, PATTERNS)
         check_array("target.colors", self.colors, ndim=2, lo=0.0, hi=1.0, shape={0: 2, 1: 3})
         if self.period_px is not None:
-            check_number("target.period_px", self.period_px, 0.0, lo_open=True)
+            check_number("target.period_px", self.period_px, 1.0, 1e6)  # below a pixel, a pattern is aliasing
         check_number("target.angle_deg", self.angle_deg, -360.0, 360.0)
         check_number("target.cells", self.cells, 1, 4096, integer=True)
         if self.cells_y is not None:
