@@ -1,6 +1,6 @@
 """How much signal fine-tuning's two height gradients carry on a real design, and what they cost.
 
-    python bench/height_gradients.py [--spp 8 32 128] [--design DESIGN.npz] [--json]
+    python bench/height_gradients.py [--spp 8 32 128] [--design DESIGN.npz] [--json] [--lower-ridges]
 
 On the Figure 1 scene (PolyJet profile, surface tier) and its analytic design (``--design``, or
 designed here by the scene's own ``[design]`` run, about 45 s), each ``spp`` takes two
@@ -14,6 +14,12 @@ Reported per ``spp``:
 - ``projective_vs_analytic``: the cosine between the two methods' mean gradients;
 - ``s_colour_step``: one colour-only step (the baseline, the same run), and the ratios of the
   projective height pass and of the analytic one to it (``ratio_projective``, ``ratio_analytic``).
+
+``--lower-ridges`` instead compares, along the direction that lowers every bar taller than 3 mm,
+central differences of the loss (+-0.1 mm, 256 spp, two seeds) with the derivative each estimator
+gives at the first ``spp`` (two seeds): the analytic Jacobian, ``direct_projective`` as fine-tuning
+runs it (``sppi = 0``), with its shadow samples (``sppi = spp``), and ``prb_projective`` (every
+bounce's visibility; about 250 s a step at 32 spp).
 """
 
 from __future__ import annotations
@@ -42,11 +48,44 @@ def cosine(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.dot(a.ravel(), b.ravel()) / (np.linalg.norm(a) * np.linalg.norm(b) + 1e-300))
 
 
+def lower_ridges(scene, printer, d, colors, white, spp: int) -> list[dict]:
+    """The ``--lower-ridges`` records (see the module docstring), central differences first."""
+    from vdinv.materials import SURFACE_DEPTH
+    from vdinv.mitsuba_env import mitsuba
+
+    mi = mitsuba()
+    u = -(d.heights > 3.0).astype(float)
+    fine = DifferentiableScene(scene, printer, spp=256, white=white, loss=scene.finetune.loss)
+    eps = 0.1
+    fd = [(fine.step(d.heights + eps * u, colors, s, with_heights=False).loss
+           - fine.step(d.heights - eps * u, colors, s, with_heights=False).loss) / (2 * eps) for s in (11, 12)]
+    rows = [{"estimator": "central differences (256 spp)", "along": [round(v, 5) for v in fd]}]
+    projective = {"type": "direct_projective", "sppc": spp, "sppp": spp, "hide_emitters": True}
+    estimators = {"direct_projective (sppi = 0, fine-tuning's)": {**projective, "sppi": 0},
+                  "direct_projective (sppi = spp)": {**projective, "sppi": spp},
+                  "prb_projective": {**projective, "type": "prb_projective", "sppi": spp, "max_depth": SURFACE_DEPTH}}
+    for name, spec in estimators.items():
+        diff = DifferentiableScene(scene, printer, spp=spp, white=white, loss=scene.finetune.loss)
+        diff.projective = mi.load_dict(spec)
+        along, analytic, started = [], [], time.perf_counter()
+        for seed in (1, 2):
+            step = diff.step(d.heights, colors, seed, with_heights=True)
+            along.append(round(float((step.grad_heights * u).sum()), 5))
+            analytic.append(round(float((analytic_height_grad(scene, printer, d.heights, colors, step.image_grads)
+                                         * u).sum()), 5))
+        rows.append({"estimator": name, "along": along, "s_step": round((time.perf_counter() - started) / 2, 1)})
+        if len(rows) == 2:
+            rows.append({"estimator": "analytic Jacobian (the default)", "along": analytic})
+    return rows
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--spp", type=int, nargs="+", default=[8, 32, 128])
     p.add_argument("--design", type=Path, default=None, help="design.npz (default: design the scene here)")
     p.add_argument("--json", action="store_true", help="one JSON object per spp")
+    p.add_argument("--lower-ridges", action="store_true",
+                   help="compare the estimators with central differences along 'lower the ridges' instead")
     args = p.parse_args()
     scene = load_scene(ROOT / "scenes" / "figure1-rgb.toml")
     printer = load_printer(PRINTER)
@@ -55,6 +94,10 @@ def main() -> None:
     before = check(scene, d, printer, settings_for(scene, tier="surface"), work / "check", progress=False)
     white = [np.asarray(v["white_level"]) for v in before["views"]]
     colors = np.clip(d.render_colors, 0.0, 1.0)
+    if args.lower_ridges:
+        for row in lower_ridges(scene, printer, d, colors, white, args.spp[0]):
+            print(json.dumps(row), flush=True)
+        return
     if not args.json:
         print("| spp | agreement projective | agreement analytic | projective vs analytic | s colour step "
               "| projective / colour | analytic / colour |\n|---|---|---|---|---|---|---|")
