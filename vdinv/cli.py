@@ -116,13 +116,8 @@ def _run(args: argparse.Namespace) -> int:
     from vdinv.printers import load_printer
     from vdinv.run_stage import run, run_key
 
-    import numpy as np
-
-    from vdinv.predict_stage import object_masks
-
     scene = _scene(args.scene)
     printer = load_printer(args.printer)
-    object_masks(scene, np.zeros((scene.grid.ny, scene.grid.nx)))  # every view sees the grid: before any folder
     if args.out:
         out = Path(args.out)
     else:

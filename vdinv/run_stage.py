@@ -147,9 +147,11 @@ def run(scene: Scene, printer: Printer, out: Path, *, command: str, stages: tupl
     from vdinv.design_stage import design as design_stage
     from vdinv.exports import export
     from vdinv.finetune_stage import finetune
+    from vdinv.predict_stage import object_masks
     from vdinv.printability import check as printability
     from vdinv.report import write_report
 
+    object_masks(scene, np.zeros((scene.grid.ny, scene.grid.nx)))  # every view must see the grid, before any folder
     key = run_key(scene, printer)
     log = _Log(out / "run.log")
     _claim(out, scene, key, log)
