@@ -56,9 +56,9 @@ class Printer:
         if not isinstance(self.name, str) or not self.name:
             raise InputError("name", "a non-empty string is required")
         check_choice("technology", self.technology, TECHNOLOGIES)
-        for key in ("xy_addressability_mm", "layer_height_mm", "min_feature_mm", "lateral_bleed_mm"):
+        for key in ("xy_addressability_mm", "layer_height_mm", "lateral_bleed_mm"):
             check_number(key, getattr(self, key), 0.0, MAX_FEATURE_MM)
-        for key in ("max_height_mm", "base_thickness_mm", "mean_free_path_mm", "color_shell_mm"):
+        for key in ("max_height_mm", "mean_free_path_mm", "color_shell_mm"):
             check_number(key, getattr(self, key), 0.0, lo_open=True)
         check_array("build_volume_mm", self.build_volume_mm, ndim=1, lo=1e-9, shape={0: 3})
         build_z = float(self.build_volume_mm[2])
