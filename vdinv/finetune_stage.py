@@ -151,7 +151,7 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
     top = min(scene.grid.max_height_mm, printer.max_height_mm)
     if state is None:
         state = {"it": 0, "heights": np.clip(design.heights, 0.0, top), "logits": logits,
-                 "history": {"loss": [], "seconds": [], "logged": [], "delta_e": [], "loss_name": spec.loss},
+                 "history": _new_history(spec.loss),
                  "elapsed": 0.0}
         for name in ("mh", "vh"):
             state[name] = np.zeros_like(state["heights"])
@@ -209,6 +209,12 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
     return result
 
 
+def _new_history(loss_name: str) -> dict:
+    """The convergence record of a fresh run: per iteration loss and seconds, and the views' mean
+    CIEDE2000 at the logged iterations."""
+    return {"loss": [], "seconds": [], "logged": [], "delta_e": [], "loss_name": loss_name}
+
+
 def _save(path: Path, state: dict, key: str) -> None:
     save_checkpoint(path, key, {"it": state["it"], "elapsed": state["elapsed"], "history": state["history"]},
                     {k: state[k] for k in ("heights", "logits", "mh", "vh", "mc", "vc")})
@@ -225,6 +231,6 @@ def _load(path: Path, key: str, heights: tuple[int, ...], logits: tuple[int, ...
     meta, arrays = loaded
     if not 0 <= meta["it"] <= iterations:
         raise damaged(path, f"it: {meta['it']} iterations done, outside [0, {iterations}]")
-    if set(meta["history"]) != {"loss", "seconds", "logged", "delta_e", "loss_name"}:
+    if set(meta["history"]) != set(_new_history("")):
         raise damaged(path, "history: not the fine-tuning's")
     return {**arrays, **meta}
