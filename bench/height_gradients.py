@@ -64,17 +64,18 @@ def lower_ridges(scene, printer, d, colors, white, spp: int) -> list[dict]:
     estimators = {"direct_projective (sppi = 0, fine-tuning's)": {**projective, "sppi": 0},
                   "direct_projective (sppi = spp)": {**projective, "sppi": spp},
                   "prb_projective": {**projective, "type": "prb_projective", "sppi": spp, "max_depth": SURFACE_DEPTH}}
-    for name, spec in estimators.items():
+    for k, (name, spec) in enumerate(estimators.items()):
         diff = DifferentiableScene(scene, printer, spp=spp, white=white, loss=scene.finetune.loss)
         diff.projective = mi.load_dict(spec)
         along, analytic, started = [], [], time.perf_counter()
         for seed in (1, 2):
             step = diff.step(d.heights, colors, seed, with_heights=True)
             along.append(round(float((step.grad_heights * u).sum()), 5))
-            analytic.append(round(float((analytic_height_grad(scene, printer, d.heights, colors, step.image_grads)
-                                         * u).sum()), 5))
+            if k == 0:  # the analytic Jacobian of fine-tuning's own image gradients, once
+                grad = analytic_height_grad(scene, printer, d.heights, colors, step.image_grads)
+                analytic.append(round(float((grad * u).sum()), 5))
         rows.append({"estimator": name, "along": along, "s_step": round((time.perf_counter() - started) / 2, 1)})
-        if len(rows) == 2:
+        if k == 0:
             rows.append({"estimator": "analytic Jacobian (the default)", "along": analytic})
     return rows
 

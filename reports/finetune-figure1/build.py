@@ -109,7 +109,7 @@ def means(stats: list[dict], key: str) -> list[float]:
 def run_case(name: str, case: dict, work: Path, designs: dict) -> dict:
     """Design (shared between cases with the same design settings), fine-tune, and the scores."""
     scene, printer = case["scene"], case["printer"]
-    key = json.dumps(repr(scene.design), sort_keys=True)
+    key = repr(scene.design)
     if key not in designs:
         designs[key] = design(scene, work / f"design-{len(designs)}", progress=False)
     result, metrics = designs[key]
@@ -127,7 +127,7 @@ def one_colour(work: Path, designs: dict) -> list[float]:
     """View i's mean CIEDE2000 when every face of the shipped design has view i's (solid) target
     colour, one check per view: what the geometry and the light allow each view alone."""
     scene, printer = load_scene(SCENE), load_printer(PRINTER)
-    result, _ = designs.get(json.dumps(repr(scene.design), sort_keys=True)) or design(scene, work / "design-one",
+    result, _ = designs.get(repr(scene.design)) or design(scene, work / "design-one",
                                                                                       progress=False)
     settings = settings_for(scene, tier="surface")
     scores = []
