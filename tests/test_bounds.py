@@ -23,7 +23,7 @@ from vdinv.cameras import View
 from vdinv.colorimetry import delta_e_2000
 from vdinv.errors import InputError
 from vdinv.heightfield import Canvas, render_view
-from vdinv.optimize import ridge_lines, ridges
+from vdinv.optimize import ridge_direction, ridge_lines, ridges
 from vdinv.steps import Step
 
 PITCH, K_H, N = 0.5, 4.0, 16
@@ -85,6 +85,27 @@ def test_ridges_along_an_orthographic_view_are_straight_along_its_azimuth():
         for width in (1, 2):
             np.testing.assert_array_equal(ridges((21, 23), K_H, 10, "view", width, lines=lines, pitch_mm=PITCH),
                                           ridges((21, 23), K_H, 10, axis, width))
+
+
+def test_ridges_along_an_azimuth_cover_the_grid_in_parallel_runs():
+    """0 and 90 degrees are the straight ridges; 45 the staircase of single cells along the
+    diagonal, one every ``period`` cells in every row and every column, corners included; other
+    azimuths runs of ``width`` cells per row or column, all the same distance apart."""
+    for azimuth, axis in ((0.0, "x"), (90.0, "y")):
+        for width in (1, 3):
+            np.testing.assert_array_equal(ridges((21, 23), K_H, 10, "azimuth", width, lines=ridge_direction(azimuth),
+                                                 pitch_mm=PITCH), ridges((21, 23), K_H, 10, axis, width))
+    stairs = ridges((30, 24), K_H, 7, "azimuth", lines=ridge_direction(45.0), pitch_mm=PITCH) > 0
+    iy, ix = np.mgrid[0:30, 0:24]
+    family = (ix - iy) % 7
+    np.testing.assert_array_equal(stairs, family == family[stairs][0])  # every cell of one diagonal family
+    assert ridge_direction(135.0).axis == "y" and ridge_direction(30.0).axis == "x"
+    for azimuth in (30.0, 120.0):
+        h = ridges((24, 26), K_H, 6, "azimuth", 2, lines=ridge_direction(azimuth), pitch_mm=PITCH) > 0
+        rows = h if ridge_direction(azimuth).axis == "y" else h.T  # one run of 2 cells each 6 across, per row
+        for row in rows:
+            starts = np.flatnonzero(np.diff(row.astype(int)) == 1) + 1  # a run cut by the grid's start aside
+            assert len(starts) >= 3 and np.all(np.diff(starts) == 6) and np.all(row[starts[starts < row.size - 1] + 1])
 
 
 def test_ridges_along_a_perspective_view_fan_out_from_below_its_eye_and_hide_its_side_walls():
@@ -337,7 +358,7 @@ def test_bounds_command_writes_bounds_json_and_refuses_a_design_of_another_grid(
     assert "opposite    0, 1" in capsys.readouterr().out
     save(Design(np.zeros((4, 4)), np.zeros((4, 4, 3)), 0.5), tmp_path / "design.npz")
     assert main(["bounds", str(tmp_path / "scene.toml"), "--design", str(tmp_path / "design.npz")]) == 2
-    assert "error: design: has 4 x 4 bars, the scene's grid is 12 x 6" in capsys.readouterr().err
+    assert f"error: {tmp_path / 'design.npz'}: has 4 x 4 bars, the scene's grid is 12 x 6" in capsys.readouterr().err
 
 
 def test_tops_are_shared_where_the_shadow_envelope_touches_them():

@@ -59,6 +59,8 @@ target = { color = [0.0, 1.0, 0.0] }
      r"design.ridge_width: 4 is outside the valid range \[1, 3\]"),
     (("name = \"t\"", "name = \"t\"\n[design]\nconfig = \"clamp\"\ninit = \"ridges\"\nridge_along = \"view\"\nridge_view = 1"),
      r"design.ridge_view: 1 is outside the valid range \[0, 0\]"),
+    (("name = \"t\"", "name = \"t\"\n[design]\nconfig = \"clamp\"\ninit = \"ridges\"\nridge_azimuth_deg = 180"),
+     r"design.ridge_azimuth_deg: 180 is outside the valid range \[0, 180\)"),
 ])
 def test_bad_scenes_name_the_key(tmp_path, edit, message):
     path = tmp_path / "scene.toml"
@@ -104,20 +106,22 @@ def test_view_weights_reach_the_design_problem(tmp_path):
     assert load_scene(path).problem().view_weights == (2.5,)
 
 
-def test_the_design_run_starts_from_ridges_along_the_named_view(tmp_path, monkeypatch):
-    """``ridge_along = "view"`` reaches the design run: its start is the fan of that view's rays."""
+@pytest.mark.parametrize("keys", ['ridge_along = "view"\nridge_view = 0', 'ridge_along = "azimuth"\nridge_azimuth_deg = 45.0'])
+def test_the_design_run_starts_from_ridges_along_the_named_lines(tmp_path, monkeypatch, keys):
+    """``ridge_along = "view"`` and ``"azimuth"`` reach the design run: its start is the fan of that
+    view's rays, or the diagonal staircases."""
     import vdinv.design_stage as stage
     from vdinv.optimize import ridges
 
     path = tmp_path / "scene.toml"
     path.write_text(BASE.replace("nx = 4\nny = 4", "nx = 24\nny = 24").replace(
         "extent_mm = 4.0", "azimuth_deg = 90.0\nprojection = 'perspective'\ndistance_mm = 30.0\nfov_deg = 30.0")
-        + '[design]\nconfig = "clamp"\ninit = "ridges"\nridge_period = 6\nridge_along = "view"\nridge_view = 0\n')
+        + f'[design]\nconfig = "clamp"\ninit = "ridges"\nridge_period = 6\n{keys}\n')
     scene = load_scene(path)
     starts = []
     real = stage.initial_design
     monkeypatch.setattr(stage, "initial_design", lambda *a, **k: starts.append(real(*a, **k)) or starts[-1])
     stage.design(scene, tmp_path / "out", steps=1, progress=False)
-    fan = ridges((24, 24), 2.0, 6, "view", lines=scene.ridge_lines(), pitch_mm=0.5)
-    assert not np.array_equal(fan, ridges((24, 24), 2.0, 6, "y"))  # the fan, not straight ridges
-    np.testing.assert_array_equal(starts[0][0], fan)
+    lines = ridges((24, 24), 2.0, 6, scene.design.ridge_along, lines=scene.ridge_lines(), pitch_mm=0.5)
+    assert not np.array_equal(lines, ridges((24, 24), 2.0, 6, "y"))  # not straight ridges
+    np.testing.assert_array_equal(starts[0][0], lines)

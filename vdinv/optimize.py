@@ -47,7 +47,8 @@ TECHNIQUES = ("barrier", "clamp", "subdivide", "perturb", "smooth", "heightsmoot
 METHODS = ("adam", "gd")
 INITS = ("uniform", "random")  # the seed's starting configurations, the columns of its ablation
 PATTERN_INITS = ("ridges",)  # structured starts for 3D grids (:func:`ridges`)
-RIDGE_ALONG = ("x", "y", "view")  # "view": along the ground traces of one view's rays (:func:`ridge_lines`)
+RIDGE_ALONG = ("x", "y", "view", "azimuth")  # "view": along one view's rays (:func:`ridge_lines`); "azimuth": one ground direction (:func:`ridge_direction`)
+LINE_RIDGES = ("view", "azimuth")  # the ``ridge_along`` values that rasterise :class:`RidgeLines`
 
 
 def parse_config(config: str) -> tuple[str, ...]:
@@ -217,12 +218,23 @@ def ridge_lines(view: View, grid_size_mm: tuple[float, float], field: str = "des
     return RidgeLines((float(eye[0]), float(eye[1])), (float(d[0]), float(d[1])), axis)
 
 
+def ridge_direction(azimuth_deg: float) -> RidgeLines:
+    """Parallel :class:`RidgeLines` along the ground direction ``(cos a, sin a)`` of azimuth ``a``
+    (degrees, measured like a view's: 0 along +x, 90 along +y). At 45 degrees the ridges are
+    staircases of single cells along the grid's diagonal, whose every step shows a -x, a +x, a -y
+    and a +y wall."""
+    a = np.radians(check_number("design.ridge_azimuth_deg", azimuth_deg, 0.0, 180.0, hi_open=True))
+    d = (round(float(np.cos(a)), 12), round(float(np.sin(a)), 12))  # 45 degrees: equal parts, slope exactly 1
+    return RidgeLines(None, d, "y" if abs(d[1]) >= abs(d[0]) else "x")
+
+
 def ridges(shape: tuple[int, int], max_height_mm: float, period: int, along: str, width: int = 1, *,
            lines: RidgeLines | None = None, pitch_mm: float = 1.0) -> np.ndarray:
     """Heights (ny, nx) mm of ridges ``width`` bars wide and ``k_h`` tall running along ``along``
     ("x" or "y"), one every ``period`` bars across it, on a floor of height 0; the pattern is
     centred on the grid. Wider ridges keep lateral bleed from mixing their two walls, at the cost of
-    more tops that every view shares. ``along = "view"`` runs them along ``lines`` instead (bars of
+    more tops that every view shares. ``along = "view"`` or ``"azimuth"`` runs them along ``lines``
+    instead (:func:`ridge_lines`, :func:`ridge_direction`; bars of
     ``pitch_mm``): each ridge is the line through the cell where the straight ridge along
     ``lines.axis`` crosses the grid's middle, rasterised one run of ``width`` cells per row (or
     column), so a perspective view's ridges fan out from below its eye. Runs in neighbouring rows
@@ -236,9 +248,9 @@ def ridges(shape: tuple[int, int], max_height_mm: float, period: int, along: str
     check_choice("ridge_along", along, RIDGE_ALONG)
     if len(shape) != 2:
         raise InputError("init", f"ridges need a 2D grid, got shape {shape}")
-    if along == "view" and lines is None:
-        raise InputError("ridge_along", "\"view\" needs the view's ridge lines")
-    axis = lines.axis if along == "view" else along
+    if along in LINE_RIDGES and lines is None:
+        raise InputError("ridge_along", f"{along!r} needs the ridge lines")
+    axis = lines.axis if along in LINE_RIDGES else along
     n, m = (shape[1], shape[0]) if axis == "y" else (shape[0], shape[1])  # cells across, cells along
     check_number("ridge_period", period, 2, max(n, 2), integer=True)
     check_number("ridge_width", width, 1, period - 1, integer=True)
@@ -247,17 +259,16 @@ def ridges(shape: tuple[int, int], max_height_mm: float, period: int, along: str
     starts = np.arange(offset, span + 1, period)  # first cell of each ridge across the grid's middle
     # each ridge's cell across, per cell along: straight, or along its line through the middle
     across = np.broadcast_to(starts[:, None], (len(starts), m)).astype(np.float64)
-    if along == "view":
-        a, b = (0, 1) if axis == "y" else (1, 0)  # across, along (x, y indices)
-        middle = 0.5 * m * pitch_mm
-        centres = (starts + 0.5) * pitch_mm  # where each ridge crosses the middle, mm across
-        along_mm = (np.arange(m) + 0.5) * pitch_mm
-        if lines.focus is None:
-            slope = np.full_like(centres, lines.direction[a] / lines.direction[b])
-        else:
-            slope = (centres - lines.focus[a]) / (middle - lines.focus[b])
-        across = (centres[:, None] + slope[:, None] * (along_mm[None, :] - middle)) / pitch_mm - 0.5
-    first = np.floor(across + 0.5).astype(int)  # (ridges, m)
+    if along in LINE_RIDGES:
+        # every ridge of the family that crosses the grid, also those that cross the middle outside it
+        # (a diagonal's corners): per cell along, the cell across is affine in the ridge's start
+        base, unit = _line_across(np.array([0.0, 1.0]), lines, axis, m, pitch_mm)
+        slope = unit - base
+        lo = np.min(np.minimum(-width - base, n - base) / slope)
+        hi = np.max(np.maximum(-width - base, n - base) / slope)
+        starts = offset + period * np.arange(np.floor((lo - offset) / period), np.ceil((hi - offset) / period) + 1)
+        across = _line_across(starts, lines, axis, m, pitch_mm)
+    first = np.floor(np.round(across, 9) + 0.5).astype(int)  # (ridges, m); a tie to within 1e-9 rounds up
     profile = np.zeros((m, n))
     rows = np.arange(m)
     for k in range(width):
@@ -265,6 +276,20 @@ def ridges(shape: tuple[int, int], max_height_mm: float, period: int, along: str
         inside = (cells >= 0) & (cells < n)
         profile[np.broadcast_to(rows, cells.shape)[inside], cells[inside]] = max_height_mm
     return profile if axis == "y" else profile.T.copy()
+
+
+def _line_across(starts: np.ndarray, lines: RidgeLines, axis: str, m: int, pitch_mm: float) -> np.ndarray:
+    """Cells across (ridges, m), fractional, of the ridges along ``lines`` that cross the grid's
+    middle at cells ``starts`` across, per cell along (bars of ``pitch_mm``)."""
+    a, b = (0, 1) if axis == "y" else (1, 0)  # across, along (x, y indices)
+    middle = 0.5 * m * pitch_mm
+    centres = (starts + 0.5) * pitch_mm  # where each ridge crosses the middle, mm across
+    along_mm = (np.arange(m) + 0.5) * pitch_mm
+    if lines.focus is None:
+        slope = np.full_like(centres, lines.direction[a] / lines.direction[b])
+    else:
+        slope = (centres - lines.focus[a]) / (middle - lines.focus[b])
+    return (centres[:, None] + slope[:, None] * (along_mm[None, :] - middle)) / pitch_mm - 0.5
 
 
 def _outside(x: np.ndarray, lo: float, hi: float) -> np.ndarray:

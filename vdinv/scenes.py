@@ -3,7 +3,7 @@
     name = "figure1-rgb"
     [grid]      nx, ny, pitch_mm, max_height_mm, colors = "bar" | "faces"
     [render]    background, base_color, base_depth_mm, step, tau_mm, lateral_samples
-    [design]    config, init, ridge_period, ridge_along, ridge_width, ridge_view, loss, seed,
+    [design]    config, init, ridge_period, ridge_along, ridge_width, ridge_view, ridge_azimuth_deg, loss, seed,
                 checkpoint_every, printer (gamut mode), [design.optimizer] ...
     [lighting]  kind = "environment" | "area", radiance, and for "area": azimuth_deg, elevation_deg,
                 distance_mm, size_mm, ambient
@@ -33,7 +33,7 @@ from vdinv.heightfield import Canvas
 from vdinv.losses import LOSSES
 from vdinv.materials import TIERS
 from vdinv.optimize import (INITS, PATTERN_INITS, RIDGE_ALONG, OptimizerSettings, RidgeLines, parse_config,
-                            ridge_lines)
+                            ridge_direction, ridge_lines)
 from vdinv.printers import Printer, load_printer, shipped_printers
 from vdinv.steps import STEP_NAMES, Step
 from vdinv.targets import TargetSpec, target_image
@@ -115,9 +115,11 @@ class DesignSpec:
 
     ``init``: the seed's ``uniform`` or ``random`` start, or ``ridges``
     (:func:`vdinv.optimize.ridges`: one ridge ``ridge_width`` bars wide every ``ridge_period``
-    bars, running along ``ridge_along``: "x", "y", or "view", along the rays of view ``ridge_view``
-    (its index in scene order, default 0; :func:`vdinv.optimize.ridge_lines`)), which starts at full
-    resolution and so excludes ``subdivide``. The ridge keys matter only for ``init = "ridges"``.
+    bars, running along ``ridge_along``: "x", "y", "view", along the rays of view ``ridge_view``
+    (its index in scene order, default 0; :func:`vdinv.optimize.ridge_lines`), or "azimuth", along
+    the ground direction ``ridge_azimuth_deg`` (degrees in [0, 180), 0 along +x, 90 along +y;
+    :func:`vdinv.optimize.ridge_direction`)), which starts at full resolution and so excludes
+    ``subdivide``. The ridge keys matter only for ``init = "ridges"``.
     """
 
     config: str = "subdivide+clamp+smooth"
@@ -126,6 +128,7 @@ class DesignSpec:
     ridge_along: str = "y"
     ridge_width: int = 1
     ridge_view: int = 0
+    ridge_azimuth_deg: float = 45.0
     loss: str = "mse"
     seed: int = 0
     checkpoint_every: int = 100
@@ -140,6 +143,7 @@ class DesignSpec:
         check_number("design.ridge_period", self.ridge_period, 2, integer=True)
         check_choice("design.ridge_along", self.ridge_along, RIDGE_ALONG)
         check_number("design.ridge_width", self.ridge_width, 1, self.ridge_period - 1, integer=True)
+        ridge_direction(self.ridge_azimuth_deg)
         if self.init in PATTERN_INITS and "subdivide" in techniques:
             raise InputError("design.init", f"{self.init!r} starts at full resolution: drop subdivide from "
                                             f"design.config ({self.config!r})")
@@ -307,7 +311,9 @@ class Scene:
                                   view_weights=self.view_weights())
 
     def ridge_lines(self) -> RidgeLines | None:
-        """The lines the ridge start follows (``design.ridge_along = "view"``), else None."""
+        """The lines the ridge start follows (``design.ridge_along = "view"`` or ``"azimuth"``), else None."""
+        if self.design.ridge_along == "azimuth":
+            return ridge_direction(self.design.ridge_azimuth_deg)
         if self.design.ridge_along != "view":
             return None
         return ridge_lines(self.views[self.design.ridge_view].camera(), self.size_mm)

@@ -7,8 +7,9 @@ geometric bounds of :mod:`vdinv.bounds` for them (``vdinv bounds``).
 Each design is the scene's own ``[design]`` run (``vdinv design SCENE``); the per-bar variants
 change only ``grid.colors``, and Figure 1's orthographic counterpart only its views (orthographic,
 as wide as the perspective image at its target), the case the opposite-view bound covers, and its
-fan variants only the ridge start (``ridge_along = "view"`` along view 1's rays, then also view 1's
-weight). Scores
+fan and diagonal variants only the ridge start (``ridge_along = "view"`` along view 1's rays, or
+``ridge_along = "azimuth"`` at 45 degrees: staircases along the grid's diagonal), then also view 1's
+weight. Scores
 are mean CIEDE2000 over the object's pixels at the scene's resolution, and "resolved" scores at
 RESOLVED_FACTOR times the resolution in each direction (the pixel-resolved limit the bounds speak
 of). Takes about 3 minutes on 2 cores.
@@ -40,9 +41,9 @@ from vdinv.scenes import load_scene
 HERE = Path(__file__).resolve().parent
 SCENES = HERE.parents[1] / "scenes"
 RESOLVED_FACTOR = 4
-FAN_WEIGHT = 1.5  # view 1's weight in the weighted fan variant
+VIEW1_WEIGHT = 1.5  # view 1's weight in the weighted fan and diagonal variants
 FIGURES = {"figure1-rgb": "figure1-faces.png", "figure6-white-black": "figure6-faces.png",
-           "figure1-rgb-fan": "figure1-fan-faces.png"}
+           "figure1-rgb-fan": "figure1-fan-faces.png", "figure1-rgb-diagonal": "figure1-diagonal-faces.png"}
 
 
 def view_means(metrics: dict) -> list[float]:
@@ -136,11 +137,14 @@ def main() -> None:
     variants = [(name, colors, load_scene(SCENES / f"{name}.toml"))
                 for name in ("figure1-rgb", "figure6-white-black") for colors in ("faces", "bar")]
     variants.append(("figure1-rgb-orthographic", "faces", orthographic_counterpart(f1)))
-    fan = replace(f1, design=replace(f1.design, ridge_along="view", ridge_view=1))
-    variants.append(("figure1-rgb-fan", "faces", fan))
-    variants.append(("figure1-rgb-fan-weighted", "faces",
-                     replace(fan, views=tuple(replace(v, weight=FAN_WEIGHT if i == 1 else v.weight)
-                                              for i, v in enumerate(fan.views)))))
+    starts = {"fan": replace(f1.design, ridge_along="view", ridge_view=1),
+              "diagonal": replace(f1.design, ridge_along="azimuth", ridge_azimuth_deg=45.0)}
+    for start, spec in starts.items():
+        scene = replace(f1, design=spec)
+        variants.append((f"figure1-rgb-{start}", "faces", scene))
+        variants.append((f"figure1-rgb-{start}-weighted", "faces",
+                         replace(scene, views=tuple(replace(v, weight=VIEW1_WEIGHT if i == 1 else v.weight)
+                                                    for i, v in enumerate(scene.views)))))
     for name, colors, scene in variants:
         scene = replace(scene, grid=replace(scene.grid, colors=colors))
         t = time.perf_counter()

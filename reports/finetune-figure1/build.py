@@ -15,7 +15,9 @@ with the scene's ``[finetune]`` settings (``vdinv finetune``) and checks the res
 - ``geometry``: other ridge starts of the design stage: two bars wide every 11 bars (the best print
   of the spacings tried), ridges along x (view 1's red walls then face walls that no view sees), and
   ridges twice as far apart (9.5 mm: the floor between two is half seen by view 0 only and half by
-  view 2 only, and its walls see more sky);
+  view 2 only, and its walls see more sky), and staircases along the grid's diagonal
+  (``ridge_along = "azimuth"`` at 45 degrees: the analytic model's best worst view, but channels
+  3.5 mm wide across instead of 4.5);
 - ``one colour per view`` (``one_colour``): the shipped design with every face in one view's target
   colour, checked, that view's score.
 
@@ -76,6 +78,8 @@ def cases() -> dict[str, dict]:
                            "scene": replace(scene, design=replace(ds, ridge_along="x"))},
         "ridges every 20 bars": {"group": "geometry", "printer": printer,
                                  "scene": replace(scene, design=replace(ds, ridge_period=20))},
+        "diagonal ridges": {"group": "geometry", "printer": printer,
+                            "scene": replace(scene, design=replace(ds, ridge_along="azimuth", ridge_azimuth_deg=45.0))},
     }
 
 
