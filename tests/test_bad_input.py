@@ -156,14 +156,18 @@ def test_an_out_where_no_file_can_be_made_is_refused_before_any_work(files, caps
     assert "--out: cannot write into /proc" in _run(["predict", design, scene, "--out", "/proc/vdinv-out"], capsys)
 
 
-def test_a_damaged_checkpoint_names_resume(files, capsys):
+def test_a_damaged_checkpoint_names_its_file(files, capsys):
+    """``design --resume``, and a ``vdinv run`` that resumes its design stage (it has no --resume)."""
     tmp, _ = files
     scene = tmp / "scene.toml"
     scene.write_text(SCENE)
-    (tmp / "out").mkdir()
-    (tmp / "out" / "checkpoint.npz").write_bytes(b"\x00garbage")
-    err = _run(["design", scene, "--steps", "2", "--resume", "--out", tmp / "out"], capsys)
-    assert "--resume: " in err and "not a readable checkpoint" in err
+    for ckpt, args in ((tmp / "out" / "checkpoint.npz", ["design", scene, "--steps", "2", "--resume"]),
+                       (tmp / "run" / "design" / "checkpoint.npz", ["run", scene, "--printer", "ideal"])):
+        ckpt.parent.mkdir(parents=True)
+        ckpt.write_bytes(b"\x00garbage")
+        err = _run(args + ["--out", ckpt.parents[0 if args[0] == "design" else 1]], capsys)
+        assert f"error: {ckpt}: not a readable checkpoint" in err and "remove it to start afresh" in err, err
+        assert "--resume" not in err
 
 
 def test_a_damaged_run_folder(tmp_path, capsys):
@@ -271,3 +275,16 @@ def test_a_16_bit_grey_png_target_keeps_its_levels(tmp_path):
     assert linear.shape == (8, 64, 3) and linear[..., 0].min() == 0.0 and linear[..., 0].max() == 1.0
     np.testing.assert_allclose(linear[0, 32, 0], linear[0, 32, 2])
     assert 0.2 < linear[0, 32, 0] < 0.25  # sRGB 0.51 decodes to about 0.22 in linear light
+
+
+@pytest.mark.parametrize("command", ["predict", "check", "finetune", "bounds"])
+def test_a_design_of_another_grid_names_its_file(files, capsys, command):
+    """Every command that takes a design and a scene names the design file when their grids differ."""
+    tmp, _ = files
+    scene = tmp / "scene.toml"
+    scene.write_text(SCENE)
+    other = tmp / "other.npz"
+    save(Design(np.full((4, 4), 0.5), np.full((4, 4, 3), 0.5), 0.25), other)  # the scene's bars, half the pitch
+    args = ["bounds", scene, "--design", other] if command == "bounds" else [command, other, scene, "--out", tmp / "o"]
+    assert _run(args, capsys).endswith(f"{other}: pitch_mm: 0.25 mm, the scene's grid has 0.5 mm")
+    assert not (tmp / "o").exists()

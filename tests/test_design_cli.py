@@ -126,7 +126,7 @@ def test_resume_refuses_another_scenes_checkpoint(scene_file, tmp_path, capsys, 
     assert main(["design", str(scene_file), "--out", str(out)]) == 130
     monkeypatch.setattr(design_stage, "_save_checkpoint", real)
     assert main(["design", str(scene_file), "--out", str(out), "--resume", "--steps", "30"]) == 2
-    assert "belongs to another run" in capsys.readouterr().err
+    assert "a checkpoint of another run" in capsys.readouterr().err
 
 
 def test_a_folder_rewritten_half_way_keeps_no_summary_of_the_run_before(scene_file, tmp_path, monkeypatch, capsys):
@@ -164,7 +164,7 @@ def test_predict_rejects_a_design_of_another_grid(scene_file, tmp_path, capsys):
     other = tmp_path / "other.toml"
     other.write_text(scene_file.read_text().replace("nx = 8", "nx = 16"))
     assert main(["predict", str(out / "design.npz"), str(other), "--out", str(tmp_path / "p")]) == 2
-    assert "has 8 x 8 bars, the scene's grid is 16 x 8" in capsys.readouterr().err
+    assert f"{out / 'design.npz'}: has 8 x 8 bars, the scene's grid is 16 x 8" in capsys.readouterr().err
 
 
 def test_default_scene_is_packaged():

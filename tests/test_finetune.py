@@ -174,7 +174,14 @@ def test_finetuning_compensates_gloss(tmp_path, capsys):
                  "convergence.png"):
         assert (out / name).is_file(), name
     assert not (out / "finetune_checkpoint.npz").exists()
-    assert "->" in capsys.readouterr().out
+    verdict = json.loads((out / "after" / "check.json").read_text())["pass"]
+    assert result["pass"] is verdict
+    assert f"fidelity check after fine-tuning {'PASS' if verdict else 'FAIL'}" in capsys.readouterr().out
+    strict = tmp_path / "strict.toml"  # a threshold no print meets: the check after fails
+    strict.write_text(scene_file.read_text().replace("[check]\n", "[check]\nmax_mean_delta_e = 1e-6\n"))
+    args = ["finetune", str(design), str(strict), "--iterations", "2", "--out", str(tmp_path / "strict")]
+    assert main(args) == 0 and main(args + ["--fail-on-check"]) == 1
+    assert json.loads((tmp_path / "strict" / "finetune.json").read_text())["pass"] is False
 
 
 def test_an_interrupted_finetune_resumes_to_the_same_result(tmp_path, monkeypatch):
@@ -226,9 +233,9 @@ def test_resume_refuses_a_damaged_checkpoint_or_before_check_of_this_run(tmp_pat
         return err
 
     meta = {"it": 2, "elapsed": 1.0, "history": history}
-    assert "is damaged (heights: expected a float array of shape" in resume_with(meta, {**good, "heights": np.ones((3, 3))})
-    assert "is damaged (it: missing or of the wrong type)" in resume_with({**meta, "it": "2"}, good)
-    assert "is damaged (it: 7 iterations done, outside [0, 6])" in resume_with({**meta, "it": 7}, good)
+    assert "a damaged checkpoint (heights: expected a float array of shape" in resume_with(meta, {**good, "heights": np.ones((3, 3))})
+    assert "a damaged checkpoint (it: missing or of the wrong type)" in resume_with({**meta, "it": "2"}, good)
+    assert "a damaged checkpoint (it: 7 iterations done, outside [0, 6])" in resume_with({**meta, "it": 7}, good)
     (out / "before").mkdir()
     (out / "before" / "check.json").write_text('{"pass": false, "views": [{}]}')
     assert "check.json: not a complete vdinv check.json: views[0] lacks its index 0" in resume_with(meta, good)

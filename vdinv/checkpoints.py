@@ -20,8 +20,9 @@ def save_checkpoint(path: Path, key: str, meta: dict, arrays: dict[str, np.ndarr
 
 
 def damaged(path: Path, what: str) -> InputError:
-    """The error for a checkpoint of this run whose contents are not what the run writes."""
-    return InputError("--resume", f"{path} is damaged ({what}); remove it to start afresh")
+    """The error for a checkpoint of this run whose contents are not what the run writes; it names
+    the file (``--resume`` of ``vdinv design`` and ``finetune``, or a ``vdinv run`` that resumes a stage)."""
+    return InputError(str(path), f"a damaged checkpoint ({what}); remove it to start afresh")
 
 
 def load_checkpoint(path: Path, key: str, shapes: dict[str, tuple[int, ...]] | None = None,
@@ -29,7 +30,7 @@ def load_checkpoint(path: Path, key: str, shapes: dict[str, tuple[int, ...]] | N
                     ) -> tuple[dict, dict[str, np.ndarray]] | None:
     """``(meta, arrays)`` of the checkpoint at ``path``, or None when there is none; a checkpoint
     of another run (another key), or one without the arrays of ``shapes`` in those shapes or the
-    header entries of ``meta_types`` of those types, is an error naming ``--resume``."""
+    header entries of ``meta_types`` of those types, is an error naming the file."""
     if not path.is_file():
         return None
     try:
@@ -38,11 +39,11 @@ def load_checkpoint(path: Path, key: str, shapes: dict[str, tuple[int, ...]] | N
             found = meta.pop("key")
             arrays = {k: data[k] for k in data.files if k != "meta"}
     except (OSError, ValueError, KeyError, EOFError, TypeError, AttributeError, zipfile.BadZipFile) as err:
-        raise InputError("--resume", f"{path} is not a readable checkpoint ({type(err).__name__}: {err}); "
-                                     "remove it or drop --resume") from None
+        raise InputError(str(path), f"not a readable checkpoint ({type(err).__name__}: {err}); "
+                                    "remove it to start afresh") from None
     if found != key:
-        raise InputError("--resume", f"{path} belongs to another run (scene, settings, design or printer); "
-                                     "remove it or drop --resume")
+        raise InputError(str(path), "a checkpoint of another run (scene, settings, design or printer); "
+                                    "remove it to start afresh")
     for name, shape in (shapes or {}).items():
         if name not in arrays or arrays[name].shape != shape or arrays[name].dtype.kind != "f":
             raise damaged(path, f"{name}: expected a float array of shape {shape}")

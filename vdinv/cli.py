@@ -99,14 +99,13 @@ def _design(args: argparse.Namespace) -> int:
 
 
 def _predict(args: argparse.Namespace) -> int:
-    from vdinv.designs import load
     from vdinv.predict_stage import predict
     from vdinv.steps import Step
 
     scene = _scene(args.scene)
     step = Step(name=args.step, tau_mm=scene.render.tau_mm) if args.step else None
     out = Path(args.out)
-    _print_metrics(predict(scene, load(args.design), out, step), out)
+    _print_metrics(predict(scene, _design_for(args.design, scene), out, step), out)
     return 0
 
 
@@ -142,16 +141,27 @@ def _design_path(path: str) -> Path:
     return run_design if not (p / "design.npz").exists() and run_design.exists() else p / "design.npz"
 
 
+def _design_for(path: str, scene):
+    """The design of DESIGN_OR_RUN_DIR ``path`` (:func:`_design_path`), checked against ``scene``'s
+    grid; a mismatch names the file."""
+    from vdinv.designs import load
+    from vdinv.predict_stage import check_fits
+
+    file = _design_path(path)
+    design = load(file)
+    check_fits(design, scene, str(file))
+    return design
+
+
 def _check(args: argparse.Namespace) -> int:
     from vdinv.check_stage import check, settings_for
-    from vdinv.designs import load
     from vdinv.printers import load_printer
 
     scene = _scene(args.scene)
     spp = None if args.spp is None else int(check_number("--spp", args.spp, 1, 65536, integer=True))
     settings = settings_for(scene, tier=args.tier, spp=spp)
     out = Path(args.out)
-    result = check(scene, load(_design_path(args.design)), load_printer(args.printer), settings, out)
+    result = check(scene, _design_for(args.design, scene), load_printer(args.printer), settings, out)
     print(f"{'view':>4}  {'target-render':>13}  {'p95':>6}  {'target-analytic':>15}  {'analytic-render':>15}  verdict")
     for v in result["views"]:
         print(f"{v['index']:>4}  {v['target_vs_render']['mean']:13.2f}  {v['target_vs_render']['p95']:6.2f}  "
@@ -168,7 +178,6 @@ def _finetune(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from vdinv.designs import load
     from vdinv.finetune_stage import finetune
     from vdinv.printers import load_printer
 
@@ -179,7 +188,7 @@ def _finetune(args: argparse.Namespace) -> int:
                                                 color_iterations=min(scene.finetune.color_iterations, iterations)))
     spp = None if args.check_spp is None else int(check_number("--check-spp", args.check_spp, 1, 65536, integer=True))
     out = Path(args.out)
-    result = finetune(scene, load(_design_path(args.design)), load_printer(args.printer), out, check_spp=spp,
+    result = finetune(scene, _design_for(args.design, scene), load_printer(args.printer), out, check_spp=spp,
                       resume=args.resume)
     print("view  before mean dE00  after mean dE00  change")
     for v in result["views"]:
@@ -187,8 +196,9 @@ def _finetune(args: argparse.Namespace) -> int:
         print(f"{v['index']:>4}  {b:16.2f}  {a:15.2f}  {100 * (a - b) / b:+5.0f}%")
     mb = np.mean([v["before"]["mean"] for v in result["views"]])
     ma = np.mean([v["after"]["mean"] for v in result["views"]])
-    print(f"mean {mb:.2f} -> {ma:.2f} ({100 * (ma - mb) / mb:+.0f}%) in {result['seconds']:.0f} s; wrote {out}")
-    return 0
+    print(f"mean {mb:.2f} -> {ma:.2f} ({100 * (ma - mb) / mb:+.0f}%) in {result['seconds']:.0f} s; "
+          f"fidelity check after fine-tuning {'PASS' if result['pass'] else 'FAIL'}; wrote {out}")
+    return 0 if result["pass"] or not args.fail_on_check else 1
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -257,16 +267,12 @@ def _export(args: argparse.Namespace) -> int:
 
 def _bounds(args: argparse.Namespace) -> int:
     from vdinv.bounds_stage import scene_bounds
-    from vdinv.designs import load
     from vdinv.io import write_json
-    from vdinv.predict_stage import check_fits
 
     scene = _scene(args.scene)
     heights = None
     if args.design:
-        design = load(_design_path(args.design))
-        check_fits(design, scene)
-        heights = design.heights
+        heights = _design_for(args.design, scene).heights
     result = scene_bounds(scene, heights)
     print("view  least top share")
     for v in result["views"]:
@@ -382,9 +388,8 @@ def parser() -> argparse.ArgumentParser:
     n.set_defaults(run=_bounds)
 
     r = sub.add_parser("predict", help="render a design with the analytic model and score it",
-                       description="Render DESIGN for SCENE's views; writes the same views/ files and metrics.json.")
-    r.add_argument("design", metavar="DESIGN", help="design.npz")
-    r.add_argument("scene", metavar="SCENE", help="scene file (TOML)")
+                       description="Render the design for SCENE's views; writes the same views/ files and metrics.json.")
+    _design_and_scene(r)
     r.add_argument("--out", required=True, metavar="DIR", help="output folder")
     r.add_argument("--step", choices=["hard", "logistic", "box"], help="step function (default: the scene's)")
     r.set_defaults(run=_predict)
@@ -422,7 +427,8 @@ def parser() -> argparse.ArgumentParser:
                                    "(surface tier): colours with prb, then heights too (through the analytic visibility "
                                    "Jacobian, or direct_projective with finetune.height_gradient), kept "
                                    "printable. Writes DIR/design.npz, DIR/mesh/, DIR/before/ and DIR/after/ (fidelity "
-                                   "checks), DIR/finetune.json, DIR/history.json and DIR/convergence.png.")
+                                   "checks), DIR/finetune.json, DIR/history.json and DIR/convergence.png. Exit code 0 when it "
+                                   "finished (with --fail-on-check, 1 when the check after it fails), 2 on bad input.")
     _design_and_scene(f)
     _printer_option(f)
     f.add_argument("--tier", choices=["surface"], default="surface", help="material model (only surface so far)")
@@ -430,6 +436,8 @@ def parser() -> argparse.ArgumentParser:
     f.add_argument("--check-spp", type=int, metavar="N", help="samples per pixel of the before/after checks "
                                                               "(default: the scene's [check] spp)")
     f.add_argument("--resume", action="store_true", help="continue from DIR/finetune_checkpoint.npz")
+    f.add_argument("--fail-on-check", action="store_true",
+                   help="exit with code 1 when the fidelity check after fine-tuning fails, as `vdinv check` does")
     f.add_argument("--out", required=True, metavar="DIR", help="output folder")
     f.set_defaults(run=_finetune)
 

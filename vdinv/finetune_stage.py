@@ -11,7 +11,7 @@ colours (``[finetune]`` of the scene). It writes into ``DIR``:
 - ``before/`` and ``after/``: the fidelity check (:mod:`vdinv.check_stage`) of the starting and the
   refined design, renders and CIEDE2000 maps included;
 - ``finetune.json``: ``{"views": [{"index": i, "before": S, "after": S}], "seconds": t, ...}``
-  with ``S`` the target-vs-render statistics of ``check.json``;
+  with ``S`` the target-vs-render statistics of ``check.json`` and ``pass`` the verdict of ``after/``;
 - ``history.json`` and ``convergence.png``: loss and mean CIEDE2000 (of the iteration's own
   low-spp renders, over the object's pixels) against iteration and against seconds.
 
@@ -200,7 +200,7 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
     after = check(scene, refined, printer, settings, out / "after", progress=progress)
     result = {"views": [{"index": b["index"], "before": b["target_vs_render"], "after": a["target_vs_render"]}
                         for b, a in zip(before_result["views"], after["views"])],
-              "seconds": state["elapsed"], "seconds_total": time.perf_counter() - started,
+              "pass": after["pass"], "seconds": state["elapsed"], "seconds_total": time.perf_counter() - started,
               "iterations": spec.iterations, "printer": printer.name, "tier": "surface", "spp": spec.spp,
               "check_spp": settings.spp, "loss": spec.loss, "before_check": str(before_dir.resolve()),
               "after_check": str((out / "after").resolve())}

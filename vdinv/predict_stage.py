@@ -23,13 +23,14 @@ from vdinv.scenes import Scene
 from vdinv.steps import Step
 
 
-def check_fits(design: Design, scene: Scene) -> None:
-    """The design must have the scene's grid: bar counts and pitch."""
+def check_fits(design: Design, scene: Scene, name: str = "design") -> None:
+    """The design must have the scene's grid: bar counts and pitch. Errors name the design ``name``
+    (its file, where it came from one)."""
     ny, nx = design.heights.shape
     if (nx, ny) != (scene.grid.nx, scene.grid.ny):
-        raise InputError("design", f"has {nx} x {ny} bars, the scene's grid is {scene.grid.nx} x {scene.grid.ny}")
+        raise InputError(name, f"has {nx} x {ny} bars, the scene's grid is {scene.grid.nx} x {scene.grid.ny}")
     if not np.isclose(design.pitch_mm, scene.grid.pitch_mm):
-        raise InputError("design.pitch_mm", f"{design.pitch_mm:g} mm, the scene's grid has {scene.grid.pitch_mm:g} mm")
+        raise InputError(f"{name}: pitch_mm", f"{design.pitch_mm:g} mm, the scene's grid has {scene.grid.pitch_mm:g} mm")
 
 
 MASK_SAMPLES = 4  # sub-columns per pixel of the coverage estimate, whatever the scene renders with
