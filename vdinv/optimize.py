@@ -47,7 +47,8 @@ TECHNIQUES = ("barrier", "clamp", "subdivide", "perturb", "smooth", "heightsmoot
 METHODS = ("adam", "gd")
 INITS = ("uniform", "random")  # the seed's starting configurations, the columns of its ablation
 PATTERN_INITS = ("ridges",)  # structured starts for 3D grids (:func:`ridges`)
-RIDGE_ALONG = ("x", "y", "view", "azimuth")  # "view": along one view's rays (:func:`ridge_lines`); "azimuth": one ground direction (:func:`ridge_direction`)
+# "view": along one view's rays (:func:`ridge_lines`); "azimuth": one ground direction (:func:`ridge_direction`)
+RIDGE_ALONG = ("x", "y", "view", "azimuth")
 LINE_RIDGES = ("view", "azimuth")  # the ``ridge_along`` values that rasterise :class:`RidgeLines`
 
 
@@ -234,12 +235,12 @@ def ridges(shape: tuple[int, int], max_height_mm: float, period: int, along: str
     ("x" or "y"), one every ``period`` bars across it, on a floor of height 0; the pattern is
     centred on the grid. Wider ridges keep lateral bleed from mixing their two walls, at the cost of
     more tops that every view shares. ``along = "view"`` or ``"azimuth"`` runs them along ``lines``
-    instead (:func:`ridge_lines`, :func:`ridge_direction`; bars of
-    ``pitch_mm``): each ridge is the line through the cell where the straight ridge along
-    ``lines.axis`` crosses the grid's middle, rasterised one run of ``width`` cells per row (or
-    column), so a perspective view's ridges fan out from below its eye. Runs in neighbouring rows
-    overlap or meet at a corner; ridges one bar wide along a diagonal meet only at corners, so give
-    such views ``width`` 2.
+    instead (:func:`ridge_lines`, :func:`ridge_direction`; bars of ``pitch_mm``): each ridge is the
+    line through the cell where a straight ridge along ``lines.axis`` would cross the grid's middle
+    (inside the grid or, for the ridges that enter it only elsewhere, outside), rasterised one run
+    of ``width`` cells per row (or column), so a perspective view's ridges fan out from below its
+    eye. Runs in neighbouring rows overlap or meet at a corner: ridges one bar wide along a
+    diagonal are staircases of cells that touch only at their corners.
 
     With the ridges along y, views from -x and +x see the ridges' walls and tops only when the gaps
     are at most ``k_h / tan(elevation)`` wide, and a view along y looks down the channels onto the

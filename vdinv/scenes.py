@@ -3,8 +3,8 @@
     name = "figure1-rgb"
     [grid]      nx, ny, pitch_mm, max_height_mm, colors = "bar" | "faces"
     [render]    background, base_color, base_depth_mm, step, tau_mm, lateral_samples
-    [design]    config, init, ridge_period, ridge_along, ridge_width, ridge_view, ridge_azimuth_deg, loss, seed,
-                checkpoint_every, printer (gamut mode), [design.optimizer] ...
+    [design]    config, init, ridge_period, ridge_along, ridge_width, ridge_view, ridge_azimuth_deg,
+                loss, seed, checkpoint_every, printer (gamut mode), [design.optimizer] ...
     [lighting]  kind = "environment" | "area", radiance, and for "area": azimuth_deg, elevation_deg,
                 distance_mm, size_mm, ambient
     [check]     tier, spp, seed, max_mean_delta_e, max_p95_delta_e
