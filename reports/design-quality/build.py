@@ -12,7 +12,7 @@ fan and diagonal variants only the ridge start (``ridge_along = "view"`` along v
 weight. Scores
 are mean CIEDE2000 over the object's pixels at the scene's resolution, and "resolved" scores at
 RESOLVED_FACTOR times the resolution in each direction (the pixel-resolved limit the bounds speak
-of). Takes about 3 minutes on 2 cores.
+of). Took 12 minutes on 2 cores while tests shared them (its last rebuild).
 """
 
 from __future__ import annotations
