@@ -78,4 +78,4 @@ def load(path: str | Path) -> Design:
     try:
         return Design(arrays["heights"], arrays["colors"], float(pitch), arrays.get("face_colors"))
     except InputError as err:
-        raise InputError(f"{path}: {err.field}", err.message) from None
+        raise err.within(f"{path}:") from None

@@ -301,7 +301,7 @@ class Scene:
             try:
                 out.append(target_image(v.target, v.camera().width, v.camera().height, Path(self.base_dir)))
             except InputError as err:
-                raise InputError(f"views[{i}].{err.field}", err.message) from None
+                raise err.within(f"views[{i}]") from None
         return tuple(out)
 
     def problem(self) -> HeightfieldProblem:
