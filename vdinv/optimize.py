@@ -265,8 +265,8 @@ def ridges(shape: tuple[int, int], max_height_mm: float, period: int, along: str
         # (a diagonal's corners): per cell along, the cell across is affine in the ridge's start
         base, unit = _line_across(np.array([0.0, 1.0]), lines, axis, m, pitch_mm)
         slope = unit - base
-        lo = np.min(np.minimum(-width - base, n - base) / slope)
-        hi = np.max(np.maximum(-width - base, n - base) / slope)
+        lo = np.min((-width - base) / slope)  # slope > 0: the start that first reaches cell -width
+        hi = np.max((n - base) / slope)  # ... and the last that still reaches cell n
         starts = offset + period * np.arange(np.floor((lo - offset) / period), np.ceil((hi - offset) / period) + 1)
         across = _line_across(starts, lines, axis, m, pitch_mm)
     first = np.floor(np.round(across, 9) + 0.5).astype(int)  # (ridges, m); a tie to within 1e-9 rounds up
