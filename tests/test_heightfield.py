@@ -55,7 +55,9 @@ def test_hard_mode_matches_ray_caster(projection, azimuth, canvas):
         assert same.mean() >= 0.999, (elevation, same.mean())
 
 
-@pytest.mark.parametrize("canvas", [CANVAS, WALLS], ids=lambda c: c.plate_sides)
+# the printed object's canvas by default; the plain base's sides too with -m slow (about 5 s a case)
+@pytest.mark.parametrize("canvas", [pytest.param(CANVAS, marks=pytest.mark.slow, id="base"),
+                                    pytest.param(WALLS, id="walls")])
 @pytest.mark.parametrize("projection", ["orthographic", "perspective"])
 @pytest.mark.parametrize("azimuth, elevation", [(0, 45), (30, 30), (135, 60), (250, 80), (10, 90)])
 def test_box_mode_matches_supersampled_reference(projection, azimuth, elevation, canvas):
