@@ -141,6 +141,12 @@ def test_image_targets_are_decoded_and_resampled(tmp_path):
     (dict(hex="00ff00"), "target.hex: expected '#rrggbb'"),
     (dict(pattern="spots"), "target.pattern: unknown value 'spots'; valid: stripes, checker, random, gradient"),
     (dict(color=(0, 2, 0)), r"target.color: values must lie in \[0, 1\]"),
+    (dict(color=(0, 1, 0), seed=3), "target.seed: applies only to the random pattern, not to a color target"),
+    (dict(pattern="random", colors=((0, 0, 0), (1, 1, 1))),
+     "target.colors: applies only to the stripes, checker and gradient patterns, not to the random pattern"),
+    (dict(image="a.png", angle_deg=30.0), "target.angle_deg: applies only to the stripes and gradient patterns, "
+                                          "not to an image target"),
+    (dict(pattern="checker", cells=4), "target.cells: applies only to the random pattern, not to the checker pattern"),
 ])
 def test_bad_targets(kwargs, message):
     with pytest.raises(InputError, match=message):

@@ -129,6 +129,42 @@ def test_resume_refuses_another_scenes_checkpoint(scene_file, tmp_path, capsys, 
     assert "a checkpoint of another run" in capsys.readouterr().err
 
 
+def test_resume_names_a_checkpoint_of_this_run_that_lacks_what_it_needs(tmp_path, capsys, monkeypatch):
+    """A checkpoint with this run's key but a missing array, an array of the wrong shape for its
+    step (the grid is subdivided at step 12), a step outside the run or a broken generator state
+    is a one-line error naming the file, exit 2, not an internal error."""
+    scene_file = write_scene(tmp_path / "tiny.toml", "faces")
+    out = tmp_path / "out"
+    real = design_stage._save_checkpoint
+
+    def save_then_die(path, ckpt, key):
+        real(path, ckpt, key)
+        if ckpt.step == 15:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(design_stage, "_save_checkpoint", save_then_die)
+    assert main(["design", str(scene_file), "--out", str(out)]) == 130
+    ckpt = out / "checkpoint.npz"
+    with np.load(ckpt) as data:
+        good = {k: data[k] for k in data.files}
+    meta = json.loads(str(good["meta"]))
+    assert good["h"].shape == (8, 8)  # split at step 12 from the 4 x 4 start
+    cases = [({k: v for k, v in good.items() if k != "history"}, "history: expected a float array of shape (15,)"),
+             ({**good, "h": good["h"][::2, ::2]}, "h: expected a float array of shape (8, 8)"),
+             ({**good, "meta": json.dumps({**meta, "step": 24})}, "step: 24, outside [1, 23]"),
+             ({**good, "meta": json.dumps({**meta, "rng": {"state": 1}})}, "rng: not a generator state"),
+             ({**good, "meta": json.dumps({**meta, "accepted": "x"})}, "accepted: missing or of the wrong type")]
+    monkeypatch.setattr(design_stage, "_save_checkpoint", real)
+    capsys.readouterr()
+    for arrays, message in cases:
+        np.savez(ckpt, **arrays)
+        assert main(["design", str(scene_file), "--out", str(out), "--resume"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith(f"vdinv design: error: {ckpt}: a damaged checkpoint ({message}") and "\n" not in err, err
+    np.savez(ckpt, **good)
+    assert main(["design", str(scene_file), "--out", str(out), "--resume"]) == 0
+
+
 def test_a_folder_rewritten_half_way_keeps_no_summary_of_the_run_before(scene_file, tmp_path, monkeypatch, capsys):
     """metrics.json goes first and comes back last: a predict that stops after its first image
     leaves no metrics.json beside files of two runs."""

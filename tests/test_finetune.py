@@ -10,6 +10,7 @@ import trimesh
 from mitsuba_cases import VIEWS, random_design, scene
 from vdinv.cli import main
 from vdinv.designs import Design, load, save
+from vdinv.errors import InputError
 from vdinv.exports import printable_mesh
 from vdinv.finetune import DifferentiableScene
 from vdinv.finetune_stage import analytic_height_grad, finetune, initial_logits
@@ -211,6 +212,39 @@ def test_an_interrupted_finetune_resumes_to_the_same_result(tmp_path, monkeypatc
     assert len(history["loss"]) == 6
 
 
+def test_a_finetune_interrupted_after_its_iterations_resumes_without_repeating_them(tmp_path, monkeypatch):
+    """The last iteration is checkpointed too: a run stopped in its export or after check resumes
+    with no iteration left to do. Another --check-spp is another run, and a before check of other
+    settings is refused by name."""
+    import vdinv.check_stage as check_stage
+    from vdinv.scenes import load_scene
+
+    scene_file, design_path = _gloss(tmp_path, iterations=6)
+    sc, design, printer = load_scene(scene_file), load(design_path), load_printer("polyjet-j850")
+    out = tmp_path / "cut"
+    real_check, checks = check_stage.check, []
+
+    def check_then_die(*args, **kwargs):
+        checks.append(args[4])
+        if len(checks) == 2:  # the after check
+            raise KeyboardInterrupt
+        return real_check(*args, **kwargs)
+
+    monkeypatch.setattr(check_stage, "check", check_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        finetune(sc, design, printer, out, progress=False)
+    monkeypatch.setattr(check_stage, "check", real_check)
+    steps = []
+    step = DifferentiableScene.step
+    monkeypatch.setattr(DifferentiableScene, "step", lambda self, *a, **k: steps.append(1) or step(self, *a, **k))
+    result = finetune(sc, design, printer, out, resume=True, progress=False)
+    assert steps == [] and len(json.loads((out / "history.json").read_text())["loss"]) == 6
+    assert result["views"][0]["after"]["mean"] < result["views"][0]["before"]["mean"]
+    assert not (out / "finetune_checkpoint.npz").exists()
+    with pytest.raises(InputError, match="at 64 samples per pixel; fine-tuning checks the surface tier at 16"):
+        finetune(sc, design, printer, tmp_path / "other", check_spp=16, before=out / "before", progress=False)
+
+
 def test_resume_refuses_a_damaged_checkpoint_or_before_check_of_this_run(tmp_path, capsys):
     from vdinv.checkpoints import save_checkpoint
     from vdinv.finetune_stage import _key
@@ -226,7 +260,7 @@ def test_resume_refuses_a_damaged_checkpoint_or_before_check_of_this_run(tmp_pat
             "vc": logits}
 
     def resume_with(meta, arrays):
-        save_checkpoint(out / "finetune_checkpoint.npz", _key(sc, design, printer), meta, arrays)
+        save_checkpoint(out / "finetune_checkpoint.npz", _key(sc, design, printer, 64), meta, arrays)
         code = main(["finetune", str(design_path), str(scene_file), "--resume", "--out", str(out)])
         err = capsys.readouterr().err.strip()
         assert code == 2 and len(err.splitlines()) == 1, err

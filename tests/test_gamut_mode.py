@@ -104,12 +104,16 @@ def test_every_designed_colour_is_printable(colors, tmp_path):
     assert not (out / "palette_weights.npz").exists()
 
 
-def test_the_run_key_holds_the_profile(tmp_path):
-    profile = tmp_path / "printer.toml"
+def test_the_run_key_holds_the_profile(tmp_path, monkeypatch):
+    """... of a profile named relative to the scene file's folder, wherever the command runs."""
+    (tmp_path / "profiles").mkdir()
+    profile = tmp_path / "profiles" / "printer.toml"
     text = files("vdinv").joinpath("printers", f"{PRINTER}.toml").read_text()
     profile.write_text(text)
-    scene_file = write_scene(tmp_path / "tiny.toml", "bar", str(profile))
+    scene_file = write_scene(tmp_path / "tiny.toml", "bar", "profiles/printer.toml")
+    monkeypatch.chdir(tmp_path / "profiles")
     scene = load_scene(scene_file)
+    assert scene.design.printer == str(profile.resolve()) and scene.design.printer_profile().name == PRINTER
     key = run_key(scene, scene.design.settings())
     assert key != run_key(load_scene(write_scene(tmp_path / "rgb.toml", "bar")), scene.design.settings())
     profile.write_text(text.replace("white = [1.0, 1.0, 1.0]", "white = [0.9, 0.9, 0.9]"))
@@ -117,12 +121,12 @@ def test_the_run_key_holds_the_profile(tmp_path):
 
 
 @pytest.mark.parametrize("printer, message", [
-    ("nope", "design.printer: expected a shipped printer (fdm-4color, ideal, polyjet-j850) or the absolute path "
+    ("nope", "design.printer: expected a shipped printer (fdm-4color, ideal, polyjet-j850) or the path "
              "of a profile .toml, got 'nope'"),
-    ("printers/mine.toml", "design.printer: expected a shipped printer"),
+    ("printers/mine.toml", "design.printer: {tmp}/printers/mine.toml: file not found"),  # beside the scene file
     ("/nowhere/mine.toml", "design.printer: /nowhere/mine.toml: file not found"),
 ])
 def test_an_unknown_printer_is_refused(printer, message, tmp_path, capsys):
     scene_file = write_scene(tmp_path / "tiny.toml", "bar", printer)
     assert main(["design", str(scene_file), "--out", str(tmp_path / "out")]) == 2
-    assert message in capsys.readouterr().err
+    assert message.format(tmp=tmp_path.resolve()) in capsys.readouterr().err

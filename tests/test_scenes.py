@@ -51,6 +51,16 @@ target = { color = [0.0, 1.0, 0.0] }
     (("extent_mm = 4.0", "extent_mm = 4.0\nweight = 0"), r"views\[0\].weight: 0 is outside the valid range"),
     (("color = [0.0, 1.0, 0.0]", 'image = "missing.png"'), r"views\[0\].target.image: file not found"),
     (("extent_mm = 4.0", "projection = 'perspective'"), r"views\[0\].distance_mm: a perspective view needs"),
+    (("extent_mm = 4.0", "extent_mm = 4.0\nfov_deg = 500"), r"views\[0\].fov_deg: 500 is outside the valid range"),
+    (("extent_mm = 4.0", "extent_mm = 4.0\ndistance_mm = 50"),
+     r"views\[0\].distance_mm: applies only to perspective views; this one is orthographic \(remove the key, or set "
+     r"projection = \"perspective\"\)"),
+    (("extent_mm = 4.0", "projection = 'perspective'\ndistance_mm = 50\nfov_deg = 20\nextent_mm = 4.0"),
+     r"views\[0\].extent_mm: applies only to orthographic views; this one is perspective"),
+    (("color = [0.0, 1.0, 0.0]", 'color = [0.0, 1.0, 0.0], seed = 2'),
+     r"views\[0\].target.seed: applies only to the random pattern, not to a color target"),
+    (("name = \"t\"", "name = \"t\"\nbase_dirs = 1"), r"base_dirs: unknown key; valid keys: check, description, "
+                                                     r"design, finetune, grid, lighting, name, render, views$"),
     (("name = \"t\"", "name = \"t\"\n[design]\nconfig = \"clamp+warp\""), "design.config: unknown value 'warp'"),
     (("name = \"t\"", "name = \"t\"\n[design]\ninit = \"ridges\""), "design.init: 'ridges' starts at full resolution"),
     (("name = \"t\"", "name = \"t\"\n[design]\nconfig = \"clamp\"\ninit = \"ridges\"\nridge_along = \"z\""),
@@ -70,13 +80,13 @@ def test_bad_scenes_name_the_key(tmp_path, edit, message):
 
 
 @pytest.mark.parametrize("view, message", [
-    ("elevation_deg = 90.0", "a view from straight above"),
+    ("extent_mm = 4.0\nelevation_deg = 90.0", "a view from straight above"),
     ("projection = 'perspective'\ndistance_mm = 1.0\nfov_deg = 30.0\nelevation_deg = 80.0",
      "the view's eye is above the grid's band"),
 ])
 def test_ridges_refuse_a_view_whose_rays_they_cannot_follow(tmp_path, view, message):
     path = tmp_path / "scene.toml"
-    path.write_text(BASE.replace("extent_mm = 4.0", f"extent_mm = 4.0\n{view}")
+    path.write_text(BASE.replace("extent_mm = 4.0", view)
                     + '[design]\nconfig = "clamp"\ninit = "ridges"\nridge_along = "view"\nridge_view = 0\n')
     with pytest.raises(InputError, match=f"design.ridge_view: {message}"):
         load_scene(path)

@@ -23,6 +23,7 @@ import numpy as np
 from vdinv.errors import InputError, check_array, check_choice, check_number
 
 PROJECTIONS = ("orthographic", "perspective")
+PROJECTION_KEYS = {"orthographic": ("extent_mm",), "perspective": ("distance_mm", "fov_deg")}  # what each needs
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -46,15 +47,15 @@ class View:
             raise InputError("resolution", f"expected [width, height], got {self.resolution!r}")
         for v in self.resolution:
             check_number("resolution", v, 1, 8192, integer=True)
-        if self.projection == "orthographic":
-            if self.extent_mm is None:
-                raise InputError("extent_mm", "an orthographic view needs extent_mm, the image width in mm")
+        for name in PROJECTION_KEYS[self.projection]:
+            if getattr(self, name) is None:
+                raise InputError(name, f"a{'n' * (self.projection == 'orthographic')} {self.projection} view needs {name}"
+                                       + (", the image width in mm" if name == "extent_mm" else ""))
+        if self.extent_mm is not None:  # checked whichever the projection: a library caller may give all three
             check_number("extent_mm", self.extent_mm, 0.0, lo_open=True)
-        else:
-            for name in ("distance_mm", "fov_deg"):
-                if getattr(self, name) is None:
-                    raise InputError(name, f"a perspective view needs {name}")
+        if self.distance_mm is not None:
             check_number("distance_mm", self.distance_mm, 0.0, lo_open=True)
+        if self.fov_deg is not None:
             check_number("fov_deg", self.fov_deg, 0.0, 180.0, lo_open=True, hi_open=True)
         if self.target_mm is not None:
             check_array("target_mm", self.target_mm, ndim=1, shape={0: 3})

@@ -44,10 +44,15 @@ def load_checkpoint(path: Path, key: str, shapes: dict[str, tuple[int, ...]] | N
     if found != key:
         raise InputError(str(path), "a checkpoint of another run (scene, settings, design or printer); "
                                     "remove it to start afresh")
-    for name, shape in (shapes or {}).items():
-        if name not in arrays or arrays[name].shape != shape or arrays[name].dtype.kind != "f":
-            raise damaged(path, f"{name}: expected a float array of shape {shape}")
+    check_arrays(path, arrays, shapes or {})
     for name, kind in (meta_types or {}).items():
         if not isinstance(meta.get(name), kind) or isinstance(meta.get(name), bool):
             raise damaged(path, f"{name}: missing or of the wrong type")
     return meta, arrays
+
+
+def check_arrays(path: Path, arrays: dict[str, np.ndarray], shapes: dict[str, tuple[int, ...]]) -> None:
+    """Raise the :func:`damaged` error of ``path`` unless ``arrays`` holds the float arrays of ``shapes``."""
+    for name, shape in shapes.items():
+        if name not in arrays or arrays[name].shape != shape or arrays[name].dtype.kind != "f":
+            raise damaged(path, f"{name}: expected a float array of shape {shape}")

@@ -193,12 +193,17 @@ def _finetune(args: argparse.Namespace) -> int:
     print("view  before mean dE00  after mean dE00  change")
     for v in result["views"]:
         b, a = v["before"]["mean"], v["after"]["mean"]
-        print(f"{v['index']:>4}  {b:16.2f}  {a:15.2f}  {100 * (a - b) / b:+5.0f}%")
+        print(f"{v['index']:>4}  {b:16.2f}  {a:15.2f}  {_change(b, a):>6}")
     mb = np.mean([v["before"]["mean"] for v in result["views"]])
     ma = np.mean([v["after"]["mean"] for v in result["views"]])
-    print(f"mean {mb:.2f} -> {ma:.2f} ({100 * (ma - mb) / mb:+.0f}%) in {result['seconds']:.0f} s; "
+    print(f"mean {mb:.2f} -> {ma:.2f} ({_change(mb, ma)}) in {result['seconds']:.0f} s; "
           f"fidelity check after fine-tuning {'PASS' if result['pass'] else 'FAIL'}; wrote {out}")
     return 0 if result["pass"] or not args.fail_on_check else 1
+
+
+def _change(before: float, after: float) -> str:
+    """The relative change of a score, in percent (none from a perfect score of 0)."""
+    return f"{100 * (after - before) / before:+.0f}%" if before > 0 else "n/a"
 
 
 def _report(args: argparse.Namespace) -> int:

@@ -16,6 +16,7 @@ from typing import Any, TypeVar
 from vdinv.errors import InputError
 
 T = TypeVar("T")
+INTERNAL = "internal"  # field metadata: set by the loader, not by a file (left out of the valid keys listed)
 
 
 def _tupled(value: Any) -> Any:
@@ -62,7 +63,8 @@ def from_mapping(cls: type[T], data: Mapping[str, Any], where: str = "") -> T:
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = sorted(set(data) - set(fields))
     if unknown:
-        raise InputError(where + unknown[0], f"unknown key; valid keys: {', '.join(sorted(fields))}")
+        valid = sorted(n for n, f in fields.items() if not f.metadata.get(INTERNAL))
+        raise InputError(where + unknown[0], f"unknown key; valid keys: {', '.join(valid)}")
     missing = [n for n, f in fields.items() if n not in data and f.default is dataclasses.MISSING
                and f.default_factory is dataclasses.MISSING]
     if missing:
@@ -90,6 +92,11 @@ def from_mapping(cls: type[T], data: Mapping[str, Any], where: str = "") -> T:
 
 def load_toml(cls: type[T], path: str | Path) -> T:
     """Read a TOML file into dataclass ``cls``."""
+    return from_mapping(cls, read_toml(path))
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """The tables of a TOML file; a missing, unreadable or malformed file is an error naming it."""
     p = Path(path)
     if not p.is_file():
         raise InputError(str(path), "a folder, not a TOML file" if p.is_dir() else "file not found")
@@ -102,7 +109,7 @@ def load_toml(cls: type[T], path: str | Path) -> T:
         raise InputError(str(path), f"not valid TOML: {err}") from None
     except OSError as err:
         raise InputError(str(path), f"cannot read the file ({err.strerror})") from None
-    return from_mapping(cls, data)
+    return data
 
 
 def to_mapping(obj: Any) -> Any:

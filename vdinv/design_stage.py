@@ -21,13 +21,13 @@ import numpy as np
 
 from vdinv import __version__
 from vdinv.colour_params import RGB, PaletteMix, mix_weights
-from vdinv.checkpoints import load_checkpoint, save_checkpoint
+from vdinv.checkpoints import check_arrays, damaged, load_checkpoint, save_checkpoint
 from vdinv.config import digest, source_digest, to_mapping
 from vdinv.designs import Design, save
 from vdinv.errors import InputError
 from vdinv.io import atomic_write, withdraw, write_json
-from vdinv.optimize import (Checkpoint, OptimizerSettings, coarse_shape, initial_design, optimize, project,
-                            split_axes)
+from vdinv.optimize import (Checkpoint, OptimizerSettings, coarse_shape, initial_design, make_schedule, optimize,
+                            project, split_axes, split_cells)
 from vdinv.predict_stage import object_masks, predict
 from vdinv.printers import Printer
 from vdinv.scenes import Scene
@@ -51,13 +51,31 @@ def _save_checkpoint(path: Path, ckpt: Checkpoint, key: str) -> None:
                     {"history": ckpt.history, **ckpt.arrays})
 
 
-def _load_checkpoint(path: Path, key: str) -> Checkpoint | None:
-    loaded = load_checkpoint(path, key)
+def _load_checkpoint(path: Path, key: str, settings: OptimizerSettings, start: tuple[np.ndarray, np.ndarray],
+                     refine: tuple[int, ...]) -> Checkpoint | None:
+    """The checkpoint at ``path``, checked against the run: a step within the run's ``settings.steps``,
+    a loss history of that many steps, and parameters and Adam moments of the shapes that the start
+    ``(heights, colour variables)`` has after the schedule's subdivisions before that step."""
+    loaded = load_checkpoint(path, key, meta_types={"step": int, "accepted": int, "rng": dict})
     if loaded is None:
         return None
     meta, arrays = loaded
+    step = meta["step"]
+    if not 0 < step < settings.steps:
+        raise damaged(path, f"step: {step}, outside [1, {settings.steps - 1}]")
+    splits = sum(1 for t in make_schedule(settings).splits if t < step)
+    h, c = start
+    for _ in range(splits):
+        h, c = split_cells(h, refine), split_cells(c, refine)
+    expected = {"h": h.shape, "mh": h.shape, "vh": h.shape, "c": c.shape, "mc": c.shape, "vc": c.shape,
+                "history": (step,)}
+    check_arrays(path, arrays, expected)
+    try:  # the generator's state as numpy wrote it
+        np.random.default_rng().bit_generator.state = meta["rng"]
+    except (TypeError, ValueError, KeyError) as err:
+        raise damaged(path, f"rng: not a generator state ({err})") from None
     history = arrays.pop("history")
-    return Checkpoint(meta["step"], arrays, history, meta["accepted"], meta["rng"])
+    return Checkpoint(step, {k: arrays[k] for k in expected if k != "history"}, history, meta["accepted"], meta["rng"])
 
 
 def design(scene: Scene, out: Path, *, resume: bool = False, steps: int | None = None,
@@ -85,7 +103,7 @@ def design(scene: Scene, out: Path, *, resume: bool = False, steps: int | None =
                             pitch_mm=scene.grid.pitch_mm)
     key = run_key(scene, settings)
     ckpt_path = out / "checkpoint.npz"
-    start = _load_checkpoint(ckpt_path, key) if resume else None
+    start = _load_checkpoint(ckpt_path, key, settings, (h0, c0), refine) if resume else None
     out.mkdir(parents=True, exist_ok=True)
     withdraw(out / "metrics.json")
     write_json(out / "scene.json", to_mapping(scene))

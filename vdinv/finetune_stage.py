@@ -87,10 +87,11 @@ def analytic_height_grad(scene: Scene, printer: Printer, heights: np.ndarray, co
                              lateral_samples=scene.render.lateral_samples)[0]
 
 
-def _key(scene: Scene, design: Design, printer: Printer) -> str:
-    """A hash of everything that determines the run: scene, printer, starting design, code."""
+def _key(scene: Scene, design: Design, printer: Printer, check_spp: int) -> str:
+    """A hash of everything that determines the run: scene, printer, starting design, the checks'
+    samples per pixel (their white levels normalise the fine-tuning's renders), code."""
     arrays = hashlib.sha256(design.heights.tobytes() + design.render_colors.tobytes()).hexdigest()
-    return digest(replace(scene, base_dir="."), printer, arrays, __version__, source_digest())
+    return digest(replace(scene, base_dir="."), printer, arrays, check_spp, __version__, source_digest())
 
 
 def _plot(history: dict, path: Path) -> None:
@@ -132,7 +133,7 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
     spec = scene.finetune
     started = time.perf_counter()
     settings = settings_for(scene, tier="surface", spp=check_spp)
-    key = _key(scene, design, printer)
+    key = _key(scene, design, printer, settings.spp)
     ckpt_path = out / "finetune_checkpoint.npz"
     logits = initial_logits(design.render_colors, printer.primaries)
     state = _load(ckpt_path, key, design.heights.shape, logits.shape, spec.iterations) if resume else None
@@ -144,6 +145,10 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
         if before_result is None or len(before_result["views"]) != len(scene.views):
             raise InputError(str(before_dir / "check.json"), f"missing, or not a check of the scene's "
                                                               f"{len(scene.views)} views")
+        if (before_result.get("tier"), before_result.get("spp")) != ("surface", settings.spp):
+            raise InputError(str(before_dir / "check.json"),
+                             f"a check of the {before_result.get('tier')} tier at {before_result.get('spp')} "
+                             f"samples per pixel; fine-tuning checks the surface tier at {settings.spp}")
     masks = object_masks(scene, snap_heights(design.heights, printer.layer_height_mm), printer.base_thickness_mm)
     white = [np.asarray(v["white_level"]) for v in before_result["views"]]
     model = PaletteMix(printer.primaries)
@@ -188,8 +193,8 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
             bar.set_postfix(loss=f"{step.loss:.4g}", refresh=False)
             state["it"] = it + 1
             state["elapsed"] = time.perf_counter() - t0
-            if state["it"] % spec.checkpoint_every == 0 and state["it"] < spec.iterations:
-                _save(ckpt_path, state, key)
+            if state["it"] % spec.checkpoint_every == 0 or state["it"] == spec.iterations:
+                _save(ckpt_path, state, key)  # the last too: export and the after check can be interrupted
     colors = np.clip(model.colors(state["logits"]), 0.0, 1.0)  # convex mixes: in [0, 1] but for rounding
     heights = snap_heights(state["heights"], printer.layer_height_mm)
     refined = Design(heights, colors[:, :, 0] if per_face else colors, design.pitch_mm, colors if per_face else None)

@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vdinv.cameras import View
-from vdinv.config import load_toml
+from vdinv.cameras import PROJECTION_KEYS, View
+from vdinv.config import INTERNAL, from_mapping, read_toml
 from vdinv.design3d import HeightfieldProblem
 from vdinv.errors import InputError, check_array, check_choice, check_number
 from vdinv.heightfield import Canvas
@@ -99,6 +99,11 @@ class ViewSpec(View):
     def __post_init__(self) -> None:
         super().__post_init__()
         check_number("weight", self.weight, 0.0, 1e3, lo_open=True)
+        for projection, names in PROJECTION_KEYS.items():
+            for name in names:
+                if projection != self.projection and getattr(self, name) is not None:
+                    raise InputError(name, f"applies only to {projection} views; this one is {self.projection} "
+                                           f"(remove the key, or set projection = \"{projection}\")")
 
     def camera(self) -> View:
         return View(**{f.name: getattr(self, f.name) for f in fields(View)})
@@ -110,8 +115,8 @@ class DesignSpec:
     and the printer of gamut mode.
 
     ``printer``: None (default) optimises colours in linear RGB; a shipped printer's name or the
-    absolute path of a profile .toml optimises in gamut mode, colours as convex mixes of that
-    printer's palette (:class:`vdinv.colour_params.PaletteMix`).
+    path of a profile .toml (relative to the scene file) optimises in gamut mode, colours as convex
+    mixes of that printer's palette (:class:`vdinv.colour_params.PaletteMix`).
 
     ``init``: the seed's ``uniform`` or ``random`` start, or ``ridges``
     (:func:`vdinv.optimize.ridges`: one ridge ``ridge_width`` bars wide every ``ridge_period``
@@ -164,10 +169,9 @@ class DesignSpec:
         """The printer of gamut mode, loaded, or None; errors name ``design.printer``."""
         if self.printer is None:
             return None
-        path = Path(self.printer) if isinstance(self.printer, str) else None
-        if path is None or not (self.printer in shipped_printers() or path.is_absolute() and path.suffix == ".toml"):
+        if not (isinstance(self.printer, str) and (self.printer in shipped_printers() or self.printer.endswith(".toml"))):
             raise InputError("design.printer", f"expected a shipped printer ({', '.join(shipped_printers())}) "
-                                               f"or the absolute path of a profile .toml, got {self.printer!r}")
+                                               f"or the path of a profile .toml, got {self.printer!r}")
         try:
             return load_printer(self.printer)
         except InputError as err:
@@ -274,7 +278,7 @@ class Scene:
     check: CheckSpec = field(default_factory=CheckSpec)
     finetune: FinetuneSpec = field(default_factory=FinetuneSpec)
     views: tuple[ViewSpec, ...]
-    base_dir: str = "."
+    base_dir: str = field(default=".", metadata={INTERNAL: True})  # the scene file's folder
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not SCENE_NAME.fullmatch(self.name):
@@ -324,8 +328,14 @@ class Scene:
 
 
 def load_scene(path: str | Path) -> Scene:
-    """Read and validate a scene file."""
-    scene = load_toml(Scene, path)
+    """Read and validate a scene file; its relative paths (target images, ``design.printer``) are
+    taken from the file's folder."""
+    data = read_toml(path)
+    folder = Path(path).resolve().parent
+    design = data.get("design")
+    if isinstance(design, dict) and isinstance(design.get("printer"), str) and design["printer"].endswith(".toml"):
+        design["printer"] = str(folder / design["printer"])  # an absolute path stays as it is
+    scene = from_mapping(Scene, data)
     if scene.base_dir != ".":
         raise InputError("base_dir", "is set from the scene file's folder; leave it out")
-    return replace(scene, base_dir=str(Path(path).resolve().parent))
+    return replace(scene, base_dir=str(folder))

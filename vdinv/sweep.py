@@ -73,7 +73,7 @@ from types import MappingProxyType
 from typing import Any
 
 from vdinv import __version__
-from vdinv.config import digest, from_mapping, load_toml, to_mapping
+from vdinv.config import INTERNAL, digest, from_mapping, load_toml, to_mapping
 from vdinv.errors import InputError, check_choice, check_number
 from vdinv.io import write_json, write_text
 from vdinv.materials import TIERS
@@ -102,7 +102,7 @@ class SweepSpec:
     tiers: tuple[str, ...] = ()
     seeds: tuple[int, ...] = ()
     stages: tuple[str, ...] = STAGES
-    base_dir: str = "."
+    base_dir: str = field(default=".", metadata={INTERNAL: True})  # the sweep file's folder
 
     def __post_init__(self) -> None:
         for name in ("scenes", "printers", "stages"):
@@ -167,7 +167,7 @@ def suite_spec(folder: str | Path, *, printers: tuple[str, ...] = (DEFAULT_PRINT
 # ---- overrides ----------------------------------------------------------------------------------
 
 def _keys_of(obj: Any) -> list[str]:
-    return [f.name for f in fields(obj) if f.init and f.name != "base_dir"]
+    return [f.name for f in fields(obj) if f.init and not f.metadata.get(INTERNAL)]
 
 
 def _is_table(value: Any) -> bool:

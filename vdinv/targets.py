@@ -11,6 +11,9 @@ import numpy as np
 from vdinv.errors import InputError, check_array, check_choice, check_number
 
 PATTERNS = ("stripes", "checker", "random", "gradient")
+PATTERN_PARAMETERS = {"colors": ("stripes", "checker", "gradient"), "period_px": ("stripes", "checker"),
+                      "angle_deg": ("stripes", "gradient"), "cells": ("random",), "cells_y": ("random",),
+                      "seed": ("random",)}  # which patterns each parameter shapes
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -18,22 +21,24 @@ class TargetSpec:
     """Exactly one of ``color`` (linear RGB), ``hex`` (sRGB, ``"#rrggbb"``), ``pattern`` or ``image``
     (PNG/JPEG, sRGB-decoded, or EXR, linear; a path relative to the scene file).
 
-    Pattern parameters: ``colors`` (two linear-RGB colours; default black and white), ``period_px``
-    (stripes and checker, 1 to 1e6 pixels; default an eighth of the width), ``angle_deg`` (stripes and gradient; 0:
-    the colour changes from left to right), ``cells`` and ``cells_y`` (random: blocks along the width,
-    default 8, and down the height, default square blocks) and ``seed`` (random).
+    Pattern parameters, each only for the patterns named: ``colors`` (stripes, checker, gradient: two
+    linear-RGB colours; default black and white), ``period_px`` (stripes and checker, 1 to 1e6
+    pixels; default an eighth of the width), ``angle_deg`` (stripes and gradient; default 0: the
+    colour changes from left to right), ``cells`` and ``cells_y`` (random: blocks of uniformly
+    random linear RGB, ``cells`` along the width, default 8, and ``cells_y`` down the height,
+    default square blocks) and ``seed`` (random, default 0).
     """
 
     color: tuple[float, float, float] | None = None
     hex: str | None = None
     pattern: str | None = None
     image: str | None = None
-    colors: tuple[tuple[float, float, float], ...] = ((0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
+    colors: tuple[tuple[float, float, float], ...] | None = None
     period_px: float | None = None
-    angle_deg: float = 0.0
-    cells: int = 8
+    angle_deg: float | None = None
+    cells: int | None = None
     cells_y: int | None = None
-    seed: int = 0
+    seed: int | None = None
 
     def __post_init__(self) -> None:
         given = [k for k in ("color", "hex", "pattern", "image") if getattr(self, k) is not None]
@@ -45,14 +50,24 @@ class TargetSpec:
             _hex_to_srgb(self.hex)
         if self.pattern is not None:
             check_choice("target.pattern", self.pattern, PATTERNS)
-        check_array("target.colors", self.colors, ndim=2, lo=0.0, hi=1.0, shape={0: 2, 1: 3})
+        article = "an" if given[0] == "image" else "a"
+        kind = f"the {self.pattern} pattern" if self.pattern else f"{article} {given[0]} target"
+        for name, patterns in PATTERN_PARAMETERS.items():
+            if getattr(self, name) is not None and self.pattern not in patterns:
+                names = " and ".join(", ".join(patterns).rsplit(", ", 1))
+                raise InputError(f"target.{name}", f"applies only to the {names} pattern{'s' * (len(patterns) > 1)}, "
+                                                   f"not to {kind}")
+        if self.colors is not None:
+            check_array("target.colors", self.colors, ndim=2, lo=0.0, hi=1.0, shape={0: 2, 1: 3})
         if self.period_px is not None:
             check_number("target.period_px", self.period_px, 1.0, 1e6)  # below a pixel, a pattern is aliasing
-        check_number("target.angle_deg", self.angle_deg, -360.0, 360.0)
-        check_number("target.cells", self.cells, 1, 4096, integer=True)
-        if self.cells_y is not None:
-            check_number("target.cells_y", self.cells_y, 1, 4096, integer=True)
-        check_number("target.seed", self.seed, 0, integer=True)
+        if self.angle_deg is not None:
+            check_number("target.angle_deg", self.angle_deg, -360.0, 360.0)
+        for name in ("cells", "cells_y"):
+            if getattr(self, name) is not None:
+                check_number(f"target.{name}", getattr(self, name), 1, 4096, integer=True)
+        if self.seed is not None:
+            check_number("target.seed", self.seed, 0, integer=True)
 
 
 def _hex_to_srgb(text: str) -> np.ndarray:
@@ -70,16 +85,17 @@ def srgb_to_linear(encoded: np.ndarray) -> np.ndarray:
 
 
 def _pattern(spec: TargetSpec, width: int, height: int) -> np.ndarray:
-    a, b = (np.asarray(c, dtype=np.float64) for c in spec.colors)
     x, y = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
     if spec.pattern == "random":
-        cell_x = width / spec.cells
+        cells = spec.cells or 8
+        cell_x = width / cells
         rows = spec.cells_y or int(np.ceil(height / cell_x))
         cell_y = height / rows if spec.cells_y else cell_x
-        colors = np.random.default_rng(spec.seed).uniform(0.0, 1.0, (rows, spec.cells, 3))
+        colors = np.random.default_rng(spec.seed or 0).uniform(0.0, 1.0, (rows, cells, 3))
         return colors[np.minimum((y // cell_y).astype(int), rows - 1),
-                      np.minimum((x // cell_x).astype(int), spec.cells - 1)]
-    theta = np.radians(spec.angle_deg)
+                      np.minimum((x // cell_x).astype(int), cells - 1)]
+    a, b = (np.asarray(c, dtype=np.float64) for c in (spec.colors or ((0.0, 0.0, 0.0), (1.0, 1.0, 1.0))))
+    theta = np.radians(spec.angle_deg or 0.0)
     along = x * np.cos(theta) - y * np.sin(theta)
     if spec.pattern == "gradient":
         lo, hi = along.min(), along.max()
