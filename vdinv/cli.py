@@ -13,6 +13,7 @@ from importlib.resources import as_file as resources_path
 
 from vdinv import __version__
 from vdinv.errors import InputError, check_number
+from vdinv.materials import DIFFERENTIABLE_TIER, TIERS
 from vdinv.mitsuba_env import MitsubaUnavailable
 
 DEFAULT_SCENE = "figure1-rgb.toml"
@@ -422,7 +423,7 @@ def parser() -> argparse.ArgumentParser:
                                    "passes, 1 when one fails, 2 on bad input.")
     _design_and_scene(c)
     _printer_option(c)
-    c.add_argument("--tier", choices=["albedo", "surface", "volume"], help="material model (default: the scene's, surface)")
+    c.add_argument("--tier", choices=TIERS, help="material model (default: the scene's, surface)")
     c.add_argument("--spp", type=int, metavar="N", help="samples per pixel (default: the scene's, 64)")
     c.add_argument("--out", required=True, metavar="DIR", help="output folder")
     c.set_defaults(run=_check)
@@ -436,7 +437,8 @@ def parser() -> argparse.ArgumentParser:
                                    "finished (with --fail-on-check, 1 when the check after it fails), 2 on bad input.")
     _design_and_scene(f)
     _printer_option(f)
-    f.add_argument("--tier", choices=["surface"], default="surface", help="material model (only surface so far)")
+    f.add_argument("--tier", choices=[DIFFERENTIABLE_TIER], default=DIFFERENTIABLE_TIER,
+                   help=f"material model (only {DIFFERENTIABLE_TIER} so far: the tier fine-tuning differentiates)")
     f.add_argument("--iterations", type=int, metavar="N", help="Adam iterations (default: the scene's [finetune])")
     f.add_argument("--check-spp", type=int, metavar="N", help="samples per pixel of the before/after checks "
                                                               "(default: the scene's [check] spp)")

@@ -30,7 +30,7 @@ import numpy as np
 
 from vdinv.heightfield import face_colors
 from vdinv.losses import weighted_loss
-from vdinv.materials import SURFACE_DEPTH, bleed_matrix, surface_bsdf
+from vdinv.materials import DIFFERENTIABLE_TIER, SURFACE_DEPTH, bleed_matrix, surface_bsdf
 from vdinv.printers import Printer
 from vdinv.render_mesh import BASE, RenderMesh, render_mesh, visible_patches
 from vdinv.scenes import Scene
@@ -66,7 +66,7 @@ class DifferentiableScene:
         ny, nx = scene.grid.ny, scene.grid.nx
         self.mesh: RenderMesh = render_mesh(ny, nx, scene.grid.pitch_mm, printer.base_thickness_mm)
         props = mi.Properties()
-        props["bsdf"] = mi.load_dict(surface_bsdf("surface", printer.surface.roughness, printer.surface.ior))
+        props["bsdf"] = mi.load_dict(surface_bsdf(DIFFERENTIABLE_TIER, printer.surface.roughness, printer.surface.ior))
         shape = mi.Mesh("design", len(self.mesh.positions), len(self.mesh.faces), props=props)
         shape.add_attribute("face_color", 3, np.full(3 * len(self.mesh.faces), 0.5, dtype=np.float32))
         params = mi.traverse(shape)

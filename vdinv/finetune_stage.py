@@ -38,6 +38,7 @@ from vdinv.errors import InputError
 from vdinv.gamut import gamut_map, nearest_weights
 from vdinv.heightfield import face_colors
 from vdinv.io import atomic_write, withdraw, write_json
+from vdinv.materials import DIFFERENTIABLE_TIER
 from vdinv.optimize import adam_direction
 from vdinv.printability import snap_heights
 from vdinv.printers import Printer
@@ -132,7 +133,7 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
     withdraw(out / "finetune.json")
     spec = scene.finetune
     started = time.perf_counter()
-    settings = settings_for(scene, tier="surface", spp=check_spp)
+    settings = settings_for(scene, tier=DIFFERENTIABLE_TIER, spp=check_spp)
     key = _key(scene, design, printer, settings.spp)
     ckpt_path = out / "finetune_checkpoint.npz"
     logits = initial_logits(design.render_colors, printer.primaries)
@@ -145,10 +146,10 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
         if before_result is None or len(before_result["views"]) != len(scene.views):
             raise InputError(str(before_dir / "check.json"), f"missing, or not a check of the scene's "
                                                               f"{len(scene.views)} views")
-        if (before_result.get("tier"), before_result.get("spp")) != ("surface", settings.spp):
+        if (before_result.get("tier"), before_result.get("spp")) != (DIFFERENTIABLE_TIER, settings.spp):
             raise InputError(str(before_dir / "check.json"),
                              f"a check of the {before_result.get('tier')} tier at {before_result.get('spp')} "
-                             f"samples per pixel; fine-tuning checks the surface tier at {settings.spp}")
+                             f"samples per pixel; fine-tuning checks the {DIFFERENTIABLE_TIER} tier at {settings.spp}")
     masks = object_masks(scene, snap_heights(design.heights, printer.layer_height_mm), printer.base_thickness_mm)
     white = [np.asarray(v["white_level"]) for v in before_result["views"]]
     model = PaletteMix(printer.primaries)
@@ -206,7 +207,7 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
     result = {"views": [{"index": b["index"], "before": b["target_vs_render"], "after": a["target_vs_render"]}
                         for b, a in zip(before_result["views"], after["views"])],
               "pass": after["pass"], "seconds": state["elapsed"], "seconds_total": time.perf_counter() - started,
-              "iterations": spec.iterations, "printer": printer.name, "tier": "surface", "spp": spec.spp,
+              "iterations": spec.iterations, "printer": printer.name, "tier": DIFFERENTIABLE_TIER, "spp": spec.spp,
               "check_spp": settings.spp, "loss": spec.loss, "before_check": str(before_dir.resolve()),
               "after_check": str((out / "after").resolve())}
     write_json(out / "finetune.json", result)

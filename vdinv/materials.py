@@ -28,6 +28,7 @@ import math
 import numpy as np
 
 TIERS = ("albedo", "surface", "volume")
+DIFFERENTIABLE_TIER = "surface"  # the tier fine-tuning differentiates, and checks before and after
 FACE_COLOR = {"type": "mesh_attribute", "name": "face_color"}
 SURFACE_DEPTH = 8  # path length of the surface tier: glossy inter-reflections between bars
 MAX_REFLECTANCE = 0.995  # keeps the volume tier's albedo below 1, so every path ends

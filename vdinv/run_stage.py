@@ -35,6 +35,7 @@ from vdinv import __version__
 from vdinv.config import digest, source_digest, to_mapping
 from vdinv.designs import load
 from vdinv.io import write_json
+from vdinv.materials import DIFFERENTIABLE_TIER
 from vdinv.printers import Printer
 from vdinv.scenes import Scene
 
@@ -194,7 +195,7 @@ def run(scene: Scene, printer: Printer, out: Path, *, command: str, stages: tupl
         elif stage == "check":
             check(scene, load(out / "design" / "design.npz"), printer, settings, folder, progress=progress)
         elif stage == "finetune":
-            reuse = out / "check" if settings.tier == "surface" else None  # finetune's before is a surface check
+            reuse = out / "check" if settings.tier == DIFFERENTIABLE_TIER else None  # it is finetune's before check
             finetune(scene, load(out / "design" / "design.npz"), printer, folder, before=reuse,
                      resume=(folder / "finetune_checkpoint.npz").is_file(), progress=progress)
         elif stage == "gallery":
