@@ -29,7 +29,7 @@ Summed by parts, that is ``sum_k (S(b_{k-1}) - S(b_k)) L_k``, taking ``S = 1`` b
 ``S = 0`` above the last level: a level counts only where the steps on either side of it differ,
 and with per-bar colours a wall and the top above it are one level, so the breakpoint ``a_k``
 between them drops out. Forward and gradient are compiled per-ray loops (numba, parallel, one variant
-per step mode, pass and colour layout): each ray starts where it first comes within the step's window
+per pass and colour layout, the step mode an argument): each ray starts where it first comes within the step's window
 of the tallest bar and stops as soon as the step of its running max is exactly 0. The gradient pass
 re-traces each ray and accumulates into per-thread buffers; the threads take chunks of pixels in turn.
 The fused pass of an optimiser's step (:func:`render_views_loss_grad`) traces each ray once: it
@@ -55,6 +55,7 @@ import numpy as np
 from vdinv.allocator import retain_freed_memory
 from vdinv.cameras import RayBundle, View, rays
 from vdinv.errors import check_choice
+from vdinv.jit_cache import compile_once
 from vdinv.losses import LOSS_CODES, loss_matrix, pixel_loss, view_scales
 from vdinv.steps import LOGISTIC_WINDOW, Step
 
@@ -295,18 +296,20 @@ PAD = 8  # rows of per-thread scalars are 8 values (64 bytes) long, so that no t
 
 
 @cache
-def _kernel(mode: int, grad: bool, nc: int, per_face: bool):
-    """The parallel loop over pixels for one step mode, pass, channel count and colour layout
-    (``per_face``: a row of colours per face, else per bar), compile-time constants of its code:
-    without ``grad`` it writes each pixel's colour, the mean of its rays' (``pixels`` (P, nc); rays
-    are row-major over pixels and their sub-samples); with ``grad`` ``pixels`` is the image gradient
+def _kernel(grad: bool, nc: int, per_face: bool):
+    """The parallel loop over pixels for one pass, channel count and colour layout (``per_face``: a
+    row of colours per face, else per bar), compile-time constants of its code. The step ``mode`` of
+    :data:`MODES` is an argument, so that one compiled kernel serves the three (a branch taken the
+    same way for every ray costs little; a constant ``per_face`` or loss code saves 5-20% of the
+    time, so those stay compiled in). Without ``grad`` it writes each pixel's colour, the mean of its
+    rays' (``pixels`` (P, nc); rays are row-major over pixels and their sub-samples); with ``grad`` ``pixels`` is the image gradient
     and it adds to the per-thread gradient buffers of :func:`_buffers`. ``levels`` are the colours
     of :func:`_levels`."""
 
     # Nothing here allocates: without the runtime's reference counting (numba's own allocation-free
     # helpers do the same) it does not incref and decref the arrays of every inlined call, per ray.
     @nb.njit(cache=True, _nrt=False, error_model="numpy")
-    def chunk(first, last, origins, directions, up, persp, half_ds, h, levels, pitch, zmax, tau, base_depth,
+    def chunk(first, last, mode, origins, directions, up, persp, half_ds, h, levels, pitch, zmax, tau, base_depth,
               plate_walls, pixels, grad_h, grad_faces, tape):
         k = origins.shape[0] // pixels.shape[0]
         weight = 1.0 / k
@@ -319,25 +322,25 @@ def _kernel(mode: int, grad: bool, nc: int, per_face: bool):
                        base_depth, plate_walls, grad, weight, nc, pixels, p, grad_h, grad_faces, False, tape)
 
     @nb.njit(parallel=True, cache=True)
-    def run(origins, directions, up, persp, half_ds, h, levels, pitch, tau, base_depth, plate_walls, pixels, grad_h,
-            grad_faces):
+    def run(mode, origins, directions, up, persp, half_ds, h, levels, pitch, tau, base_depth, plate_walls, pixels,
+            grad_h, grad_faces):
         zmax = h.max()
         count = pixels.shape[0]
         blocks = grad_h.shape[0]
         unused = (np.empty((0, 3), np.int32), np.empty((0, 2)), np.zeros(1, np.int64))  # no tape: nothing recorded
         for b in nb.prange(blocks):
             for c in range(b, (count + CHUNK - 1) // CHUNK, blocks):
-                chunk(c * CHUNK, min((c + 1) * CHUNK, count), origins, directions, up, persp, half_ds, h, levels, pitch,
-                      zmax, tau, base_depth, plate_walls, pixels, grad_h[b], grad_faces[b], unused)
+                chunk(c * CHUNK, min((c + 1) * CHUNK, count), mode, origins, directions, up, persp, half_ds, h,
+                      levels, pitch, zmax, tau, base_depth, plate_walls, pixels, grad_h[b], grad_faces[b], unused)
 
-    return run
+    return compile_once(run)
 
 
 @cache
-def _fused_kernel(mode: int, nc: int, per_face: bool, loss: int):
+def _fused_kernel(nc: int, per_face: bool, loss: int):
     """The pass of :func:`render_views_loss_grad` over one view, compile-time constants as in
-    :func:`_kernel` and the loss's code (:data:`vdinv.losses.LOSS_CODES`). Per pixel it traces the
-    rays, recording the crossings that carry a gradient on its thread's tape (``codes`` (threads, n, 3),
+    :func:`_kernel` and the loss's code (:data:`vdinv.losses.LOSS_CODES`), the step ``mode`` an
+    argument. Per pixel it traces the rays, recording the crossings that carry a gradient on its thread's tape (``codes`` (threads, n, 3),
     ``weights`` (threads, n, 2), ``cursors`` (threads, PAD); ``n`` bounds a pixel's crossings),
     writes the colour into ``pixels`` (P, nc), adds ``scale`` times the pixel's loss against
     ``targets`` (P, nc) to ``totals`` (threads, PAD), and replays the tape with the loss's gradient
@@ -345,7 +348,7 @@ def _fused_kernel(mode: int, nc: int, per_face: bool, loss: int):
     traced once, where render and gradient pass trace it twice."""
 
     @nb.njit(cache=True, _nrt=False, error_model="numpy")
-    def chunk(first, last, origins, directions, up, persp, half_ds, h, levels, pitch, zmax, tau, base_depth,
+    def chunk(first, last, mode, origins, directions, up, persp, half_ds, h, levels, pitch, zmax, tau, base_depth,
               plate_walls, pixels, targets, m, scale, grad_h, grad_faces, tape, grad_pixel, total):
         k = origins.shape[0] // pixels.shape[0]
         weight = 1.0 / k
@@ -360,18 +363,18 @@ def _fused_kernel(mode: int, nc: int, per_face: bool, loss: int):
             _replay(tape, levels, nc, grad_pixel[0], grad_h, grad_faces)
 
     @nb.njit(parallel=True, cache=True)
-    def run(origins, directions, up, persp, half_ds, h, levels, pitch, tau, base_depth, plate_walls, pixels,
+    def run(mode, origins, directions, up, persp, half_ds, h, levels, pitch, tau, base_depth, plate_walls, pixels,
             targets, m, scale, grad_h, grad_faces, codes, weights, cursors, grad_pixels, totals):
         zmax = h.max()
         count = pixels.shape[0]
         blocks = grad_h.shape[0]
         for b in nb.prange(blocks):
             for c in range(b, (count + CHUNK - 1) // CHUNK, blocks):
-                chunk(c * CHUNK, min((c + 1) * CHUNK, count), origins, directions, up, persp, half_ds, h, levels,
+                chunk(c * CHUNK, min((c + 1) * CHUNK, count), mode, origins, directions, up, persp, half_ds, h, levels,
                       pitch, zmax, tau, base_depth, plate_walls, pixels, targets, m, scale, grad_h[b], grad_faces[b],
                       (codes[b], weights[b], cursors[b]), grad_pixels[b], totals[b])
 
-    return run
+    return compile_once(run)
 
 
 def face_colors(colors: np.ndarray) -> np.ndarray:
@@ -469,7 +472,7 @@ def render_view(heights: np.ndarray, colors: np.ndarray, view: View, canvas: Can
     image = np.empty((view.height * view.width, colors.shape[-1]))
     args, mode = _arguments(heights, _levels(colors, canvas), view, canvas, step, lateral_samples)
     none = np.zeros((threads, 0))
-    _kernel(mode, False, colors.shape[-1], colors.ndim == 4)(*args, image, none, none[:, :, None])
+    _kernel(False, colors.shape[-1], colors.ndim == 4)(mode, *args, image, none, none[:, :, None])
     return image.reshape(view.height, view.width, -1)
 
 
@@ -493,8 +496,8 @@ def render_views_loss_grad(heights: np.ndarray, colors: np.ndarray, views: Seque
         image = np.empty((view.height * view.width, nc))
         # a ray crosses at most nx + ny - 1 cells, each with two breakpoints, and three more
         tape = _tape(threads, args[0].shape[0] // image.shape[0] * (2 * sum(heights.shape) + 3))
-        _fused_kernel(mode, nc, colors.ndim == 4, LOSS_CODES[loss])(
-            *args, image, np.ascontiguousarray(target, dtype=np.float64).reshape(image.shape), m, scale, grad_h,
+        _fused_kernel(nc, colors.ndim == 4, LOSS_CODES[loss])(
+            mode, *args, image, np.ascontiguousarray(target, dtype=np.float64).reshape(image.shape), m, scale, grad_h,
             grad_levels, *tape, grad_pixels, totals)
         images.append(image.reshape(view.height, view.width, nc))
     return (float(totals[:, 0].sum()), images, *_gradients(grad_h, grad_levels, heights, colors))
@@ -510,7 +513,7 @@ def render_views_grad(heights: np.ndarray, colors: np.ndarray, views: Sequence[V
     for view, grad_image in zip(views, grad_images, strict=True):
         args, mode = _arguments(heights, levels, view, canvas, step, lateral_samples)
         grads = np.ascontiguousarray(grad_image, dtype=np.float64).reshape(-1, colors.shape[-1])
-        _kernel(mode, True, colors.shape[-1], colors.ndim == 4)(*args, grads, grad_h, grad_levels)
+        _kernel(True, colors.shape[-1], colors.ndim == 4)(mode, *args, grads, grad_h, grad_levels)
     return _gradients(grad_h, grad_levels, heights, colors)
 
 

@@ -26,6 +26,7 @@ import numba as nb
 import numpy as np
 
 from vdinv.errors import InputError
+from vdinv.jit_cache import compile_once
 
 _DELTA = 6.0 / 29.0
 
@@ -211,7 +212,7 @@ def _image_pass(name: str):
             total += scale * pixel_loss(code, image[p], target[p], m, scale, grad[p])
         return total
 
-    return run
+    return compile_once(run)
 
 
 def weighted_loss(name: str, images: list[np.ndarray], targets: list[np.ndarray],
