@@ -57,3 +57,16 @@ def test_mitsuba_is_imported_lazily():
             "vdinv.check_stage, vdinv.mitsuba_scene, vdinv.mitsuba_render, vdinv.materials; "
             "print('mitsuba' in sys.modules or 'drjit' in sys.modules)")
     assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).stdout.strip() == "False"
+
+
+def test_a_script_that_imports_drjit_after_vdinv_gets_the_chosen_libllvm():
+    """Dr.Jit reads DRJIT_LIBLLVM_PATH at its import; ``import vdinv`` sets it first. Without that,
+    Dr.Jit falls back to the system's libLLVM 14 or 15, which abort on some kernels."""
+    import os
+
+    code = ("import vdinv, drjit as dr, os; dr.has_backend(dr.JitBackend.LLVM); "
+            "maps = open('/proc/self/maps').read(); path = os.environ['DRJIT_LIBLLVM_PATH']; "
+            "print(path in maps, os.path.realpath(path) in maps)")
+    clean = {k: v for k, v in os.environ.items() if k != env.ENV}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=clean)
+    assert "True" in out.stdout.split(), (out.stdout, out.stderr)

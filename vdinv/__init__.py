@@ -10,3 +10,7 @@ stages), ``ablation`` and ``ablation_report`` (the seed's ablation reproduced), 
 """
 
 __version__ = "0.1.0"
+
+from vdinv.mitsuba_env import point_drjit_at_libllvm  # noqa: E402
+
+point_drjit_at_libllvm()  # Dr.Jit reads the path at its import, which a user's script may do after ours

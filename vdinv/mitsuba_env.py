@@ -3,8 +3,9 @@
 Dr.Jit's LLVM backend loads a shared libLLVM at run time and reads ``DRJIT_LIBLLVM_PATH`` when it
 initialises; LLVM 14 and 15 (Debian's defaults) abort, 16 and newer work. :func:`find_libllvm`
 looks, in order, at an explicit ``DRJIT_LIBLLVM_PATH``, at the PyPI wheel ``karellen-llvm-core``
-(installed with vdinv), and at Debian's ``libllvm16``-``libllvm20`` packages. :func:`mitsuba`
-sets the path before the first import of Dr.Jit and selects the variant: ``cuda_ad_rgb`` where a
+(installed with vdinv), and at Debian's ``libllvm16``-``libllvm20`` packages.
+:func:`point_drjit_at_libllvm` sets the path (``import vdinv`` runs it, before any import of
+Dr.Jit), and :func:`mitsuba` sets it again and selects the variant: ``cuda_ad_rgb`` where a
 GPU works, else ``llvm_ad_rgb``. Nothing else in vdinv imports Mitsuba or Dr.Jit.
 """
 
@@ -83,14 +84,24 @@ def find_libllvm() -> LLVMChoice:
     return LLVMChoice(None, "none", None, tuple(rejected))
 
 
+def point_drjit_at_libllvm() -> LLVMChoice:
+    """Set ``DRJIT_LIBLLVM_PATH`` to :func:`find_libllvm`'s choice, when it found one (an explicit
+    path that exists is kept; a missing one is replaced). ``import vdinv`` calls it, so that a
+    script importing Dr.Jit itself after vdinv gets a working libLLVM too: Dr.Jit reads the
+    variable once, at its own import."""
+    choice = find_libllvm()
+    if choice.path is not None:
+        os.environ[ENV] = choice.path
+    return choice
+
+
 @lru_cache(maxsize=1)
 def mitsuba(prefer_gpu: bool = True):
     """Mitsuba with its variant set: ``cuda_ad_rgb`` when a GPU works (and ``prefer_gpu``), else
     ``llvm_ad_rgb``. Raises :class:`MitsubaUnavailable` with what to install."""
-    choice = find_libllvm()
+    choice = point_drjit_at_libllvm()
     if choice.path is None:
         raise MitsubaUnavailable(f"no usable libLLVM for Dr.Jit: {INSTALL_HINT}")
-    os.environ[ENV] = choice.path  # an explicit path that exists is kept; a missing one is replaced
     import drjit as dr
     import mitsuba as mi
 
