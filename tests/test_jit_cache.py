@@ -27,3 +27,14 @@ def test_the_first_call_waits_for_the_lock_and_later_calls_take_none(tmp_path, m
     assert results == [3] and add.signatures
     with held:  # compiled: the lock is not taken again
         assert call(2, 3) == 5
+
+
+def test_a_lock_file_that_cannot_be_made_only_costs_the_lock(tmp_path, monkeypatch):
+    (tmp_path / "a-file").write_text("")  # the lock's folder is a file: no lock can be made there
+    monkeypatch.setattr(jit_cache, "LOCK", tmp_path / "a-file" / "compile.lock")
+
+    @nb.njit
+    def twice(a):
+        return 2 * a
+
+    assert jit_cache.compile_once(twice)(21) == 42

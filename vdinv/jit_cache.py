@@ -11,16 +11,18 @@ loads it instead of compiling it again. Calls after the first take no lock.
 
 from __future__ import annotations
 
+import getpass
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
-LOCK = Path(tempfile.gettempdir()) / "vdinv-numba-compile.lock"
+LOCK = Path(tempfile.gettempdir()) / f"vdinv-numba-compile-{getpass.getuser()}.lock"  # one per user
 
 
 def compile_once(dispatcher) -> Callable:
     """``dispatcher`` (a numba ``njit`` function), called under :data:`LOCK` until it holds a
-    compiled signature (its kernels and the functions they call are compiled then)."""
+    compiled signature (its kernels and the functions they call are compiled then). Where the lock
+    file cannot be made, the kernel compiles without it: the lock saves time, nothing depends on it."""
     from filelock import FileLock
 
     lock = FileLock(LOCK)
@@ -28,7 +30,13 @@ def compile_once(dispatcher) -> Callable:
     def call(*args):
         if dispatcher.signatures:
             return dispatcher(*args)
-        with lock:
+        try:
+            lock.acquire()
+        except OSError:
             return dispatcher(*args)
+        try:
+            return dispatcher(*args)
+        finally:
+            lock.release()
 
     return call
