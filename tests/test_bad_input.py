@@ -253,6 +253,8 @@ def test_an_npz_whose_members_are_not_arrays(files, capsys):
     (("min_feature_mm = 0.1", "min_feature_mm = 0.001"), "min_feature_mm: 0.001 is outside the valid range [0.0423, "),
     (("base_thickness_mm = 1.0", "base_thickness_mm = 500.0"), "base_thickness_mm: 500.0 is outside the valid range (0, "),
     (('name = "polyjet-j850"', "name = 3"), "name: expected a string, got 3"),
+    (("build_volume_mm = [490.0, 390.0, 200.0]", "build_volume_mm = [0.05, 0.05, 200.0]"),
+     "build_volume_mm: 0.05 x 0.05 mm across is less than min_feature_mm (0.1 mm): no bar fits"),
 ])
 def test_impossible_printer_profiles_name_the_profile_and_the_key(files, capsys, edit, message):
     from vdinv.printers import _shipped

@@ -21,6 +21,23 @@ def test_snapping_to_layers():
     assert snap_heights(h, 0.0) is h
 
 
+def test_snapped_bars_stay_within_the_printer_height_and_the_volume_counts_them_snapped():
+    """10.1 mm bars on 0.3 mm layers round to 10.2 mm, above a 10.1 mm maximum: they print at 9.9."""
+    from dataclasses import replace
+
+    from vdinv.exports import printable_mesh
+
+    printer = replace(load_printer("polyjet-j850"), layer_height_mm=0.3, max_height_mm=10.1,
+                      build_volume_mm=(490.0, 390.0, 11.1), base_thickness_mm=1.0)
+    tall = Design(np.full((4, 4), 10.1), np.full((4, 4, 3), 0.5), 0.5)
+    assert not any(f.fatal for f in check(tall, printer))
+    mesh = printable_mesh(tall, printer)
+    assert np.ptp(mesh.vertices[:, 2]) == pytest.approx(9.9 + 1.0)
+    np.testing.assert_allclose(snap_heights(np.array([10.1, 10.2, 9.0]), 0.3, 10.1), [9.9, 10.2, 9.0])
+    taller = replace(printer, build_volume_mm=(490.0, 390.0, 10.5))  # 9.9 mm of bars on the 1 mm plate: too tall
+    assert [f.check for f in check(tall, taller) if f.fatal] == ["build volume"]
+
+
 def test_a_fitting_design_is_printable_and_the_findings_are_complete():
     findings = check(design(), load_printer("polyjet-j850"))
     assert [f.check for f in findings] == ["build volume", "height", "feature size", "addressability", "layers",

@@ -36,7 +36,7 @@ from vdinv.errors import InputError
 from vdinv.imaging import to_srgb8
 from vdinv.io import atomic_write, write_text
 from vdinv.mesh import BarMesh, build_mesh
-from vdinv.printability import check, snap_heights
+from vdinv.printability import check, printed_heights
 from vdinv.printers import Printer
 
 FORMATS = ("3mf", "obj", "wrl", "ply", "glb")
@@ -52,7 +52,7 @@ def printable_mesh(design: Design, printer: Printer, *, border_mm: float = 0.0) 
     fatal = [f for f in check(design, printer, border_mm=border_mm) if f.fatal]
     if fatal:
         raise InputError(fatal[0].check, f"{fatal[0].message} (printer {printer.name})")
-    return build_mesh(snap_heights(design.heights, printer.layer_height_mm), design.render_colors, design.pitch_mm,
+    return build_mesh(printed_heights(design.heights, printer), design.render_colors, design.pitch_mm,
                       base_thickness_mm=printer.base_thickness_mm, base_color=tuple(printer.base_color),
                       border_mm=border_mm)
 

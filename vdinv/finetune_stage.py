@@ -40,7 +40,7 @@ from vdinv.heightfield import face_colors
 from vdinv.io import atomic_write, withdraw, write_json
 from vdinv.materials import DIFFERENTIABLE_TIER
 from vdinv.optimize import adam_direction
-from vdinv.printability import snap_heights
+from vdinv.printability import printed_heights
 from vdinv.printers import Printer
 from vdinv.scenes import SEED_MAX, Scene
 
@@ -150,7 +150,7 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
             raise InputError(str(before_dir / "check.json"),
                              f"a check of the {before_result.get('tier')} tier at {before_result.get('spp')} "
                              f"samples per pixel; fine-tuning checks the {DIFFERENTIABLE_TIER} tier at {settings.spp}")
-    masks = object_masks(scene, snap_heights(design.heights, printer.layer_height_mm), printer.base_thickness_mm)
+    masks = object_masks(scene, printed_heights(design.heights, printer), printer.base_thickness_mm)
     white = [np.asarray(v["white_level"]) for v in before_result["views"]]
     model = PaletteMix(printer.primaries)
     per_face = design.face_colors is not None
@@ -197,7 +197,7 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
             if state["it"] % spec.checkpoint_every == 0 or state["it"] == spec.iterations:
                 _save(ckpt_path, state, key)  # the last too: export and the after check can be interrupted
     colors = np.clip(model.colors(state["logits"]), 0.0, 1.0)  # convex mixes: in [0, 1] but for rounding
-    heights = snap_heights(state["heights"], printer.layer_height_mm)
+    heights = printed_heights(state["heights"], printer)
     refined = Design(heights, colors[:, :, 0] if per_face else colors, design.pitch_mm, colors if per_face else None)
     save(refined, out / "design.npz")
     export(refined, printer, "3mf", out / "mesh")

@@ -47,7 +47,7 @@ def printed_object(design: Design, printer: Printer, tier: str) -> PrintedObject
     """The printable mesh of ``design`` on ``printer`` with the colours ``tier`` renders: the
     design's colours as the printer reproduces them (mapped into its gamut, :func:`gamut_map`),
     then, in the ``surface`` tier, bled sideways."""
-    from vdinv.printability import snap_heights
+    from vdinv.printability import printed_heights
 
     mesh = printable_mesh(design, printer)
     faces = face_colors(design.render_colors)
@@ -58,7 +58,7 @@ def printed_object(design: Design, printer: Printer, tier: str) -> PrintedObject
         tri = mesh.vertices[mesh.faces]
         areas = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
         colors = bleed_matrix(tri.mean(axis=1), areas, printer.lateral_bleed_mm) @ colors
-    return PrintedObject(mesh, colors, snap_heights(design.heights, printer.layer_height_mm),
+    return PrintedObject(mesh, colors, printed_heights(design.heights, printer),
                          mapped[:faces.size // 3].reshape(faces.shape), printer.base_color, tier)
 
 

@@ -25,16 +25,27 @@ class Finding:
     fatal: bool
 
 
-def snap_heights(heights: np.ndarray, layer_mm: float) -> np.ndarray:
-    """Heights (mm) rounded to whole layers (unchanged for a printer without layers)."""
-    return heights if layer_mm <= 0 else np.round(heights / layer_mm) * layer_mm
+def snap_heights(heights: np.ndarray, layer_mm: float, max_mm: float = np.inf) -> np.ndarray:
+    """Heights (mm) rounded to whole layers (unchanged for a printer without layers); a height within
+    ``max_mm`` stays within it, rounded down to the last whole layer below ``max_mm`` if need be."""
+    if layer_mm <= 0:
+        return heights
+    snapped = np.round(heights / layer_mm) * layer_mm
+    top = np.floor(max_mm / layer_mm + 1e-9) * layer_mm
+    return np.where(heights <= max_mm, np.minimum(snapped, top), snapped)
+
+
+def printed_heights(heights: np.ndarray, printer: Printer) -> np.ndarray:
+    """The heights (mm) ``printer`` prints: :func:`snap_heights` to its layers and its maximum height."""
+    return snap_heights(heights, printer.layer_height_mm, printer.max_height_mm)
 
 
 def check(design: Design, printer: Printer, *, border_mm: float = 0.0) -> list[Finding]:
     """Every check, in a fixed order; ``border_mm`` is the width of a frame around the grid (mm)."""
     ny, nx = design.heights.shape
     p = design.pitch_mm
-    size = np.array([nx * p + 2 * border_mm, ny * p + 2 * border_mm, design.heights.max() + printer.base_thickness_mm])
+    snapped = printed_heights(design.heights, printer)  # what the printer makes, and the mesh holds
+    size = np.array([nx * p + 2 * border_mm, ny * p + 2 * border_mm, snapped.max() + printer.base_thickness_mm])
     volume = np.asarray(printer.build_volume_mm)
     fits = bool(np.all(size <= volume) or np.all(size[[1, 0, 2]] <= volume))
     findings = [Finding("build volume", f"{size[0]:.1f} x {size[1]:.1f} x {size[2]:.2f} mm in "
@@ -54,7 +65,6 @@ def check(design: Design, printer: Printer, *, border_mm: float = 0.0) -> list[F
         findings.append(Finding("addressability", f"a bar is {voxels:.2f} printer pixels wide"
                                 + ("" if abs(voxels - round(voxels)) < 1e-6 else
                                    f"; edges move by up to {printer.xy_addressability_mm / 2:.4f} mm"), False))
-    snapped = snap_heights(design.heights, printer.layer_height_mm)
     findings.append(Finding("layers", f"heights snap to {printer.layer_height_mm:g} mm layers, moving by up to "
                             f"{np.abs(snapped - design.heights).max():.4f} mm", False))
     colors = design.render_colors.reshape(-1, 3)

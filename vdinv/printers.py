@@ -63,6 +63,9 @@ class Printer:
         check_array("build_volume_mm", self.build_volume_mm, ndim=1, lo=1e-9, shape={0: 3})
         build_z = float(self.build_volume_mm[2])
         check_number("min_feature_mm", self.min_feature_mm, self.xy_addressability_mm, MAX_FEATURE_MM)  # >= a pixel
+        if min(self.build_volume_mm[:2]) < self.min_feature_mm:
+            raise InputError("build_volume_mm", f"{self.build_volume_mm[0]:g} x {self.build_volume_mm[1]:g} mm across "
+                                                f"is less than min_feature_mm ({self.min_feature_mm:g} mm): no bar fits")
         check_number("max_height_mm", self.max_height_mm, self.layer_height_mm, build_z)  # one layer to the volume
         check_number("base_thickness_mm", self.base_thickness_mm, 0.0, build_z - self.layer_height_mm, lo_open=True)
         if not isinstance(self.palette, Mapping) or not self.palette:
