@@ -46,6 +46,7 @@ def test_interrupted_ablation_resumes_with_identical_results(quick_run, tmp_path
     assert len(cached) == 70
     for p in cached[::3]:  # as if the run had been killed before these cells finished
         p.unlink()
+    cached[1].write_bytes(b"garbage")  # a damaged cache entry is run again, not an internal error
     assert main(["ablation", "--quick", "--workers", "2", "--out", str(quick_run)]) == 0
     second = json.loads((quick_run / "ablation.json").read_text())
     strip = lambda rs: [{k: v for k, v in r.items() if k != "seconds"} for r in rs]  # noqa: E731

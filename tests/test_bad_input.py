@@ -10,6 +10,7 @@ import pytest
 
 from vdinv.cli import EXIT_INTERNAL, main
 from vdinv.designs import Design, save
+from vdinv.errors import InputError
 from vdinv.imaging import write_exr
 
 SCENE = """
@@ -170,11 +171,40 @@ def test_a_damaged_checkpoint_names_its_file(files, capsys):
         assert "--resume" not in err
 
 
+def test_a_check_json_with_nan_is_refused(tmp_path):
+    """Python's json reads NaN, which strict JSON readers refuse: it is no score."""
+    from vdinv.check_stage import PAIRS, read_check
+    from vdinv.colorimetry import STAT_KEYS
+
+    stats = {k: 1.0 for k in STAT_KEYS}
+    view = {"index": 0, "pass": True, **{pair: dict(stats) for pair in PAIRS}, "white_level": [1.0, 1.0, 1.0]}
+    path = tmp_path / "check.json"
+    path.write_text(json.dumps({"pass": True, "views": [view]}))
+    assert read_check(path, white_levels=True)["pass"] is True
+    view[PAIRS[0]]["mean"] = float("nan")
+    path.write_text(json.dumps({"pass": True, "views": [view]}))
+    with pytest.raises(InputError, match=f"views\\[0\\].{PAIRS[0]} lacks a number among"):
+        read_check(path)
+
+
 def test_a_damaged_run_folder(tmp_path, capsys):
     (tmp_path / "config.json").write_text("[]")
     assert "expected a JSON object" in _run(["report", tmp_path], capsys)
     (tmp_path / "config.json").write_text(json.dumps({"scene": {}}))
     assert "holds damaged or incomplete results" in _run(["report", tmp_path], capsys)
+
+
+def test_a_missing_or_damaged_image_of_a_check_is_one_line_naming_it(tmp_path, capfd):
+    from vdinv.plots import read_delta_e, read_png
+
+    missing = tmp_path / "view_0_delta_e.exr"
+    with pytest.raises(InputError, match=f"^{missing}: file not found$"):
+        read_delta_e(missing)
+    assert capfd.readouterr().err == ""  # OpenEXR never saw the missing file, so it printed nothing
+    damaged = tmp_path / "view_0_mask.png"
+    damaged.write_bytes(b"not a png")
+    with pytest.raises(InputError, match=f"^{damaged}: cannot read this PNG"):
+        read_png(damaged)
 
 
 def test_compare_refuses_an_incomplete_check_and_report_reads_any_log(tmp_path, capsys):

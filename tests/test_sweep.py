@@ -219,6 +219,19 @@ def test_suite_takes_every_scene_of_a_folder(tmp_path):
                                                if p.name != "ablation-2d.toml"}
     with pytest.raises(InputError):
         suite_spec(tmp_path / "empty")
+    (tmp_path / "broken.toml").write_bytes(b"\xff\xfename = 1\n")  # could be a scene: named, not skipped
+    with pytest.raises(InputError, match="broken.toml: not a UTF-8 text file"):
+        suite_spec(tmp_path)
+
+
+def test_a_suite_takes_its_printer_profile_from_where_the_command_runs(tmp_path, monkeypatch, capsys):
+    from vdinv.cli import main as cli
+
+    write_scene(tmp_path / "scenes", "one")
+    (tmp_path / "here").mkdir()
+    monkeypatch.chdir(tmp_path / "here")
+    assert cli(["suite", str(tmp_path / "scenes"), "--printer", "mine.toml", "--out", str(tmp_path / "out")]) == 2
+    assert f"{(tmp_path / 'here' / 'mine.toml').resolve()}: file not found" in capsys.readouterr().err
 
 
 def test_shipped_example_sweeps_resolve():

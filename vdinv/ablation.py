@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import time
+import zipfile
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Executor
 from dataclasses import dataclass, field, replace
@@ -211,8 +212,11 @@ def run_cell_cached(cell: Cell, setup: AblationSetup, cache: Path | None) -> Cel
         return run_cell(cell, setup)
     path = cache / f"{cell.row[0]}-{cell.row[1]}_{cell.init}_{cell.config}_{cell_key(cell, setup)}.npz"
     if path.is_file():
-        with np.load(path) as data:
-            return CellResult(json.loads(str(data["record"])), data["heights"], data["colors"])
+        try:
+            with np.load(path) as data:
+                return CellResult(json.loads(str(data["record"])), data["heights"], data["colors"])
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+            pass  # a damaged cache entry (the file is replaced atomically): run the cell again
     result = run_cell(cell, setup)
     atomic_write(path, lambda p: np.savez(p, record=json.dumps(result.record),
                                           heights=result.heights, colors=result.colors))

@@ -25,6 +25,7 @@ A view passes when its target-vs-render mean and 95th percentile are within the 
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -48,7 +49,8 @@ PAIRS = ("target_vs_render", "target_vs_analytic", "analytic_vs_render", "gamut_
 
 
 def _number(value: object) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
+    """A finite JSON number (Python's json reads NaN and Infinity, which strict readers refuse)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def _check_problem(data: dict, white_levels: bool) -> str | None:

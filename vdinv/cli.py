@@ -65,7 +65,9 @@ def _suite(args: argparse.Namespace) -> int:
     from vdinv.sweep import suite_spec
 
     stages = tuple(s.strip() for s in args.stages.split(",") if s.strip())
-    return _run_sweep(suite_spec(args.folder, printers=(args.printer,), stages=stages), args)
+    # a profile path is the command line's, relative to where it runs, as every --printer is
+    printer = str(Path(args.printer).resolve()) if args.printer.endswith(".toml") else args.printer
+    return _run_sweep(suite_spec(args.folder, printers=(printer,), stages=stages), args)
 
 
 def _scene(path: str | None):

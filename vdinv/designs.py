@@ -13,6 +13,7 @@ from vdinv.errors import InputError, check_array, check_number
 from vdinv.io import atomic_write
 
 KEYS = ("heights", "colors", "pitch_mm", "face_colors")
+MAX_PITCH_MM = 100.0  # bars 10 cm wide are a typo, not a design (and the printers' pixel counts overflow)
 
 
 @dataclass(frozen=True)
@@ -32,7 +33,7 @@ class Design:
         c = check_array("colors", self.colors, ndim=3, lo=0.0, hi=1.0, shape={0: ny, 1: nx, 2: 3})
         object.__setattr__(self, "heights", h)
         object.__setattr__(self, "colors", c)
-        object.__setattr__(self, "pitch_mm", check_number("pitch_mm", self.pitch_mm, 0.0, lo_open=True))
+        object.__setattr__(self, "pitch_mm", check_number("pitch_mm", self.pitch_mm, 0.0, MAX_PITCH_MM, lo_open=True))
         if self.face_colors is not None:
             f = check_array("face_colors", self.face_colors, ndim=4, lo=0.0, hi=1.0, shape={0: ny, 1: nx, 2: 5, 3: 3})
             object.__setattr__(self, "face_colors", f)

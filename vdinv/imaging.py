@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from vdinv.errors import InputError
-from vdinv.io import atomic_write
+from vdinv.io import atomic_write, existing_file
 
 
 def write_exr(path: str | Path, image: np.ndarray, metadata: dict[str, str | int | float] | None = None) -> Path:
@@ -34,7 +34,7 @@ def read_exr(path: str | Path) -> np.ndarray:
     import OpenEXR
 
     try:
-        with OpenEXR.File(str(path)) as f:
+        with OpenEXR.File(str(existing_file(path))) as f:
             channels = f.channels()
             if "RGB" in channels:
                 return np.asarray(channels["RGB"].pixels, dtype=np.float64)[..., :3]

@@ -56,6 +56,15 @@ def withdraw(summary: str | Path, *stale: str) -> None:
             old.unlink()
 
 
+def existing_file(path: str | Path) -> Path:
+    """``path``, or an :class:`InputError` naming it when it is missing or not a file (checked
+    before readers such as OpenEXR's, which print a line of their own for a missing file)."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(str(path), "not a file" if p.exists() else "file not found")
+    return p
+
+
 def read_json(path: Path) -> dict | None:
     """The JSON object in ``path``, ``None`` when there is no such file."""
     if not path.is_file():

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from vdinv.errors import InputError
-from vdinv.io import atomic_write
+from vdinv.io import atomic_write, existing_file
 
 DELTA_E_MAX = 10.0  # top of the heat maps' colour scale, CIEDE2000 (> 5 reads as another colour)
 DELTA_E_CMAP = "inferno"
@@ -21,7 +21,7 @@ def read_delta_e(path: Path) -> np.ndarray:
     import OpenEXR
 
     try:
-        with OpenEXR.File(str(path)) as f:
+        with OpenEXR.File(str(existing_file(path))) as f:
             return np.asarray(f.channels()["Y"].pixels, dtype=np.float64)
     except (KeyError, RuntimeError, OSError) as err:
         raise InputError(str(path), f"cannot read a one-channel CIEDE2000 map from this EXR ({err})") from None
@@ -33,8 +33,11 @@ def read_png(path: Path) -> np.ndarray:
 
     if not path.is_file():
         raise InputError(str(path), "image not found")
-    with Image.open(path) as im:
-        return np.asarray(im.convert("RGB"))
+    try:
+        with Image.open(path) as im:
+            return np.asarray(im.convert("RGB"))
+    except (OSError, Image.DecompressionBombError) as err:  # PIL's damaged-file error names no file
+        raise InputError(str(path), f"cannot read this PNG ({err})") from None
 
 
 def read_mask(views: Path, i: int) -> np.ndarray | None:

@@ -28,6 +28,7 @@ import numpy as np
 from vdinv.cameras import PROJECTION_KEYS, View
 from vdinv.config import INTERNAL, from_mapping, read_toml
 from vdinv.design3d import HeightfieldProblem
+from vdinv.designs import MAX_PITCH_MM
 from vdinv.errors import InputError, check_array, check_choice, check_number
 from vdinv.heightfield import Canvas
 from vdinv.losses import LOSSES
@@ -56,7 +57,7 @@ class GridSpec:
     def __post_init__(self) -> None:
         check_number("grid.nx", self.nx, 1, 4096, integer=True)
         check_number("grid.ny", self.ny, 1, 4096, integer=True)
-        check_number("grid.pitch_mm", self.pitch_mm, 0.0, lo_open=True)
+        check_number("grid.pitch_mm", self.pitch_mm, 0.0, MAX_PITCH_MM, lo_open=True)
         check_number("grid.max_height_mm", self.max_height_mm, 0.0, lo_open=True)
         check_choice("grid.colors", self.colors, COLOR_MODES)
 

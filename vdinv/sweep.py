@@ -61,7 +61,6 @@ import resource
 import socket
 import sys
 import time
-import tomllib
 import traceback
 from collections import Counter
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -73,7 +72,7 @@ from types import MappingProxyType
 from typing import Any
 
 from vdinv import __version__
-from vdinv.config import INTERNAL, digest, from_mapping, load_toml, to_mapping
+from vdinv.config import INTERNAL, digest, from_mapping, load_toml, read_toml, to_mapping
 from vdinv.errors import InputError, check_choice, check_number
 from vdinv.io import write_json, write_text
 from vdinv.materials import TIERS
@@ -144,11 +143,9 @@ def load_sweep(path: str | Path) -> SweepSpec:
 
 
 def is_scene_file(path: Path) -> bool:
-    """Whether a TOML file is a scene (it has ``[[views]]``), not another kind such as an ablation setup."""
-    try:
-        return "views" in tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError):
-        return False
+    """Whether a TOML file is a scene (it has ``[[views]]``), not another kind such as an ablation
+    setup; a file that is not readable TOML at all, which could be a broken scene, is an error naming it."""
+    return "views" in read_toml(path)
 
 
 def suite_spec(folder: str | Path, *, printers: tuple[str, ...] = (DEFAULT_PRINTER,),
