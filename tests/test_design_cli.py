@@ -83,25 +83,31 @@ def test_design_writes_the_contract(scene_file, tmp_path, capsys):
     assert json.loads((again / "metrics.json").read_text()) == metrics
 
 
+def design_interrupted(monkeypatch, args, step=None):
+    """``vdinv design ARGS``, stopped by Ctrl-C just after it writes its checkpoint of ``step``
+    (default: its first); the real checkpoint writer is back afterwards."""
+    real = design_stage._save_checkpoint
+
+    def save_then_die(path, ckpt, key):
+        real(path, ckpt, key)
+        if step is None or ckpt.step == step:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(design_stage, "_save_checkpoint", save_then_die)
+    assert main(["design", *map(str, args)]) == 130
+    monkeypatch.setattr(design_stage, "_save_checkpoint", real)
+
+
 @pytest.mark.parametrize("printer", [None, "polyjet-j850"])
 def test_interrupted_design_resumes_to_the_same_result(colors, printer, tmp_path, monkeypatch, capsys):
     scene_file = write_scene(tmp_path / "tiny.toml", colors, printer)
     full = tmp_path / "full"
     assert main(["design", str(scene_file), "--out", str(full)]) == 0
     cut = tmp_path / "cut"
-    real = design_stage._save_checkpoint
-
-    def save_then_die(path, ckpt, key):
-        real(path, ckpt, key)
-        if ckpt.step == 15:
-            raise KeyboardInterrupt
-
-    monkeypatch.setattr(design_stage, "_save_checkpoint", save_then_die)
-    assert main(["design", str(scene_file), "--out", str(cut)]) == 130
+    design_interrupted(monkeypatch, [scene_file, "--out", cut], step=15)
     assert capsys.readouterr().err.strip().endswith("interrupted; rerun it with --resume to continue from its last "
                                                     "checkpoint")
     assert (cut / "checkpoint.npz").is_file() and not (cut / "design.npz").exists()
-    monkeypatch.setattr(design_stage, "_save_checkpoint", real)
     starts, optimize = [], design_stage.optimize
     monkeypatch.setattr(design_stage, "optimize", lambda *a, **k: starts.append(k["resume"].step) or optimize(*a, **k))
     assert main(["design", str(scene_file), "--out", str(cut), "--resume"]) == 0
@@ -116,15 +122,7 @@ def test_interrupted_design_resumes_to_the_same_result(colors, printer, tmp_path
 
 def test_resume_refuses_another_scenes_checkpoint(scene_file, tmp_path, capsys, monkeypatch):
     out = tmp_path / "out"
-    real = design_stage._save_checkpoint
-
-    def save_then_die(path, ckpt, key):
-        real(path, ckpt, key)
-        raise KeyboardInterrupt
-
-    monkeypatch.setattr(design_stage, "_save_checkpoint", save_then_die)
-    assert main(["design", str(scene_file), "--out", str(out)]) == 130
-    monkeypatch.setattr(design_stage, "_save_checkpoint", real)
+    design_interrupted(monkeypatch, [scene_file, "--out", out])
     assert main(["design", str(scene_file), "--out", str(out), "--resume", "--steps", "30"]) == 2
     assert "a checkpoint of another run" in capsys.readouterr().err
 
@@ -135,15 +133,7 @@ def test_resume_names_a_checkpoint_of_this_run_that_lacks_what_it_needs(tmp_path
     is a one-line error naming the file, exit 2, not an internal error."""
     scene_file = write_scene(tmp_path / "tiny.toml", "faces")
     out = tmp_path / "out"
-    real = design_stage._save_checkpoint
-
-    def save_then_die(path, ckpt, key):
-        real(path, ckpt, key)
-        if ckpt.step == 15:
-            raise KeyboardInterrupt
-
-    monkeypatch.setattr(design_stage, "_save_checkpoint", save_then_die)
-    assert main(["design", str(scene_file), "--out", str(out)]) == 130
+    design_interrupted(monkeypatch, [scene_file, "--out", out], step=15)
     ckpt = out / "checkpoint.npz"
     with np.load(ckpt) as data:
         good = {k: data[k] for k in data.files}
@@ -154,7 +144,6 @@ def test_resume_names_a_checkpoint_of_this_run_that_lacks_what_it_needs(tmp_path
              ({**good, "meta": json.dumps({**meta, "step": 24})}, "step: 24, outside [1, 23]"),
              ({**good, "meta": json.dumps({**meta, "rng": {"state": 1}})}, "rng: not a generator state"),
              ({**good, "meta": json.dumps({**meta, "accepted": "x"})}, "accepted: missing or of the wrong type")]
-    monkeypatch.setattr(design_stage, "_save_checkpoint", real)
     capsys.readouterr()
     for arrays, message in cases:
         np.savez(ckpt, **arrays)

@@ -74,8 +74,8 @@ def _load_checkpoint(path: Path, key: str, settings: OptimizerSettings, start: t
         np.random.default_rng().bit_generator.state = meta["rng"]
     except (TypeError, ValueError, KeyError) as err:
         raise damaged(path, f"rng: not a generator state ({err})") from None
-    history = arrays.pop("history")
-    return Checkpoint(step, {k: arrays[k] for k in expected if k != "history"}, history, meta["accepted"], meta["rng"])
+    state = {k: arrays[k] for k in expected if k != "history"}  # the optimiser's state, nothing else
+    return Checkpoint(step, state, arrays["history"], meta["accepted"], meta["rng"])
 
 
 def design(scene: Scene, out: Path, *, resume: bool = False, steps: int | None = None,

@@ -29,8 +29,8 @@ Summed by parts, that is ``sum_k (S(b_{k-1}) - S(b_k)) L_k``, taking ``S = 1`` b
 ``S = 0`` above the last level: a level counts only where the steps on either side of it differ,
 and with per-bar colours a wall and the top above it are one level, so the breakpoint ``a_k``
 between them drops out. Forward and gradient are compiled per-ray loops (numba, parallel, one variant
-per pass and colour layout, the step mode an argument): each ray starts where it first comes within the step's window
-of the tallest bar and stops as soon as the step of its running max is exactly 0. The gradient pass
+per pass and colour layout, the step mode an argument): each ray starts where it first comes within
+the step's window of the tallest bar and stops as soon as the step of its running max is exactly 0. The gradient pass
 re-traces each ray and accumulates into per-thread buffers; the threads take chunks of pixels in turn.
 The fused pass of an optimiser's step (:func:`render_views_loss_grad`) traces each ray once: it
 records the crossings that carry a gradient on a small per-thread tape, evaluates the loss's
@@ -302,9 +302,9 @@ def _kernel(grad: bool, nc: int, per_face: bool):
     :data:`MODES` is an argument, so that one compiled kernel serves the three (a branch taken the
     same way for every ray costs little; a constant ``per_face`` or loss code saves 5-20% of the
     time, so those stay compiled in). Without ``grad`` it writes each pixel's colour, the mean of its
-    rays' (``pixels`` (P, nc); rays are row-major over pixels and their sub-samples); with ``grad`` ``pixels`` is the image gradient
-    and it adds to the per-thread gradient buffers of :func:`_buffers`. ``levels`` are the colours
-    of :func:`_levels`."""
+    rays' (``pixels`` (P, nc); rays are row-major over pixels and their sub-samples); with ``grad``
+    ``pixels`` is the image gradient and it adds to the per-thread gradient buffers of
+    :func:`_buffers`. ``levels`` are the colours of :func:`_levels`."""
 
     # Nothing here allocates: without the runtime's reference counting (numba's own allocation-free
     # helpers do the same) it does not incref and decref the arrays of every inlined call, per ray.
@@ -340,9 +340,9 @@ def _kernel(grad: bool, nc: int, per_face: bool):
 def _fused_kernel(nc: int, per_face: bool, loss: int):
     """The pass of :func:`render_views_loss_grad` over one view, compile-time constants as in
     :func:`_kernel` and the loss's code (:data:`vdinv.losses.LOSS_CODES`), the step ``mode`` an
-    argument. Per pixel it traces the rays, recording the crossings that carry a gradient on its thread's tape (``codes`` (threads, n, 3),
-    ``weights`` (threads, n, 2), ``cursors`` (threads, PAD); ``n`` bounds a pixel's crossings),
-    writes the colour into ``pixels`` (P, nc), adds ``scale`` times the pixel's loss against
+    argument. Per pixel it traces the rays, recording the crossings that carry a gradient on its
+    thread's tape (``codes`` (threads, n, 3), ``weights`` (threads, n, 2), ``cursors`` (threads,
+    PAD); ``n`` bounds a pixel's crossings), writes the colour into ``pixels`` (P, nc), adds ``scale`` times the pixel's loss against
     ``targets`` (P, nc) to ``totals`` (threads, PAD), and replays the tape with the loss's gradient
     w.r.t. the pixel (``grad_pixels`` (threads, PAD, nc)) into the gradient buffers. Each ray is
     traced once, where render and gradient pass trace it twice."""
