@@ -72,7 +72,7 @@ def test_setup_rejects_unknown_and_bad_keys():
         from_mapping(AblationSetup, {"elevation_left_deg": 95})
     with pytest.raises(InputError, match="^optimizer.train_step.name: unknown value 'soft'"):
         from_mapping(AblationSetup, {"optimizer": {"train_step": {"name": "soft"}}})
-    with pytest.raises(InputError, match="^subdivide_levels: grid axis 0 has 100 cells"):
+    with pytest.raises(InputError, match="^optimizer.subdivide_levels: grid axis 0 has 100 cells"):
         from_mapping(AblationSetup, {"strips": 100})
 
 

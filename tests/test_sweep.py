@@ -195,7 +195,7 @@ def test_bad_sweep_files_name_the_key(sweep_file, text, field):
     path.write_text(text)
     with pytest.raises(InputError) as err:
         resolve(load_sweep(path))
-    assert err.value.field == field, str(err.value)
+    assert err.value.field in (field, f"{path}: {field}"), str(err.value)  # what the file's schema refuses names it
 
 
 def test_scheduler_and_workers_options():

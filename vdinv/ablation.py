@@ -96,7 +96,10 @@ class AblationSetup:
         check_number("seed", self.seed, 0, integer=True)
         if self.optimizer.techniques:
             raise InputError("optimizer.techniques", "set by the grid's configurations; leave it out")
-        coarse_shape((self.strips,), replace(self.optimizer, techniques=("subdivide",)))
+        try:  # the subdivide configurations must be able to halve the strips subdivide_levels times
+            coarse_shape((self.strips,), replace(self.optimizer, techniques=("subdivide",)))
+        except InputError as err:
+            raise err.within("optimizer") from None
 
     def quick(self) -> "AblationSetup":
         """A small version for tests: 16 strips, 64 rays, 60 steps, 2 levels of subdivision."""

@@ -31,10 +31,8 @@ def read_png(path: Path) -> np.ndarray:
     """An image preview (h, w, 3) uint8, sRGB-encoded, as saved."""
     from PIL import Image
 
-    if not path.is_file():
-        raise InputError(str(path), "image not found")
     try:
-        with Image.open(path) as im:
+        with Image.open(existing_file(path)) as im:
             return np.asarray(im.convert("RGB"))
     except (OSError, Image.DecompressionBombError) as err:  # PIL's damaged-file error names no file
         raise InputError(str(path), f"cannot read this PNG ({err})") from None

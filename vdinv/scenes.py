@@ -336,7 +336,10 @@ def load_scene(path: str | Path) -> Scene:
     design = data.get("design")
     if isinstance(design, dict) and isinstance(design.get("printer"), str) and design["printer"].endswith(".toml"):
         design["printer"] = str(folder / design["printer"])  # an absolute path stays as it is
-    scene = from_mapping(Scene, data)
-    if scene.base_dir != ".":
-        raise InputError("base_dir", "is set from the scene file's folder; leave it out")
+    try:  # the error names the file: check and finetune take a design file too
+        scene = from_mapping(Scene, data)
+        if scene.base_dir != ".":
+            raise InputError("base_dir", "is set from the scene file's folder; leave it out")
+    except InputError as err:
+        raise err.within(f"{path}:") from None
     return replace(scene, base_dir=str(folder))

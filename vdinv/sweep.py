@@ -72,7 +72,7 @@ from types import MappingProxyType
 from typing import Any
 
 from vdinv import __version__
-from vdinv.config import INTERNAL, digest, from_mapping, load_toml, read_toml, to_mapping
+from vdinv.config import INTERNAL, digest, from_mapping, read_toml, to_mapping
 from vdinv.errors import InputError, check_choice, check_number
 from vdinv.io import write_json, write_text
 from vdinv.materials import TIERS
@@ -136,9 +136,13 @@ class SweepSpec:
 
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read and check a sweep file (its scenes and values are checked by :func:`resolve`)."""
-    spec = load_toml(SweepSpec, path)
-    if spec.base_dir != ".":
-        raise InputError("base_dir", "is set from the sweep file's folder; leave it out")
+    data = read_toml(path)
+    try:
+        spec = from_mapping(SweepSpec, data)
+        if spec.base_dir != ".":
+            raise InputError("base_dir", "is set from the sweep file's folder; leave it out")
+    except InputError as err:
+        raise err.within(f"{path}:") from None
     return replace(spec, base_dir=str(Path(path).resolve().parent))
 
 
@@ -274,13 +278,6 @@ def _printers(spec: SweepSpec) -> dict[str, Printer]:
     return loaded
 
 
-def _load(path: Path) -> Scene:
-    try:
-        return load_scene(path)
-    except InputError as err:
-        raise InputError(err.field, f"{str(err).split(': ', 1)[1]} (in {path})") from None
-
-
 def resolve(spec: SweepSpec) -> list[Job]:
     """Every job of the sweep, in order (scenes, then the axes' product, then printers), each
     distinct configuration once; every scene, key and value checked."""
@@ -289,7 +286,7 @@ def resolve(spec: SweepSpec) -> list[Job]:
     jobs: dict[str, Job] = {}
     names: dict[str, Path] = {}
     for path in scene_files(spec):
-        base = _load(path)
+        base = load_scene(path)
         for values in itertools.product(*(values for _, values in spec.axes)):
             scene = override(base, tuple(zip(keys, values)))
             if names.setdefault(scene.name, path) != path:
