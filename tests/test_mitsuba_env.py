@@ -2,10 +2,13 @@
 
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 import vdinv.mitsuba_env as env
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def fake_library(tmp_path, name):
@@ -70,3 +73,35 @@ def test_a_script_that_imports_drjit_after_vdinv_gets_the_chosen_libllvm():
     clean = {k: v for k, v in os.environ.items() if k != env.ENV}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=clean)
     assert "True" in out.stdout.split(), (out.stdout, out.stderr)
+
+
+@pytest.mark.parametrize("given, rejected", [(None, ""), ("/nowhere/libLLVM-19.so", "/nowhere/libLLVM-19.so: no such file")])
+def test_the_path_vdinv_sets_is_not_taken_for_the_users(given, rejected):
+    """``import vdinv`` fills DRJIT_LIBLLVM_PATH; the doctor (and a child process, which inherits
+    the variable) still reports where the library came from and what the user had set."""
+    import os
+
+    report = ("import os, vdinv, vdinv.mitsuba_env as e; c = e.find_libllvm(); "
+              "print(c.source, '|', '; '.join(c.rejected), '|', os.environ[e.ENV] == c.path)")
+    code = (f"import os, subprocess, sys; {report}; sys.stdout.flush(); "
+            f"subprocess.run([sys.executable, '-c', {report!r}])")
+    clean = {k: v for k, v in os.environ.items() if k not in (env.ENV, env.CHOSEN, env.GIVEN)}
+    if given:
+        clean[env.ENV] = given
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=clean)
+    lines = out.stdout.strip().splitlines()
+    assert len(lines) == 2, (out.stdout, out.stderr)
+    for line in lines:  # the process itself, then its child
+        source, passed_over, used = (part.strip() for part in line.split("|"))
+        assert source == "karellen-llvm-core wheel" and used == "True", line
+        assert rejected in passed_over, line
+
+
+def test_scene_building_sets_up_mitsuba_itself():
+    """``mitsuba_scene.scene_dict`` is usable on its own, without a call to ``mitsuba()`` first."""
+    code = ("import numpy as np; from vdinv.designs import Design; from vdinv.mitsuba_scene import scene_dict; "
+            "from vdinv.printers import load_printer; from vdinv.scenes import load_scene; "
+            "d = Design(np.ones((64, 64)), np.full((64, 64, 3), 0.5), 0.5); "
+            "print(sorted(scene_dict(d, load_scene('scenes/figure1-rgb.toml'), load_printer('ideal'), 'albedo', spp=4)))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert "'view_2'" in out.stdout, out.stderr

@@ -1,12 +1,16 @@
 """vdinv: 3D-printable surfaces whose appearance changes with the viewing direction.
 
-One module per stage or concept: ``steps`` (1D step compositing), ``strips`` (the seed's 2D strip
-model), ``cameras`` (views and rays), ``heightfield`` (the 3D analytic renderer), ``losses``,
-``design2d`` and ``design3d`` (design as optimisation problems), ``optimize`` (gradient descent with
-the ablation techniques), ``targets``, ``scenes``, ``designs`` (design files), ``colorimetry``
-(CIELAB, CIEDE2000), ``imaging`` (EXR, PNG), ``design_stage`` and ``predict_stage`` (the pipeline's
-stages), ``ablation`` and ``ablation_report`` (the seed's ablation reproduced), ``cli`` (the
-``vdinv`` command).
+One module per stage or concept; the README's Layout section lists every module. The pipeline's
+stages, each a ``*_stage`` module with the command of the same name, are ``design_stage`` (the
+analytic design), ``predict_stage``, ``check_stage`` (the Mitsuba check), ``finetune_stage``,
+``bounds_stage`` and ``run_stage`` (every stage in order, then ``report``). Under them: the models
+(``steps``, ``strips``, ``cameras``, ``heightfield``: the analytic renderer; ``mitsuba_scene``,
+``mitsuba_render``, ``materials``: the physically based one), the optimisation (``losses``,
+``design2d``, ``design3d``, ``optimize``, ``finetune``), the inputs (``scenes``, ``targets``,
+``designs``, ``printers``, ``config``), the print (``printability``, ``mesh``, ``exports``,
+``gamut``), colour (``colorimetry``, ``colour_params``), files (``io``, ``imaging``,
+``checkpoints``), the figures and tables (``plots``, ``documents``, ``compare``, ``report``), the
+studies (``ablation``, ``sweep`` and their reports, ``bounds``) and ``cli`` (the ``vdinv`` command).
 """
 
 __version__ = "0.1.0"

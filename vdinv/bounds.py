@@ -255,7 +255,7 @@ def _weighted_minimum(refs: np.ndarray, weights, on_grid: np.ndarray) -> tuple[f
 def shared_top_bound(color_a: np.ndarray, top_targets: np.ndarray, fraction: float) -> SharedTopBound:
     """The shared-top bound (module docstring) for a view of solid target ``color_a`` (3,) whose
     tops cover at least ``fraction`` of its bars' surface, against a straight-down view whose
-    targets at the tops are ``top_targets`` (..., 3).
+    targets at the tops are ``top_targets`` (..., 3); colours in linear RGB.
 
     The inner minimum over colours is numerical: a grid of ``GRID_LEVELS**3`` colours, then local
     refinements (:func:`_zoom`) for the :data:`REFINED_TOPS` tops with the lowest grid minimum,
@@ -323,7 +323,8 @@ def opposite_view_bound(color_a: np.ndarray, color_c: np.ndarray, pitch_mm: floa
                         length_mm: float, elevation_a_deg: float, elevation_c_deg: float,
                         base_depth_mm: float = 0.0) -> SharedTopBound:
     """Least possible worse score ``max(E_A, E_C)`` of two opposite orthographic views with solid
-    targets ``color_a`` and ``color_c`` (module docstring), each view with its own image length.
+    targets ``color_a`` and ``color_c`` (linear RGB, (3,); module docstring), each view with its
+    own image length; lengths in mm, elevations in degrees.
 
     Per row, ``E_A + lambda E_C >= Z [dE(A, c) / (L + w + d_A) + lambda dE(C, c) / (L + u + d_C)]``
     with ``w = g(L) / s_A``, ``u = g(0) / s_C`` and ``Z >= z(u + w)`` (:func:`_least_shared_length`);

@@ -1,5 +1,5 @@
-"""The geometric bounds of :mod:`vdinv.bounds` for a scene's views (``vdinv bounds``), as one JSON
-document, ``DIR/bounds.json``.
+"""Stage ``bounds``: the geometric bounds of :mod:`vdinv.bounds` for a scene's views (``vdinv
+bounds``), as one JSON document, ``DIR/bounds.json``.
 
 Every bound is on a view's mean CIEDE2000 over its object pixels in the resolved limit (pixels much
 smaller than a bar) for designs with per-face colours (per-bar colours can only do worse):

@@ -18,7 +18,9 @@ MAX_PITCH_MM = 100.0  # bars 10 cm wide are a typo, not a design (and the printe
 
 @dataclass(frozen=True)
 class Design:
-    """A validated bar heightfield. ``colors`` per bar; ``face_colors`` per face when present."""
+    """A validated bar heightfield: ``heights`` (ny, nx) in mm, ``colors`` (ny, nx, 3) per bar and
+    ``face_colors`` (ny, nx, 5, 3) per face (top, -x, +x, -y, +y) when present, linear RGB in
+    [0, 1]; ``pitch_mm`` is the bars' width in mm."""
 
     heights: np.ndarray
     colors: np.ndarray

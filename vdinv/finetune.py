@@ -18,8 +18,8 @@ through Mitsuba by a linear surrogate ``sum(image * dL/dimage)``:
   :mod:`vdinv.finetune_stage` therefore pulls the same image gradients through the analytic
   model's visibility Jacobian instead, which counts every colour edge (0.047 there).
 
-Every render gets a fresh seed from the run's seed, the iteration and the view. Mitsuba and
-Dr.Jit are imported only here and by the other rendering modules.
+Every render gets a fresh seed from the run's seed, the iteration and the view. Mitsuba comes
+from :func:`vdinv.mitsuba_env.mitsuba`, which sets the variant, before anything touches Dr.Jit.
 """
 
 from __future__ import annotations
@@ -56,12 +56,10 @@ class DifferentiableScene:
     """The Mitsuba scene of one design grid for gradient steps (built once; parameters change)."""
 
     def __init__(self, scene: Scene, printer: Printer, *, spp: int, white: list[np.ndarray], loss: str = "mse"):
-        import mitsuba as mi
-
         from vdinv.mitsuba_env import mitsuba
         from vdinv.mitsuba_scene import emitters, reach, sensor
 
-        mitsuba()
+        mi = mitsuba()
         self.scene, self.printer, self.spp, self.white, self.loss_name = scene, printer, spp, white, loss
         ny, nx = scene.grid.ny, scene.grid.nx
         self.mesh: RenderMesh = render_mesh(ny, nx, scene.grid.pitch_mm, printer.base_thickness_mm)

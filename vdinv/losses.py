@@ -238,12 +238,14 @@ def mse(images: list[np.ndarray], targets: list[np.ndarray]) -> tuple[float, lis
 
 
 def lab_loss(images: list[np.ndarray], targets: list[np.ndarray]) -> tuple[float, list[np.ndarray]]:
-    """Mean squared CIE76 difference / 100**2 over every pixel of every view, and its gradient."""
+    """Mean squared CIE76 difference / 100**2 over every pixel of every view, and its gradient;
+    images and targets (h, w, 3) are linear RGB."""
     return weighted_loss("lab", images, targets)
 
 
 def de2000_loss(images: list[np.ndarray], targets: list[np.ndarray]) -> tuple[float, list[np.ndarray]]:
-    """Mean CIEDE2000 / 100 over every pixel of every view, and its gradient."""
+    """Mean CIEDE2000 / 100 over every pixel of every view, and its gradient; images and targets
+    (h, w, 3) are linear RGB."""
     return weighted_loss("de2000", images, targets)
 
 

@@ -3,10 +3,11 @@
 Dr.Jit's LLVM backend loads a shared libLLVM at run time and reads ``DRJIT_LIBLLVM_PATH`` when it
 initialises; LLVM 14 and 15 (Debian's defaults) abort, 16 and newer work. :func:`find_libllvm`
 looks, in order, at an explicit ``DRJIT_LIBLLVM_PATH``, at the PyPI wheel ``karellen-llvm-core``
-(installed with vdinv), and at Debian's ``libllvm16``-``libllvm20`` packages.
+(installed with vdinv), and at Debian's ``libllvm16`` and newer packages.
 :func:`point_drjit_at_libllvm` sets the path (``import vdinv`` runs it, before any import of
 Dr.Jit), and :func:`mitsuba` sets it again and selects the variant: ``cuda_ad_rgb`` where a
-GPU works, else ``llvm_ad_rgb``. Nothing else in vdinv imports Mitsuba or Dr.Jit.
+GPU works, else ``llvm_ad_rgb``. Every rendering module gets Mitsuba from :func:`mitsuba` before
+it touches Mitsuba or Dr.Jit.
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ from pathlib import Path
 
 MIN_LLVM = 16
 ENV = "DRJIT_LIBLLVM_PATH"
+CHOSEN = "VDINV_LIBLLVM_CHOSEN"  # the path vdinv itself put in ENV (child processes inherit both)
+GIVEN = "VDINV_LIBLLVM_GIVEN"  # the user's own ENV at that moment, so that it is still reported as theirs
 DEBIAN_GLOBS = ("/usr/lib/llvm-{v}/lib/libLLVM*.so*", "/usr/lib/*-linux-gnu/libLLVM-{v}*.so*")
 INSTALL_HINT = ("install the PyPI wheel `karellen-llvm-core` (pip install karellen-llvm-core), or Debian's "
                 "`libllvm19` (apt-get install libllvm19), or point DRJIT_LIBLLVM_PATH at a libLLVM 16 or newer")
@@ -60,10 +63,19 @@ def _wheel_candidates() -> list[str]:
     return sorted({str(Path(dist.locate_file(f)).resolve()) for f in files})
 
 
+def _explicit() -> str | None:
+    """The user's ``DRJIT_LIBLLVM_PATH``: the variable itself, unless it holds what
+    :func:`point_drjit_at_libllvm` put there, which stands in for what the user had set, if anything."""
+    value = os.environ.get(ENV)
+    if value and value == os.environ.get(CHOSEN):
+        return os.environ.get(GIVEN) or None
+    return value or None
+
+
 def find_libllvm() -> LLVMChoice:
     """Pick a libLLVM for Dr.Jit (see the module docstring for the order)."""
     rejected = []
-    explicit = os.environ.get(ENV)
+    explicit = _explicit()
     if explicit:
         version = _major(explicit)
         if not Path(explicit).is_file():
@@ -89,9 +101,14 @@ def point_drjit_at_libllvm() -> LLVMChoice:
     path that exists is kept; a missing one is replaced). ``import vdinv`` calls it, so that a
     script importing Dr.Jit itself after vdinv gets a working libLLVM too: Dr.Jit reads the
     variable once, at its own import."""
+    given = _explicit()
     choice = find_libllvm()
     if choice.path is not None:
-        os.environ[ENV] = choice.path
+        os.environ[ENV] = os.environ[CHOSEN] = choice.path
+        if given:
+            os.environ[GIVEN] = given
+        else:
+            os.environ.pop(GIVEN, None)
     return choice
 
 

@@ -7,7 +7,8 @@ in the conventions of :mod:`vdinv.cameras`, and the scene's lighting. Sensors us
 filter, so many random samples converge to the pixel average the analytic ``box`` step computes;
 ``centred=True`` gives one sample through each pixel centre instead (the analytic ``hard`` step).
 
-Building touches no renderer state besides creating Mitsuba objects; it renders nothing.
+Building touches no renderer state besides creating Mitsuba objects; it renders nothing. Each
+function gets Mitsuba from :func:`vdinv.mitsuba_env.mitsuba`, which sets the variant on first use.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from vdinv.gamut import gamut_map
 from vdinv.heightfield import face_colors
 from vdinv.materials import bleed_matrix, integrator, scattering_albedo, shell_colors, shell_voxel_mm, surface_bsdf
 from vdinv.mesh import BarMesh
+from vdinv.mitsuba_env import mitsuba
 from vdinv.printers import Printer
 from vdinv.scenes import LightingSpec, Scene
 
@@ -72,7 +74,7 @@ def sensor(view: View, grid_size_mm: tuple[float, float], reach_mm: float, *, sp
     """The Mitsuba sensor of ``view``: image right, up and pixel rows as in :mod:`vdinv.cameras`
     (Mitsuba's film x runs along ``cross(forward, up)``, which is the view's right). ``reach_mm``
     bounds the scene's size, for clipping planes. Projective gradients want ``sample_border``."""
-    import mitsuba as mi
+    mi = mitsuba()
 
     f = frame(view, grid_size_mm)
     film = {"type": "hdrfilm", "width": view.width, "height": view.height, "pixel_format": "rgba",
@@ -93,7 +95,7 @@ def sensor(view: View, grid_size_mm: tuple[float, float], reach_mm: float, *, sp
 
 def emitters(lighting: LightingSpec, grid_size_mm: tuple[float, float]) -> dict:
     """The scene's lights: a uniform environment, or a square area light and an ambient term."""
-    import mitsuba as mi
+    mi = mitsuba()
 
     radiance = [float(v) for v in lighting.radiance]
     if lighting.kind == "environment":
@@ -116,7 +118,7 @@ def emitters(lighting: LightingSpec, grid_size_mm: tuple[float, float]) -> dict:
 def mesh_shape(obj: PrintedObject, bsdf: dict, interior: dict | None = None):
     """The printed object as a Mitsuba mesh with the ``face_color`` attribute, ``bsdf`` and an
     optional ``interior`` medium (both ``load_dict`` dicts)."""
-    import mitsuba as mi
+    mi = mitsuba()
 
     props = mi.Properties()
     props["bsdf"] = mi.load_dict(bsdf)
@@ -132,7 +134,7 @@ def mesh_shape(obj: PrintedObject, bsdf: dict, interior: dict | None = None):
 
 
 def _medium(obj: PrintedObject, printer: Printer, grid_size_mm: tuple[float, float]) -> dict:
-    import mitsuba as mi
+    mi = mitsuba()
 
     pitch = grid_size_mm[0] / obj.heights.shape[1]
     voxel = shell_voxel_mm(pitch, printer.color_shell_mm)
@@ -174,7 +176,7 @@ def object_dict(obj: PrintedObject, scene: Scene, printer: Printer, *, spp: int,
 def white_reference_dict(scene: Scene, tier: str, reach_mm: float, *, spp: int) -> dict:
     """The same sensors and lights over a reflectance-1 diffuse plane at ``z = 0`` (the base top),
     far larger than the print: the white that renders are divided by."""
-    import mitsuba as mi
+    mi = mitsuba()
 
     w, d = scene.size_mm
     plane = mi.ScalarTransform4f().translate([w / 2, d / 2, 0.0]).scale([20.0 * reach_mm] * 3)

@@ -371,7 +371,8 @@ class Result:
 
 
 def project(heights: np.ndarray, colors: np.ndarray, max_height_mm: float) -> tuple[np.ndarray, np.ndarray]:
-    """Heights clipped to ``[0, k_h]`` and colours to [0, 1]: the nearest printable design."""
+    """Heights (mm) clipped to ``[0, max_height_mm]`` and colours (linear RGB) to [0, 1]: the
+    nearest printable design."""
     return np.clip(heights, 0.0, max_height_mm), np.clip(colors, 0.0, 1.0)
 
 

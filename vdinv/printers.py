@@ -37,6 +37,9 @@ class Surface:
 
 @dataclass(frozen=True, kw_only=True)
 class Printer:
+    """A printer profile (``vdinv/printers/*.toml``): lengths in mm, palette colours linear RGB in
+    [0, 1]; ``sources`` says where each number comes from."""
+
     name: str
     technology: str
     xy_addressability_mm: float

@@ -1,4 +1,4 @@
-"""The report of a run folder (:mod:`vdinv.run_stage`): ``DIR/index.html``, ``DIR/report.md`` and
+"""Stage ``report``: the report of a run folder (:mod:`vdinv.run_stage`): ``DIR/index.html``, ``DIR/report.md`` and
 ``DIR/metrics.json``, with its figures in ``DIR/figures/``.
 
 Everything is drawn from the saved results only: nothing is designed or rendered again, so
