@@ -63,3 +63,56 @@ def test_design_arguments_take_a_file_a_design_folder_or_a_run_folder(tmp_path):
     assert _design_path(str(design)) == design / "design.npz"
     assert _design_path(str(tmp_path / "x.npz")) == tmp_path / "x.npz"
     assert _design_path(str(tmp_path)) == tmp_path / "design.npz"  # neither: the loader names the missing file
+
+
+def _stops_with(monkeypatch, action):
+    """``vdinv printers`` with its work replaced by ``action``."""
+    import vdinv.cli as cli
+
+    monkeypatch.setattr(cli, "_printers", lambda args: action())
+    return main(["printers"])
+
+
+def test_an_interrupt_that_a_renderer_wrapped_still_stops_with_130(monkeypatch, capsys):
+    """Dr.Jit reraises a Ctrl-C inside a render as a RuntimeError whose cause is the interrupt."""
+    def render():
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as err:
+            raise RuntimeError("dr.while_loop(): encountered an exception (see above).") from err
+
+    assert _stops_with(monkeypatch, render) == 130
+    assert capsys.readouterr().err.strip() == "vdinv printers: interrupted; rerun the same command"
+
+
+def test_sigterm_stops_like_ctrl_c_with_143(monkeypatch, capsys):
+    import os
+    import signal
+    import time
+
+    def work():
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(5)  # the signal arrives first
+        return 0
+
+    before = signal.getsignal(signal.SIGTERM)
+    assert _stops_with(monkeypatch, work) == 143
+    assert capsys.readouterr().err.strip() == "vdinv printers: terminated; rerun the same command"
+    assert signal.getsignal(signal.SIGTERM) is before
+
+
+def test_commands_with_a_scene_take_its_printer_unless_told(tmp_path):
+    """A gamut-mode scene's colours are designed in its printer's palette: run, check and finetune
+    take that printer by default; --printer still chooses; commands without a scene keep polyjet."""
+    from dataclasses import replace
+
+    from vdinv.cli import _printer_of, parser
+    from vdinv.scenes import load_scene
+
+    scene = load_scene("scenes/figure1-rgb.toml")
+    gamut = replace(scene, design=replace(scene.design, printer="fdm-4color"))
+    for command in (["run", "s.toml"], ["check", "d", "s.toml", "--out", "o"], ["finetune", "d", "s.toml", "--out", "o"]):
+        args = parser().parse_args(command)
+        assert (_printer_of(args, gamut).name, _printer_of(args, scene).name) == ("fdm-4color", "polyjet-j850")
+        assert _printer_of(parser().parse_args([*command, "--printer", "ideal"]), gamut).name == "ideal"
+    assert parser().parse_args(["suite", "scenes", "--out", "o"]).printer == "polyjet-j850"

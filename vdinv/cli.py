@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 import os
 import shlex
+import signal
 import sys
+import threading
 import tempfile
 from pathlib import Path
 
@@ -15,6 +17,7 @@ from vdinv import __version__
 from vdinv.errors import InputError, check_number
 from vdinv.materials import DIFFERENTIABLE_TIER, TIERS
 from vdinv.mitsuba_env import MitsubaUnavailable
+from vdinv.printers import DEFAULT_PRINTER
 
 DEFAULT_SCENE = "figure1-rgb.toml"
 RESUMED_BY_RERUN = ("run", "sweep", "suite", "ablation")  # they keep what they finished and skip it when rerun
@@ -115,11 +118,10 @@ def _predict(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     import time
 
-    from vdinv.printers import load_printer
     from vdinv.run_stage import run, run_key
 
     scene = _scene(args.scene)
-    printer = load_printer(args.printer)
+    printer = _printer_of(args, scene)
     if args.out:
         out = Path(args.out)
     else:
@@ -158,13 +160,12 @@ def _design_for(path: str, scene):
 
 def _check(args: argparse.Namespace) -> int:
     from vdinv.check_stage import check, settings_for
-    from vdinv.printers import load_printer
 
     scene = _scene(args.scene)
     spp = None if args.spp is None else int(check_number("--spp", args.spp, 1, 65536, integer=True))
     settings = settings_for(scene, tier=args.tier, spp=spp)
     out = Path(args.out)
-    result = check(scene, _design_for(args.design, scene), load_printer(args.printer), settings, out)
+    result = check(scene, _design_for(args.design, scene), _printer_of(args, scene), settings, out)
     print(f"{'view':>4}  {'target-render':>13}  {'p95':>6}  {'target-analytic':>15}  {'analytic-render':>15}  verdict")
     for v in result["views"]:
         print(f"{v['index']:>4}  {v['target_vs_render']['mean']:13.2f}  {v['target_vs_render']['p95']:6.2f}  "
@@ -182,7 +183,6 @@ def _finetune(args: argparse.Namespace) -> int:
     import numpy as np
 
     from vdinv.finetune_stage import finetune
-    from vdinv.printers import load_printer
 
     scene = _scene(args.scene)
     if args.iterations is not None:
@@ -191,7 +191,7 @@ def _finetune(args: argparse.Namespace) -> int:
                                                 color_iterations=min(scene.finetune.color_iterations, iterations)))
     spp = None if args.check_spp is None else int(check_number("--check-spp", args.check_spp, 1, 65536, integer=True))
     out = Path(args.out)
-    result = finetune(scene, _design_for(args.design, scene), load_printer(args.printer), out, check_spp=spp,
+    result = finetune(scene, _design_for(args.design, scene), _printer_of(args, scene), out, check_spp=spp,
                       resume=args.resume)
     print("view  before mean dE00  after mean dE00  change")
     for v in result["views"]:
@@ -297,9 +297,19 @@ def _bounds(args: argparse.Namespace) -> int:
     return 0
 
 
-def _printer_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--printer", default="polyjet-j850", metavar="NAME",
-                   help="shipped profile name or a profile .toml (default: polyjet-j850)")
+def _printer_option(p: argparse.ArgumentParser, *, from_scene: bool = False) -> None:
+    """``--printer``; commands with a scene default to its ``design.printer`` (gamut mode)."""
+    p.add_argument("--printer", default=None if from_scene else DEFAULT_PRINTER, metavar="NAME",
+                   help="shipped profile name or a profile .toml (default: "
+                        + ("the scene's design.printer, else " if from_scene else "") + f"{DEFAULT_PRINTER})")
+
+
+def _printer_of(args: argparse.Namespace, scene):
+    """The profile of a command with a scene: ``--printer``, else the scene's ``design.printer``
+    (the palette its colours were designed in), else the default."""
+    from vdinv.printers import load_printer
+
+    return load_printer(args.printer or scene.design.printer or DEFAULT_PRINTER)
 
 
 def _workers_option(p: argparse.ArgumentParser) -> None:
@@ -411,7 +421,7 @@ def parser() -> argparse.ArgumentParser:
                                    "--fail-on-check, 1 when it is FAIL), 1 when the design is unprintable on the "
                                    "printer, 2 on bad input.")
     u.add_argument("scene", metavar="SCENE", nargs="?", help="scene file (default: the Figure 1 demo scene)")
-    _printer_option(u)
+    _printer_option(u, from_scene=True)
     u.add_argument("--out", metavar="DIR", help="output folder (default: runs/<scene>/<timestamp>-<hash>/)")
     u.add_argument("--fail-on-check", action="store_true",
                    help="exit with code 1 when the fidelity check fails, as `vdinv check` does (for scripts)")
@@ -424,7 +434,7 @@ def parser() -> argparse.ArgumentParser:
                                    "analytic and gamut-mapped images) and DIR/check.json. Exit code 0 when every view "
                                    "passes, 1 when one fails, 2 on bad input.")
     _design_and_scene(c)
-    _printer_option(c)
+    _printer_option(c, from_scene=True)
     c.add_argument("--tier", choices=TIERS, help="material model (default: the scene's, surface)")
     c.add_argument("--spp", type=int, metavar="N", help="samples per pixel (default: the scene's, 64)")
     c.add_argument("--out", required=True, metavar="DIR", help="output folder")
@@ -438,7 +448,7 @@ def parser() -> argparse.ArgumentParser:
                                    "checks), DIR/finetune.json, DIR/history.json and DIR/convergence.png. Exit code 0 when it "
                                    "finished (with --fail-on-check, 1 when the check after it fails), 2 on bad input.")
     _design_and_scene(f)
-    _printer_option(f)
+    _printer_option(f, from_scene=True)
     f.add_argument("--tier", choices=[DIFFERENTIABLE_TIER], default=DIFFERENTIABLE_TIER,
                    help=f"material model (only {DIFFERENTIABLE_TIER} so far: the tier fine-tuning differentiates)")
     f.add_argument("--iterations", type=int, metavar="N", help="Adam iterations (default: the scene's [finetune])")
@@ -529,8 +539,53 @@ def check_out_dir(path: str | None) -> None:
                                   f"({err.strerror or type(err).__name__})") from None
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (``timeout``, ``docker stop``, a batch scheduler): the command stops as on Ctrl-C."""
+
+
+_COMMAND_PID: list[int] = []  # the process whose SIGTERM stops the command (forked workers just end)
+
+
+def _terminate(signum, frame) -> None:
+    if os.getpid() in _COMMAND_PID:
+        raise Terminated()
+    signal.signal(signum, signal.SIG_DFL)
+    os.kill(os.getpid(), signum)
+
+
+def _interrupt_in(err: BaseException) -> KeyboardInterrupt | None:
+    """The Ctrl-C or SIGTERM inside ``err``: Dr.Jit reraises one that lands in a render as a
+    ``RuntimeError`` whose cause or context holds it."""
+    seen = set()
+    while err is not None and id(err) not in seen:
+        if isinstance(err, KeyboardInterrupt):
+            return err
+        seen.add(id(err))
+        err = err.__cause__ or err.__context__
+    return None
+
+
+def _stopped(args: argparse.Namespace, interrupt: KeyboardInterrupt) -> int:
+    """The one line and the exit code of a command stopped by Ctrl-C (130) or SIGTERM (143)."""
+    how = "terminated" if isinstance(interrupt, Terminated) else "interrupted"
+    print(f"\nvdinv {args.command}: {how}; {_after_interrupt(args)}", file=sys.stderr)
+    return 143 if isinstance(interrupt, Terminated) else 130
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    on_main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminate) if on_main_thread else None
+    _COMMAND_PID.append(os.getpid())
+    try:
+        return _main(args)
+    finally:
+        _COMMAND_PID.pop()
+        if on_main_thread:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _main(args: argparse.Namespace) -> int:
     try:
         check_out_dir(getattr(args, "out", None))
         return args.run(args)
@@ -540,9 +595,8 @@ def main(argv: list[str] | None = None) -> int:
     except MitsubaUnavailable as err:
         print(f"vdinv {args.command}: error: Mitsuba cannot run here: {err} (see `vdinv doctor`)", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"\nvdinv {args.command}: interrupted; {_after_interrupt(args)}", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as err:
+        return _stopped(args, err)
     except OSError as err:  # the machine refused a read or a write (disk full, permissions)
         out = getattr(args, "out", None)
         under_out = out is not None and str(err.filename or "").startswith(str(Path(out)))
@@ -550,6 +604,9 @@ def main(argv: list[str] | None = None) -> int:
               f"{err.strerror or err}", file=sys.stderr)
         return 2
     except Exception as err:  # noqa: BLE001 - one line instead of a traceback; VDINV_DEBUG=1 shows it
+        interrupt = _interrupt_in(err)
+        if interrupt is not None:
+            return _stopped(args, interrupt)
         if os.environ.get("VDINV_DEBUG"):
             raise
         print(f"vdinv {args.command}: internal error: {type(err).__name__}: {err} (please report it with the command; "

@@ -96,6 +96,9 @@ def _shipped() -> dict[str, Path]:
     return {p.stem: Path(str(p)) for p in files("vdinv").joinpath("printers").iterdir() if p.name.endswith(".toml")}
 
 
+DEFAULT_PRINTER = "polyjet-j850"  # the profile of a command given none (and of a scene without design.printer)
+
+
 def shipped_printers() -> list[str]:
     """Names of the printer profiles shipped with vdinv."""
     return sorted(_shipped())

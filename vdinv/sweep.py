@@ -76,11 +76,10 @@ from vdinv.config import INTERNAL, digest, from_mapping, read_toml, to_mapping
 from vdinv.errors import InputError, check_choice, check_number
 from vdinv.io import write_json, write_text
 from vdinv.materials import TIERS
-from vdinv.printers import Printer, load_printer, shipped_printers
+from vdinv.printers import DEFAULT_PRINTER, Printer, load_printer, shipped_printers
 from vdinv.run_stage import STAGES, run
 from vdinv.scenes import Scene, load_scene
 
-DEFAULT_PRINTER = "polyjet-j850"
 SUITE_STAGES = ("design", "printability", "export", "check")
 POOL_RESTARTS = 3
 CONNECT_TIMEOUT_S = 30
