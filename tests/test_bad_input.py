@@ -48,6 +48,17 @@ def _run(args, capsys, code=2):
 
 @pytest.mark.parametrize("edit, message", [
     (("nx = 4", "nx = nan"), "grid.nx: expected an integer, got nan"),
+    (('config = "clamp"', 'config = "clamp"\n[lighting]\nradiance = [1.0, 0.0, 1.0]'),
+     "lighting.radiance: each channel must lie in (0, 1e+06], got [1.0, 0.0, 1.0]"),
+    (('config = "clamp"', 'config = "clamp"\n[lighting]\nradiance = [1e308, 1e308, 1e308]'),
+     "lighting.radiance: values must lie in [0, 1e+06]"),
+    (("elevation_deg = 45.0", "elevation_deg = 1e-300"), "views[0].elevation_deg: 1e-300 is outside the valid range [0.5, 90]"),
+    (("extent_mm = 4.0", 'projection = "perspective"\ndistance_mm = 0.001\nfov_deg = 20.0'),
+     "views[0].distance_mm: 0.001 puts the eye inside the print"),
+    (("extent_mm = 4.0", "extent_mm = 1e308"), "views[0].extent_mm: 1e+308 is outside the valid range (0, 1e+06]"),
+    (("resolution = [16, 16]", "resolution = [8192, 4096]"), "views: 33554432 pixels in all; at most 16777216"),
+    (('config = "clamp"', 'config = "clamp"\n[finetune]\nheight_gradient = "projective"'),
+     "finetune.height_gradient: 'projective' moves heights through the perspective views, and this scene has none"),
     (("resolution = [16, 16]", "resolution = [16, inf]"), "views[0].resolution: expected an integer, got inf"),
     (("background = [0.0, 0.0, 0.0]", 'background = "black"'), "render.background: expected an array, got 'black'"),
     (('config = "clamp"', "config = 3"), "design.config: expected a string, got 3"),
@@ -285,6 +296,10 @@ def test_an_npz_whose_members_are_not_arrays(files, capsys):
     (('name = "polyjet-j850"', "name = 3"), "name: expected a string, got 3"),
     (("build_volume_mm = [490.0, 390.0, 200.0]", "build_volume_mm = [0.05, 0.05, 200.0]"),
      "build_volume_mm: 0.05 x 0.05 mm across is less than min_feature_mm (0.1 mm): no bar fits"),
+    (("layer_height_mm = 0.014", "layer_height_mm = 1e-320"),
+     "layer_height_mm: 1e-320 is neither 0 (none) nor in [0.0001, 10] mm"),
+    (("mean_free_path_mm = 0.05", "mean_free_path_mm = 1e-300"), "mean_free_path_mm: 1e-300 is outside the valid range [0.0001, "),
+    (("color_shell_mm = 0.5", "color_shell_mm = 1e308"), "color_shell_mm: 1e+308 is outside the valid range [0.0001, 1e+06]"),
 ])
 def test_impossible_printer_profiles_name_the_profile_and_the_key(files, capsys, edit, message):
     from vdinv.printers import _shipped

@@ -25,6 +25,8 @@ def test_round_trip(tmp_path):
     (dict(heights=np.ones((2, 2)), colors=np.zeros((2, 3, 3)), pitch_mm=0.5), "colors: axis 1 must have length 2"),
     (dict(heights=np.ones((2, 2)), colors=np.full((2, 2, 3), 1.5), pitch_mm=0.5), r"colors: values must lie in \[0, 1\]"),
     (dict(heights=np.ones((2, 2)), colors=np.zeros((2, 2, 3)), pitch_mm=0.0), "pitch_mm: 0.0 is outside"),
+    (dict(heights=np.full((2, 2), 1e300), colors=np.zeros((2, 2, 3)), pitch_mm=0.5),
+     r"heights: values must lie in \[0, 10000\], got \[1e\+300, 1e\+300\]"),
     (dict(heights=np.ones((2, 2)), colors=np.zeros((2, 2, 3)), pitch_mm=1e308),
      r"pitch_mm: 1e\+308 is outside the valid range \(0, 100\]"),
     (dict(heights=np.ones((2, 2)), colors=np.zeros((2, 2, 3))), "pitch_mm: missing"),

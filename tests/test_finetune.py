@@ -279,3 +279,13 @@ def test_bad_input_exits_2(tmp_path, capsys):
     scene_file, design = _gloss(tmp_path)
     assert main(["finetune", str(design), str(scene_file), "--iterations", "0", "--out", str(tmp_path / "o")]) == 2
     assert "--iterations" in capsys.readouterr().err
+
+
+def test_a_design_taller_than_the_scene_allows_is_refused_before_fine_tuning(tmp_path):
+    """Fine-tuning keeps heights within grid.max_height_mm; a taller design would be cut down silently."""
+    sc = scene("orthographic")
+    tall = Design(np.full((6, 8), 3.0), np.full((6, 8, 3), 0.5), 0.5)
+    with pytest.raises(InputError, match=r"^design: bars up to 3 mm, and fine-tuning keeps heights within the "
+                                         r"scene's grid.max_height_mm \(2 mm\)"):
+        finetune(sc, tall, load_printer("polyjet-j850"), tmp_path / "out")
+    assert not (tmp_path / "out").exists()

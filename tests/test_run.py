@@ -120,3 +120,21 @@ def test_a_folder_of_an_earlier_run_is_cleared_and_one_of_another_scene_refused(
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "--out" in err and "'figure1-rgb'" in err
     assert sorted(p.name for p in other.iterdir()) == ["check", "config.json"]
+
+
+def test_a_stage_counts_as_done_only_while_its_outputs_are_there_and_readable(tmp_path):
+    """A resumed run redoes a stage whose files went missing or were damaged (and so every stage
+    after it) instead of reusing it, or stopping with an internal error when it reads them."""
+    from vdinv.run_stage import _done
+
+    folder = tmp_path / "stage"
+    folder.mkdir()
+    (folder / "stage.json").write_text(json.dumps({"stage": "x", "key": "k", "seconds": 1.0}))
+    assert not _done(folder, "k", "design")  # the design file is gone
+    (folder / "design.npz").write_bytes(b"")
+    assert _done(folder, "k", "design") and not _done(folder, "another key", "design")
+    for text, done in (("{bad", False), ("[]", False), ('{"printable": "yes"}', False), ('{"printable": true}', True)):
+        (folder / "printability.json").write_text(text)
+        assert _done(folder, "k", "printability") is done, text
+    (folder / "check.json").write_text('{"views": []}')
+    assert not _done(folder, "k", "check")

@@ -24,6 +24,8 @@ from vdinv.errors import InputError, check_array, check_choice, check_number
 
 PROJECTIONS = ("orthographic", "perspective")
 PROJECTION_KEYS = {"orthographic": ("extent_mm",), "perspective": ("distance_mm", "fov_deg")}  # what each needs
+MIN_ELEVATION_DEG = 0.5  # a view closer to the horizon than this sees the plate edge-on (and its white reference black)
+MAX_DISTANCE_MM = 1e6  # a kilometre: the farthest eye, the widest orthographic image
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -41,7 +43,7 @@ class View:
 
     def __post_init__(self) -> None:
         check_number("azimuth_deg", self.azimuth_deg, -360.0, 360.0)
-        check_number("elevation_deg", self.elevation_deg, 0.0, 90.0, lo_open=True)
+        check_number("elevation_deg", self.elevation_deg, MIN_ELEVATION_DEG, 90.0)
         check_choice("projection", self.projection, PROJECTIONS)
         if len(self.resolution) != 2:
             raise InputError("resolution", f"expected [width, height], got {self.resolution!r}")
@@ -52,13 +54,13 @@ class View:
                 raise InputError(name, f"a{'n' * (self.projection == 'orthographic')} {self.projection} view needs {name}"
                                        + (", the image width in mm" if name == "extent_mm" else ""))
         if self.extent_mm is not None:  # checked whichever the projection: a library caller may give all three
-            check_number("extent_mm", self.extent_mm, 0.0, lo_open=True)
+            check_number("extent_mm", self.extent_mm, 0.0, MAX_DISTANCE_MM, lo_open=True)
         if self.distance_mm is not None:
-            check_number("distance_mm", self.distance_mm, 0.0, lo_open=True)
+            check_number("distance_mm", self.distance_mm, 0.0, MAX_DISTANCE_MM, lo_open=True)
         if self.fov_deg is not None:
             check_number("fov_deg", self.fov_deg, 0.0, 180.0, lo_open=True, hi_open=True)
         if self.target_mm is not None:
-            check_array("target_mm", self.target_mm, ndim=1, shape={0: 3})
+            check_array("target_mm", self.target_mm, ndim=1, lo=-MAX_DISTANCE_MM, hi=MAX_DISTANCE_MM, shape={0: 3})
 
     @property
     def width(self) -> int:

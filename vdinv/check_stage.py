@@ -156,9 +156,9 @@ def check(scene: Scene, design: Design, printer: Printer, settings: CheckSpec, o
         for i, (target, mask) in enumerate(zip(targets, masks)):
             t0 = time.perf_counter()
             white = white_level(mitsuba_view(white_scene, i, settings.spp, settings.seed, on_pass=lambda: bar.update(1)),
-                                mask)
+                                mask, f"views[{i}]")
             render = normalised(mitsuba_view(mi_scene, i, settings.spp, settings.seed, on_pass=lambda: bar.update(1)),
-                                white, background)
+                                white, background, f"views[{i}]")
             meta = {"scene": scene.name, "view": i, "spp": settings.spp, "variant": mi.variant(), "seed": settings.seed,
                     "tier": settings.tier, "printer": printer.name}
             gamut_target = gamut_map(target, printer.primaries)

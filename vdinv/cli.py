@@ -586,9 +586,14 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(args: argparse.Namespace) -> int:
+    import numpy as np
+
     try:
         check_out_dir(getattr(args, "out", None))
-        return args.run(args)
+        # numpy's overflow and division warnings would break the one-line contract; what they warn of
+        # is refused by the checks on the results (VDINV_DEBUG=1 shows them)
+        with np.errstate(all="warn" if os.environ.get("VDINV_DEBUG") else "ignore"):
+            return args.run(args)
     except InputError as err:
         print(f"vdinv {args.command}: error: {err}", file=sys.stderr)
         return 2

@@ -14,6 +14,7 @@ from vdinv.io import atomic_write
 
 KEYS = ("heights", "colors", "pitch_mm", "face_colors")
 MAX_PITCH_MM = 100.0  # bars 10 cm wide are a typo, not a design (and the printers' pixel counts overflow)
+MAX_HEIGHT_MM = 10_000.0  # bars 10 m tall likewise (and their numbers would fill a message)
 
 
 @dataclass(frozen=True)
@@ -28,7 +29,7 @@ class Design:
     face_colors: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        h = check_array("heights", self.heights, ndim=2, lo=0.0)
+        h = check_array("heights", self.heights, ndim=2, lo=0.0, hi=MAX_HEIGHT_MM)
         if h.size == 0:
             raise InputError("heights", "the grid needs at least one bar")
         ny, nx = h.shape

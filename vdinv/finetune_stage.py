@@ -130,6 +130,10 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
     from vdinv.predict_stage import check_fits, object_masks
 
     check_fits(design, scene)
+    if design.heights.max() > scene.grid.max_height_mm:
+        raise InputError("design", f"bars up to {design.heights.max():.4g} mm, and fine-tuning keeps heights within "
+                                   f"the scene's grid.max_height_mm ({scene.grid.max_height_mm:g} mm): design it for "
+                                   "this scene")
     withdraw(out / "finetune.json")
     spec = scene.finetune
     started = time.perf_counter()
@@ -197,7 +201,7 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
             if state["it"] % spec.checkpoint_every == 0 or state["it"] == spec.iterations:
                 _save(ckpt_path, state, key)  # the last too: export and the after check can be interrupted
     colors = np.clip(model.colors(state["logits"]), 0.0, 1.0)  # convex mixes: in [0, 1] but for rounding
-    heights = printed_heights(state["heights"], printer)
+    heights = printed_heights(state["heights"], printer, max_mm=top)
     refined = Design(heights, colors[:, :, 0] if per_face else colors, design.pitch_mm, colors if per_face else None)
     save(refined, out / "design.npz")
     export(refined, printer, "3mf", out / "mesh")

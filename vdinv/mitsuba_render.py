@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vdinv.errors import InputError
 from vdinv.mitsuba_env import mitsuba
 
 PASS_SPP = 16
@@ -62,14 +63,23 @@ def passes(spp: int) -> int:
     return -(-spp // PASS_SPP)
 
 
-def normalised(render: Render, white: np.ndarray, background: np.ndarray) -> np.ndarray:
-    """The render divided by the white level ``white`` (3,), over a uniform ``background`` (linear
-    RGB)."""
-    return render.rgb / np.asarray(white) + (1.0 - render.alpha)[..., None] * np.asarray(background)
+def normalised(render: Render, white: np.ndarray, background: np.ndarray, view: str) -> np.ndarray:
+    """The render of ``view`` (its name in messages) divided by the white level ``white`` (3,), over
+    a uniform ``background`` (linear RGB); a render that is not finite is an error naming the view."""
+    image = render.rgb / np.asarray(white) + (1.0 - render.alpha)[..., None] * np.asarray(background)
+    if not np.all(np.isfinite(image)):
+        raise InputError(view, "the Mitsuba render holds values that are not finite (is the eye inside the "
+                               "print, or a printer length degenerate?)")
+    return image
 
 
-def white_level(white: Render, mask: np.ndarray) -> np.ndarray:
-    """Per-channel level (3,) of a white-reference render over the object's pixels (all pixels
-    where ``mask`` is empty)."""
+def white_level(white: Render, mask: np.ndarray, view: str) -> np.ndarray:
+    """Per-channel level (3,) of the white-reference render of ``view`` (its name in messages) over
+    the object's pixels (all pixels where ``mask`` is empty); one that is black or not finite is an
+    error naming the view, as nothing could be divided by it."""
     pixels = white.rgb[mask] if mask.any() else white.rgb.reshape(-1, 3)
-    return pixels.mean(axis=0)
+    level = pixels.mean(axis=0)
+    if not (np.all(np.isfinite(level)) and level.min() > 0.0):
+        raise InputError(view, f"the white reference renders {[float(v) for v in level]} under the scene's light; "
+                               "every channel must be lit (see lighting and the view's elevation)")
+    return level

@@ -35,9 +35,11 @@ def snap_heights(heights: np.ndarray, layer_mm: float, max_mm: float = np.inf) -
     return np.where(heights <= max_mm, np.minimum(snapped, top), snapped)
 
 
-def printed_heights(heights: np.ndarray, printer: Printer) -> np.ndarray:
-    """The heights (mm) ``printer`` prints: :func:`snap_heights` to its layers and its maximum height."""
-    return snap_heights(heights, printer.layer_height_mm, printer.max_height_mm)
+def printed_heights(heights: np.ndarray, printer: Printer, max_mm: float | None = None) -> np.ndarray:
+    """The heights (mm) ``printer`` prints: :func:`snap_heights` to its layers and within its
+    maximum height, and within ``max_mm`` (mm) too when given."""
+    top = printer.max_height_mm if max_mm is None else min(max_mm, printer.max_height_mm)
+    return snap_heights(heights, printer.layer_height_mm, top)
 
 
 def check(design: Design, printer: Printer, *, border_mm: float = 0.0) -> list[Finding]:

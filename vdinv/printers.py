@@ -21,6 +21,8 @@ from vdinv.errors import InputError, check_array, check_choice, check_number
 
 TECHNOLOGIES = ("ideal", "polyjet", "fdm", "other")
 MAX_FEATURE_MM = 10.0  # no printer resolves, layers or bleeds over more than this (mm): a larger value is a typo
+MIN_LENGTH_MM = 1e-4  # 0.1 um: a shorter length than this is a typo (and overflows the layer and voxel counts)
+MAX_LENGTH_MM = 1e6  # a kilometre: the largest build volume, scattering length or shell depth taken
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -59,11 +61,13 @@ class Printer:
         if not isinstance(self.name, str) or not self.name:
             raise InputError("name", "a non-empty string is required")
         check_choice("technology", self.technology, TECHNOLOGIES)
-        for key in ("xy_addressability_mm", "layer_height_mm", "lateral_bleed_mm"):
-            check_number(key, getattr(self, key), 0.0, MAX_FEATURE_MM)
+        for key in ("xy_addressability_mm", "layer_height_mm", "lateral_bleed_mm"):  # 0: no limit, no bleed
+            value = check_number(key, getattr(self, key), 0.0, MAX_FEATURE_MM)
+            if 0.0 < value < MIN_LENGTH_MM:
+                raise InputError(key, f"{value!r} is neither 0 (none) nor in [{MIN_LENGTH_MM:g}, {MAX_FEATURE_MM:g}] mm")
         for key in ("max_height_mm", "mean_free_path_mm", "color_shell_mm"):
-            check_number(key, getattr(self, key), 0.0, lo_open=True)
-        check_array("build_volume_mm", self.build_volume_mm, ndim=1, lo=1e-9, shape={0: 3})
+            check_number(key, getattr(self, key), MIN_LENGTH_MM, MAX_LENGTH_MM)
+        check_array("build_volume_mm", self.build_volume_mm, ndim=1, lo=MIN_LENGTH_MM, hi=MAX_LENGTH_MM, shape={0: 3})
         build_z = float(self.build_volume_mm[2])
         check_number("min_feature_mm", self.min_feature_mm, self.xy_addressability_mm, MAX_FEATURE_MM)  # >= a pixel
         if min(self.build_volume_mm[:2]) < self.min_feature_mm:

@@ -34,7 +34,8 @@ import numpy as np
 from vdinv import __version__
 from vdinv.config import digest, source_digest, to_mapping
 from vdinv.designs import load
-from vdinv.io import write_json
+from vdinv.errors import InputError, check_choice
+from vdinv.io import read_json, write_json
 from vdinv.materials import DIFFERENTIABLE_TIER
 from vdinv.printers import Printer
 from vdinv.scenes import Scene
@@ -77,8 +78,6 @@ def _claim(out: Path, scene: Scene, key: str, log: _Log) -> None:
     """Makes ``out`` this run's folder: refuses the run folder of another scene, and removes the
     stage folders of an earlier run of this scene with another key (an unreadable ``config.json``
     leaves the stages' own markers to decide)."""
-    from vdinv.errors import InputError
-
     try:
         previous = json.loads((out / "config.json").read_text())
         name, found = previous["scene"]["name"], previous["key"]
@@ -95,14 +94,46 @@ def _claim(out: Path, scene: Scene, key: str, log: _Log) -> None:
             log(f"removed the stages of an earlier run with another key ({found[:8]}): {', '.join(stale)}")
 
 
-def _done(folder: Path, key: str) -> bool:
-    """Whether the stage in ``folder`` finished for this run; an unreadable marker means it did not."""
+STAGE_OUTPUTS = {"design": ("design.npz",), "export": ("design.3mf", "design-texture.3mf", "design.glb"),
+                 "printability": ("printability.json",), "check": ("check.json",),
+                 "finetune": ("finetune.json", "design.npz"),
+                 "gallery": tuple(f"oblique_{k}.png" for k in range(len(GALLERY_AZIMUTHS)))}
+
+
+def _printable(folder: Path) -> bool | None:
+    """The verdict of a printability stage's ``printability.json``; None when it is missing or damaged."""
+    try:
+        record = read_json(folder / "printability.json")
+    except InputError:
+        return None
+    return record["printable"] if record is not None and isinstance(record.get("printable"), bool) else None
+
+
+def _passed(path: Path) -> bool | None:
+    """The verdict of a check's ``check.json``; None when it is missing or damaged."""
+    from vdinv.check_stage import read_check
+
+    try:
+        return read_check(path)["pass"] if path.is_file() else None
+    except InputError:
+        return None
+
+
+def _done(folder: Path, key: str, stage: str) -> bool:
+    """Whether ``stage`` in ``folder`` finished for this run and its outputs are still there (and,
+    for the verdicts that later stages read, readable); an unreadable marker means it did not."""
     marker = folder / "stage.json"
     try:
         record = json.loads(marker.read_text()) if marker.is_file() else None
     except (json.JSONDecodeError, UnicodeDecodeError):
         return False
-    return isinstance(record, dict) and record.get("key") == key
+    if not (isinstance(record, dict) and record.get("key") == key):
+        return False
+    if not all((folder / name).is_file() for name in STAGE_OUTPUTS.get(stage, ())):
+        return False
+    if stage == "printability":
+        return _printable(folder) is not None
+    return stage != "check" or _passed(folder / "check.json") is not None
 
 
 def gallery(scene: Scene, design, printer: Printer, out: Path, *, spp: int) -> list[Path]:
@@ -128,8 +159,9 @@ def gallery(scene: Scene, design, printer: Printer, out: Path, *, spp: int) -> l
                                                                               printer.base_thickness_mm), spp=spp))
     paths = []
     for i in range(len(views)):
-        white = white_level(render_view(white_scene, i, spp, 0), np.zeros((GALLERY_PIXELS, GALLERY_PIXELS), bool))
-        image = normalised(render_view(mi_scene, i, spp, 0), white, np.asarray(scene.render.background))
+        name = f"gallery view {i}"
+        white = white_level(render_view(white_scene, i, spp, 0), np.zeros((GALLERY_PIXELS, GALLERY_PIXELS), bool), name)
+        image = normalised(render_view(mi_scene, i, spp, 0), white, np.asarray(scene.render.background), name)
         write_view(out / f"oblique_{i}", image, {"scene": scene.name, "azimuth_deg": GALLERY_AZIMUTHS[i], "spp": spp})
         paths.append(out / f"oblique_{i}.png")
     return paths
@@ -140,8 +172,6 @@ def run(scene: Scene, printer: Printer, out: Path, *, command: str, stages: tupl
     """Run (or resume) the ``stages`` (in :data:`STAGES` order; the report always runs); returns
     ``{"stages": {name: "done" | "reused" | "skipped"}, "pass": bool | None, "printable": bool}``,
     ``pass`` from the last fidelity check that ran."""
-    from vdinv.errors import check_choice
-
     for s in stages:
         check_choice("stages", s, STAGES)
     from vdinv.check_stage import check, settings_for
@@ -173,11 +203,11 @@ def run(scene: Scene, printer: Printer, out: Path, *, command: str, stages: tupl
             status[stage] = "skipped"
             log(f"{stage}: skipped (the design is unprintable on {printer.name})")
             continue
-        if not redo and stage != "report" and _done(folder, key):
+        if not redo and stage != "report" and _done(folder, key, stage):
             status[stage] = "reused"
             log(f"{stage}: reused")
             if stage == "printability":
-                summary["printable"] = json.loads((folder / "printability.json").read_text())["printable"]
+                summary["printable"] = _printable(folder)
             continue
         redo = True
         log(f"{stage}: started")
@@ -210,7 +240,7 @@ def run(scene: Scene, printer: Printer, out: Path, *, command: str, stages: tupl
         status[stage] = "done"
         log(f"{stage}: done in {seconds:.1f} s")
     for final in (out / "finetune" / "after" / "check.json", out / "check" / "check.json"):
-        if final.is_file():
-            summary["pass"] = json.loads(final.read_text())["pass"]
+        if _passed(final) is not None:
+            summary["pass"] = _passed(final)
             break
     return {"stages": status, **summary}

@@ -25,10 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
-from vdinv.cameras import PROJECTION_KEYS, View
+from vdinv.cameras import MAX_DISTANCE_MM, PROJECTION_KEYS, View, frame
 from vdinv.config import INTERNAL, from_mapping, read_toml
 from vdinv.design3d import HeightfieldProblem
-from vdinv.designs import MAX_PITCH_MM
+from vdinv.designs import MAX_HEIGHT_MM, MAX_PITCH_MM
 from vdinv.errors import InputError, check_array, check_choice, check_number
 from vdinv.heightfield import Canvas
 from vdinv.losses import LOSSES
@@ -44,6 +44,8 @@ LIGHTS = ("environment", "area")
 SCENE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
 SEED_MAX = 2**32 - 1  # Mitsuba's sampler seeds are 32-bit
 HEIGHT_GRADIENTS = ("projective", "analytic")
+MAX_RADIANCE = 1e6  # only the light's shape matters (renders are divided by a white reference)
+MAX_PIXELS = 2**24  # the views' pixels in all: the analytic renderer needs about 0.5 kB each (8 GiB here)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -58,7 +60,7 @@ class GridSpec:
         check_number("grid.nx", self.nx, 1, 4096, integer=True)
         check_number("grid.ny", self.ny, 1, 4096, integer=True)
         check_number("grid.pitch_mm", self.pitch_mm, 0.0, MAX_PITCH_MM, lo_open=True)
-        check_number("grid.max_height_mm", self.max_height_mm, 0.0, lo_open=True)
+        check_number("grid.max_height_mm", self.max_height_mm, 0.0, MAX_HEIGHT_MM, lo_open=True)
         check_choice("grid.colors", self.colors, COLOR_MODES)
 
 
@@ -201,12 +203,15 @@ class LightingSpec:
 
     def __post_init__(self) -> None:
         check_choice("lighting.kind", self.kind, LIGHTS)
-        check_array("lighting.radiance", self.radiance, ndim=1, lo=0.0, shape={0: 3})
+        radiance = check_array("lighting.radiance", self.radiance, ndim=1, lo=0.0, hi=MAX_RADIANCE, shape={0: 3})
+        if radiance.min() <= 0.0:  # the white reference would be black in that channel: nothing to divide by
+            raise InputError("lighting.radiance", f"each channel must lie in (0, {MAX_RADIANCE:g}], got "
+                                                  f"{[float(v) for v in radiance]}")
         check_number("lighting.azimuth_deg", self.azimuth_deg, -360.0, 360.0)
         check_number("lighting.elevation_deg", self.elevation_deg, 0.0, 90.0, lo_open=True)
-        check_number("lighting.distance_mm", self.distance_mm, 0.0, lo_open=True)
-        check_number("lighting.size_mm", self.size_mm, 0.0, lo_open=True)
-        check_number("lighting.ambient", self.ambient, 0.0)
+        check_number("lighting.distance_mm", self.distance_mm, 0.0, MAX_DISTANCE_MM, lo_open=True)
+        check_number("lighting.size_mm", self.size_mm, 0.0, MAX_DISTANCE_MM, lo_open=True)
+        check_number("lighting.ambient", self.ambient, 0.0, MAX_RADIANCE)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -289,6 +294,28 @@ class Scene:
             raise InputError("views", "at least one [[views]] table is required")
         check_number("design.ridge_view", self.design.ridge_view, 0, len(self.views) - 1, integer=True)
         self.ridge_lines()
+        pixels = sum(v.camera().width * v.camera().height for v in self.views)
+        if pixels > MAX_PIXELS:
+            raise InputError("views", f"{pixels} pixels in all; at most {MAX_PIXELS} (the analytic renderer needs "
+                                      "about 0.5 kB of memory per pixel): lower the resolutions")
+        for i, v in enumerate(self.views):
+            self._check_eye(i, v.camera())
+        f = self.finetune
+        if f.height_gradient == "projective" and f.color_iterations < f.iterations and \
+                not any(v.projection == "perspective" for v in self.views):
+            raise InputError("finetune.height_gradient", "'projective' moves heights through the perspective views, "
+                                                         "and this scene has none: use 'analytic'")
+
+    def _check_eye(self, i: int, view: View) -> None:
+        """A perspective eye inside the print's box (the grid, up to ``grid.max_height_mm``) sees nothing."""
+        if view.projection != "perspective":
+            return
+        f = frame(view, self.size_mm)
+        eye = f.target - view.distance_mm * f.forward
+        (w, d), top = self.size_mm, self.grid.max_height_mm
+        if 0.0 <= eye[0] <= w and 0.0 <= eye[1] <= d and eye[2] <= top:
+            raise InputError(f"views[{i}].distance_mm", f"{view.distance_mm:g} puts the eye inside the print, at "
+                                                        f"({eye[0]:.3g}, {eye[1]:.3g}, {eye[2]:.3g}) mm; move it out")
 
     @property
     def size_mm(self) -> tuple[float, float]:
