@@ -198,3 +198,11 @@ def test_default_scene_is_packaged():
     scene = _scene(None)
     assert scene.name == "figure1-rgb" and len(scene.views) == 3
     assert load_scene(Path(__file__).parents[1] / "scenes" / "figure1-rgb.toml").views == scene.views
+
+
+def test_resume_without_a_checkpoint_says_it_starts_afresh(tmp_path, capsys):
+    scene_file = write_scene(tmp_path / "tiny.toml", "bar")
+    out = tmp_path / "out"
+    assert main(["design", str(scene_file), "--out", str(out), "--resume", "--steps", "2"]) == 0
+    assert f"--resume: no checkpoint.npz in {out}; starting from the beginning" in capsys.readouterr().out
+    assert (out / "design.npz").is_file()

@@ -93,12 +93,19 @@ def _print_metrics(metrics: dict, out: Path) -> None:
     print(f"mean {o['mean_delta_e_2000']:.2f}, worst view {o['worst_view_mean_delta_e_2000']:.2f}; wrote {out}")
 
 
+def _no_checkpoint(args: argparse.Namespace, name: str) -> None:
+    """Say so when ``--resume`` finds no checkpoint ``name`` in ``--out``: the run starts afresh."""
+    if args.resume and not (Path(args.out) / name).is_file():
+        print(f"--resume: no {name} in {args.out}; starting from the beginning")
+
+
 def _design(args: argparse.Namespace) -> int:
-    from vdinv.design_stage import design
+    from vdinv.design_stage import CHECKPOINT, design
 
     scene = _scene(args.scene)
     steps = None if args.steps is None else int(check_number("--steps", args.steps, 1, integer=True))
     out = Path(args.out)
+    _no_checkpoint(args, CHECKPOINT)
     _, metrics = design(scene, out, resume=args.resume, steps=steps)
     _print_metrics(metrics, out)
     return 0
@@ -182,7 +189,7 @@ def _finetune(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from vdinv.finetune_stage import finetune
+    from vdinv.finetune_stage import CHECKPOINT, finetune
 
     scene = _scene(args.scene)
     if args.iterations is not None:
@@ -191,7 +198,9 @@ def _finetune(args: argparse.Namespace) -> int:
                                                 color_iterations=min(scene.finetune.color_iterations, iterations)))
     spp = None if args.check_spp is None else int(check_number("--check-spp", args.check_spp, 1, 65536, integer=True))
     out = Path(args.out)
-    result = finetune(scene, _design_for(args.design, scene), _printer_of(args, scene), out, check_spp=spp,
+    design = _design_for(args.design, scene)
+    _no_checkpoint(args, CHECKPOINT)
+    result = finetune(scene, design, _printer_of(args, scene), out, check_spp=spp,
                       resume=args.resume)
     print("view  before mean dE00  after mean dE00  change")
     for v in result["views"]:

@@ -32,6 +32,8 @@ from vdinv.predict_stage import object_masks, predict
 from vdinv.printers import Printer
 from vdinv.scenes import Scene
 
+CHECKPOINT = "checkpoint.npz"  # in the output folder
+
 
 def run_key(scene: Scene, settings: OptimizerSettings) -> str:
     """A hash of everything that determines the design run, the gamut mode's palette included (the
@@ -102,7 +104,7 @@ def design(scene: Scene, out: Path, *, resume: bool = False, steps: int | None =
                             ridge_width=scene.design.ridge_width, ridge_lines=scene.ridge_lines(),
                             pitch_mm=scene.grid.pitch_mm)
     key = run_key(scene, settings)
-    ckpt_path = out / "checkpoint.npz"
+    ckpt_path = out / CHECKPOINT
     start = _load_checkpoint(ckpt_path, key, settings, (h0, c0), refine) if resume else None
     out.mkdir(parents=True, exist_ok=True)
     withdraw(out / "metrics.json")

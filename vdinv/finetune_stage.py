@@ -44,6 +44,7 @@ from vdinv.printability import printed_heights
 from vdinv.printers import Printer
 from vdinv.scenes import SEED_MAX, Scene
 
+CHECKPOINT = "finetune_checkpoint.npz"  # in the output folder
 WEIGHT_FLOOR = 1e-3  # convex weights start at least this large, so no logit starts saturated
 
 
@@ -139,7 +140,7 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
     started = time.perf_counter()
     settings = settings_for(scene, tier=DIFFERENTIABLE_TIER, spp=check_spp)
     key = _key(scene, design, printer, settings.spp)
-    ckpt_path = out / "finetune_checkpoint.npz"
+    ckpt_path = out / CHECKPOINT
     logits = initial_logits(design.render_colors, printer.primaries)
     state = _load(ckpt_path, key, design.heights.shape, logits.shape, spec.iterations) if resume else None
     before_dir = before or out / "before"

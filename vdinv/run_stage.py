@@ -175,9 +175,9 @@ def run(scene: Scene, printer: Printer, out: Path, *, command: str, stages: tupl
     for s in stages:
         check_choice("stages", s, STAGES)
     from vdinv.check_stage import check, settings_for
-    from vdinv.design_stage import design as design_stage
+    from vdinv.design_stage import CHECKPOINT as DESIGN_CHECKPOINT, design as design_stage
     from vdinv.exports import export
-    from vdinv.finetune_stage import finetune
+    from vdinv.finetune_stage import CHECKPOINT as FINETUNE_CHECKPOINT, finetune
     from vdinv.predict_stage import object_masks
     from vdinv.printability import check as printability
     from vdinv.report import write_report
@@ -213,7 +213,7 @@ def run(scene: Scene, printer: Printer, out: Path, *, command: str, stages: tupl
         log(f"{stage}: started")
         t0 = time.perf_counter()
         if stage == "design":
-            design_stage(scene, folder, resume=(folder / "checkpoint.npz").is_file(), progress=progress)
+            design_stage(scene, folder, resume=(folder / DESIGN_CHECKPOINT).is_file(), progress=progress)
         elif stage == "export":
             for fmt in ("3mf", "glb"):
                 export(load(out / "design" / "design.npz"), printer, fmt, folder)
@@ -227,7 +227,7 @@ def run(scene: Scene, printer: Printer, out: Path, *, command: str, stages: tupl
         elif stage == "finetune":
             reuse = out / "check" if settings.tier == DIFFERENTIABLE_TIER else None  # it is finetune's before check
             finetune(scene, load(out / "design" / "design.npz"), printer, folder, before=reuse,
-                     resume=(folder / "finetune_checkpoint.npz").is_file(), progress=progress)
+                     resume=(folder / FINETUNE_CHECKPOINT).is_file(), progress=progress)
         elif stage == "gallery":
             final = out / "finetune" / "design.npz"
             gallery(scene, load(final if final.is_file() else out / "design" / "design.npz"), printer, folder,
