@@ -48,6 +48,14 @@ def _run(args, capsys, code=2):
 
 @pytest.mark.parametrize("edit, message", [
     (("nx = 4", "nx = nan"), "grid.nx: expected an integer, got nan"),
+    (('config = "clamp"', 'config = "clamp"\n[lighting]\nkind = "area"\nelevation_deg = 0.3'),
+     "lighting.elevation_deg: 0.3 is outside the valid range [0.5, 90]"),
+    (('config = "clamp"', 'config = "clamp"\n[lighting]\nkind = "area"\nelevation_deg = 90.0\ndistance_mm = 0.5'),
+     "lighting.distance_mm: 0.5 puts the light inside the print, at (1, 1, 0.5) mm"),
+    (('config = "clamp"', 'config = "clamp"\n[lighting]\nkind = "area"\nsize_mm = 1e-300'),
+     "lighting.size_mm: 1e-300 is outside the valid range [0.01, 1e+06]"),
+    (('config = "clamp"', 'config = "clamp"\n[design.optimizer]\nsteps = 1000000000'),
+     "design.optimizer.steps: 1000000000 is outside the valid range [1, 1e+06]"),
     (('config = "clamp"', 'config = "clamp"\n[lighting]\nradiance = [1.0, 0.0, 1.0]'),
      "lighting.radiance: each channel must lie in (0, 1e+06], got [1.0, 0.0, 1.0]"),
     (('config = "clamp"', 'config = "clamp"\n[lighting]\nradiance = [1e308, 1e308, 1e308]'),

@@ -17,7 +17,9 @@ def test_help_lists_the_subcommands(capsys):
 
 @pytest.mark.parametrize("args, message", [
     (["--setup", "missing.toml"], "error: missing.toml: file not found"),
-    (["--workers", "0"], "error: --workers: 0 is outside the valid range [1, inf]"),
+    (["--workers", "0"], "error: --workers: 0 is outside the valid range [1, 256]"),
+    (["--workers", "100000"], "error: --workers: 100000 is outside the valid range [1, 256]"),
+    (["--scheduler", "local:\u00b2"], "error: --scheduler: expected tcp://HOST:PORT"),
 ])
 def test_bad_input_gives_one_line_and_exit_code_2(tmp_path, capsys, args, message):
     assert main(["ablation", "--quick", "--out", str(tmp_path / "out"), *args]) == 2
@@ -116,3 +118,15 @@ def test_commands_with_a_scene_take_its_printer_unless_told(tmp_path):
         assert (_printer_of(args, gamut).name, _printer_of(args, scene).name) == ("fdm-4color", "polyjet-j850")
         assert _printer_of(parser().parse_args([*command, "--printer", "ideal"]), gamut).name == "ideal"
     assert parser().parse_args(["suite", "scenes", "--out", "o"]).printer == "polyjet-j850"
+
+
+def test_a_file_where_a_folder_belongs_and_a_step_count_past_the_cap_are_one_line(tmp_path, capsys):
+    scene = tmp_path / "s.toml"
+    scene.write_text("name = 'x'\n")
+    for args, message in ((["design", "scenes/figure1-rgb.toml", "--out", str(tmp_path / "o"), "--steps", "1000000000"],
+                           "vdinv design: error: --steps: 1000000000 is outside the valid range [1, 1e+06]"),
+                          (["report", str(scene)], f"vdinv report: error: {scene}: a file, not a run folder"),
+                          (["suite", str(scene), "--out", str(tmp_path / "o")],
+                           f"vdinv suite: error: {scene}: a file, not a folder of scenes")):
+        assert main(args) == 2
+        assert capsys.readouterr().err.strip() == message

@@ -125,16 +125,23 @@ def test_a_folder_of_an_earlier_run_is_cleared_and_one_of_another_scene_refused(
 def test_a_stage_counts_as_done_only_while_its_outputs_are_there_and_readable(tmp_path):
     """A resumed run redoes a stage whose files went missing or were damaged (and so every stage
     after it) instead of reusing it, or stopping with an internal error when it reads them."""
+    from vdinv.check_stage import check_files
     from vdinv.run_stage import _done
 
     folder = tmp_path / "stage"
     folder.mkdir()
     (folder / "stage.json").write_text(json.dumps({"stage": "x", "key": "k", "seconds": 1.0}))
-    assert not _done(folder, "k", "design")  # the design file is gone
     (folder / "design.npz").write_bytes(b"")
-    assert _done(folder, "k", "design") and not _done(folder, "another key", "design")
+    assert not _done(folder, "k", "design", 1)  # its metrics.json is gone
+    (folder / "metrics.json").write_text("{bad")
+    assert not _done(folder, "k", "design", 1)
+    (folder / "metrics.json").write_text("{}")
+    assert _done(folder, "k", "design", 1) and not _done(folder, "another key", "design", 1)
     for text, done in (("{bad", False), ("[]", False), ('{"printable": "yes"}', False), ('{"printable": true}', True)):
         (folder / "printability.json").write_text(text)
-        assert _done(folder, "k", "printability") is done, text
+        assert _done(folder, "k", "printability", 1) is done, text
+    for name in check_files(2)[1:]:
+        (folder / name).parent.mkdir(exist_ok=True)
+        (folder / name).write_bytes(b"")
     (folder / "check.json").write_text('{"views": []}')
-    assert not _done(folder, "k", "check")
+    assert not _done(folder, "k", "check", 2)  # a check.json without its views

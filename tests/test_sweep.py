@@ -201,7 +201,8 @@ def test_bad_sweep_files_name_the_key(sweep_file, text, field):
 def test_scheduler_and_workers_options():
     assert parse_scheduler("tcp://10.0.0.2:8786") == ("tcp", "tcp://10.0.0.2:8786")
     assert parse_scheduler("local:3") == ("local", 3)
-    for bad in ("tcp://host", "tcp://host:http", "local:0", "local:", "10.0.0.2:8786", "udp://h:1"):
+    for bad in ("tcp://host", "tcp://host:http", "local:0", "local:", "10.0.0.2:8786", "udp://h:1", "local:\u00b2",
+                "tcp://host:\u00b2", "local:1000"):
         with pytest.raises(InputError, match="--scheduler"):
             parse_scheduler(bad)
     with pytest.raises(InputError, match="--workers"), backend(0):

@@ -32,12 +32,12 @@ def _ablation(args: argparse.Namespace) -> int:
     from vdinv.ablation import AblationSetup, cells, run_grid
     from vdinv.ablation_report import write_report
     from vdinv.config import load_toml
-    from vdinv.sweep import backend
+    from vdinv.sweep import MAX_WORKERS, backend
 
     setup = load_toml(AblationSetup, args.setup) if args.setup else AblationSetup()
     if args.quick:
         setup = setup.quick()
-    workers = int(check_number("--workers", args.workers, 1, integer=True))
+    workers = int(check_number("--workers", args.workers, 1, MAX_WORKERS, integer=True))
     out = Path(args.out)
     bar = lambda it: tqdm(it, total=sum(1 for _ in cells()), desc="ablation", unit="cell", file=sys.stderr)  # noqa: E731
     if workers == 1 and args.scheduler is None:
@@ -101,9 +101,10 @@ def _no_checkpoint(args: argparse.Namespace, name: str) -> None:
 
 def _design(args: argparse.Namespace) -> int:
     from vdinv.design_stage import CHECKPOINT, design
+    from vdinv.optimize import MAX_STEPS
 
     scene = _scene(args.scene)
-    steps = None if args.steps is None else int(check_number("--steps", args.steps, 1, integer=True))
+    steps = None if args.steps is None else int(check_number("--steps", args.steps, 1, MAX_STEPS, integer=True))
     out = Path(args.out)
     _no_checkpoint(args, CHECKPOINT)
     _, metrics = design(scene, out, resume=args.resume, steps=steps)
@@ -577,6 +578,7 @@ def _interrupt_in(err: BaseException) -> KeyboardInterrupt | None:
 def _stopped(args: argparse.Namespace, interrupt: KeyboardInterrupt) -> int:
     """The one line and the exit code of a command stopped by Ctrl-C (130) or SIGTERM (143)."""
     how = "terminated" if isinstance(interrupt, Terminated) else "interrupted"
+    sys.unraisablehook = lambda unraisable: None  # the interrupt's echoes from callbacks as the process ends
     print(f"\nvdinv {args.command}: {how}; {_after_interrupt(args)}", file=sys.stderr)
     return 143 if isinstance(interrupt, Terminated) else 130
 

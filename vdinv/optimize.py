@@ -64,6 +64,8 @@ def parse_config(config: str) -> tuple[str, ...]:
     return names
 
 
+MAX_STEPS = 1_000_000  # a loss history of that many steps is 8 MB; far more is a typo (and memory runs out)
+
 @dataclass(frozen=True, kw_only=True)
 class OptimizerSettings:
     """Optimiser settings. Learning rates are per step: mm for heights, colour units for colours
@@ -92,7 +94,7 @@ class OptimizerSettings:
         for name in self.techniques:
             check_choice("techniques", name, TECHNIQUES)
         check_choice("method", self.method, METHODS)
-        check_number("steps", self.steps, 1, integer=True)
+        check_number("steps", self.steps, 1, MAX_STEPS, integer=True)
         if "subdivide" in self.techniques and self.steps <= self.subdivide_levels:
             raise InputError("steps", f"{self.steps} steps cannot reach full resolution through "
                                       f"{self.subdivide_levels} subdivisions: at least {self.subdivide_levels + 1}")

@@ -96,7 +96,7 @@ def load_run(run_dir: Path) -> Run:
     """Read a run folder; :class:`InputError` naming the path when it is not one."""
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
-        raise InputError(str(run_dir), "no such run folder")
+        raise InputError(str(run_dir), "a file, not a run folder" if run_dir.exists() else "no such run folder")
     config = read_json(run_dir / "config.json")
     if config is None:
         raise InputError(str(run_dir), "not a run folder: it has no config.json (made by `vdinv run`)")

@@ -94,10 +94,15 @@ def _claim(out: Path, scene: Scene, key: str, log: _Log) -> None:
             log(f"removed the stages of an earlier run with another key ({found[:8]}): {', '.join(stale)}")
 
 
-STAGE_OUTPUTS = {"design": ("design.npz",), "export": ("design.3mf", "design-texture.3mf", "design.glb"),
-                 "printability": ("printability.json",), "check": ("check.json",),
-                 "finetune": ("finetune.json", "design.npz"),
-                 "gallery": tuple(f"oblique_{k}.png" for k in range(len(GALLERY_AZIMUTHS)))}
+def stage_outputs(stage: str, views: int) -> tuple[str, ...]:
+    """The files, relative to its folder, that a finished ``stage`` of a scene of ``views`` views
+    holds; the JSON ones among them are read back by the run and the report."""
+    from vdinv.check_stage import check_files
+
+    return {"design": ("design.npz", "metrics.json"), "export": ("design.3mf", "design-texture.3mf", "design.glb"),
+            "printability": ("printability.json",), "check": check_files(views),
+            "finetune": ("finetune.json", "design.npz", "history.json", *(f"after/{f}" for f in check_files(views))),
+            "gallery": tuple(f"oblique_{k}.png" for k in range(len(GALLERY_AZIMUTHS)))}[stage]
 
 
 def _printable(folder: Path) -> bool | None:
@@ -119,9 +124,9 @@ def _passed(path: Path) -> bool | None:
         return None
 
 
-def _done(folder: Path, key: str, stage: str) -> bool:
-    """Whether ``stage`` in ``folder`` finished for this run and its outputs are still there (and,
-    for the verdicts that later stages read, readable); an unreadable marker means it did not."""
+def _done(folder: Path, key: str, stage: str, views: int) -> bool:
+    """Whether ``stage`` in ``folder`` finished for this run and its outputs are still there (its
+    JSON files readable, its checks complete); an unreadable marker means it did not."""
     marker = folder / "stage.json"
     try:
         record = json.loads(marker.read_text()) if marker.is_file() else None
@@ -129,11 +134,20 @@ def _done(folder: Path, key: str, stage: str) -> bool:
         return False
     if not (isinstance(record, dict) and record.get("key") == key):
         return False
-    if not all((folder / name).is_file() for name in STAGE_OUTPUTS.get(stage, ())):
+    files = stage_outputs(stage, views)
+    if not all((folder / name).is_file() for name in files):
         return False
-    if stage == "printability":
-        return _printable(folder) is not None
-    return stage != "check" or _passed(folder / "check.json") is not None
+    if stage == "printability" and _printable(folder) is None:
+        return False
+    for name in files:
+        if name.endswith("check.json") and _passed(folder / name) is None:
+            return False
+        if name.endswith(".json"):
+            try:
+                read_json(folder / name)
+            except InputError:
+                return False
+    return True
 
 
 def gallery(scene: Scene, design, printer: Printer, out: Path, *, spp: int) -> list[Path]:
@@ -203,7 +217,7 @@ def run(scene: Scene, printer: Printer, out: Path, *, command: str, stages: tupl
             status[stage] = "skipped"
             log(f"{stage}: skipped (the design is unprintable on {printer.name})")
             continue
-        if not redo and stage != "report" and _done(folder, key, stage):
+        if not redo and stage != "report" and _done(folder, key, stage, len(scene.views)):
             status[stage] = "reused"
             log(f"{stage}: reused")
             if stage == "printability":

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vdinv.cameras import MAX_DISTANCE_MM, PROJECTION_KEYS, View, frame
+from vdinv.cameras import MAX_DISTANCE_MM, MIN_ELEVATION_DEG, PROJECTION_KEYS, View, frame
 from vdinv.config import INTERNAL, from_mapping, read_toml
 from vdinv.design3d import HeightfieldProblem
 from vdinv.designs import MAX_HEIGHT_MM, MAX_PITCH_MM
@@ -45,6 +45,7 @@ SCENE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
 SEED_MAX = 2**32 - 1  # Mitsuba's sampler seeds are 32-bit
 HEIGHT_GRADIENTS = ("projective", "analytic")
 MAX_RADIANCE = 1e6  # only the light's shape matters (renders are divided by a white reference)
+MIN_LIGHT_MM = 0.01  # the smallest area light: a smaller one lights nothing next to the ambient term
 MAX_PIXELS = 2**24  # the views' pixels in all: the analytic renderer needs about 0.5 kB each (8 GiB here)
 
 
@@ -208,9 +209,9 @@ class LightingSpec:
             raise InputError("lighting.radiance", f"each channel must lie in (0, {MAX_RADIANCE:g}], got "
                                                   f"{[float(v) for v in radiance]}")
         check_number("lighting.azimuth_deg", self.azimuth_deg, -360.0, 360.0)
-        check_number("lighting.elevation_deg", self.elevation_deg, 0.0, 90.0, lo_open=True)
+        check_number("lighting.elevation_deg", self.elevation_deg, MIN_ELEVATION_DEG, 90.0)
         check_number("lighting.distance_mm", self.distance_mm, 0.0, MAX_DISTANCE_MM, lo_open=True)
-        check_number("lighting.size_mm", self.size_mm, 0.0, MAX_DISTANCE_MM, lo_open=True)
+        check_number("lighting.size_mm", self.size_mm, MIN_LIGHT_MM, MAX_DISTANCE_MM)
         check_number("lighting.ambient", self.ambient, 0.0, MAX_RADIANCE)
 
 
@@ -300,6 +301,12 @@ class Scene:
                                       "about 0.5 kB of memory per pixel): lower the resolutions")
         for i, v in enumerate(self.views):
             self._check_eye(i, v.camera())
+        if self.lighting.kind == "area":
+            light = self.lighting
+            f = frame(View(azimuth_deg=light.azimuth_deg, elevation_deg=light.elevation_deg, extent_mm=1.0),
+                      self.size_mm)
+            self._check_outside("lighting.distance_mm", light.distance_mm, "the light",
+                                np.array([self.size_mm[0] / 2, self.size_mm[1] / 2, 0.0]) - light.distance_mm * f.forward)
         f = self.finetune
         if f.height_gradient == "projective" and f.color_iterations < f.iterations and \
                 not any(v.projection == "perspective" for v in self.views):
@@ -307,15 +314,19 @@ class Scene:
                                                          "and this scene has none: use 'analytic'")
 
     def _check_eye(self, i: int, view: View) -> None:
-        """A perspective eye inside the print's box (the grid, up to ``grid.max_height_mm``) sees nothing."""
-        if view.projection != "perspective":
-            return
-        f = frame(view, self.size_mm)
-        eye = f.target - view.distance_mm * f.forward
+        """A perspective eye inside the print sees nothing."""
+        if view.projection == "perspective":
+            f = frame(view, self.size_mm)
+            self._check_outside(f"views[{i}].distance_mm", view.distance_mm, "the eye",
+                                f.target - view.distance_mm * f.forward)
+
+    def _check_outside(self, field: str, distance_mm: float, what: str, point: np.ndarray) -> None:
+        """``point`` (mm), placed ``distance_mm`` away by ``field``, must lie outside the print's box
+        (the grid, up to ``grid.max_height_mm``)."""
         (w, d), top = self.size_mm, self.grid.max_height_mm
-        if 0.0 <= eye[0] <= w and 0.0 <= eye[1] <= d and eye[2] <= top:
-            raise InputError(f"views[{i}].distance_mm", f"{view.distance_mm:g} puts the eye inside the print, at "
-                                                        f"({eye[0]:.3g}, {eye[1]:.3g}, {eye[2]:.3g}) mm; move it out")
+        if 0.0 <= point[0] <= w and 0.0 <= point[1] <= d and point[2] <= top:
+            raise InputError(field, f"{distance_mm:g} puts {what} inside the print, at ({point[0]:.3g}, "
+                                    f"{point[1]:.3g}, {point[2]:.3g}) mm; move it out")
 
     @property
     def size_mm(self) -> tuple[float, float]:

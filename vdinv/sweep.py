@@ -57,6 +57,7 @@ import itertools
 import json
 import multiprocessing
 import os
+import re
 import resource
 import socket
 import sys
@@ -83,7 +84,9 @@ from vdinv.scenes import Scene, load_scene
 SUITE_STAGES = ("design", "printability", "export", "check")
 POOL_RESTARTS = 3
 CONNECT_TIMEOUT_S = 30
-SCHEDULER_FORMS = "tcp://HOST:PORT (a running Dask scheduler) or local:N (a Dask LocalCluster of N workers)"
+MAX_WORKERS = 256  # local worker processes or LocalCluster workers: more is a typo on any one machine
+SCHEDULER_FORMS = (f"tcp://HOST:PORT (a running Dask scheduler) or local:N (a Dask LocalCluster of N workers, "
+                   f"1 to {MAX_WORKERS})")
 AXIS_KEYS = {"tiers": "check.tier", "seeds": "design.seed"}
 
 
@@ -157,7 +160,7 @@ def suite_spec(folder: str | Path, *, printers: tuple[str, ...] = (DEFAULT_PRINT
     own settings and check."""
     base = Path(folder).resolve()
     if not base.is_dir():
-        raise InputError(str(folder), "no such folder")
+        raise InputError(str(folder), "a file, not a folder of scenes" if base.exists() else "no such folder")
     names = tuple(p.name for p in sorted(base.glob("*.toml")) if is_scene_file(p))
     if not names:
         raise InputError(str(folder), "holds no scene files (*.toml with [[views]])")
@@ -314,9 +317,9 @@ def parse_scheduler(text: str) -> tuple[str, str | int]:
     """``("tcp", address)`` for ``tcp://HOST:PORT``, ``("local", n)`` for ``local:N``."""
     if text.startswith("tcp://"):
         host, _, port = text[len("tcp://"):].rpartition(":")
-        if host and port.isdigit() and 0 < int(port) < 65536:
+        if host and re.fullmatch("[0-9]{1,5}", port) and 0 < int(port) < 65536:
             return "tcp", text
-    elif text.startswith("local:") and text[len("local:"):].isdigit() and int(text[len("local:"):]) >= 1:
+    elif re.fullmatch("local:[0-9]{1,4}", text) and 1 <= int(text[len("local:"):]) <= MAX_WORKERS:
         return "local", int(text[len("local:"):])
     raise InputError("--scheduler", f"expected {SCHEDULER_FORMS}, got {text!r}")
 
@@ -328,7 +331,7 @@ def backend(workers: int, scheduler: str | None = None) -> Iterator[Backend]:
     driver); ``tcp://HOST:PORT``, a client of that Dask scheduler; ``local:N``, a Dask LocalCluster
     of N one-thread worker processes on loopback, closed on exit."""
     if scheduler is None:
-        n = int(check_number("--workers", workers, 1, integer=True))
+        n = int(check_number("--workers", workers, 1, MAX_WORKERS, integer=True))
         context = multiprocessing.get_context("spawn")
         yield Backend(lambda: ProcessPoolExecutor(n, mp_context=context),
                       f"{n} local worker process{'es' if n > 1 else ''}")
