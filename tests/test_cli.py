@@ -105,7 +105,7 @@ def test_sigterm_stops_like_ctrl_c_with_143(monkeypatch, capsys):
 
 def test_commands_with_a_scene_take_its_printer_unless_told(tmp_path):
     """A gamut-mode scene's colours are designed in its printer's palette: run, check and finetune
-    take that printer by default; --printer still chooses; commands without a scene keep polyjet."""
+    take that printer by default; --printer still chooses."""
     from dataclasses import replace
 
     from vdinv.cli import _printer_of, parser
@@ -117,7 +117,6 @@ def test_commands_with_a_scene_take_its_printer_unless_told(tmp_path):
         args = parser().parse_args(command)
         assert (_printer_of(args, gamut).name, _printer_of(args, scene).name) == ("fdm-4color", "polyjet-j850")
         assert _printer_of(parser().parse_args([*command, "--printer", "ideal"]), gamut).name == "ideal"
-    assert parser().parse_args(["suite", "scenes", "--out", "o"]).printer == "polyjet-j850"
 
 
 def test_a_file_where_a_folder_belongs_and_a_step_count_past_the_cap_are_one_line(tmp_path, capsys):

@@ -358,3 +358,14 @@ def test_killed_sweep_completes_when_run_again(sweep_file, serial, tmp_path):
     assert {r["id"] for r in records if r["status"] == "skipped"} == finished
     assert {r["status"] for r in records if r["id"] not in finished} == {"done"}
     assert_same_as_serial(tmp_path, serial, [r["id"] for r in records])
+
+
+def test_a_suite_without_a_printer_runs_each_scene_on_its_own(tmp_path):
+    """A gamut-mode scene (design.printer) runs on its printer, the others on the default; --printer
+    puts every scene on one."""
+    write_scene(tmp_path, "plain")
+    (tmp_path / "gamut.toml").write_text(SCENE.format(name="gamut", left="color = [1.0, 0.0, 0.0]").replace(
+        "[design]\n", '[design]\nprinter = "fdm-4color"\n'))
+    jobs = {j.scene.name: j.printer for j in resolve(suite_spec(tmp_path))}
+    assert jobs == {"gamut": "fdm-4color", "plain": "polyjet-j850"}
+    assert {j.printer for j in resolve(suite_spec(tmp_path, printers=("ideal",)))} == {"ideal"}

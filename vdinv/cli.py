@@ -69,8 +69,9 @@ def _suite(args: argparse.Namespace) -> int:
 
     stages = tuple(s.strip() for s in args.stages.split(",") if s.strip())
     # a profile path is the command line's, relative to where it runs, as every --printer is
-    printer = str(Path(args.printer).resolve()) if args.printer.endswith(".toml") else args.printer
-    return _run_sweep(suite_spec(args.folder, printers=(printer,), stages=stages), args)
+    printers = () if args.printer is None else (
+        str(Path(args.printer).resolve()) if args.printer.endswith(".toml") else args.printer,)
+    return _run_sweep(suite_spec(args.folder, printers=printers, stages=stages), args)
 
 
 def _scene(path: str | None):
@@ -307,11 +308,12 @@ def _bounds(args: argparse.Namespace) -> int:
     return 0
 
 
-def _printer_option(p: argparse.ArgumentParser, *, from_scene: bool = False) -> None:
-    """``--printer``; commands with a scene default to its ``design.printer`` (gamut mode)."""
-    p.add_argument("--printer", default=None if from_scene else DEFAULT_PRINTER, metavar="NAME",
-                   help="shipped profile name or a profile .toml (default: "
-                        + ("the scene's design.printer, else " if from_scene else "") + f"{DEFAULT_PRINTER})")
+def _printer_option(p: argparse.ArgumentParser) -> None:
+    """``--printer`` of the commands with scenes, which default to each scene's ``design.printer``
+    (gamut mode)."""
+    p.add_argument("--printer", default=None, metavar="NAME",
+                   help=f"shipped profile name or a profile .toml (default: the scene's design.printer, else "
+                        f"{DEFAULT_PRINTER})")
 
 
 def _printer_of(args: argparse.Namespace, scene):
@@ -431,7 +433,7 @@ def parser() -> argparse.ArgumentParser:
                                    "--fail-on-check, 1 when it is FAIL), 1 when the design is unprintable on the "
                                    "printer, 2 on bad input.")
     u.add_argument("scene", metavar="SCENE", nargs="?", help="scene file (default: the Figure 1 demo scene)")
-    _printer_option(u, from_scene=True)
+    _printer_option(u)
     u.add_argument("--out", metavar="DIR", help="output folder (default: runs/<scene>/<timestamp>-<hash>/)")
     u.add_argument("--fail-on-check", action="store_true",
                    help="exit with code 1 when the fidelity check fails, as `vdinv check` does (for scripts)")
@@ -444,7 +446,7 @@ def parser() -> argparse.ArgumentParser:
                                    "analytic and gamut-mapped images) and DIR/check.json. Exit code 0 when every view "
                                    "passes, 1 when one fails, 2 on bad input.")
     _design_and_scene(c)
-    _printer_option(c, from_scene=True)
+    _printer_option(c)
     c.add_argument("--tier", choices=TIERS, help="material model (default: the scene's, surface)")
     c.add_argument("--spp", type=int, metavar="N", help="samples per pixel (default: the scene's, 64)")
     c.add_argument("--out", required=True, metavar="DIR", help="output folder")
@@ -458,7 +460,7 @@ def parser() -> argparse.ArgumentParser:
                                    "checks), DIR/finetune.json, DIR/history.json and DIR/convergence.png. Exit code 0 when it "
                                    "finished (with --fail-on-check, 1 when the check after it fails), 2 on bad input.")
     _design_and_scene(f)
-    _printer_option(f, from_scene=True)
+    _printer_option(f)
     f.add_argument("--tier", choices=[DIFFERENTIABLE_TIER], default=DIFFERENTIABLE_TIER,
                    help=f"material model (only {DIFFERENTIABLE_TIER} so far: the tier fine-tuning differentiates)")
     f.add_argument("--iterations", type=int, metavar="N", help="Adam iterations (default: the scene's [finetune])")

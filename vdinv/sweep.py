@@ -4,7 +4,8 @@ local worker processes or on a Dask cluster, resumable job by job.
 A sweep file (TOML; paths relative to it)::
 
     scenes = ["../scenes/figure1-rgb.toml", "../scenes/two-*.toml"]  # paths or globs
-    printers = ["polyjet-j850"]      # shipped names or profile .toml paths (default: polyjet-j850)
+    printers = ["polyjet-j850"]      # shipped names or profile .toml paths (default: each scene's
+                                     # design.printer, else polyjet-j850)
     tiers = ["surface", "albedo"]    # check.tier
     seeds = [0, 1]                   # design.seed
     stages = ["design", "printability", "export", "check"]  # default: every stage of run_stage.STAGES
@@ -99,7 +100,7 @@ class SweepSpec:
 
     scenes: tuple[str, ...]
     grid: Mapping[str, tuple] = field(default_factory=dict)
-    printers: tuple[str, ...] = (DEFAULT_PRINTER,)
+    printers: tuple[str, ...] = ()  # none: each scene's own (design.printer, else the default profile)
     tiers: tuple[str, ...] = ()
     seeds: tuple[int, ...] = ()
     stages: tuple[str, ...] = STAGES
@@ -108,7 +109,8 @@ class SweepSpec:
     def __post_init__(self) -> None:
         for name in ("scenes", "printers", "stages"):
             value = getattr(self, name)
-            if not isinstance(value, tuple) or not value or not all(isinstance(v, str) and v for v in value):
+            if not isinstance(value, tuple) or not (value or name == "printers") or \
+                    not all(isinstance(v, str) and v for v in value):
                 raise InputError(name, f"expected a non-empty array of non-empty strings, got {value!r}")
         for tier in self.tiers:
             check_choice("tiers", tier, TIERS)
@@ -154,7 +156,7 @@ def is_scene_file(path: Path) -> bool:
     return "views" in read_toml(path)
 
 
-def suite_spec(folder: str | Path, *, printers: tuple[str, ...] = (DEFAULT_PRINTER,),
+def suite_spec(folder: str | Path, *, printers: tuple[str, ...] = (),
                stages: tuple[str, ...] = SUITE_STAGES) -> SweepSpec:
     """The suite: every scene file in ``folder`` (``*.toml`` with ``[[views]]``), each with its
     own settings and check."""
@@ -280,10 +282,19 @@ def _printers(spec: SweepSpec) -> dict[str, Printer]:
     return loaded
 
 
+def _own_printer(scene: Scene, loaded: dict[str, Printer]) -> dict[str, Printer]:
+    """A sweep without ``printers``: the scene's own profile, its ``design.printer`` (the palette
+    of gamut mode) else the default, as ``vdinv run`` takes it; ``loaded`` caches the profiles."""
+    ref = scene.design.printer or DEFAULT_PRINTER
+    if ref not in loaded:
+        loaded[ref] = load_printer(ref)
+    return {ref: loaded[ref]}
+
+
 def resolve(spec: SweepSpec) -> list[Job]:
     """Every job of the sweep, in order (scenes, then the axes' product, then printers), each
     distinct configuration once; every scene, key and value checked."""
-    printers = _printers(spec)
+    printers, own = _printers(spec), {}
     keys = [key for key, _ in spec.axes]
     jobs: dict[str, Job] = {}
     names: dict[str, Path] = {}
@@ -294,7 +305,7 @@ def resolve(spec: SweepSpec) -> list[Job]:
             if names.setdefault(scene.name, path) != path:
                 raise InputError("scenes", f"{names[scene.name]} and {path} both hold scene {scene.name!r}; "
                                            "the summary tells scenes by name")
-            for ref, printer in printers.items():
+            for ref, printer in (printers or _own_printer(scene, own)).items():
                 job = Job(job_id(scene, printer, spec.stages), str(path), scene, tuple(zip(keys, values)), ref,
                           printer.name, spec.stages)
                 jobs.setdefault(job.id, job)
