@@ -80,6 +80,11 @@ class Frame:
     up: np.ndarray
     target: np.ndarray
 
+    def back(self, distance_mm: float) -> np.ndarray:
+        """The point ``distance_mm`` back from the target, against ``forward`` (mm): a perspective
+        view's eye, an area light's centre."""
+        return self.target - distance_mm * self.forward
+
 
 def frame(view: View, grid_size_mm: tuple[float, float]) -> Frame:
     """Frame of ``view`` over a grid of ``grid_size_mm = (nx p, ny p)``."""
@@ -132,7 +137,7 @@ def rays(view: View, grid_size_mm: tuple[float, float], *, lateral_samples: int 
         origins = f.target + sx[:, None] * f.right + sy[:, None] * f.up - back * f.forward
         directions = np.broadcast_to(f.forward, origins.shape).copy()
     else:
-        eye = f.target - view.distance_mm * f.forward
+        eye = f.back(view.distance_mm)
         directions = f.forward + sx[:, None] * f.right + sy[:, None] * f.up
         origins = np.broadcast_to(eye, directions.shape).copy()
     return RayBundle(origins, directions, f.up, view.projection == "perspective", size / vertical_samples,

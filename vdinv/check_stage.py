@@ -45,13 +45,13 @@ from vdinv.scenes import CheckSpec, Scene
 from vdinv.steps import Step
 
 CHECK_IMAGES = ("render", "analytic", "target_gamut", "delta_e", "delta_e_analytic", "mask")  # view_{i}_<kind>.*
+PAIRS = ("target_vs_render", "target_vs_analytic", "analytic_vs_render", "gamut_target_vs_render")
 
 
 def check_files(views: int) -> tuple[str, ...]:
     """The files a check of ``views`` views writes, relative to its folder (``check.json`` first)."""
     return ("check.json", *(f"views/view_{i}_{kind}.{'png' if kind == 'mask' else 'exr'}"
                             for i in range(views) for kind in CHECK_IMAGES))
-PAIRS = ("target_vs_render", "target_vs_analytic", "analytic_vs_render", "gamut_target_vs_render")
 
 
 def _number(value: object) -> bool:

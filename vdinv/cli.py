@@ -317,11 +317,10 @@ def _printer_option(p: argparse.ArgumentParser) -> None:
 
 
 def _printer_of(args: argparse.Namespace, scene):
-    """The profile of a command with a scene: ``--printer``, else the scene's ``design.printer``
-    (the palette its colours were designed in), else the default."""
+    """The profile of a command with a scene: ``--printer``, else the scene's own (:meth:`Scene.printer`)."""
     from vdinv.printers import load_printer
 
-    return load_printer(args.printer or scene.design.printer or DEFAULT_PRINTER)
+    return load_printer(args.printer or scene.printer())
 
 
 def _workers_option(p: argparse.ArgumentParser) -> None:

@@ -82,7 +82,7 @@ def sensor(view: View, grid_size_mm: tuple[float, float], reach_mm: float, *, sp
     sampler = ({"type": "stratified", "sample_count": 1, "jitter": False} if centred
                else {"type": "independent", "sample_count": spp})
     if view.projection == "perspective":
-        eye = f.target - view.distance_mm * f.forward
+        eye = f.back(view.distance_mm)
         return {"type": "perspective", "fov": float(view.fov_deg), "fov_axis": "x", "near_clip": 1e-2,
                 "far_clip": float(view.distance_mm + 4.0 * reach_mm), "to_world": _look_at(mi, eye, f.target, f.up),
                 "film": film, "sampler": sampler}
@@ -100,10 +100,8 @@ def emitters(lighting: LightingSpec, grid_size_mm: tuple[float, float]) -> dict:
     radiance = [float(v) for v in lighting.radiance]
     if lighting.kind == "environment":
         return {"environment": {"type": "constant", "radiance": {"type": "rgb", "value": radiance}}}
-    centre = np.array([grid_size_mm[0] / 2, grid_size_mm[1] / 2, 0.0])
-    f = frame(View(azimuth_deg=lighting.azimuth_deg, elevation_deg=lighting.elevation_deg, extent_mm=1.0),
-              grid_size_mm)
-    position = centre - lighting.distance_mm * f.forward
+    f = lighting.frame(grid_size_mm)
+    centre, position = f.target, f.back(lighting.distance_mm)
     half = 0.5 * lighting.size_mm
     # a rectangle faces +z in its own frame; look_at points +z at the print
     to_world = _look_at(mi, position, centre, f.up) @ mi.ScalarTransform4f().scale([half, half, 1.0])

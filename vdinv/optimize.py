@@ -66,6 +66,7 @@ def parse_config(config: str) -> tuple[str, ...]:
 
 MAX_STEPS = 1_000_000  # a loss history of that many steps is 8 MB; far more is a typo (and memory runs out)
 
+
 @dataclass(frozen=True, kw_only=True)
 class OptimizerSettings:
     """Optimiser settings. Learning rates are per step: mm for heights, colour units for colours
@@ -213,7 +214,7 @@ def ridge_lines(view: View, grid_size_mm: tuple[float, float], field: str = "des
     axis = "y" if abs(d[1]) >= abs(d[0]) else "x"
     if view.projection == "orthographic":
         return RidgeLines(None, (float(d[0]), float(d[1])), axis)
-    eye = f.target - view.distance_mm * f.forward
+    eye = f.back(view.distance_mm)
     a = 1 if axis == "y" else 0
     if 0.0 <= eye[a] <= grid_size_mm[a]:
         raise InputError(field, f"the view's eye is above the grid's band ({axis} = {eye[a]:.1f} mm in "

@@ -124,9 +124,21 @@ def _passed(path: Path) -> bool | None:
         return None
 
 
+def _readable(path: Path) -> bool:
+    """Whether a JSON summary that the run or the report reads back is there and complete."""
+    if path.name == "check.json":
+        return _passed(path) is not None
+    if path.name == "printability.json":
+        return _printable(path.parent) is not None
+    try:
+        return read_json(path) is not None
+    except InputError:
+        return False
+
+
 def _done(folder: Path, key: str, stage: str, views: int) -> bool:
     """Whether ``stage`` in ``folder`` finished for this run and its outputs are still there (its
-    JSON files readable, its checks complete); an unreadable marker means it did not."""
+    JSON summaries readable and complete); an unreadable marker means it did not."""
     marker = folder / "stage.json"
     try:
         record = json.loads(marker.read_text()) if marker.is_file() else None
@@ -134,20 +146,8 @@ def _done(folder: Path, key: str, stage: str, views: int) -> bool:
         return False
     if not (isinstance(record, dict) and record.get("key") == key):
         return False
-    files = stage_outputs(stage, views)
-    if not all((folder / name).is_file() for name in files):
-        return False
-    if stage == "printability" and _printable(folder) is None:
-        return False
-    for name in files:
-        if name.endswith("check.json") and _passed(folder / name) is None:
-            return False
-        if name.endswith(".json"):
-            try:
-                read_json(folder / name)
-            except InputError:
-                return False
-    return True
+    paths = [folder / name for name in stage_outputs(stage, views)]
+    return all(p.is_file() for p in paths) and all(_readable(p) for p in paths if p.suffix == ".json")
 
 
 def gallery(scene: Scene, design, printer: Printer, out: Path, *, spp: int) -> list[Path]:
@@ -254,7 +254,8 @@ def run(scene: Scene, printer: Printer, out: Path, *, command: str, stages: tupl
         status[stage] = "done"
         log(f"{stage}: done in {seconds:.1f} s")
     for final in (out / "finetune" / "after" / "check.json", out / "check" / "check.json"):
-        if _passed(final) is not None:
-            summary["pass"] = _passed(final)
+        passed = _passed(final)
+        if passed is not None:
+            summary["pass"] = passed
             break
     return {"stages": status, **summary}

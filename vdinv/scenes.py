@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vdinv.cameras import MAX_DISTANCE_MM, MIN_ELEVATION_DEG, PROJECTION_KEYS, View, frame
+from vdinv.cameras import MAX_DISTANCE_MM, MIN_ELEVATION_DEG, PROJECTION_KEYS, Frame, View, frame
 from vdinv.config import INTERNAL, from_mapping, read_toml
 from vdinv.design3d import HeightfieldProblem
 from vdinv.designs import MAX_HEIGHT_MM, MAX_PITCH_MM
@@ -35,7 +35,7 @@ from vdinv.losses import LOSSES
 from vdinv.materials import TIERS
 from vdinv.optimize import (INITS, PATTERN_INITS, RIDGE_ALONG, OptimizerSettings, RidgeLines, parse_config,
                             ridge_direction, ridge_lines)
-from vdinv.printers import Printer, load_printer, shipped_printers
+from vdinv.printers import DEFAULT_PRINTER, Printer, load_printer, shipped_printers
 from vdinv.steps import STEP_NAMES, Step
 from vdinv.targets import TargetSpec, target_image
 
@@ -214,6 +214,11 @@ class LightingSpec:
         check_number("lighting.size_mm", self.size_mm, MIN_LIGHT_MM, MAX_DISTANCE_MM)
         check_number("lighting.ambient", self.ambient, 0.0, MAX_RADIANCE)
 
+    def frame(self, grid_size_mm: tuple[float, float]) -> Frame:
+        """The area light's frame: facing the centre of a grid ``grid_size_mm`` across (its
+        ``target``) from ``azimuth_deg``/``elevation_deg``, as a view would."""
+        return frame(View(azimuth_deg=self.azimuth_deg, elevation_deg=self.elevation_deg, extent_mm=1.0), grid_size_mm)
+
 
 @dataclass(frozen=True, kw_only=True)
 class CheckSpec:
@@ -302,13 +307,10 @@ class Scene:
         for i, v in enumerate(self.views):
             self._check_eye(i, v.camera())
         if self.lighting.kind == "area":
-            light = self.lighting
-            f = frame(View(azimuth_deg=light.azimuth_deg, elevation_deg=light.elevation_deg, extent_mm=1.0),
-                      self.size_mm)
-            self._check_outside("lighting.distance_mm", light.distance_mm, "the light",
-                                np.array([self.size_mm[0] / 2, self.size_mm[1] / 2, 0.0]) - light.distance_mm * f.forward)
-        f = self.finetune
-        if f.height_gradient == "projective" and f.color_iterations < f.iterations and \
+            self._check_outside("lighting.distance_mm", self.lighting.distance_mm, "the light",
+                                self.lighting.frame(self.size_mm).back(self.lighting.distance_mm))
+        tune = self.finetune
+        if tune.height_gradient == "projective" and tune.color_iterations < tune.iterations and \
                 not any(v.projection == "perspective" for v in self.views):
             raise InputError("finetune.height_gradient", "'projective' moves heights through the perspective views, "
                                                          "and this scene has none: use 'analytic'")
@@ -316,9 +318,8 @@ class Scene:
     def _check_eye(self, i: int, view: View) -> None:
         """A perspective eye inside the print sees nothing."""
         if view.projection == "perspective":
-            f = frame(view, self.size_mm)
             self._check_outside(f"views[{i}].distance_mm", view.distance_mm, "the eye",
-                                f.target - view.distance_mm * f.forward)
+                                frame(view, self.size_mm).back(view.distance_mm))
 
     def _check_outside(self, field: str, distance_mm: float, what: str, point: np.ndarray) -> None:
         """``point`` (mm), placed ``distance_mm`` away by ``field``, must lie outside the print's box
@@ -360,6 +361,11 @@ class Scene:
         if self.design.ridge_along != "view":
             return None
         return ridge_lines(self.views[self.design.ridge_view].camera(), self.size_mm)
+
+    def printer(self) -> str:
+        """The printer profile (a shipped name or a .toml path) this scene prints on when a command
+        names none: ``design.printer``, the palette gamut mode designs in, else the default."""
+        return self.design.printer or DEFAULT_PRINTER
 
     def view_weights(self) -> tuple[float, ...]:
         """Each view's weight in the losses (``[[views]] weight``)."""

@@ -78,7 +78,7 @@ from vdinv.config import INTERNAL, digest, from_mapping, read_toml, to_mapping
 from vdinv.errors import InputError, check_choice, check_number
 from vdinv.io import write_json, write_text
 from vdinv.materials import TIERS
-from vdinv.printers import DEFAULT_PRINTER, Printer, load_printer, shipped_printers
+from vdinv.printers import Printer, load_printer, shipped_printers
 from vdinv.run_stage import STAGES, run
 from vdinv.scenes import Scene, load_scene
 
@@ -283,9 +283,9 @@ def _printers(spec: SweepSpec) -> dict[str, Printer]:
 
 
 def _own_printer(scene: Scene, loaded: dict[str, Printer]) -> dict[str, Printer]:
-    """A sweep without ``printers``: the scene's own profile, its ``design.printer`` (the palette
-    of gamut mode) else the default, as ``vdinv run`` takes it; ``loaded`` caches the profiles."""
-    ref = scene.design.printer or DEFAULT_PRINTER
+    """A sweep without ``printers``: the scene's own profile (:meth:`Scene.printer`), as ``vdinv
+    run`` takes it; ``loaded`` caches the profiles."""
+    ref = scene.printer()
     if ref not in loaded:
         loaded[ref] = load_printer(ref)
     return {ref: loaded[ref]}
