@@ -2,6 +2,7 @@
 fine-tuning provably improves, and resumption."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -172,9 +173,8 @@ def test_finetuning_compensates_gloss(tmp_path, capsys):
     assert view["before"]["mean"] > 2.0
     assert view["after"]["mean"] <= 0.7 * view["before"]["mean"]
     for name in ("design.npz", "mesh/design.3mf", "before/check.json", "after/check.json", "history.json",
-                 "convergence.png"):
+                 "convergence.png", "finetune_checkpoint.npz"):  # the checkpoint stays: --resume can extend the run
         assert (out / name).is_file(), name
-    assert not (out / "finetune_checkpoint.npz").exists()
     verdict = json.loads((out / "after" / "check.json").read_text())["pass"]
     assert result["pass"] is verdict
     assert f"fidelity check after fine-tuning {'PASS' if verdict else 'FAIL'}" in capsys.readouterr().out
@@ -240,9 +240,30 @@ def test_a_finetune_interrupted_after_its_iterations_resumes_without_repeating_t
     result = finetune(sc, design, printer, out, resume=True, progress=False)
     assert steps == [] and len(json.loads((out / "history.json").read_text())["loss"]) == 6
     assert result["views"][0]["after"]["mean"] < result["views"][0]["before"]["mean"]
-    assert not (out / "finetune_checkpoint.npz").exists()
     with pytest.raises(InputError, match="at 64 samples per pixel; fine-tuning checks the surface tier at 16"):
         finetune(sc, design, printer, tmp_path / "other", check_spp=16, before=out / "before", progress=False)
+
+
+def test_resume_with_more_iterations_extends_a_finished_run(tmp_path, monkeypatch):
+    """The iteration count is not part of the run's key: a finished 4-iteration run resumed with 7
+    does the 3 iterations left and ends where a 7-iteration run does."""
+    from vdinv.scenes import load_scene
+
+    scene_file, design_path = _gloss(tmp_path, iterations=4)
+    sc, design, printer = load_scene(scene_file), load(design_path), load_printer("polyjet-j850")
+    longer = replace(sc, finetune=replace(sc.finetune, iterations=7))
+    finetune(longer, design, printer, tmp_path / "whole", progress=False)
+    out = tmp_path / "extended"
+    first = finetune(sc, design, printer, out, progress=False)
+    steps = []
+    step = DifferentiableScene.step
+    monkeypatch.setattr(DifferentiableScene, "step", lambda self, *a, **k: steps.append(1) or step(self, *a, **k))
+    result = finetune(longer, design, printer, out, resume=True, progress=False)
+    assert len(steps) == 3 and result["iterations"] == 7 and first["iterations"] == 4
+    assert len(json.loads((out / "history.json").read_text())["loss"]) == 7
+    np.testing.assert_allclose(load(out / "design.npz").colors, load(tmp_path / "whole" / "design.npz").colors,
+                               atol=1e-5)  # LLVM renders repeat to about 1e-7
+    assert result["views"][0]["before"] == first["views"][0]["before"]  # the before check is reused
 
 
 def test_resume_refuses_a_damaged_checkpoint_or_before_check_of_this_run(tmp_path, capsys):
@@ -266,10 +287,14 @@ def test_resume_refuses_a_damaged_checkpoint_or_before_check_of_this_run(tmp_pat
         assert code == 2 and len(err.splitlines()) == 1, err
         return err
 
-    meta = {"it": 2, "elapsed": 1.0, "history": history}
+    meta = {"it": 2, "elapsed": 1.0, "history": history, "color_iterations": 2}
     assert "a damaged checkpoint (heights: expected a float array of shape" in resume_with(meta, {**good, "heights": np.ones((3, 3))})
     assert "a damaged checkpoint (it: missing or of the wrong type)" in resume_with({**meta, "it": "2"}, good)
-    assert "a damaged checkpoint (it: 7 iterations done, outside [0, 6])" in resume_with({**meta, "it": 7}, good)
+    assert "a damaged checkpoint (it: -1 iterations done)" in resume_with({**meta, "it": -1}, good)
+    assert ("finetune_checkpoint.npz: 7 iterations are done, more than the 6 asked for: ask for at least 7 "
+            "(--iterations)") in resume_with({**meta, "it": 7, "color_iterations": 7}, good)
+    assert ("its 5 iterations moved colours alone for the first 4, and this run does for the first 6: resume it "
+            "with the same finetune.color_iterations") in resume_with({**meta, "it": 5, "color_iterations": 4}, good)
     (out / "before").mkdir()
     (out / "before" / "check.json").write_text('{"pass": false, "views": [{}]}')
     assert "check.json: not a complete vdinv check.json: views[0] lacks its index 0" in resume_with(meta, good)

@@ -465,7 +465,8 @@ def parser() -> argparse.ArgumentParser:
     f.add_argument("--iterations", type=int, metavar="N", help="Adam iterations (default: the scene's [finetune])")
     f.add_argument("--check-spp", type=int, metavar="N", help="samples per pixel of the before/after checks "
                                                               "(default: the scene's [check] spp)")
-    f.add_argument("--resume", action="store_true", help="continue from DIR/finetune_checkpoint.npz")
+    f.add_argument("--resume", action="store_true",
+                   help="continue from DIR/finetune_checkpoint.npz; with a larger --iterations, extend a finished run")
     f.add_argument("--fail-on-check", action="store_true",
                    help="exit with code 1 when the fidelity check after fine-tuning fails, as `vdinv check` does")
     f.add_argument("--out", required=True, metavar="DIR", help="output folder")

@@ -15,8 +15,10 @@ colours (``[finetune]`` of the scene). It writes into ``DIR``:
 - ``history.json`` and ``convergence.png``: loss and mean CIEDE2000 (of the iteration's own
   low-spp renders, over the object's pixels) against iteration and against seconds.
 
-``DIR/finetune_checkpoint.npz`` (atomic, every ``checkpoint_every`` iterations) lets ``resume``
-continue where an interrupted run stopped; it is removed when the run completes.
+``DIR/finetune_checkpoint.npz`` (atomic, every ``checkpoint_every`` iterations and after the last)
+lets ``resume`` continue where an interrupted run stopped. It stays when the run completes, so that
+``resume`` with more ``iterations`` extends a finished run: the iteration count is not part of the
+run's key, only the schedule that the iterations already done followed (``color_iterations``).
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ from vdinv.materials import DIFFERENTIABLE_TIER
 from vdinv.optimize import adam_direction
 from vdinv.printability import printed_heights
 from vdinv.printers import Printer
-from vdinv.scenes import SEED_MAX, Scene
+from vdinv.scenes import SEED_MAX, FinetuneSpec, Scene
 
 CHECKPOINT = "finetune_checkpoint.npz"  # in the output folder
 WEIGHT_FLOOR = 1e-3  # convex weights start at least this large, so no logit starts saturated
@@ -90,10 +92,14 @@ def analytic_height_grad(scene: Scene, printer: Printer, heights: np.ndarray, co
 
 
 def _key(scene: Scene, design: Design, printer: Printer, check_spp: int) -> str:
-    """A hash of everything that determines the run: scene, printer, starting design, the checks'
-    samples per pixel (their white levels normalise the fine-tuning's renders), code."""
+    """A hash of everything that determines each iteration: scene (but for how many iterations it
+    runs, and when heights join, which :func:`_load` checks against the iterations done), printer,
+    starting design, the checks' samples per pixel (their white levels normalise the fine-tuning's
+    renders), code."""
     arrays = hashlib.sha256(design.heights.tobytes() + design.render_colors.tobytes()).hexdigest()
-    return digest(replace(scene, base_dir="."), printer, arrays, check_spp, __version__, source_digest())
+    schedule_free = replace(scene.finetune, iterations=1, color_iterations=0)
+    return digest(replace(scene, base_dir=".", finetune=schedule_free), printer, arrays, check_spp, __version__,
+                  source_digest())
 
 
 def _plot(history: dict, path: Path) -> None:
@@ -142,7 +148,7 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
     key = _key(scene, design, printer, settings.spp)
     ckpt_path = out / CHECKPOINT
     logits = initial_logits(design.render_colors, printer.primaries)
-    state = _load(ckpt_path, key, design.heights.shape, logits.shape, spec.iterations) if resume else None
+    state = _load(ckpt_path, key, design.heights.shape, logits.shape, spec) if resume else None
     before_dir = before or out / "before"
     if before is None and state is None:
         before_result = check(scene, design, printer, settings, before_dir, progress=progress)
@@ -200,7 +206,7 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
             state["it"] = it + 1
             state["elapsed"] = time.perf_counter() - t0
             if state["it"] % spec.checkpoint_every == 0 or state["it"] == spec.iterations:
-                _save(ckpt_path, state, key)  # the last too: export and the after check can be interrupted
+                _save(ckpt_path, state, key, spec.color_iterations)  # the last too: export and the after check can be interrupted
     colors = np.clip(model.colors(state["logits"]), 0.0, 1.0)  # convex mixes: in [0, 1] but for rounding
     heights = printed_heights(state["heights"], printer, max_mm=top)
     refined = Design(heights, colors[:, :, 0] if per_face else colors, design.pitch_mm, colors if per_face else None)
@@ -216,7 +222,6 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
               "check_spp": settings.spp, "loss": spec.loss, "before_check": str(before_dir.resolve()),
               "after_check": str((out / "after").resolve())}
     write_json(out / "finetune.json", result)
-    ckpt_path.unlink(missing_ok=True)
     return result
 
 
@@ -226,22 +231,33 @@ def _new_history(loss_name: str) -> dict:
     return {"loss": [], "seconds": [], "logged": [], "delta_e": [], "loss_name": loss_name}
 
 
-def _save(path: Path, state: dict, key: str) -> None:
-    save_checkpoint(path, key, {"it": state["it"], "elapsed": state["elapsed"], "history": state["history"]},
+def _save(path: Path, state: dict, key: str, color_iterations: int) -> None:
+    save_checkpoint(path, key, {"it": state["it"], "elapsed": state["elapsed"], "history": state["history"],
+                                "color_iterations": color_iterations},
                     {k: state[k] for k in ("heights", "logits", "mh", "vh", "mc", "vc")})
 
 
-def _load(path: Path, key: str, heights: tuple[int, ...], logits: tuple[int, ...], iterations: int) -> dict | None:
+def _load(path: Path, key: str, heights: tuple[int, ...], logits: tuple[int, ...],
+          spec: FinetuneSpec) -> dict | None:
     """The saved state, checked against the run: heights and their moments of shape ``heights``,
-    colour logits and theirs of shape ``logits``, at most ``iterations`` done."""
+    colour logits and theirs of shape ``logits``; no more iterations done than ``spec.iterations``,
+    and those done on the schedule of ``spec.color_iterations`` (colours alone before it)."""
     loaded = load_checkpoint(path, key, {"heights": heights, "mh": heights, "vh": heights, "logits": logits,
                                          "mc": logits, "vc": logits},
-                             {"it": int, "elapsed": (int, float), "history": dict})
+                             {"it": int, "elapsed": (int, float), "history": dict, "color_iterations": int})
     if loaded is None:
         return None
     meta, arrays = loaded
-    if not 0 <= meta["it"] <= iterations:
-        raise damaged(path, f"it: {meta['it']} iterations done, outside [0, {iterations}]")
+    done, before = meta["it"], meta["color_iterations"]
+    if done < 0:
+        raise damaged(path, f"it: {done} iterations done")
+    if done > spec.iterations:
+        raise InputError(str(path), f"{done} iterations are done, more than the {spec.iterations} asked for: "
+                                    f"ask for at least {done} (--iterations), or remove it to start afresh")
+    if min(done, before) != min(done, spec.color_iterations):
+        raise InputError(str(path), f"its {done} iterations moved colours alone for the first {before}, and this "
+                                    f"run does for the first {spec.color_iterations}: resume it with the same "
+                                    "finetune.color_iterations, or remove it to start afresh")
     if set(meta["history"]) != set(_new_history("")):
         raise damaged(path, "history: not the fine-tuning's")
     return {**arrays, **meta}
