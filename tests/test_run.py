@@ -85,6 +85,15 @@ def test_a_run_writes_every_stage_and_resumes_after_a_failure(scene_file, tmp_pa
                  "finetune/after/check.json", "gallery/oblique_0.png", "printability/printability.json"):
         assert (out / name).is_file(), name
     assert "gallery: done" in (out / "run.log").read_text()
+    # A stage redone after an earlier one was starts afresh: a checkpoint left in its folder (here one of
+    # another run) is not its own any more.
+    from vdinv.checkpoints import save_checkpoint
+
+    save_checkpoint(out / "finetune" / "finetune_checkpoint.npz", "another run", {}, {})
+    (out / "design" / "metrics.json").unlink()
+    capsys.readouterr()
+    assert main(["run", str(scene_file), "--printer", "polyjet-j850", "--out", str(out)]) == 0
+    assert "finetune      done" in capsys.readouterr().out
 
 
 def test_an_unprintable_design_stops_before_rendering_and_still_reports(tmp_path):

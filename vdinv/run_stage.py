@@ -223,11 +223,11 @@ def run(scene: Scene, printer: Printer, out: Path, *, command: str, stages: tupl
             if stage == "printability":
                 summary["printable"] = _printable(folder)
             continue
-        redo = True
+        resume, redo = not redo, True  # a checkpoint is this stage's own only while every stage before it was reused
         log(f"{stage}: started")
         t0 = time.perf_counter()
         if stage == "design":
-            design_stage(scene, folder, resume=(folder / DESIGN_CHECKPOINT).is_file(), progress=progress)
+            design_stage(scene, folder, resume=resume and (folder / DESIGN_CHECKPOINT).is_file(), progress=progress)
         elif stage == "export":
             for fmt in ("3mf", "glb"):
                 export(load(out / "design" / "design.npz"), printer, fmt, folder)
@@ -241,7 +241,7 @@ def run(scene: Scene, printer: Printer, out: Path, *, command: str, stages: tupl
         elif stage == "finetune":
             reuse = out / "check" if settings.tier == DIFFERENTIABLE_TIER else None  # it is finetune's before check
             finetune(scene, load(out / "design" / "design.npz"), printer, folder, before=reuse,
-                     resume=(folder / FINETUNE_CHECKPOINT).is_file(), progress=progress)
+                     resume=resume and (folder / FINETUNE_CHECKPOINT).is_file(), progress=progress)
         elif stage == "gallery":
             final = out / "finetune" / "design.npz"
             gallery(scene, load(final if final.is_file() else out / "design" / "design.npz"), printer, folder,
