@@ -1,9 +1,13 @@
-"""Gamut: nearest mixes, and hue-preserving minimum-CIEDE2000 mapping."""
+"""Gamut: nearest mixes, the lattice of mixes, hue-preserving minimum-CIEDE2000 mapping, and the
+distance to the nearest printable colour."""
+
+import itertools
+import math
 
 import numpy as np
 
 from vdinv.colorimetry import delta_e_2000, linear_rgb_to_lab
-from vdinv.gamut import gamut_map, gamut_samples, nearest_printable
+from vdinv.gamut import MAX_SAMPLES, distance_to_gamut, gamut_map, gamut_samples, lattice_weights, nearest_printable
 from vdinv.printers import load_printer
 
 # an additive palette of five inks: a gamut far smaller than the sRGB cube
@@ -26,6 +30,30 @@ def test_samples_are_convex_mixes():
     s = gamut_samples(CMYKW)
     assert len(s) > 1000 and s.min() >= 0 and s.max() <= 1
     np.testing.assert_allclose(nearest_printable(s[:50], CMYKW), s[:50], atol=1e-4)
+
+
+def test_the_lattice_holds_every_mix_once_and_large_palettes_stay_within_the_sample_budget():
+    for parts, m in ((1, 5), (2, 4), (3, 6), (5, 4)):
+        brute = [c + (m - sum(c),) for c in itertools.product(range(m + 1), repeat=parts - 1) if sum(c) <= m]
+        np.testing.assert_array_equal(lattice_weights(parts, m), np.array(brute) / m)  # the same mixes, in order
+    for k in (8, 12, 40):  # (m + 1)^(k - 1) candidates would be 6e7 to 1e36: the lattice is built directly
+        samples = gamut_samples(np.random.default_rng(k).uniform(0, 1, (k, 3)))
+        assert k <= len(samples) <= MAX_SAMPLES and len(samples) in {math.comb(m + k - 1, k - 1) for m in range(1, 65)}
+
+
+def test_the_distance_to_the_gamut_is_to_the_nearest_mix_of_any_hue():
+    """Against every sample by brute force: the least CIEDE2000 (a different hue may be nearer than
+    the hue-preserving mapping's choice); 0 inside the gamut."""
+    rng = np.random.default_rng(3)
+    colours = np.concatenate([rng.uniform(0, 1, (12, 3)), [[0.9, 0.34, 0.24], [0.5, 0.5, 0.5]]])
+    samples = gamut_samples(CMYKW)
+    brute = np.array([delta_e_2000(np.broadcast_to(c, samples.shape), samples).min() for c in colours])
+    inside = np.linalg.norm(nearest_printable(colours, CMYKW) - colours, axis=1) < 1e-4
+    found = distance_to_gamut(colours, CMYKW)
+    np.testing.assert_allclose(found[~inside], brute[~inside], rtol=1e-9)
+    assert np.all(found[inside] == 0) and inside[-1]
+    assert np.all(found <= delta_e_2000(colours, gamut_map(colours, CMYKW)) + 1e-9)
+    assert distance_to_gamut(colours.reshape(2, 7, 3), CMYKW).shape == (2, 7)
 
 
 def test_printable_colours_are_kept_and_others_mapped_close_in_hue():

@@ -45,6 +45,8 @@ def test_a_fitting_design_is_printable_and_the_findings_are_complete():
     assert [f.check for f in findings] == ["build volume", "height", "feature size", "addressability", "layers",
                                            "gamut"]
     assert not any(f.fatal for f in findings)
+    quick = check(design(), load_printer("polyjet-j850"), gamut=False)  # what the export asks: no gamut search
+    assert [f.check for f in quick] == [f.check for f in findings][:-1]
 
 
 @pytest.mark.parametrize("d, printer, failing", [

@@ -49,7 +49,7 @@ def printable_mesh(design: Design, printer: Printer, *, border_mm: float = 0.0) 
 
     ``border_mm`` > 0 adds a frame that wide (mm) around the grid, as tall as the tallest snapped
     bar, in the base colour (the palette's white, else white)."""
-    fatal = [f for f in check(design, printer, border_mm=border_mm) if f.fatal]
+    fatal = [f for f in check(design, printer, border_mm=border_mm, gamut=False) if f.fatal]
     if fatal:
         raise InputError(fatal[0].check, f"{fatal[0].message} (printer {printer.name})")
     return build_mesh(printed_heights(design.heights, printer), design.render_colors, design.pitch_mm,

@@ -10,9 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vdinv.colorimetry import delta_e_2000, statistics
+from vdinv.colorimetry import statistics
 from vdinv.designs import Design
-from vdinv.gamut import gamut_map
+from vdinv.gamut import distance_to_gamut
 from vdinv.printers import Printer
 
 
@@ -42,8 +42,10 @@ def printed_heights(heights: np.ndarray, printer: Printer, max_mm: float | None 
     return snap_heights(heights, printer.layer_height_mm, top)
 
 
-def check(design: Design, printer: Printer, *, border_mm: float = 0.0) -> list[Finding]:
-    """Every check, in a fixed order; ``border_mm`` is the width of a frame around the grid (mm)."""
+def check(design: Design, printer: Printer, *, border_mm: float = 0.0, gamut: bool = True) -> list[Finding]:
+    """Every check, in a fixed order; ``border_mm`` is the width of a frame around the grid (mm).
+    ``gamut=False`` leaves out the gamut finding, which is never fatal and the slowest (the export's
+    refusal needs only the fatal ones)."""
     ny, nx = design.heights.shape
     p = design.pitch_mm
     snapped = printed_heights(design.heights, printer)  # what the printer makes, and the mesh holds
@@ -69,9 +71,9 @@ def check(design: Design, printer: Printer, *, border_mm: float = 0.0) -> list[F
                                    f"; edges move by up to {printer.xy_addressability_mm / 2:.4f} mm"), False))
     findings.append(Finding("layers", f"heights snap to {printer.layer_height_mm:g} mm layers, moving by up to "
                             f"{np.abs(snapped - design.heights).max():.4f} mm", False))
-    colors = design.render_colors.reshape(-1, 3)
-    de = delta_e_2000(colors, gamut_map(colors, printer.primaries))
-    s = statistics(de)
+    if not gamut:
+        return findings
+    s = statistics(distance_to_gamut(design.render_colors.reshape(-1, 3), printer.primaries))
     findings.append(Finding("gamut", f"CIEDE2000 to the nearest printable colour: mean {s['mean']:.2f}, "
                             f"max {s['max']:.2f}, {100 * s['frac_over_3']:.0f}% above 3", False))
     return findings
