@@ -55,6 +55,23 @@ def test_hard_mode_matches_ray_caster(projection, azimuth, canvas):
         assert same.mean() >= 0.999, (elevation, same.mean())
 
 
+@pytest.mark.parametrize("projection", ["orthographic", "perspective"])
+def test_rising_rays_of_a_low_eye_meet_walls_or_nothing(projection):
+    """A perspective eye below the tallest bars, whose upper rays rise: the ray caster's images in
+    hard mode, and in logistic and box modes images within the colours (a top seen from below, or a
+    step taken at the wrong end of a cell, leaves them)."""
+    heights, colors = design(11)
+    v = replace(view(projection, 0, 8, resolution=(64, 48)), distance_mm=15.0)
+    b = rays(v, (NX * PITCH, NY * PITCH))
+    assert projection == "orthographic" or (b.directions[:, 2] > 0).mean() > 0.1
+    image = render_view(heights, colors, v, WALLS, Step(name="hard"))
+    same = np.abs(image - reference(heights, colors, v, canvas=WALLS)).max(-1) < 1e-9
+    assert same.mean() >= 0.999, same.mean()
+    for step in (Step(name="logistic", tau_mm=0.02), Step(name="box")):
+        image = render_view(heights, colors, v, WALLS, step)
+        assert image.min() >= -1e-12 and image.max() <= 1 + 1e-12, step.name
+
+
 # the printed object's canvas by default; the plain base's sides too with -m slow (about 5 s a case)
 @pytest.mark.parametrize("canvas", [pytest.param(CANVAS, marks=pytest.mark.slow, id="base"),
                                     pytest.param(WALLS, id="walls")])

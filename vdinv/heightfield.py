@@ -6,7 +6,9 @@ RGB per bar ``(ny, nx, C)`` or per face ``(ny, nx, 5, C)`` in the order top, -x,
 
 Each ray is traced through the cells it crosses over the grid's footprint (Amanatides-Woo). For a
 crossed cell ``k`` with entry and exit parameters, ``theta_k = h_k - z(exit_k)`` is how far the bar
-rises above the ray where it leaves the cell, and ``nu_k = h_k - z(entry_k)`` where it enters. With
+rises above the ray where it leaves the cell, and ``nu_k = h_k - z(entry_k)`` where it enters. (A
+perspective ray can rise, from an eye below the tallest bars: its lowest point over a cell is where
+it enters, so it takes ``theta_k = nu_k``; it then meets a wall or nothing, never a top.) With
 the running max ``M_k`` (``M_-1 = -z`` where the ray enters the footprint: positive means it enters
 below the base top and sees the base) the breakpoints ``M_-1, a_0, M_0, a_1, M_1, ...`` with
 ``a_k = max(nu_k, M_{k-1})`` are those of the 2D model, and the ray (label 0) sees
@@ -266,11 +268,14 @@ def _trace(origins, directions, r, up, persp, half_ds, h, levels, per_face, pitc
             nxt = (cell + step_y * nx) * nf + (face if per_face else 0)
         if leaves:
             nxt = background
-        theta = hc - (o2 + t_out * d2) if t_out < inf else inf
+        # how far the bar rises above the ray's lowest point over the cell: where it leaves the cell,
+        # or for a rising ray where it enters it
+        t_low, axis_low = (t_out, axis_out) if d2 <= 0.0 else (t_in, axis_in)
+        theta = hc - (o2 + t_low * d2) if t_out < inf else inf
         if theta > running or mode == 2 or near != running:
             if theta > running:
                 running, arg = theta, cell
-            half = _half_width(t_out, axis_out, d0, d1, d2, up, persp, half_ds) if t_out < inf else 1.0
+            half = _half_width(t_low, axis_low, d0, d1, d2, up, persp, half_ds) if t_out < inf else 1.0
             s, ds = _step(running, half, mode, tau)
         near = running
         s_prev = _cross(prev, nxt, s_prev, s, ds, arg, weight, levels, grad, nc, pixels, p, grad_h,
