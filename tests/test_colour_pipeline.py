@@ -66,6 +66,29 @@ def test_de2000_loss_is_the_mean_score_and_its_gradient_matches_finite_differenc
         assert g[idx] == pytest.approx(fd, rel=1e-4, abs=1e-9)
 
 
+def test_the_de2000_gradient_stays_bounded_across_the_jump_at_opposite_hues():
+    """CIEDE2000 jumps by about 3.3 where the hue difference passes 180 degrees. Next to the jump
+    (found by bisection along a line of image colours) the loss gradient keeps the size it has along
+    the rest of the line; a central difference across the jump made it thousands of times that."""
+    target = [np.array([[[0.6, 0.2, 0.2]]])]
+
+    def at(blue):
+        loss, (g,) = de2000_loss([np.array([[[0.15, 0.35, blue]]])], target)
+        return loss, np.abs(g).max()
+
+    lo, hi = 0.0, 0.6
+    line = [at(b) for b in np.linspace(lo, hi, 301)]
+    values = np.array([v for v, _ in line])
+    k = int(np.argmax(np.abs(np.diff(values))))
+    lo, hi = np.linspace(0.0, 0.6, 301)[[k, k + 1]]
+    assert abs(at(hi)[0] - at(lo)[0]) > 0.02  # the line crosses the jump (3.3 / 100 in the loss)
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if abs(at(mid)[0] - at(lo)[0]) < 0.02 else (lo, mid)
+    typical = np.median([g for _, g in line])
+    assert max(at(lo)[1], at(hi)[1]) <= 3 * typical
+
+
 def test_compiled_ciede2000_matches_colour_science():
     """Random pairs, neutral ones (zero chroma), hues either side of 0/360 and Sharma's pairs."""
     import colour

@@ -6,7 +6,8 @@
   conversion :mod:`vdinv.colorimetry` takes from colour-science (tested against it).
 - ``de2000``: mean CIEDE2000 over every pixel, divided by 100: the score of every report. Its
   gradient w.r.t. each pixel's CIELAB is closed-form in L* (only the lightness term depends on it)
-  and taken by central differences of :data:`DE2000_STEP` in a* and b* (the formula is a closed
+  and taken by central differences of :data:`DE2000_STEP` in a* and b* (one-sided across the
+  formula's jump at opposite hues; the formula is a closed
   form of the three values per pixel), then chained through the CIELAB Jacobian. Unlike the
   squared losses it weighs errors as the score does: linearly, and with CIEDE2000's own
   lightness, chroma and hue weights.
@@ -144,6 +145,8 @@ def _lab_pixel(rgb, target, m, scale, grad):
 
 
 DE2000_STEP = 1e-3  # CIELAB units
+DE2000_JUMP = 5.0  # one-sided slopes further apart than this straddle a jump (CIEDE2000 per CIELAB unit;
+# smooth slopes are below about 1.5 and change by far less than this over 2e-3)
 
 
 @nb.njit(cache=True, inline="always")
@@ -155,10 +158,22 @@ def _de2000_pixel(rgb, target, m, scale, grad):
     l2, a2, b2, sx, sy, sz = _to_lab(rgb, m)
     de, gl = _ciede2000_terms(l1, a1, b1, l2, a2, b2)
     step = DE2000_STEP
-    ga = (ciede2000(l1, a1, b1, l2, a2 + step, b2) - ciede2000(l1, a1, b1, l2, a2 - step, b2)) / (2.0 * step)
-    gb = (ciede2000(l1, a1, b1, l2, a2, b2 + step) - ciede2000(l1, a1, b1, l2, a2, b2 - step)) / (2.0 * step)
+    ga = _slope(ciede2000(l1, a1, b1, l2, a2 - step, b2), de, ciede2000(l1, a1, b1, l2, a2 + step, b2), step)
+    gb = _slope(ciede2000(l1, a1, b1, l2, a2, b2 - step), de, ciede2000(l1, a1, b1, l2, a2, b2 + step), step)
     _pull_back(gl, ga, gb, sx, sy, sz, m, scale, grad)
     return de
+
+
+@nb.njit(cache=True, inline="always")
+def _slope(below, at, above, step):
+    """The derivative from values a ``step`` below, at and above a point: the central difference,
+    or where the two one-sided ones differ by more than :data:`DE2000_JUMP` the smaller of them.
+    CIEDE2000 jumps where the hue difference passes 180 degrees (its mean hue turns by 180), and a
+    central difference across the jump would be the jump over twice the step."""
+    back, forth = (at - below) / step, (above - at) / step
+    if abs(forth - back) <= DE2000_JUMP:
+        return 0.5 * (back + forth)
+    return back if abs(back) < abs(forth) else forth
 
 
 LOSS_CODES = {"mse": 0, "lab": 1, "de2000": 2}
