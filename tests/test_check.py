@@ -74,6 +74,13 @@ def test_a_faithful_design_passes_and_writes_the_contract(tmp_path, flat, capsys
         with Image.open(out / "views" / f"view_{v['index']}_mask.png") as im:
             assert (np.asarray(im)[..., 0] > 127).sum() == v["object_pixels"] > 0
     assert "PASS" in capsys.readouterr().out
+    broken = tmp_path / "broken.toml"  # bad input stops before the folder's check is withdrawn
+    broken.write_text(_scene(tmp_path, GREY).read_text().replace(f"{{ color = {list(GREY)} }}",
+                                                                   '{ image = "missing.png" }', 1))
+    before = sorted(p.relative_to(out) for p in out.rglob("*"))
+    assert main(["check", str(flat), str(broken), "--printer", "ideal", "--out", str(out)]) == 2
+    assert "missing.png" in capsys.readouterr().err
+    assert sorted(p.relative_to(out) for p in out.rglob("*")) == before
 
 
 def test_an_unfaithful_design_fails_with_exit_code_1(tmp_path, flat):

@@ -183,6 +183,18 @@ def test_a_scene_with_fewer_views_leaves_no_view_files_of_the_run_before(scene_f
     assert len(json.loads((out / "metrics.json").read_text())["views"]) == 1
 
 
+def test_bad_input_leaves_the_run_before_in_place(scene_file, tmp_path, capsys):
+    """A target that cannot be read stops predict before it withdraws the folder's summary."""
+    out = tmp_path / "out"
+    assert main(["design", str(scene_file), "--out", str(out), "--steps", "2"]) == 0
+    before = sorted(p.relative_to(out) for p in out.rglob("*"))
+    broken = tmp_path / "broken.toml"
+    broken.write_text(scene_file.read_text().replace('{ hex = "#ff0000" }', '{ image = "missing.png" }'))
+    assert main(["predict", str(out / "design.npz"), str(broken), "--out", str(out)]) == 2
+    assert "missing.png" in capsys.readouterr().err
+    assert sorted(p.relative_to(out) for p in out.rglob("*")) == before
+
+
 def test_predict_rejects_a_design_of_another_grid(scene_file, tmp_path, capsys):
     out = tmp_path / "out"
     main(["design", str(scene_file), "--out", str(out), "--steps", "2"])

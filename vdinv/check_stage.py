@@ -145,15 +145,15 @@ def check(scene: Scene, design: Design, printer: Printer, settings: CheckSpec, o
     from vdinv.mitsuba_scene import object_dict, printed_object, reach, white_reference_dict
 
     check_fits(design, scene)
+    targets = scene.targets()
+    obj = printed_object(design, printer, settings.tier)  # refuses unprintable designs before any output
     withdraw(out / "check.json", *(f"views/view_*_{kind}.*" for kind in CHECK_IMAGES))
     started = time.perf_counter()
     mi = mitsuba()
-    obj = printed_object(design, printer, settings.tier)  # refuses unprintable designs before any output
     mi_scene = mi.load_dict(object_dict(obj, scene, printer, spp=settings.spp))
     white_scene = mi.load_dict(white_reference_dict(scene, settings.tier, reach(scene, float(obj.heights.max()),
                                                                                 printer.base_thickness_mm),
                                                     spp=settings.spp))
-    targets = scene.targets()
     analytic, masks = analytic_images(scene, obj.heights, obj.faces, printer)
     background = np.asarray(scene.render.background)
     with tqdm(total=2 * len(scene.views) * passes(settings.spp), desc=f"check {scene.name} ({settings.tier})",

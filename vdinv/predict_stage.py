@@ -74,12 +74,12 @@ def predict(scene: Scene, design: Design, out: Path, step: Step | None = None, *
     ``problem`` is the scene's (``scene.problem()``) when the caller has it already: its targets are
     then not read again."""
     check_fits(design, scene)
+    problem = problem or scene.problem()  # reads the targets: bad input stops before the folder is touched
     withdraw(out / "metrics.json", "views/view_*_target.*", "views/view_*_predicted.*")
     masks = object_masks(scene, design.heights)
     if scene.grid.colors == "faces" and design.face_colors is None:
         design = replace(design, face_colors=face_colors(design.colors))
     step = step or scene.render.step_function()
-    problem = problem or scene.problem()
     images = problem.render(design.heights, design.render_colors, step)
     for i, (img, tgt) in enumerate(zip(images, problem.targets)):
         meta = {"scene": scene.name, "view": i, "step": step.name}
