@@ -73,8 +73,9 @@ def test_glb_round_trip_keeps_linear_face_colours(design, printer, mesh, tmp_pat
     (geom,) = scene.geometry.values()
     tri_colours = geom.visual.vertex_colors[geom.faces[:, 0], :3]
     np.testing.assert_array_equal(tri_colours, np.round(mesh.face_colors * 255).astype(np.uint8))
-    np.testing.assert_allclose(geom.vertices[geom.faces].reshape(-1, 3), mesh.vertices[mesh.faces].reshape(-1, 3),
-                               atol=1e-5)
+    x, y, z = (mesh.vertices[mesh.faces].reshape(-1, 3) * 1e-3).T  # glTF: metres, +y up
+    np.testing.assert_allclose(geom.vertices[geom.faces].reshape(-1, 3), np.column_stack([x, z, -y]), atol=1e-8)
+    assert geom.volume == pytest.approx(mesh.trimesh().volume * 1e-9, rel=1e-6)  # m^3, positive: normals outward
 
 
 def read_3mf(path):

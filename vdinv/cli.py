@@ -515,7 +515,8 @@ def parser() -> argparse.ArgumentParser:
                                    "design-palette.obj + design-palette.mtl: one material per printer palette colour, "
                                    "nearest by CIEDE2000, Kd sRGB-encoded), wrl (design.wrl: VRML 2.0, one sRGB colour "
                                    "per face, for PolyJet software), ply (sRGB face colours), glb (linear vertex "
-                                   "colours, one colour per face). Coordinates in mm.")
+                                   "colours, one colour per face; metres, +y up, as glTF defines). Coordinates "
+                                   "in mm, z up, in the others.")
     e.add_argument("design", metavar="DESIGN", help="design.npz")
     e.add_argument("--printer", required=True, metavar="NAME", help="shipped profile name or a profile .toml")
     e.add_argument("--format", required=True, metavar="FORMAT", help="3mf, obj, wrl, ply or glb")

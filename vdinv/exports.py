@@ -4,7 +4,8 @@ Heights are snapped to the printer's layers and the plate is the printer's base 
 design the printer cannot make (larger than the build volume, taller than its maximum, bars under
 its minimum feature) is refused before anything is written, and every file is written atomically,
 the files that others reference (textures, materials) before the files that reference them.
-Coordinates are in mm in every format; every triangle has one colour.
+Coordinates are in mm with z up in every format but GLB, which glTF 2.0 defines in metres with y up;
+every triangle has one colour.
 
 Colour encodings, as each format expects:
 
@@ -15,7 +16,7 @@ Colour encodings, as each format expects:
 - VRML 2.0 (``design.wrl``): one ``Color`` per face, sRGB-encoded floats ``n / 255``, the display
   values Stratasys software reads;
 - GLB (glTF 2.0): vertex colours are linear, so the mesh is unwelded (three vertices per triangle)
-  to keep one colour per face.
+  to keep one colour per face; coordinates in metres, +y up (the design's +z), its -y towards +z.
 
 Texture atlases hold one block of :data:`TEXEL_BLOCK` x :data:`TEXEL_BLOCK` texels per distinct
 8-bit colour; all three corners of a triangle take the texture coordinates of its colour's centre
@@ -222,11 +223,15 @@ def _ply(mesh: BarMesh, printer: Printer, out: Path) -> tuple[Path, ...]:
     return (_write_bytes(out / "design.ply", mesh.trimesh().export(file_type="ply")),)
 
 
+GLTF_FROM_MM = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]) * 1e-3  # mm, z up -> m, y up
+
+
 def _glb(mesh: BarMesh, printer: Printer, out: Path) -> tuple[Path, ...]:
-    """``design.glb``: unwelded, 8-bit linear vertex colours (one colour per face)."""
+    """``design.glb``: in metres with +y up, as glTF 2.0 requires (:data:`GLTF_FROM_MM`, a rotation
+    that keeps the winding); unwelded, 8-bit linear vertex colours (one colour per face)."""
     import trimesh
 
-    vertices = mesh.vertices[mesh.faces].reshape(-1, 3)
+    vertices = mesh.vertices[mesh.faces].reshape(-1, 3) @ GLTF_FROM_MM.T
     faces = np.arange(len(vertices)).reshape(-1, 3)
     linear8 = np.round(np.clip(mesh.face_colors, 0, 1) * 255).astype(np.uint8)
     colours = np.concatenate([np.repeat(linear8, 3, axis=0), np.full((len(vertices), 1), 255, np.uint8)], axis=1)
