@@ -261,6 +261,20 @@ def test_unprintable_designs_are_refused_and_nothing_is_written(tmp_path, capsys
     assert not out.exists() or not any(out.iterdir())
 
 
+@pytest.mark.parametrize("fmt, blocked", [("obj", "design.obj"), ("3mf", "design-texture.3mf"), ("ply", "design.ply")])
+def test_a_format_whose_file_cannot_be_written_leaves_none_of_its_files(design, tmp_path, capsys, fmt, blocked):
+    """A folder where a file should go: exit 2 naming that file under --out, and neither the
+    format's other files nor a temporary file are left (a set's files appear together)."""
+    path = tmp_path / "d.npz"
+    save(design, path)
+    out = tmp_path / "out"
+    (out / blocked).mkdir(parents=True)
+    assert main(["export", str(path), "--printer", "polyjet-j850", "--format", fmt, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"vdinv export: error: --out: {out / blocked}: Is a directory", err
+    assert [p.name for p in out.iterdir()] == [blocked]
+
+
 def test_cli_export_lists_every_file_and_checks_the_border(design, tmp_path, capsys):
     path = tmp_path / "d.npz"
     save(design, path)

@@ -2,8 +2,9 @@
 
 Heights are snapped to the printer's layers and the plate is the printer's base thickness; a
 design the printer cannot make (larger than the build volume, taller than its maximum, bars under
-its minimum feature) is refused before anything is written, and every file is written atomically,
-the files that others reference (textures, materials) before the files that reference them.
+its minimum feature) is refused before anything is written, and a format's files appear together or not at all
+(:func:`vdinv.io.file_set`), the files that others reference (textures, materials) before the files
+that reference them.
 Coordinates are in mm with z up in every format but GLB, which glTF 2.0 defines in metres with y up;
 every triangle has one colour.
 
@@ -35,7 +36,7 @@ from vdinv.colorimetry import delta_e_2000
 from vdinv.designs import Design
 from vdinv.errors import InputError
 from vdinv.imaging import to_srgb8
-from vdinv.io import atomic_write, write_text
+from vdinv.io import file_set
 from vdinv.mesh import BarMesh, build_mesh
 from vdinv.printability import check, printed_heights
 from vdinv.printers import Printer
@@ -99,8 +100,14 @@ def palette_indices(colors: np.ndarray, primaries: np.ndarray) -> np.ndarray:
     return np.argmin(de, axis=1)[inverse.ravel()].reshape(colors.shape[:-1])
 
 
-def _write_bytes(path: Path, data: bytes) -> Path:
-    return atomic_write(path, lambda tmp: tmp.write_bytes(data))
+def _bytes(stage, path: Path, data: bytes) -> Path:
+    """Stage ``data`` for ``path`` (:func:`vdinv.io.file_set`)."""
+    return stage(path, lambda tmp: tmp.write_bytes(data))
+
+
+def _text(stage, path: Path, text: str) -> Path:
+    """Stage ``text`` for ``path`` (:func:`vdinv.io.file_set`)."""
+    return stage(path, lambda tmp: tmp.write_text(text))
 
 
 def _png(image: np.ndarray) -> bytes:
@@ -129,7 +136,7 @@ def _ctypes_array(ctype, values: np.ndarray, dtype) -> object:
     return (ctype * len(values)).from_buffer_copy(np.ascontiguousarray(values, dtype=dtype))
 
 
-def _3mf(mesh: BarMesh, printer: Printer, out: Path) -> tuple[Path, ...]:
+def _3mf(mesh: BarMesh, printer: Printer, out: Path, stage) -> tuple[Path, ...]:
     """``design.3mf`` (a colour group) and ``design-texture.3mf`` (a texture group), millimetres."""
     import lib3mf
 
@@ -169,11 +176,11 @@ def _3mf(mesh: BarMesh, printer: Printer, out: Path) -> tuple[Path, ...]:
         ids = np.array([group.AddTex2Coord(lib3mf.Tex2Coord(u, v)) for u, v in atlas.uv.tolist()])
         return group.GetResourceID(), ids[atlas.index]
 
-    return (_write_bytes(out / "design.3mf", package(colour_group)),
-            _write_bytes(out / "design-texture.3mf", package(texture_group)))
+    return (_bytes(stage, out / "design.3mf", package(colour_group)),
+            _bytes(stage, out / "design-texture.3mf", package(texture_group)))
 
 
-def _obj(mesh: BarMesh, printer: Printer, out: Path) -> tuple[Path, ...]:
+def _obj(mesh: BarMesh, printer: Printer, out: Path, stage) -> tuple[Path, ...]:
     """``design.obj`` textured by ``design.png`` through ``design.mtl``, and ``design-palette.obj``
     with one ``design-palette.mtl`` material per palette colour used, named as in the profile."""
     names = list(printer.palette)
@@ -186,11 +193,11 @@ def _obj(mesh: BarMesh, printer: Printer, out: Path) -> tuple[Path, ...]:
 
     atlas = texture_atlas(mesh.face_colors)
     t = atlas.index + 1
-    png = _write_bytes(out / "design.png", _png(atlas.image))
-    mtl = write_text(out / "design.mtl", "# texture: 8-bit sRGB-encoded\n"
+    png = _bytes(stage, out / "design.png", _png(atlas.image))
+    mtl = _text(stage, out / "design.mtl", "# texture: 8-bit sRGB-encoded\n"
                      f"newmtl atlas\nKa 0 0 0\nKd 1 1 1\nKs 0 0 0\nillum 1\nmap_Kd {png.name}\n")
     corners = np.column_stack([f[:, 0], t, f[:, 1], t, f[:, 2], t])
-    obj = write_text(out / "design.obj", head + f"mtllib {mtl.name}\n" + vertices + _rows("vt %.10g %.10g", atlas.uv)
+    obj = _text(stage, out / "design.obj", head + f"mtllib {mtl.name}\n" + vertices + _rows("vt %.10g %.10g", atlas.uv)
                      + "usemtl atlas\n" + _rows("f %d/%d %d/%d %d/%d", corners))
 
     index = palette_indices(mesh.face_colors, printer.primaries)
@@ -198,14 +205,14 @@ def _obj(mesh: BarMesh, printer: Printer, out: Path) -> tuple[Path, ...]:
     kd = _srgb_floats(printer.primaries)
     materials = "".join(f"newmtl {names[i]}\nKa 0 0 0\nKd {kd[i, 0]:.6g} {kd[i, 1]:.6g} {kd[i, 2]:.6g}\nKs 0 0 0\n"
                         "illum 1\n" for i in used)
-    palette_mtl = write_text(out / "design-palette.mtl", "# Kd: sRGB-encoded (8-bit value / 255)\n" + materials)
+    palette_mtl = _text(stage, out / "design-palette.mtl", "# Kd: sRGB-encoded (8-bit value / 255)\n" + materials)
     groups = "".join(f"usemtl {names[i]}\n" + _rows("f %d %d %d", f[index == i]) for i in used)
-    palette_obj = write_text(out / "design-palette.obj", head + "# colours: the nearest palette colour (CIEDE2000)\n"
+    palette_obj = _text(stage, out / "design-palette.obj", head + "# colours: the nearest palette colour (CIEDE2000)\n"
                              f"mtllib {palette_mtl.name}\n" + vertices + groups)
     return png, mtl, obj, palette_mtl, palette_obj
 
 
-def _wrl(mesh: BarMesh, printer: Printer, out: Path) -> tuple[Path, ...]:
+def _wrl(mesh: BarMesh, printer: Printer, out: Path, stage) -> tuple[Path, ...]:
     """``design.wrl``: VRML 2.0, one IndexedFaceSet, coordinates in mm, one sRGB-encoded colour per face."""
     text = ("#VRML V2.0 utf8\n"
             f"# vdinv design for {printer.name}: coordinates in mm, one colour per face, sRGB-encoded (8-bit / 255)\n"
@@ -215,18 +222,18 @@ def _wrl(mesh: BarMesh, printer: Printer, out: Path) -> tuple[Path, ...]:
             "    coordIndex [\n" + _rows("%d %d %d -1,", mesh.faces) + "    ]\n"
             "    color Color { color [\n" + _rows("%.6g %.6g %.6g,", _srgb_floats(mesh.face_colors)) + "    ] }\n"
             "  }\n}\n")
-    return (write_text(out / "design.wrl", text),)
+    return (_text(stage, out / "design.wrl", text),)
 
 
-def _ply(mesh: BarMesh, printer: Printer, out: Path) -> tuple[Path, ...]:
+def _ply(mesh: BarMesh, printer: Printer, out: Path, stage) -> tuple[Path, ...]:
     """``design.ply``: 8-bit sRGB-encoded face colours."""
-    return (_write_bytes(out / "design.ply", mesh.trimesh().export(file_type="ply")),)
+    return (_bytes(stage, out / "design.ply", mesh.trimesh().export(file_type="ply")),)
 
 
 GLTF_FROM_MM = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]) * 1e-3  # mm, z up -> m, y up
 
 
-def _glb(mesh: BarMesh, printer: Printer, out: Path) -> tuple[Path, ...]:
+def _glb(mesh: BarMesh, printer: Printer, out: Path, stage) -> tuple[Path, ...]:
     """``design.glb``: in metres with +y up, as glTF 2.0 requires (:data:`GLTF_FROM_MM`, a rotation
     that keeps the winding); unwelded, 8-bit linear vertex colours (one colour per face)."""
     import trimesh
@@ -236,7 +243,7 @@ def _glb(mesh: BarMesh, printer: Printer, out: Path) -> tuple[Path, ...]:
     linear8 = np.round(np.clip(mesh.face_colors, 0, 1) * 255).astype(np.uint8)
     colours = np.concatenate([np.repeat(linear8, 3, axis=0), np.full((len(vertices), 1), 255, np.uint8)], axis=1)
     tm = trimesh.Trimesh(vertices, faces, vertex_colors=colours, process=False)
-    return (_write_bytes(out / "design.glb", tm.export(file_type="glb")),)
+    return (_bytes(stage, out / "design.glb", tm.export(file_type="glb")),)
 
 
 WRITERS = {"3mf": _3mf, "obj": _obj, "wrl": _wrl, "ply": _ply, "glb": _glb}
@@ -247,4 +254,6 @@ def export(design: Design, printer: Printer, fmt: str, out: Path, *, border_mm: 
     order written. ``border_mm``: see :func:`printable_mesh`."""
     if fmt not in WRITERS:
         raise InputError("--format", f"unknown format {fmt!r}; valid: {', '.join(FORMATS)}")
-    return WRITERS[fmt](printable_mesh(design, printer, border_mm=border_mm), printer, Path(out))
+    mesh = printable_mesh(design, printer, border_mm=border_mm)
+    with file_set() as stage:  # the format's files appear together or not at all
+        return WRITERS[fmt](mesh, printer, Path(out), stage)

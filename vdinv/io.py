@@ -4,10 +4,12 @@ rewritten and written last, so that a folder with a summary holds the files of o
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -16,18 +18,44 @@ from vdinv.errors import InputError
 
 def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
     """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it onto ``path``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
-    try:
+    with file_set() as stage:
+        return stage(path, write)
+
+
+@contextmanager
+def file_set() -> Iterator[Callable[[str | Path, Callable[[Path], None]], Path]]:
+    """Files that appear together: ``stage(path, write)`` calls ``write(tmp)`` on a temporary file
+    beside ``path``; when the block ends, every staged file is renamed onto its path, in the order
+    staged (files that others reference first). An error in the block leaves no file of the set
+    and no temporary one; a path that is a folder is refused before any file moves, and an error
+    while renaming names the file it was renaming onto."""
+    staged: list[tuple[Path, Path]] = []
+
+    def stage(path: str | Path, write: Callable[[Path], None]) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+        os.close(fd)
+        staged.append((Path(tmp), path))
         write(Path(tmp))
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file ordinary permissions
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+        return path
+
+    try:
+        yield stage
+        for _, path in staged:  # the one refusal a rename meets in practice: before any file moves
+            if path.is_dir():
+                raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(path))
+        while staged:
+            tmp, path = staged[0]
+            try:
+                os.replace(tmp, path)
+            except OSError as err:
+                raise OSError(err.errno, err.strerror, str(path)) from None
+            staged.pop(0)
+    finally:
+        for tmp, _ in staged:
+            tmp.unlink(missing_ok=True)
 
 
 def _umask() -> int:
