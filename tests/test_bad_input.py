@@ -308,6 +308,9 @@ def test_an_npz_whose_members_are_not_arrays(files, capsys):
      "layer_height_mm: 1e-320 is neither 0 (none) nor in [0.0001, 10] mm"),
     (("mean_free_path_mm = 0.05", "mean_free_path_mm = 1e-300"), "mean_free_path_mm: 1e-300 is outside the valid range [0.0001, "),
     (("color_shell_mm = 0.5", "color_shell_mm = 1e308"), "color_shell_mm: 1e+308 is outside the valid range [0.0001, 1e+06]"),
+    (("build_volume_mm = [490.0, 390.0, 200.0]", "build_volume_mm = [true, 390.0, 200.0]"),
+     "build_volume_mm: expected an array of real numbers"),  # not a 1 mm tray
+    (("white = [1.0, 1.0, 1.0]", '"" = [1.0, 1.0, 1.0]'), "palette: a colour needs a name that is not empty"),
 ])
 def test_impossible_printer_profiles_name_the_profile_and_the_key(files, capsys, edit, message):
     from vdinv.printers import _shipped

@@ -51,3 +51,11 @@ def test_missing_and_corrupt_files(tmp_path):
         z.writestr("heights.npy", b"\x93NUMPY\x01\x00")
     with pytest.raises(InputError, match="not a readable .npz design file"):
         load(tmp_path / "cut.npz")
+
+
+def test_a_design_saved_under_any_name_is_that_file_alone(tmp_path):
+    """numpy adds ``.npz`` to a name without it: the design still goes to the name given."""
+    d = Design(np.full((2, 3), 0.5), np.full((2, 3, 3), 0.25), 0.5)
+    save(d, tmp_path / "b")
+    assert [p.name for p in tmp_path.iterdir()] == ["b"]
+    np.testing.assert_array_equal(load(tmp_path / "b").heights, d.heights)

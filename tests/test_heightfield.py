@@ -228,3 +228,15 @@ def test_mse_loss_and_gradient():
     for g, d in zip(grads, diffs):
         np.testing.assert_allclose(g, 2 * d / count, rtol=1e-12)
 
+
+
+def test_a_view_given_lists_renders_like_one_given_tuples():
+    """A library caller's lists (or arrays) for the resolution and the target become tuples, so the
+    view stays hashable (the renderer caches per view)."""
+    heights, colors = design(2)
+    listed = View(azimuth_deg=30.0, elevation_deg=50.0, projection="orthographic", resolution=[12, 9],
+                  extent_mm=9.0, target_mm=np.array(TARGET))
+    tupled = replace(listed, resolution=(12, 9), target_mm=TARGET)
+    assert listed == tupled
+    np.testing.assert_array_equal(render_view(heights, colors, listed, CANVAS, Step(name="hard")),
+                                  render_view(heights, colors, tupled, CANVAS, Step(name="hard")))

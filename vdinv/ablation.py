@@ -34,7 +34,7 @@ from vdinv import __version__
 from vdinv.config import digest, source_digest
 from vdinv.design2d import StripProblem
 from vdinv.errors import InputError, check_array, check_number
-from vdinv.io import atomic_write
+from vdinv.io import write_npz
 from vdinv.optimize import INITS, OptimizerSettings, coarse_shape, initial_design, optimize, parse_config, project
 from vdinv.steps import Step
 from vdinv.strips import Camera2D, StripScene
@@ -221,8 +221,7 @@ def run_cell_cached(cell: Cell, setup: AblationSetup, cache: Path | None) -> Cel
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
             pass  # a damaged cache entry (the file is replaced atomically): run the cell again
     result = run_cell(cell, setup)
-    atomic_write(path, lambda p: np.savez(p, record=json.dumps(result.record),
-                                          heights=result.heights, colors=result.colors))
+    write_npz(path, record=json.dumps(result.record), heights=result.heights, colors=result.colors)
     return result
 
 

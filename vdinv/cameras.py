@@ -42,6 +42,10 @@ class View:
     target_mm: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
+        for name in ("resolution", "target_mm"):  # tuples, whatever sequence was given: a view is hashable
+            value = getattr(self, name)
+            if isinstance(value, (list, np.ndarray)):
+                object.__setattr__(self, name, tuple(value.tolist() if isinstance(value, np.ndarray) else value))
         check_number("azimuth_deg", self.azimuth_deg, -360.0, 360.0)
         check_number("elevation_deg", self.elevation_deg, MIN_ELEVATION_DEG, 90.0)
         check_choice("projection", self.projection, PROJECTIONS)

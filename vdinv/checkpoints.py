@@ -10,13 +10,13 @@ from pathlib import Path
 import numpy as np
 
 from vdinv.errors import InputError
-from vdinv.io import atomic_write
+from vdinv.io import write_npz
 
 
 def save_checkpoint(path: Path, key: str, meta: dict, arrays: dict[str, np.ndarray]) -> None:
     """Write ``arrays`` and the JSON-able ``meta`` (with the run's ``key``) to ``path``."""
     header = json.dumps({"key": key, **meta})
-    atomic_write(path, lambda p: np.savez(p, meta=header, **arrays))
+    write_npz(path, meta=header, **arrays)
 
 
 def damaged(path: Path, what: str) -> InputError:

@@ -25,7 +25,7 @@ from vdinv.checkpoints import check_arrays, damaged, load_checkpoint, save_check
 from vdinv.config import digest, source_digest, to_mapping
 from vdinv.designs import Design, save
 from vdinv.errors import InputError
-from vdinv.io import atomic_write, withdraw, write_json
+from vdinv.io import withdraw, write_json, write_npz
 from vdinv.optimize import (Checkpoint, OptimizerSettings, coarse_shape, initial_design, make_schedule, optimize,
                             project, split_axes, split_cells)
 from vdinv.predict_stage import object_masks, predict
@@ -44,8 +44,7 @@ def run_key(scene: Scene, settings: OptimizerSettings) -> str:
 
 
 def _save_weights(path: Path, weights: np.ndarray, printer: Printer) -> None:
-    atomic_write(path, lambda p: np.savez(p, weights=weights, palette=np.array(list(printer.palette)),
-                                          primaries=printer.primaries))
+    write_npz(path, weights=weights, palette=np.array(list(printer.palette)), primaries=printer.primaries)
 
 
 def _save_checkpoint(path: Path, ckpt: Checkpoint, key: str) -> None:

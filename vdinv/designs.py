@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from vdinv.errors import InputError, check_array, check_number
-from vdinv.io import atomic_write
+from vdinv.io import write_npz
 
 KEYS = ("heights", "colors", "pitch_mm", "face_colors")
 MAX_PITCH_MM = 100.0  # bars 10 cm wide are a typo, not a design (and the printers' pixel counts overflow)
@@ -52,7 +52,7 @@ def save(design: Design, path: str | Path) -> Path:
     arrays = {"heights": design.heights, "colors": design.colors, "pitch_mm": np.float64(design.pitch_mm)}
     if design.face_colors is not None:
         arrays["face_colors"] = design.face_colors
-    return atomic_write(path, lambda p: np.savez(p, **arrays))
+    return write_npz(path, **arrays)
 
 
 def load(path: str | Path) -> Design:

@@ -60,6 +60,11 @@ def _short(value: object, limit: int = 60) -> str:
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
+def _holds_bool(value: object) -> bool:
+    """Whether a (nested) list or tuple holds a boolean, which numpy would take for 0 or 1."""
+    return isinstance(value, bool) or (isinstance(value, (list, tuple)) and any(_holds_bool(v) for v in value))
+
+
 def check_array(field: str, value: object, *, ndim: int | tuple[int, ...], lo: float = -math.inf,
                 hi: float = math.inf, shape: dict[int, int] | None = None) -> np.ndarray:
     """Return ``value`` as a float64 array after checking dimensions, NaN/inf and value range.
@@ -70,7 +75,7 @@ def check_array(field: str, value: object, *, ndim: int | tuple[int, ...], lo: f
         raw = np.asarray(value)
     except ValueError:  # ragged nesting
         raw = None
-    if raw is None or raw.dtype.kind not in "iuf":
+    if raw is None or raw.dtype.kind not in "iuf" or _holds_bool(value):
         raise InputError(field, f"expected an array of real numbers with rows of equal length, got {_short(value)}")
     arr = raw.astype(np.float64)
     ndims = (ndim,) if isinstance(ndim, int) else ndim

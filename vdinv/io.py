@@ -68,6 +68,18 @@ def write_text(path: str | Path, text: str) -> Path:
     return atomic_write(path, lambda p: p.write_text(text))
 
 
+def write_npz(path: str | Path, **arrays: Any) -> Path:
+    """``np.savez`` of ``arrays`` to ``path``, atomically, whatever the path's suffix (given a name,
+    numpy would add ``.npz`` to it)."""
+    import numpy as np
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+
+    return atomic_write(path, write)
+
+
 def write_json(path: str | Path, obj: Any) -> Path:
     return write_text(path, json.dumps(obj, indent=2) + "\n")
 

@@ -78,6 +78,8 @@ class Printer:
         if not isinstance(self.palette, Mapping) or not self.palette:
             raise InputError("palette", "a table of at least one named linear-RGB colour is required")
         for name, rgb in self.palette.items():
+            if not name.strip():
+                raise InputError("palette", "a colour needs a name that is not empty (materials and reports use it)")
             check_array(f"palette.{name}", rgb, ndim=1, lo=0.0, hi=1.0, shape={0: 3})
         object.__setattr__(self, "palette", MappingProxyType({k: tuple(map(float, v)) for k, v in self.palette.items()}))
         if not isinstance(self.sources, Mapping) or not all(isinstance(v, str) for v in self.sources.values()):
