@@ -189,3 +189,52 @@ def test_losses_mean_over_every_value_and_refuse_mixed_channel_counts():
     assert loss == pytest.approx(sum(((i - t) ** 2).sum() for i, t in zip(images, targets)) / 16, rel=1e-12)
     with pytest.raises(InputError, match="channel count"):
         LOSSES["mse"]([images[0], images[1][:, :1]], [targets[0], targets[1][:, :1]])
+
+
+def _png16_rgb(path, samples):
+    """A 16-bit RGB PNG of ``samples`` (h, w, 3) uint16, which Pillow cannot write: the format's
+    signature, header, one zlib stream of unfiltered rows, and end (the PNG specification)."""
+    import struct
+    import zlib
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    h, w, _ = samples.shape
+    rows = b"".join(b"\x00" + samples[y].astype(">u2").tobytes() for y in range(h))
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 16, 2, 0, 0, 0))
+                     + chunk(b"IDAT", zlib.compress(rows)) + chunk(b"IEND", b""))
+
+
+def test_images_without_an_exact_decoding_are_refused_by_name(tmp_path):
+    """Pillow reads a 16-bit colour PNG as its high bytes and a float TIFF as black: both are
+    refused with what to give instead."""
+    _png16_rgb(tmp_path / "deep.png", np.full((3, 4, 3), 40000, np.uint16))
+    Image.fromarray(np.full((4, 5), 0.5, np.float32), mode="F").save(tmp_path / "float.tif")
+    for name, message in (("deep.png", "a 16-bit colour PNG"), ("float.tif", "F pixels have no sRGB encoding")):
+        with pytest.raises(InputError, match=f"^target.image: .*{name}: {message}"):
+            target_image(TargetSpec(image=name), 4, 3, tmp_path)
+
+
+def test_a_jpeg_target_stands_as_its_orientation_tag_says(tmp_path):
+    stored = np.zeros((20, 40, 3), np.uint8)
+    stored[:, :20] = 255  # left half white as stored; the tag turns it a quarter: the top half is white
+    exif = Image.Exif()
+    exif[0x0112] = 6  # rotate 90 degrees clockwise to display
+    Image.fromarray(stored).save(tmp_path / "turned.jpg", exif=exif, quality=95)
+    shown = target_image(TargetSpec(image="turned.jpg"), 20, 40, tmp_path)
+    assert shown[:20].mean() > 0.9 and shown[20:].mean() < 0.1
+
+
+def test_resampling_averages_along_an_axis_that_shrinks_while_the_other_grows(tmp_path):
+    """Columns of period 3 (white, black, black) squeezed from 300 to 64 while rows grow from 32:
+    every pixel is the box average of the columns it covers (between 1/3 and 2/3 of them white,
+    at 300/64 columns a pixel), not a sample of one column."""
+    columns = np.zeros((32, 300, 3), np.float32)
+    columns[:, ::3] = 1.0
+    write_exr(tmp_path / "columns.exr", columns)
+    image = target_image(TargetSpec(image="columns.exr"), 64, 64, tmp_path)
+    edges = np.linspace(0, 300, 65)
+    white = np.array([sum(max(0.0, min(b, k + 1) - max(a, k)) for k in range(0, 300, 3)) for a, b in
+                      zip(edges[:-1], edges[1:])]) / (300 / 64)
+    np.testing.assert_allclose(image[..., 0], np.broadcast_to(white, (64, 64)), atol=1e-6)

@@ -122,10 +122,17 @@ def _read_image(path: Path) -> np.ndarray:
             raise InputError("target.image", str(err)) from None
         check_array(f"target.image ({path})", linear, ndim=3, lo=0.0, hi=1.0)
         return linear
-    from PIL import Image, UnidentifiedImageError
+    from PIL import Image, ImageOps, UnidentifiedImageError
 
     try:
         with Image.open(path) as img:
+            if _sixteen_bit_colour_png(path):
+                raise InputError("target.image", f"{path}: a 16-bit colour PNG, which Pillow reads as its high bytes "
+                                                 "only; give the image as an 8-bit PNG, or as an EXR in linear light")
+            if img.mode not in DECODED_MODES:
+                raise InputError("target.image", f"{path}: {img.mode} pixels have no sRGB encoding to decode; give "
+                                                 "an 8-bit PNG or JPEG (sRGB), a 16-bit grey PNG, or an EXR (linear)")
+            img = ImageOps.exif_transpose(img)  # a camera's JPEG shows as it is meant to stand
             if img.mode.startswith("I"):  # 16-bit greyscale: 0 to 65535 (convert("RGB") would clip it at 255)
                 grey = np.clip(np.asarray(img, dtype=np.float64) / 65535.0, 0.0, 1.0)
                 encoded = np.repeat(grey[..., None], 3, axis=-1)
@@ -136,24 +143,47 @@ def _read_image(path: Path) -> np.ndarray:
     return srgb_to_linear(encoded)
 
 
-def _resample(image: np.ndarray, width: int, height: int) -> np.ndarray:
-    """Linear-light resampling to (height, width): area average when shrinking, linear otherwise."""
-    from scipy import ndimage
+# Pillow's pixel modes that hold sRGB-encoded values (8 bits a channel, palettes, CMYK JPEGs) or
+# 16-bit greys; alpha is ignored
+DECODED_MODES = {"1", "L", "LA", "La", "P", "PA", "RGB", "RGBA", "RGBa", "RGBX", "CMYK", "YCbCr", "LAB", "HSV",
+                 "I;16", "I;16L", "I;16B", "I;16N", "I"}
 
-    h, w = image.shape[:2]
-    if (h, w) == (height, width):
+
+def _sixteen_bit_colour_png(path: Path) -> bool:
+    """Whether ``path`` is a PNG of 16-bit RGB or RGBA samples (its header's bit depth and colour type)."""
+    with open(path, "rb") as f:
+        head = f.read(26)
+    return head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR" and head[24] == 16 and head[25] in (2, 6)
+
+
+def _resample(image: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Linear-light resampling to (height, width), one axis after the other: along an axis that
+    shrinks, exact area averages; along one that grows (or keeps its length), linear interpolation
+    between pixel centres, the edge pixels held beyond them."""
+    return _along(_along(image, height, 0), width, 1)
+
+
+def _linear_at(image: np.ndarray, where: np.ndarray, axis: int) -> np.ndarray:
+    """``image`` linearly interpolated at fractional pixel indices ``where`` along ``axis``."""
+    lo = np.clip(np.floor(where).astype(int), 0, image.shape[axis] - 1)
+    hi = np.minimum(lo + 1, image.shape[axis] - 1)
+    frac = np.expand_dims(where - lo, tuple(a for a in range(image.ndim) if a != axis))
+    return (1.0 - frac) * np.take(image, lo, axis=axis) + frac * np.take(image, hi, axis=axis)
+
+
+def _along(image: np.ndarray, n: int, axis: int) -> np.ndarray:
+    """``image`` resampled to ``n`` pixels along ``axis`` (see :func:`_resample`)."""
+    m = image.shape[axis]
+    if m == n:
         return image
-    if h >= height and w >= width:
-        ys = np.linspace(0, h, height + 1)
-        xs = np.linspace(0, w, width + 1)
-        cum = np.pad(image.cumsum(0).cumsum(1), ((1, 0), (1, 0), (0, 0)))
-        # the integral image sampled bilinearly at the new pixel edges: exact box averages
-        grid_y, grid_x = np.meshgrid(ys, xs, indexing="ij")
-        integ = np.stack([ndimage.map_coordinates(cum[..., c], [grid_y, grid_x], order=1) for c in range(3)], -1)
-        total = integ[1:, 1:] - integ[:-1, 1:] - integ[1:, :-1] + integ[:-1, :-1]
-        return total / ((h / height) * (w / width))
-    zoom = (height / h, width / w, 1)
-    return np.clip(ndimage.zoom(image, zoom, order=1, grid_mode=True, mode="nearest"), 0.0, None)
+    if m > n:  # the running sum, sampled linearly at the new pixels' edges, differenced: box averages
+        shape = list(image.shape)
+        shape[axis] = 1
+        running = np.concatenate([np.zeros(shape), np.cumsum(image, axis=axis)], axis=axis)
+        edges = _linear_at(running, np.linspace(0.0, m, n + 1), axis)
+        return np.diff(edges, axis=axis) * (n / m)
+    centres = np.clip((np.arange(n) + 0.5) * (m / n) - 0.5, 0.0, m - 1.0)
+    return _linear_at(image, centres, axis)
 
 
 def target_image(spec: TargetSpec, width: int, height: int, base_dir: Path) -> np.ndarray:
