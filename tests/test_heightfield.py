@@ -240,3 +240,14 @@ def test_a_view_given_lists_renders_like_one_given_tuples():
     assert listed == tupled
     np.testing.assert_array_equal(render_view(heights, colors, listed, CANVAS, Step(name="hard")),
                                   render_view(heights, colors, tupled, CANVAS, Step(name="hard")))
+
+
+@pytest.mark.parametrize("elevation", [89.99, 89.999, 89.9999])
+def test_box_mode_holds_up_to_just_short_of_straight_down(elevation):
+    """A pixel's height, as a height on a wall, grows as 1 / cos(el): the rays must start above all
+    of it (from 1 m back the box step lost cells behind the origin: 1.4e-2 at 89.999 degrees)."""
+    heights, colors = design(4)
+    v = View(azimuth_deg=33.0, elevation_deg=elevation, projection="orthographic", resolution=(16, 12),
+             extent_mm=9.0, target_mm=TARGET)
+    image = render_view(heights, colors, v, CANVAS, Step(name="box"), lateral_samples=8)
+    assert np.abs(image - reference(heights, colors, v, 8, 32)).mean() <= 2e-3

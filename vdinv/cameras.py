@@ -26,6 +26,7 @@ PROJECTIONS = ("orthographic", "perspective")
 PROJECTION_KEYS = {"orthographic": ("extent_mm",), "perspective": ("distance_mm", "fov_deg")}  # what each needs
 MIN_ELEVATION_DEG = 0.5  # a view closer to the horizon than this sees the plate edge-on (and its white reference black)
 MAX_DISTANCE_MM = 1e6  # a kilometre: the farthest eye, the widest orthographic image
+STRAIGHT_DOWN_DEG = 1e-6  # an orthographic view this close to 90 degrees is straight down for the box step
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -107,8 +108,9 @@ class RayBundle:
 
     ``origins`` and ``directions`` (R, 3), mm; directions are not normalised: a perspective ray is
     ``forward + sx right + sy up`` with ``(sx, sy)`` on the image plane at unit distance, an
-    orthographic one is ``forward``. ``pixel_height`` is a pixel's height in the units of ``sy``
-    (mm for orthographic, image-plane units for perspective).
+    orthographic one is ``forward``. ``pixel_height`` is the height of one of a pixel's sub-rows
+    (``vertical_samples`` of :func:`rays`) in the units of ``sy`` (mm for orthographic, image-plane
+    units for perspective).
     """
 
     origins: np.ndarray
@@ -137,7 +139,11 @@ def rays(view: View, grid_size_mm: tuple[float, float], *, lateral_samples: int 
     sx = np.broadcast_to(cols * size, (h, w, sub_y.size, n)).reshape(-1)
     sy = np.broadcast_to(rows * size, (h, w, sub_y.size, n)).reshape(-1)
     if view.projection == "orthographic":
-        back = 4.0 * (view.extent_mm * max(1.0, h / w) + sum(grid_size_mm)) + 1e3
+        # far enough back that the origins stand above every breakpoint a box step reaches: a pixel's
+        # height, measured as a height on a wall, is its size over cos(el), and grows without bound
+        # towards 90 degrees (straight down, within STRAIGHT_DOWN_DEG, has no box step)
+        steep = max(math.cos(math.radians(view.elevation_deg)), math.cos(math.radians(90.0 - STRAIGHT_DOWN_DEG)))
+        back = 4.0 * (view.extent_mm * max(1.0, h / w) + sum(grid_size_mm)) + 1e3 + 4.0 * size / steep
         origins = f.target + sx[:, None] * f.right + sy[:, None] * f.up - back * f.forward
         directions = np.broadcast_to(f.forward, origins.shape).copy()
     else:

@@ -55,7 +55,7 @@ import numba as nb
 import numpy as np
 
 from vdinv.allocator import retain_freed_memory
-from vdinv.cameras import RayBundle, View, rays
+from vdinv.cameras import STRAIGHT_DOWN_DEG, RayBundle, View, rays
 from vdinv.errors import check_choice
 from vdinv.jit_cache import compile_once
 from vdinv.losses import LOSS_CODES, loss_matrix, pixel_loss, view_scales
@@ -422,7 +422,7 @@ def _prepare(view: View, grid_mm: tuple[float, float], step: Step, lateral_sampl
     no vertical extent to integrate along, so there it averages square sub-samples of the hard step."""
     if step.name != "box":
         return _Prepared(rays(view, grid_mm), MODES[step.name], step.tau_mm)
-    if view.projection == "orthographic" and view.elevation_deg > 90.0 - 1e-6:
+    if view.projection == "orthographic" and view.elevation_deg > 90.0 - STRAIGHT_DOWN_DEG:
         n = max(lateral_samples, 4)
         return _Prepared(rays(view, grid_mm, lateral_samples=n, vertical_samples=n), MODES["hard"], 1.0)
     rows = PERSPECTIVE_BOX_ROWS if view.projection == "perspective" else 1
