@@ -14,7 +14,8 @@ through Mitsuba by a linear surrogate ``sum(image * dL/dimage)``:
   heights, so the gradient lands on the heights directly. Its boundary samples follow silhouettes
   only: where a bar's top and wall differ in colour, the colour edge between them moves with the
   height without any visibility change, and that term is missing (measured: a black-topped white
-  bar's height gradient -0.003 against finite differences of 0.057). By default
+  bar's height gradient -0.003 against finite differences of 0.057); under gloss the top's edge
+  is a shading edge too, and a bar at height 0 (walls of no area) gets no gradient. By default
   :mod:`vdinv.finetune_stage` therefore pulls the same image gradients through the analytic
   model's visibility Jacobian instead, which counts every colour edge (0.047 there).
 
