@@ -92,15 +92,21 @@ def test_bad_scene_values(files, capsys, edit, message):
     assert not (tmp / "out").exists()
 
 
-@pytest.mark.parametrize("optimizer, message", [
-    ("subdivide_levels = 3", "design.optimizer.subdivide_levels: grid axis 0 has 4 cells, not divisible by 2**3"),
-    ("steps = 2", "design.optimizer.steps: 2 steps cannot reach full resolution"),
+@pytest.mark.parametrize("optimizer, grid, message", [
+    ("subdivide_levels = 3", "", "grid.ny: 4 bars, which coarse to fine cannot halve subdivide_levels = 3 times: "
+                                 "a multiple of 8"),
+    ("steps = 2", "", "design.optimizer.steps: 2 steps cannot reach full resolution"),
+    ("seed = 999", "", "design.optimizer.seed: unknown key"),  # design.seed seeds a design
+    ("subdivide_levels = 1", "ny = 1", "design.config: coarse to fine (subdivide, in 'subdivide+clamp') halves the "
+                                       "square bars along both axes, and a grid of 4 x 1 has a single row or column"),
 ])
-def test_optimizer_settings_that_do_not_fit_coarse_to_fine_name_their_table(files, capsys, optimizer, message):
+def test_optimizer_settings_that_do_not_fit_coarse_to_fine_name_their_table(files, capsys, optimizer, grid, message):
     tmp, _ = files
     scene = tmp / "scene.toml"
-    scene.write_text(SCENE.replace('config = "clamp"', f'config = "subdivide+clamp"\n[design.optimizer]\n{optimizer}'))
+    text = SCENE.replace('config = "clamp"', f'config = "subdivide+clamp"\n[design.optimizer]\n{optimizer}')
+    scene.write_text(text.replace("ny = 4", grid) if grid else text)
     assert message in _run(["design", scene, "--out", tmp / "out"], capsys)
+    assert not (tmp / "out").exists()  # refused before the run writes anything
 
 
 def test_a_view_that_misses_the_grid_stops_the_design_before_it_starts(files, capsys):

@@ -93,10 +93,11 @@ def design(scene: Scene, out: Path, *, resume: bool = False, steps: int | None =
     color_model = RGB if printer is None else PaletteMix(printer.primaries)
     shape = (scene.grid.ny, scene.grid.nx)
     refine = split_axes(shape)
-    try:  # coarse to fine must be able to halve the grid subdivide_levels times
-        start_shape = coarse_shape(shape, settings, refine)
-    except InputError as err:
-        raise err.within("design.optimizer") from None
+    if settings.uses("subdivide") and len(refine) < len(shape):
+        raise InputError("design.config", f"coarse to fine (subdivide, in {scene.design.config!r}) halves the square "
+                                          f"bars along both axes, and a grid of {shape[1]} x {shape[0]} has a single "
+                                          "row or column: leave subdivide out")
+    start_shape = coarse_shape(shape, settings, refine, names=("grid.ny", "grid.nx"))  # halved subdivide_levels times
     h0, c0 = initial_design(scene.design.init, start_shape, scene.color_tail,
                             scene.grid.max_height_mm, np.random.default_rng([scene.design.seed, 0]), color_model,
                             ridge_period=scene.design.ridge_period, ridge_along=scene.design.ridge_along,

@@ -40,6 +40,7 @@ import numpy as np
 
 from vdinv.cameras import View, frame
 from vdinv.colour_params import RGB, ColorModel
+from vdinv.config import INTERNAL
 from vdinv.errors import InputError, check_choice, check_number
 from vdinv.steps import Step
 
@@ -72,7 +73,7 @@ class OptimizerSettings:
     """Optimiser settings. Learning rates are per step: mm for heights, colour units for colours
     (logit units for the logits of gamut mode)."""
 
-    techniques: tuple[str, ...] = ()
+    techniques: tuple[str, ...] = field(default=(), metadata={INTERNAL: True})  # from a configuration's name
     method: str = "adam"
     steps: int = 800
     lr_height_mm: float = 0.05
@@ -89,7 +90,6 @@ class OptimizerSettings:
     smooth_tau_start_mm: float = 0.5
     smooth_tau_end_mm: float = 0.01
     heightsmooth_weight: float = 1e-2
-    seed: int = 0
 
     def __post_init__(self) -> None:
         for name in self.techniques:
@@ -112,7 +112,6 @@ class OptimizerSettings:
         check_number("smooth_tau_start_mm", self.smooth_tau_start_mm, 0.0, lo_open=True)
         check_number("smooth_tau_end_mm", self.smooth_tau_end_mm, 0.0, self.smooth_tau_start_mm, lo_open=True)
         check_number("heightsmooth_weight", self.heightsmooth_weight, 0.0)
-        check_number("seed", self.seed, 0, integer=True)
 
     def uses(self, technique: str) -> bool:
         return technique in self.techniques
@@ -494,17 +493,21 @@ def optimize(problem: Problem, heights: np.ndarray, color_vars: np.ndarray, sett
     return Result(state.h, color_model.colors(state.c), state.c, history, accepted)
 
 
-def coarse_shape(shape: tuple[int, ...], settings: OptimizerSettings,
-                 refine: tuple[int, ...] | None = None) -> tuple[int, ...]:
+def coarse_shape(shape: tuple[int, ...], settings: OptimizerSettings, refine: tuple[int, ...] | None = None, *,
+                 names: tuple[str, ...] | None = None) -> tuple[int, ...]:
     """The starting grid shape: the ``refine`` axes (default: all) of ``shape`` divided by
-    ``2**subdivide_levels`` when subdividing."""
+    ``2**subdivide_levels`` when subdividing. ``names``: what errors call each axis (a scene's
+    ``grid.ny`` and ``grid.nx``); without them, an error names ``subdivide_levels``."""
     if not settings.uses("subdivide"):
         return shape
     refine = tuple(range(len(shape))) if refine is None else refine
     factor = 2 ** settings.subdivide_levels
     for axis in refine:
         if shape[axis] % factor:
-            raise InputError("subdivide_levels", f"grid axis {axis} has {shape[axis]} cells, not divisible by "
-                                                 f"2**{settings.subdivide_levels}")
+            what = f"grid axis {axis} has {shape[axis]} cells, not divisible by 2**{settings.subdivide_levels}"
+            if names is None:
+                raise InputError("subdivide_levels", what)
+            raise InputError(names[axis], f"{shape[axis]} bars, which coarse to fine cannot halve "
+                                          f"subdivide_levels = {settings.subdivide_levels} times: a multiple of {factor}")
     return tuple(n // factor if a in refine else n for a, n in enumerate(shape))
 

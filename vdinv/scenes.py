@@ -165,7 +165,7 @@ class DesignSpec:
 
     def settings(self) -> OptimizerSettings:
         try:
-            return replace(self.optimizer, techniques=parse_config(self.config), seed=self.seed)
+            return replace(self.optimizer, techniques=parse_config(self.config))
         except InputError as err:  # a setting that does not fit the techniques of `config`
             raise err.within("design.optimizer") from None
 
