@@ -109,6 +109,15 @@ def test_optimizer_settings_that_do_not_fit_coarse_to_fine_name_their_table(file
     assert not (tmp / "out").exists()  # refused before the run writes anything
 
 
+def test_a_ridge_period_wider_than_the_grid_names_its_key(files, capsys):
+    tmp, _ = files
+    scene = tmp / "scene.toml"
+    scene.write_text(SCENE.replace('config = "clamp"', 'config = "clamp"\ninit = "ridges"\nridge_period = 100'))
+    assert "design.ridge_period: 100 is outside the valid range [2, 4]" in _run(["design", scene, "--out", tmp / "out"],
+                                                                                capsys)
+    assert not (tmp / "out").exists()
+
+
 def test_a_view_that_misses_the_grid_stops_the_design_before_it_starts(files, capsys):
     tmp, _ = files
     scene = tmp / "scene.toml"

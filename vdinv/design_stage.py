@@ -98,11 +98,14 @@ def design(scene: Scene, out: Path, *, resume: bool = False, steps: int | None =
                                           f"bars along both axes, and a grid of {shape[1]} x {shape[0]} has a single "
                                           "row or column: leave subdivide out")
     start_shape = coarse_shape(shape, settings, refine, names=("grid.ny", "grid.nx"))  # halved subdivide_levels times
-    h0, c0 = initial_design(scene.design.init, start_shape, scene.color_tail,
-                            scene.grid.max_height_mm, np.random.default_rng([scene.design.seed, 0]), color_model,
-                            ridge_period=scene.design.ridge_period, ridge_along=scene.design.ridge_along,
-                            ridge_width=scene.design.ridge_width, ridge_lines=scene.ridge_lines(),
-                            pitch_mm=scene.grid.pitch_mm)
+    try:  # the start's own checks (a ridge period wider than the grid) name the [design] key
+        h0, c0 = initial_design(scene.design.init, start_shape, scene.color_tail,
+                                scene.grid.max_height_mm, np.random.default_rng([scene.design.seed, 0]), color_model,
+                                ridge_period=scene.design.ridge_period, ridge_along=scene.design.ridge_along,
+                                ridge_width=scene.design.ridge_width, ridge_lines=scene.ridge_lines(),
+                                pitch_mm=scene.grid.pitch_mm)
+    except InputError as err:
+        raise err.within("design") from None
     key = run_key(scene, settings)
     ckpt_path = out / CHECKPOINT
     start = _load_checkpoint(ckpt_path, key, settings, (h0, c0), refine) if resume else None
