@@ -2,11 +2,10 @@
 
 Heights are snapped to the printer's layers and the plate is the printer's base thickness; a
 design the printer cannot make (larger than the build volume, taller than its maximum, bars under
-its minimum feature) is refused before anything is written, and a format's files appear together or not at all
-(:func:`vdinv.io.file_set`), the files that others reference (textures, materials) before the files
-that reference them.
-Coordinates are in mm with z up in every format but GLB, which glTF 2.0 defines in metres with y up;
-every triangle has one colour.
+its minimum feature) is refused before anything is written, and a format's files appear together
+or not at all (:func:`vdinv.io.file_set`), the files that others reference (textures, materials)
+before the files that reference them. Coordinates are in mm with z up in every format but GLB,
+which glTF 2.0 defines in metres with y up; every triangle has one colour.
 
 Colour encodings, as each format expects:
 
@@ -195,10 +194,10 @@ def _obj(mesh: BarMesh, printer: Printer, out: Path, stage) -> tuple[Path, ...]:
     t = atlas.index + 1
     png = _bytes(stage, out / "design.png", _png(atlas.image))
     mtl = _text(stage, out / "design.mtl", "# texture: 8-bit sRGB-encoded\n"
-                     f"newmtl atlas\nKa 0 0 0\nKd 1 1 1\nKs 0 0 0\nillum 1\nmap_Kd {png.name}\n")
+                f"newmtl atlas\nKa 0 0 0\nKd 1 1 1\nKs 0 0 0\nillum 1\nmap_Kd {png.name}\n")
     corners = np.column_stack([f[:, 0], t, f[:, 1], t, f[:, 2], t])
-    obj = _text(stage, out / "design.obj", head + f"mtllib {mtl.name}\n" + vertices + _rows("vt %.10g %.10g", atlas.uv)
-                     + "usemtl atlas\n" + _rows("f %d/%d %d/%d %d/%d", corners))
+    obj = _text(stage, out / "design.obj", head + f"mtllib {mtl.name}\n" + vertices
+                + _rows("vt %.10g %.10g", atlas.uv) + "usemtl atlas\n" + _rows("f %d/%d %d/%d %d/%d", corners))
 
     index = palette_indices(mesh.face_colors, printer.primaries)
     used = np.unique(index)
@@ -208,7 +207,7 @@ def _obj(mesh: BarMesh, printer: Printer, out: Path, stage) -> tuple[Path, ...]:
     palette_mtl = _text(stage, out / "design-palette.mtl", "# Kd: sRGB-encoded (8-bit value / 255)\n" + materials)
     groups = "".join(f"usemtl {names[i]}\n" + _rows("f %d %d %d", f[index == i]) for i in used)
     palette_obj = _text(stage, out / "design-palette.obj", head + "# colours: the nearest palette colour (CIEDE2000)\n"
-                             f"mtllib {palette_mtl.name}\n" + vertices + groups)
+                        f"mtllib {palette_mtl.name}\n" + vertices + groups)
     return png, mtl, obj, palette_mtl, palette_obj
 
 

@@ -206,7 +206,8 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
             state["it"] = it + 1
             state["elapsed"] = time.perf_counter() - t0
             if state["it"] % spec.checkpoint_every == 0 or state["it"] == spec.iterations:
-                _save(ckpt_path, state, key, spec.color_iterations)  # the last too: export and the after check can be interrupted
+                # the last too: export and the after check can be interrupted
+                _save(ckpt_path, state, key, spec.color_iterations)
     colors = np.clip(model.colors(state["logits"]), 0.0, 1.0)  # convex mixes: in [0, 1] but for rounding
     heights = printed_heights(state["heights"], printer, max_mm=top)
     refined = Design(heights, colors[:, :, 0] if per_face else colors, design.pitch_mm, colors if per_face else None)

@@ -154,10 +154,11 @@ def distance_to_gamut(colors: np.ndarray, primaries: np.ndarray) -> np.ndarray:
     if not todo.size:
         return out[inverse].reshape(np.shape(colors)[:-1])
     k = len(primaries)
-    fine_m = _lattice_step(k, MAX_SAMPLES)
-    coarse_m = max(d for d in range(1, fine_m + 1) if fine_m % d == 0 and math.comb(d + k - 1, k - 1) <= COARSE_SAMPLES)
+    fine_m = _lattice_step(k, MAX_SAMPLES)  # gamut_samples' step: the coarse lattice's points are among its
+    coarse_m = max(d for d in range(1, fine_m + 1)
+                   if fine_m % d == 0 and math.comb(d + k - 1, k - 1) <= COARSE_SAMPLES)
     coarse = linear_rgb_to_lab(lattice_weights(k, coarse_m) @ primaries)
-    fine = linear_rgb_to_lab(lattice_weights(k, fine_m) @ primaries)
+    fine = linear_rgb_to_lab(gamut_samples(primaries))
     tree = cKDTree(fine)
     starts = min(STARTS, len(coarse))
     for block in np.array_split(todo, -(-todo.size // QUERY_BLOCK)):

@@ -7,8 +7,8 @@
 - ``de2000``: mean CIEDE2000 over every pixel, divided by 100: the score of every report. Its
   gradient w.r.t. each pixel's CIELAB is closed-form in L* (only the lightness term depends on it)
   and taken by central differences of :data:`DE2000_STEP` in a* and b* (one-sided across the
-  formula's jump at opposite hues; the formula is a closed
-  form of the three values per pixel), then chained through the CIELAB Jacobian. Unlike the
+  formula's jump at opposite hues; the formula is a closed form of the three values per pixel),
+  then chained through the CIELAB Jacobian. Unlike the
   squared losses it weighs errors as the score does: linearly, and with CIEDE2000's own
   lightness, chroma and hue weights.
 

@@ -503,11 +503,11 @@ def coarse_shape(shape: tuple[int, ...], settings: OptimizerSettings, refine: tu
     refine = tuple(range(len(shape))) if refine is None else refine
     factor = 2 ** settings.subdivide_levels
     for axis in refine:
+        if shape[axis] % factor and names is None:
+            raise InputError("subdivide_levels", f"grid axis {axis} has {shape[axis]} cells, not divisible by "
+                                                 f"2**{settings.subdivide_levels}")
         if shape[axis] % factor:
-            what = f"grid axis {axis} has {shape[axis]} cells, not divisible by 2**{settings.subdivide_levels}"
-            if names is None:
-                raise InputError("subdivide_levels", what)
-            raise InputError(names[axis], f"{shape[axis]} bars, which coarse to fine cannot halve "
-                                          f"subdivide_levels = {settings.subdivide_levels} times: a multiple of {factor}")
+            raise InputError(names[axis], f"{shape[axis]} bars, which coarse to fine cannot halve subdivide_levels = "
+                                          f"{settings.subdivide_levels} times: a multiple of {factor}")
     return tuple(n // factor if a in refine else n for a, n in enumerate(shape))
 
