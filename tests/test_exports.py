@@ -68,11 +68,13 @@ def test_ply_round_trip(design, printer, mesh, tmp_path):
                                atol=1e-3)  # heights snapped to layers
 
 
-def test_glb_round_trip_keeps_linear_face_colours(design, printer, mesh, tmp_path):
+def test_glb_round_trip_keeps_srgb8_face_colours(design, printer, mesh, tmp_path):
     scene = trimesh.load(written(design, printer, "glb", tmp_path)["design.glb"], process=False)
     (geom,) = scene.geometry.values()
-    tri_colours = geom.visual.vertex_colors[geom.faces[:, 0], :3]
-    np.testing.assert_array_equal(tri_colours, np.round(mesh.face_colors * 255).astype(np.uint8))
+    image = np.asarray(geom.visual.material.baseColorTexture.convert("RGB"))
+    for corner in range(3):  # every corner of a triangle reads its face's colour
+        np.testing.assert_array_equal(sample(image, geom.visual.uv[geom.faces[:, corner]]), to_srgb8(mesh.face_colors))
+    assert geom.visual.material.metallicFactor == 0.0
     x, y, z = (mesh.vertices[mesh.faces].reshape(-1, 3) * 1e-3).T  # glTF: metres, +y up
     np.testing.assert_allclose(geom.vertices[geom.faces].reshape(-1, 3), np.column_stack([x, z, -y]), atol=1e-8)
     assert geom.volume == pytest.approx(mesh.trimesh().volume * 1e-9, rel=1e-6)  # m^3, positive: normals outward

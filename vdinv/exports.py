@@ -15,8 +15,9 @@ Colour encodings, as each format expects:
   floats ``n / 255`` (the 8-bit values of the other formats), as viewers and slicers show it;
 - VRML 2.0 (``design.wrl``): one ``Color`` per face, sRGB-encoded floats ``n / 255``, the display
   values Stratasys software reads;
-- GLB (glTF 2.0): vertex colours are linear, so the mesh is unwelded (three vertices per triangle)
-  to keep one colour per face; coordinates in metres, +y up (the design's +z), its -y towards +z.
+- GLB (glTF 2.0): the same atlas as the base colour texture of a matte material (glTF reads base
+  colour textures as sRGB-encoded), the mesh unwelded (three vertices per triangle) so that each
+  triangle takes its own colour; coordinates in metres, +y up (the design's +z), its -y towards +z.
 
 Texture atlases hold one block of :data:`TEXEL_BLOCK` x :data:`TEXEL_BLOCK` texels per distinct
 8-bit colour; all three corners of a triangle take the texture coordinates of its colour's centre
@@ -234,14 +235,19 @@ GLTF_FROM_MM = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]) * 
 
 def _glb(mesh: BarMesh, printer: Printer, out: Path, stage) -> tuple[Path, ...]:
     """``design.glb``: in metres with +y up, as glTF 2.0 requires (:data:`GLTF_FROM_MM`, a rotation
-    that keeps the winding); unwelded, 8-bit linear vertex colours (one colour per face)."""
+    that keeps the winding); a matte PBR material whose base colour texture is the 8-bit sRGB atlas
+    (:func:`texture_atlas`), unwelded so that each triangle's corners take its colour's texel."""
     import trimesh
+    from PIL import Image
+    from trimesh.visual import TextureVisuals
+    from trimesh.visual.material import PBRMaterial
 
     vertices = mesh.vertices[mesh.faces].reshape(-1, 3) @ GLTF_FROM_MM.T
     faces = np.arange(len(vertices)).reshape(-1, 3)
-    linear8 = np.round(np.clip(mesh.face_colors, 0, 1) * 255).astype(np.uint8)
-    colours = np.concatenate([np.repeat(linear8, 3, axis=0), np.full((len(vertices), 1), 255, np.uint8)], axis=1)
-    tm = trimesh.Trimesh(vertices, faces, vertex_colors=colours, process=False)
+    atlas = texture_atlas(mesh.face_colors)
+    material = PBRMaterial(baseColorTexture=Image.fromarray(atlas.image), metallicFactor=0.0, roughnessFactor=1.0)
+    visual = TextureVisuals(uv=np.repeat(atlas.uv[atlas.index], 3, axis=0), material=material)
+    tm = trimesh.Trimesh(vertices, faces, visual=visual, process=False)
     return (_bytes(stage, out / "design.glb", tm.export(file_type="glb")),)
 
 
