@@ -1,5 +1,7 @@
 """The printable mesh: closed, one body, the right volume, and the right colour on every face."""
 
+from collections import defaultdict
+
 import numpy as np
 import pytest
 
@@ -28,6 +30,71 @@ def test_closed_single_body_with_the_design_volume(seed):
     lo, hi = tm.bounds
     np.testing.assert_allclose(lo, [0, 0, -T])
     np.testing.assert_allclose(hi, [h.shape[1] * P, h.shape[0] * P, h.max()])
+
+
+def coloured_areas(mesh):
+    """Area (mm^2) of each (kind, colour) of a mesh's triangles."""
+    a, b, c = (mesh.vertices[mesh.faces[:, k]] for k in range(3))
+    areas = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    out = defaultdict(float)
+    for kind, colour, area in zip(mesh.face_kinds, np.round(mesh.face_colors, 12), areas):
+        out[int(kind), tuple(colour)] += area
+    return out
+
+
+def expected_areas(h, c, border, rim):
+    """Area (mm^2) of each (kind, colour) that the solid's faces show, from the heightfield alone:
+    per column (bars, and the frame's columns around them), its top and bottom, and a wall towards
+    each lower neighbour (the outside is at the plate's bottom) as tall as the difference."""
+    ny, nx = h.shape
+    xs, ys = np.arange(nx + 1) * P, np.arange(ny + 1) * P
+    tops, colours, frame = h, c, np.zeros(h.shape, bool)
+    if border > 0:
+        xs, ys = (np.concatenate([[-border], e, [e[-1] + border]]) for e in (xs, ys))
+        tops, frame = np.pad(h, 1, constant_values=rim), np.pad(frame, 1, constant_values=True)
+        colours = np.pad(c, ((1, 1), (1, 1), (0, 0), (0, 0)))
+    z = np.pad(tops, 1, constant_values=-T)
+    out = defaultdict(float)
+    for j, i in np.ndindex(tops.shape):
+        wx, wy = xs[i + 1] - xs[i], ys[j + 1] - ys[j]
+        face = (lambda k: BASE) if frame[j, i] else (lambda k: colours[j, i, k])
+        out[5 if frame[j, i] else 0, tuple(np.round(face(0), 12))] += wx * wy
+        out[6, tuple(np.round(BASE, 12))] += wx * wy
+        for kind, (dy, dx), length in ((1, (0, -1), wy), (2, (0, 1), wy), (3, (-1, 0), wx), (4, (1, 0), wx)):
+            drop = tops[j, i] - z[j + 1 + dy, i + 1 + dx]
+            if drop > 0:
+                out[5 if frame[j, i] else kind, tuple(np.round(face(kind), 12))] += drop * length
+    return out
+
+
+@pytest.mark.parametrize("seed, border, border_height", [(0, 0.0, None), (1, 0.0, None), (2, 0.75, None),
+                                                         (3, 0.75, 0.5), (4, 1.0, 0.0)])
+def test_every_face_of_every_column_has_its_area_and_colour(seed, border, border_height):
+    """Closed, and the area of every kind and colour is that of the heightfield's faces. Face
+    colours are random per cell and face, so this compares the surface of each bar's face. Heights
+    are few and repeated, so that columns meet at equal heights, at pinched corners and on the plate."""
+    rng = np.random.default_rng(seed)
+    h = rng.choice([0.0, 0.5, 1.25, 2.0, 3.0], size=(7, 9))
+    c = rng.uniform(0, 1, h.shape + (5, 3))
+    mesh = build_mesh(h, c, P, base_thickness_mm=T, base_color=BASE, border_mm=border, border_height_mm=border_height)
+    assert check_closed(mesh) == []
+    got = coloured_areas(mesh)
+    want = expected_areas(h, c, border, h.max() if border_height is None else border_height)
+    assert got.keys() == want.keys()
+    np.testing.assert_allclose([got[k] for k in want], [want[k] for k in want], rtol=1e-9, atol=1e-12)
+
+
+def test_bars_touching_along_an_edge_each_keep_their_own_edge():
+    """Two bars on a diagonal, taller than the other two at their corner: four walls meet along one
+    vertical segment, and the mesh has two edges there, each with exactly two triangles."""
+    h = np.array([[2.0, 0.5], [0.5, 3.0]])
+    mesh = build_mesh(h, np.zeros((2, 2, 3)), P, base_thickness_mm=T)
+    assert check_closed(mesh) == []
+    at = np.flatnonzero(np.all(np.isclose(mesh.vertices, [P, P, 2.0]), axis=1))
+    assert len(at) == 2  # the corner at the lower bar's top: one copy for each of the two bars
+    edges = np.sort(mesh.faces[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2), axis=1)
+    unique, count = np.unique(edges, axis=0, return_counts=True)
+    assert np.all(count == 2)
 
 
 def test_manifold3d_confirms_the_mesh():

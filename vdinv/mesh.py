@@ -1,17 +1,28 @@
 """A design as one closed, coloured triangle mesh: bars on a base plate (mm, linear RGB per triangle).
 
-The solid is the union (manifold3d) of one plate box ``[-t, 0]`` and one bar box ``[0, h]`` per
-cell, and with a border four frame boxes around the grid, so the result is watertight,
-consistently wound and manifold by construction, also where two bars touch only along an edge.
-Every output triangle comes from one input box and one of its faces; that gives its colour:
+The solid is a heightfield of columns over a rectilinear grid: one column per bar, from the
+plate's bottom ``z = -t`` to the bar's top (the plate's top ``z = 0`` for a bar of height 0), and
+with a border one column per cell of a frame around the grid. Its surface is built directly, one
+piece per column face, in time linear in the bars:
 
-- a bar box's top: the bar's top colour; its walls: the bar's colour for that face, so a wall
-  between two bars of different heights, which only the taller bar contributes, takes the taller
-  bar's colour;
-- a plate box's top (seen where the bar has height 0): the bar's top colour; its sides (the
-  plate's sides, on the grid's border): the bar's colour for that face, so each border bar's outer
-  wall runs down to the plate's bottom (kind that face's); its bottom: the base colour;
-- a border box (the optional raised frame around the grid, from the plate's bottom up to
+- a column's top and bottom: two triangles each;
+- a wall wherever two neighbouring columns (or a column and the outside) differ in height: it
+  belongs to the taller column and spans the two heights, and each of its vertical sides carries
+  a vertex at every height that a column meeting at that grid corner ends at, so no vertex of one
+  face lies inside an edge of another (no T-junctions) and every edge has exactly two triangles;
+- where two diagonal columns rise above the other two at a grid corner, the two bars touch only
+  along a vertical edge: each of them takes its own copy of the vertex at the top of that edge, so
+  the edge is two edges (one per bar) and the mesh stays manifold there.
+
+The result is watertight, consistently wound (counter-clockwise seen from outside) and manifold,
+which the tests check against a union of boxes by manifold3d. Colours:
+
+- a bar's top (the plate's top where the bar has height 0): the bar's top colour; its walls: the
+  bar's colour for that face, so a wall between two bars of different heights, which only the taller
+  bar contributes, takes the taller bar's colour, and each border bar's outer wall runs down the
+  plate's side to its bottom;
+- the bottom: the base colour (kind "bottom");
+- the frame (the optional raised border around the grid, from the plate's bottom up to
   ``border_height_mm``): the base colour on every face, kind "base" (its underside "bottom").
 
 ``face_kinds`` index :data:`KINDS`, for materials that treat tops, walls and base differently.
@@ -23,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vdinv.errors import InputError, check_array, check_number
+from vdinv.errors import check_array, check_number
 from vdinv.heightfield import face_colors
 
 KINDS = ("top", "-x", "+x", "-y", "+y", "base", "bottom")
@@ -49,20 +60,41 @@ class BarMesh:
         return trimesh.Trimesh(self.vertices, self.faces, face_colors=rgba, process=False)
 
 
-def _face_of(normals: np.ndarray) -> np.ndarray:
-    """Index into KINDS[:5] of an axis-aligned outward normal (top, -x, +x, -y, +y), or 6 for -z."""
-    axis = np.argmax(np.abs(normals), axis=1)
-    positive = normals[np.arange(len(normals)), axis] > 0
-    return np.where(axis == 2, np.where(positive, 0, 6), 1 + 2 * axis + positive)
+# the four faces of a column seen from outside: (kind, neighbour offset (dy, dx), the corners (dy, dx) of
+# the wall's two vertical sides, ordered so that side 0 -> side 1 x up is the outward normal)
+WALLS = ((1, (0, -1), ((1, 0), (0, 0))), (2, (0, 1), ((0, 1), (1, 1))),
+         (3, (-1, 0), ((0, 0), (0, 1))), (4, (1, 0), ((1, 1), (1, 0))))
 
 
-def _border_boxes(width: float, length_x: float, length_y: float) -> list[tuple[float, float, float, float]]:
-    """The four boxes ``(x0, y0, size_x, size_y)`` (mm) of a frame ``width`` wide around ``[0,
-    length_x] x [0, length_y]``: the -x and +x sides run the full outer length, the -y and +y sides
-    fill between them."""
-    w = width
-    return [(-w, -w, w, length_y + 2 * w), (length_x, -w, w, length_y + 2 * w),
-            (0.0, -w, length_x, w), (0.0, length_y, length_x, w)]
+def _frame(heights: np.ndarray, faces: np.ndarray, pitch: float, width: float,
+           rim: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The columns of the grid and of a frame ``width`` wide (mm) around it, ``rim`` (mm) tall (none
+    when ``width`` is 0): cell edges ``xs`` (NX + 1,) and ``ys`` (NY + 1,) mm, tops (NY, NX) mm,
+    face colours (NY, NX, 5, 3) linear RGB and whether each cell is the frame's (NY, NX)."""
+    ny, nx = heights.shape
+    xs, ys = np.arange(nx + 1) * pitch, np.arange(ny + 1) * pitch
+    frame = np.zeros((ny, nx), bool)
+    if width > 0:
+        xs, ys = (np.concatenate([[-width], e, [e[-1] + width]]) for e in (xs, ys))
+        heights = np.pad(heights, 1, constant_values=rim)
+        faces = np.pad(faces, ((1, 1), (1, 1), (0, 0), (0, 0)))
+        frame = np.pad(frame, 1, constant_values=True)
+    return xs, ys, heights, faces, frame
+
+
+def _ladder(left: list, right: list) -> list[tuple]:
+    """Triangles (counter-clockwise seen from outside) of a wall whose vertical sides carry the
+    vertices ``left`` and ``right``, each a list of ``(z, vertex)`` from the bottom up, both starting
+    at the wall's bottom and ending at its top: each step climbs the side whose next vertex is lower."""
+    tris, i, j = [], 0, 0
+    while i < len(left) - 1 or j < len(right) - 1:
+        if j == len(right) - 1 or (i < len(left) - 1 and left[i + 1][0] < right[j + 1][0]):
+            tris.append((left[i][1], right[j][1], left[i + 1][1]))
+            i += 1
+        else:
+            tris.append((left[i][1], right[j][1], right[j + 1][1]))
+            j += 1
+    return tris
 
 
 def build_mesh(heights: np.ndarray, colors: np.ndarray, pitch_mm: float, *, base_thickness_mm: float,
@@ -75,8 +107,6 @@ def build_mesh(heights: np.ndarray, colors: np.ndarray, pitch_mm: float, *, base
     ``border_mm`` > 0 adds a raised frame that wide (mm) around the grid, in the base colour, from
     the plate's bottom to ``border_height_mm`` above the plate's top (default: the tallest bar), so
     the footprint grows by ``border_mm`` on every side."""
-    import manifold3d as m3
-
     h = check_array("heights", heights, ndim=2, lo=0.0)
     ny, nx = h.shape
     faces = face_colors(check_array("colors", colors, ndim=(3, 4), lo=0.0, hi=1.0, shape={0: ny, 1: nx}))
@@ -85,45 +115,53 @@ def build_mesh(heights: np.ndarray, colors: np.ndarray, pitch_mm: float, *, base
     base = check_array("base_color", base_color, ndim=1, lo=0.0, hi=1.0, shape={0: 3})
     b = check_number("border_mm", border_mm, 0.0)
     rim = float(h.max()) if border_height_mm is None else check_number("border_height_mm", border_height_mm, 0.0)
-    boxes = [(role, iy, ix, (ix * p, iy * p, z0), (p, p, z1 - z0))  # owner, origin, size
-             for iy in range(ny) for ix in range(nx)
-             for role, z0, z1 in (("plate", -t, 0.0), ("bar", 0.0, float(h[iy, ix]))) if z1 > z0]
-    if b > 0:
-        boxes += [("border", -1, -1, (x0, y0, -t), (sx, sy, rim + t))
-                  for x0, y0, sx, sy in _border_boxes(b, nx * p, ny * p)]
-    parts, owner = [], {}
-    for role, iy, ix, origin, size in boxes:
-        box = m3.Manifold.cube(list(size)).translate(list(origin)).as_original()
-        owner[box.original_id()] = (role, iy, ix)
-        parts.append(box)
-    solid = m3.Manifold.batch_boolean(parts, m3.OpType.Add)
-    # exactly touching boxes can leave zero-volume slivers (back-to-back wall triangles) as pieces
-    # of their own: keep the pieces with volume
-    pieces = solid.decompose()
-    if len(pieces) > 1:
-        solid = m3.Manifold.compose([m for m in pieces if m.volume() > 1e-12 * max(solid.volume(), 1e-300)])
-    if solid.status() != m3.Error.NoError:
-        raise InputError("mesh", f"manifold3d could not build the solid: {solid.status()}")
-    out = solid.to_mesh64()
-    vertices = np.asarray(out.vert_properties, dtype=np.float64)[:, :3]
-    tris = np.asarray(out.tri_verts, dtype=np.int64)
-    run_index = np.asarray(out.run_index, dtype=np.int64) // 3  # it counts triangle vertex indices
-    run_id = np.asarray(out.run_original_id, dtype=np.int64)
-    normals = np.cross(vertices[tris[:, 1]] - vertices[tris[:, 0]], vertices[tris[:, 2]] - vertices[tris[:, 0]])
-    face = _face_of(normals)
-    colours = np.empty((len(tris), 3))
-    kinds = np.empty(len(tris), dtype=np.int64)
-    for run, original in enumerate(run_id):
-        role, iy, ix = owner[int(original)]
-        sl = slice(run_index[run], run_index[run + 1])
-        f = face[sl]
-        if role == "border":
-            colours[sl] = base
-            kinds[sl] = np.where(f == 6, 6, 5)
-        else:  # a bar or the plate under it: its top and sides in the bar's face colours, a bottom in the base colour
-            colours[sl] = np.where((f == 6)[:, None], base, faces[iy, ix][np.minimum(f, 4)])
-            kinds[sl] = f
-    return BarMesh(vertices, tris, colours, kinds)
+    xs, ys, tops, faces, frame = _frame(h, faces, p, b, rim)
+    rows, cols = tops.shape
+    z = np.pad(tops, 1, constant_values=-t)  # column (j, i) at z[j + 1, i + 1]; outside, the plate's bottom
+    # corner (j, i) of the cell edges meets columns z[j:j + 2, i:i + 2]; a pair of diagonal columns
+    # above the other two touches along an edge whose top vertex each of the pair takes a copy of
+    quads = np.stack([z[:-1, :-1], z[:-1, 1:], z[1:, :-1], z[1:, 1:]], axis=-1)  # SW, SE, NW, NE
+    pinched = {}
+    for high, low in (((0, 3), (1, 2)), ((1, 2), (0, 3))):
+        top = np.minimum(quads[..., high[0]], quads[..., high[1]])
+        for j, i in zip(*np.nonzero(top > np.maximum(quads[..., low[0]], quads[..., low[1]]))):
+            pinched[j, i] = top[j, i]
+    index: dict[tuple, int] = {}
+
+    def vertex(j: int, i: int, height: float, cell: tuple[int, int]) -> int:
+        key = (j, i, height, cell if pinched.get((j, i)) == height else None)
+        return index.setdefault(key, len(index))
+
+    tris, colours, kinds = [], [], []
+
+    def add(new: list[tuple], colour: np.ndarray, kind: int) -> None:
+        tris.extend(new)
+        colours.extend([colour] * len(new))
+        kinds.extend([kind] * len(new))
+
+    for j in range(rows):
+        for i in range(cols):
+            cell, zc = (j, i), float(tops[j, i])
+            own = np.broadcast_to(base, (5, 3)) if frame[j, i] else faces[j, i]  # each face's colour
+            sw, se, nw, ne = ((j + dy, i + dx) for dy, dx in ((0, 0), (0, 1), (1, 0), (1, 1)))
+            up = [vertex(*c, zc, cell) for c in (sw, se, ne, nw)]
+            add([(up[0], up[1], up[2]), (up[0], up[2], up[3])], own[0], 5 if frame[j, i] else 0)
+            down = [vertex(*c, -t, cell) for c in (sw, se, ne, nw)]
+            add([(down[0], down[2], down[1]), (down[0], down[3], down[2])], base, 6)
+            for kind, (dy, dx), sides in WALLS:
+                lo = float(z[j + 1 + dy, i + 1 + dx])
+                if lo >= zc:
+                    continue
+                ladders = []
+                for cy, cx in sides:
+                    levels = np.unique(quads[j + cy, i + cx])
+                    ladders.append([(float(v), vertex(j + cy, i + cx, float(v), cell))
+                                    for v in levels[(levels >= lo) & (levels <= zc)]])
+                add(_ladder(*ladders), own[kind], 5 if frame[j, i] else kind)
+    corners = np.array(list(index), dtype=object)
+    vertices = np.column_stack([xs[corners[:, 1].astype(int)], ys[corners[:, 0].astype(int)],
+                                corners[:, 2].astype(float)])
+    return BarMesh(vertices, np.array(tris, np.int64), np.array(colours, np.float64), np.array(kinds, np.int64))
 
 
 def check_closed(mesh: BarMesh) -> list[str]:
