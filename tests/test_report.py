@@ -17,7 +17,9 @@ from vdinv.compare import compare
 from vdinv.errors import InputError
 from vdinv.imaging import write_exr, write_png, write_view
 from vdinv.io import write_json
-from vdinv.report import write_report
+from vdinv.plots import delta_e_scale
+from vdinv.report import heat_map_scale, load_run, write_report
+from vdinv.run_stage import GALLERY_AZIMUTHS
 
 KEY = "0123456789abcdef"
 PRINTER = "polyjet-j850"
@@ -62,6 +64,7 @@ def make_run(root: Path, *, views: int = 2, stages=ALL_STAGES, printable: bool =
     view_specs = [{"azimuth_deg": 30.0 * i, "elevation_deg": 45.0, "projection": "orthographic"} for i in range(views)]
     write_json(root / "config.json", {
         "key": KEY, "command": f"vdinv run tiny.toml --printer {PRINTER} --out {root}",
+        "scene_file": str(root / "tiny.toml"),
         "scene": {"name": "tiny", "description": "a synthetic run", "base_dir": str(root), "views": view_specs},
         "printer": {"name": PRINTER},
         "versions": {"vdinv": "0.1.0", "mitsuba": "3.9.1", "drjit": "1.5.0", "variant": "llvm_ad_rgb",
@@ -77,7 +80,7 @@ def make_run(root: Path, *, views: int = 2, stages=ALL_STAGES, printable: bool =
                 write_view(folder / "views" / f"view_{i}_predicted", _image(rng))
             write_json(folder / "metrics.json", {"views": [{"index": i, "mse": 0.01, "delta_e_2000": _stats(0.5 + i)}
                                                            for i in range(views)], "overall": {}})
-            write_json(folder / "history.json", {"loss": list(np.geomspace(1.0, 1e-3, 50)),
+            write_json(folder / "history.json", {"loss": list(np.geomspace(1.0, 1e-3, 50)), "loss_name": "de2000",
                                                  "accepted_perturbations": 0})
         elif stage == "printability":
             write_json(folder / "printability.json", {"printer": PRINTER, "printable": printable, "findings": [
@@ -94,7 +97,7 @@ def make_run(root: Path, *, views: int = 2, stages=ALL_STAGES, printable: bool =
                                                  "delta_e": [[3.0] * views, [2.0] * views], "loss_name": "mse"})
             write_png(folder / "convergence.png", _image(rng))
         elif stage == "gallery":
-            for k, azimuth in enumerate((-60.0, 20.0, 120.0)):
+            for k, azimuth in enumerate(GALLERY_AZIMUTHS):
                 write_view(folder / f"oblique_{k}", _image(rng), {"azimuth_deg": azimuth})
         write_json(folder / "stage.json", {"stage": stage, "key": KEY, "seconds": 1.5})
         log.append(f"2025-01-01 00:00:00  {stage}: done in 1.5 s")
@@ -143,7 +146,7 @@ def test_a_complete_run_gets_the_three_files_and_every_image_resolves(tmp_path):
         assert (run / src).is_file(), src
     html = (run / "index.html").read_text()
     assert 'class="missing"' not in html and "Missing:" not in html
-    assert "azimuth 120°" in html  # the gallery captions read from the EXR headers
+    assert "azimuth 120°" in html  # the gallery captions: run_stage.GALLERY_AZIMUTHS
     md = (run / "report.md").read_text()
     for src in srcs:
         assert f"]({src})" in md
@@ -273,3 +276,82 @@ def test_the_page_loads_in_a_headless_browser(tmp_path):
     assert colours is not None and len(colours) > 50
     (run / "gallery" / "oblique_1.png").unlink()  # the page's check does see a broken image
     assert 'data-images="broken: gallery/oblique_1.png"' in _chromium("--dump-dom", url).stdout
+
+
+def test_stages_without_their_marker_are_not_reported(tmp_path):
+    """A run stopped while it redid the check leaves the check and every later stage without its
+    stage.json: their earlier files are not reported, and the log says where each stands."""
+    run = make_run(tmp_path / "run")
+    for stage in ("check", "finetune", "gallery"):
+        (run / stage / "stage.json").unlink()
+    with (run / "run.log").open("a") as log:
+        log.write("2025-01-01 00:00:02  check: started\n")
+    write_report(run)
+    m = json.loads((run / "metrics.json").read_text())
+    assert m["verdict"] == "not checked" and m["missing"] == ["check", "finetune", "gallery"]
+    assert m["stages"]["check"] == "started" and m["stages"]["finetune"] == "removed (its stage.json is gone)"
+    assert m["views"][0]["before_mean_delta_e"] is None and m["views"][0]["after_mean_delta_e"] is None
+    assert not (run / "figures" / "view_0_delta_e.png").exists()
+
+
+def test_a_run_log_restarts_where_an_earlier_run_was_removed(tmp_path):
+    run = make_run(tmp_path / "run", stages=("design",))
+    with (run / "run.log").open("a") as log:
+        log.write("2025-01-01 00:00:02  check: done in 1.0 s\n"
+                  "2025-01-01 00:00:03  removed the stages of an earlier run with another key (abcdef01): check\n")
+    write_report(run)
+    assert json.loads((run / "metrics.json").read_text())["stages"]["check"] == "not run"
+
+
+def test_heat_maps_stay_when_only_their_sources_are_gone(tmp_path):
+    """A run folder copied without its EXRs (as reports/figure1-rgb is) keeps the figures of its
+    finished checks when the report is redrawn; a stray file in the gallery is ignored."""
+    run = make_run(tmp_path / "run")
+    write_report(run)
+    drawn = (run / "figures" / "view_0_delta_e.png").read_bytes()
+    for exr in run.glob("**/*.exr"):
+        exr.unlink()
+    (run / "gallery" / "oblique_old.png").write_bytes(b"")
+    write_report(run)
+    assert (run / "figures" / "view_0_delta_e.png").read_bytes() == drawn
+    assert "oblique_old" not in (run / "index.html").read_text()
+
+
+def test_heat_maps_take_the_smallest_scale_that_holds_the_run(tmp_path):
+    low, high = make_run(tmp_path / "low", before=2.5), make_run(tmp_path / "high", before=8.0, after=6.0)
+    assert heat_map_scale(load_run(low)) == 10.0  # 95th percentiles up to 7 (2 x (2.5 + 1))
+    assert heat_map_scale(load_run(high)) == 20.0  # up to 18
+    assert delta_e_scale([55.0]) == 40.0 and delta_e_scale([]) == 10.0
+
+
+def test_report_text_is_shown_literally_in_markdown(tmp_path):
+    run = make_run(tmp_path / "run")
+    config = json.loads((run / "config.json").read_text())
+    config["scene"]["description"] = 'a <b>tiny</b> & *starred* `scene` <!-- hidden'
+    config["command"] = "vdinv run ```tiny.toml"
+    write_json(run / "config.json", config)
+    write_report(run)
+    md = (run / "report.md").read_text()
+    assert "a &lt;b&gt;tiny&lt;/b&gt; &amp; \\*starred\\* \\`scene\\` &lt;!-- hidden" in md
+    assert "````sh\n" in md  # a fence longer than the backticks inside
+
+
+def test_the_reproduce_command_names_the_recorded_scene_file(tmp_path):
+    run = make_run(tmp_path / "run")
+    write_report(run)
+    assert f"vdinv run {run / 'tiny.toml'} --printer" in (run / "report.md").read_text()
+    config = json.loads((run / "config.json").read_text())
+    config["scene_file"] = None  # a sweep's job: no file holds its scene as it is
+    write_json(run / "config.json", config)
+    write_report(run)
+    md = (run / "report.md").read_text()
+    assert "vdinv run SCENE --printer" in md and "config.json names none" in md
+
+
+def test_compare_rejects_views_of_other_sizes(tmp_path):
+    a = make_run(tmp_path / "a")
+    b = make_run(tmp_path / "b")
+    write_view(b / "finetune" / "after" / "views" / "view_1_render", np.zeros((PIXELS, PIXELS + 2, 3)))
+    with pytest.raises(InputError, match="view 1 is 10 x 8 pixels"):
+        compare(a, b, tmp_path / "out")
+    assert not (tmp_path / "out").exists()

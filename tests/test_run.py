@@ -94,6 +94,19 @@ def test_a_run_writes_every_stage_and_resumes_after_a_failure(scene_file, tmp_pa
     capsys.readouterr()
     assert main(["run", str(scene_file), "--printer", "polyjet-j850", "--out", str(out)]) == 0
     assert "finetune      done" in capsys.readouterr().out
+    # A run stopped while it redoes a stage leaves that stage and every later one without its marker,
+    # so the report shows none of their earlier results (here a finished fine-tuning of the same key).
+    import vdinv.check_stage as check_stage
+
+    (out / "export" / "design.glb").unlink()
+    monkeypatch.setattr(check_stage, "check", broken)
+    assert main(["run", str(scene_file), "--printer", "polyjet-j850", "--out", str(out)]) == EXIT_INTERNAL
+    assert [s for s in STAGES[:-1] if (out / s / "stage.json").is_file()] == ["design", "printability", "export"]
+    assert (out / "finetune" / "after" / "check.json").is_file()
+    assert main(["report", str(out)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["verdict"] == "not checked" and metrics["missing"] == ["check", "finetune", "gallery"]
+    assert metrics["stages"]["check"] == "started" and metrics["views"][0]["after_mean_delta_e"] is None
 
 
 def test_an_unprintable_design_stops_before_rendering_and_still_reports(tmp_path):
@@ -103,6 +116,14 @@ def test_an_unprintable_design_stops_before_rendering_and_still_reports(tmp_path
     assert main(["run", str(scene_file), "--printer", "fdm-4color", "--out", str(out)]) == 1  # 0.3 mm < one line
     assert json.loads((out / "printability" / "printability.json").read_text())["printable"] is False
     assert not (out / "export").exists() and not (out / "check").exists() and (out / "index.html").is_file()
+
+
+def test_an_unprintable_design_on_the_scenes_own_printer_names_it(tmp_path, capsys):
+    scene_file = tmp_path / "thinner.toml"
+    # bars of 0.05 mm, under the PolyJet's minimum feature of 0.1 mm, framed by a narrower field of view
+    scene_file.write_text(SCENE.replace("pitch_mm = 0.5", "pitch_mm = 0.05").replace("fov_deg = 8.0", "fov_deg = 0.8"))
+    assert main(["run", str(scene_file), "--out", str(tmp_path / "run")]) == 1
+    assert "unprintable on polyjet-j850" in capsys.readouterr().out
 
 
 def test_a_folder_of_an_earlier_run_is_cleared_and_one_of_another_scene_refused(tmp_path, capsys):
@@ -116,9 +137,14 @@ def test_a_folder_of_an_earlier_run_is_cleared_and_one_of_another_scene_refused(
         (out / name).write_text(json.dumps({"pass": True}))
     (out / "design").mkdir()
     (out / "design" / "checkpoint.npz").write_bytes(b"not a checkpoint")
+    (out / "figures").mkdir()
+    (out / "figures" / "view_5_delta_e.png").write_bytes(b"")  # the earlier run's report
+    (out / "metrics.json").write_text(json.dumps({"key": "an earlier key", "verdict": "pass"}))
     (out / "config.json").write_text(json.dumps({"key": "an earlier key", "scene": {"name": "tiny-run"}}))
     assert main(["run", str(scene_file), "--printer", "fdm-4color", "--out", str(out)]) == 1  # unprintable
     assert not (out / "check").exists() and not (out / "finetune").exists()
+    assert not (out / "figures" / "view_5_delta_e.png").exists()
+    assert json.loads((out / "metrics.json").read_text())["verdict"] == "unprintable"
     assert "unprintable on fdm-4color" in capsys.readouterr().out
     assert "removed the stages of an earlier run" in (out / "run.log").read_text()
 

@@ -74,15 +74,20 @@ def _suite(args: argparse.Namespace) -> int:
     return _run_sweep(suite_spec(args.folder, printers=printers, stages=stages), args)
 
 
-def _scene(path: str | None):
+def _scene_file(path: str | None) -> Path:
+    """The scene file a SCENE argument names: ``path``, or the packaged default scene."""
     from importlib.resources import files
 
+    if path is not None:
+        return Path(path)
+    with resources_path(files("vdinv") / "data" / DEFAULT_SCENE) as default:
+        return Path(default)
+
+
+def _scene(path: str | None):
     from vdinv.scenes import load_scene
 
-    if path is None:
-        with resources_path(files("vdinv") / "data" / DEFAULT_SCENE) as default:
-            return load_scene(default)
-    return load_scene(path)
+    return load_scene(_scene_file(path))
 
 
 def _print_metrics(metrics: dict, out: Path) -> None:
@@ -136,10 +141,11 @@ def _run(args: argparse.Namespace) -> int:
     else:
         out = Path("runs") / scene.name / f"{time.strftime('%Y%m%d-%H%M%S')}-{run_key(scene, printer)[:8]}"
         check_out_dir(str(out))
-    result = run(scene, printer, out, command="vdinv " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    result = run(scene, printer, out, command="vdinv " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
+                 scene_file=_scene_file(args.scene).resolve())
     for stage, state in result["stages"].items():
         print(f"{stage:<13} {state}")
-    verdict = ("unprintable on " + args.printer if not result["printable"] else
+    verdict = ("unprintable on " + printer.name if not result["printable"] else
                "fidelity check " + ("PASS" if result["pass"] else "FAIL"))
     print(f"{verdict}; report: {out / 'index.html'}")
     return 0 if result["printable"] and (result["pass"] or not args.fail_on_check) else 1

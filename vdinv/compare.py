@@ -7,28 +7,31 @@ check folder instead (one holding ``check.json``, such as ``RUN/check``), it tak
 from the saved results only (atomically), into ``out``:
 
 - ``compare.png``: per view (a row each) A's render | B's render (the sRGB previews) | A's and B's
-  CIEDE2000 against the target (heat maps on the report's fixed scale, one colour bar);
+  CIEDE2000 against the target (heat maps on one scale, :func:`vdinv.plots.delta_e_scale` of both
+  sides' 95th percentiles, one colour bar);
 - ``compare.md`` and ``compare.json``: per view the mean CIEDE2000 over the object's pixels of A and
   B against the target and the difference B - A, then the means over the views::
 
-    {"a": {"path": ..., "check": folder, "pass": bool}, "b": {...},
+    {"a": {"path": ..., "check": folder, "pass": bool}, "b": {...},   (absolute paths)
      "views": [{"index": i, "a_mean_delta_e": x, "b_mean_delta_e": x, "difference": x}],
      "overall": {"a_mean_delta_e": x, "b_mean_delta_e": x, "difference": x}}
 
-Both must have as many views (:class:`vdinv.errors.InputError` otherwise).
+Both must have as many views, each of the same size in pixels (:class:`vdinv.errors.InputError`
+otherwise).
 """
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from vdinv.errors import InputError
-from vdinv.io import write_json, write_text
+from vdinv.io import file_set, withdraw
 from vdinv.documents import Picture, Pictures, Table, Text, format_number, to_markdown
-from vdinv.plots import colour_bar, new_figure, read_delta_e, read_mask, read_png, save_figure, show_delta_e
+from vdinv.plots import colour_bar, delta_e_scale, new_figure, png_writer, read_delta_e, read_mask, read_png, show_delta_e
 from vdinv.check_stage import read_check
 from vdinv.report import load_run, render_mean, verdict_check
 
@@ -64,28 +67,30 @@ def table(a: Side, b: Side) -> dict:
     views = [{"index": i, "a_mean_delta_e": a.mean(i), "b_mean_delta_e": b.mean(i), "difference": b.mean(i) - a.mean(i)}
              for i in range(len(a.check["views"]))]
     overall = {k: float(np.mean([v[k] for v in views])) for k in ("a_mean_delta_e", "b_mean_delta_e", "difference")}
-    return {"a": {"path": str(a.path), "check": str(a.folder), "pass": a.check["pass"]},
-            "b": {"path": str(b.path), "check": str(b.folder), "pass": b.check["pass"]},
+    return {"a": {"path": str(a.path.resolve()), "check": str(a.folder.resolve()), "pass": a.check["pass"]},
+            "b": {"path": str(b.path.resolve()), "check": str(b.folder.resolve()), "pass": b.check["pass"]},
             "views": views, "overall": overall}
 
 
-def figure(a: Side, b: Side, path: Path) -> None:
-    """``compare.png``: per view A's and B's renders, then their CIEDE2000 maps vs the target."""
+def figure(a: Side, b: Side, renders: list[tuple[np.ndarray, np.ndarray]]):
+    """``compare.png``'s figure: per view A's and B's ``renders`` (sRGB previews), then their
+    CIEDE2000 maps vs the target."""
     n = len(a.check["views"])
+    top = delta_e_scale([v["target_vs_render"]["p95"] for s in (a, b) for v in s.check["views"]])
     fig = new_figure(10.5, 2.6 * n + 0.5)
     axes = fig.subplots(n, 4, squeeze=False)
     for i, row in enumerate(axes):
-        for ax, s, name in zip(row[:2], (a, b), "AB"):
-            ax.imshow(read_png(s.folder / "views" / f"view_{i}_render.png"), interpolation="nearest")
+        for ax, s, name, png in zip(row[:2], (a, b), "AB", renders[i]):
+            ax.imshow(png, interpolation="nearest")
             ax.set_title(f"{name}: render, view {i}", fontsize=8)
             ax.set_axis_off()
         for ax, s, name in zip(row[2:], (a, b), "AB"):
             image = show_delta_e(ax, read_delta_e(s.folder / "views" / f"view_{i}_delta_e.exr"),
                                  f"{name}: CIEDE2000 vs target, view {i}\nmean {s.mean(i):.2f} over the object",
-                                 read_mask(s.folder / "views", i))
+                                 read_mask(s.folder / "views", i), top)
     colour_bar(fig, image, axes[:, 2:])
     fig.suptitle(f"A: {a.folder}\nB: {b.folder}", fontsize=8)
-    save_figure(fig, path)
+    return fig
 
 
 def markdown(result: dict) -> str:
@@ -113,9 +118,17 @@ def compare(run_a: Path, run_b: Path, out: Path) -> dict:
     na, nb = len(a.check["views"]), len(b.check["views"])
     if na != nb:
         raise InputError(str(run_b), f"has {nb} views and {run_a} has {na}: only runs with the same views compare")
+    renders = [tuple(read_png(s.folder / "views" / f"view_{i}_render.png") for s in (a, b)) for i in range(na)]
+    for i, (ra, rb) in enumerate(renders):
+        if ra.shape != rb.shape:
+            raise InputError(str(run_b), f"view {i} is {rb.shape[1]} x {rb.shape[0]} pixels and {run_a}'s is "
+                                         f"{ra.shape[1]} x {ra.shape[0]}: only runs with the same views compare")
     result = table(a, b)
     out = Path(out)
-    figure(a, b, out / "compare.png")
-    write_json(out / "compare.json", result)
-    write_text(out / "compare.md", markdown(result))
+    withdraw(out / "compare.json")
+    fig = figure(a, b, renders)
+    with file_set() as stage:  # the figure, the page that shows it, then the summary
+        stage(out / "compare.png", png_writer(fig))
+        stage(out / "compare.md", lambda tmp: tmp.write_text(markdown(result)))
+        stage(out / "compare.json", lambda tmp: tmp.write_text(json.dumps(result, indent=2) + "\n"))
     return result

@@ -128,7 +128,7 @@ def design(scene: Scene, out: Path, *, resume: bool = False, steps: int | None =
         weights_path.unlink(missing_ok=True)  # a former gamut-mode run's, no longer this design's
     else:
         _save_weights(weights_path, mix_weights(result.color_vars), printer)
-    write_json(out / "history.json", {"loss": result.loss_history.tolist(),
+    write_json(out / "history.json", {"loss": result.loss_history.tolist(), "loss_name": scene.design.loss,
                                       "accepted_perturbations": result.accepted_perturbations})
     metrics = predict(scene, result_design, out, problem=problem)
     ckpt_path.unlink(missing_ok=True)

@@ -5,6 +5,7 @@ and links relative, no external resources). Images are PNG files, sRGB-encoded, 
 from __future__ import annotations
 
 import html
+import re
 from dataclasses import dataclass
 from urllib.parse import quote
 
@@ -64,15 +65,26 @@ def format_number(x: float | None) -> str:
     return "–" if x is None else f"{x:.2f}"
 
 
+MD_ESCAPES = str.maketrans({"&": "&amp;", "<": "&lt;", ">": "&gt;", "\\": "\\\\", "`": "\\`", "*": "\\*",
+                            "[": "\\[", "]": "\\]"})
+
+
+def md_text(text: str) -> str:
+    """``text`` as Markdown shows it literally: no HTML, emphasis, code or links of its own."""
+    return text.translate(MD_ESCAPES)
+
+
 def _md_cell(cell: Cell) -> str:
-    text = cell if isinstance(cell, str) else f"[{cell[0]}]({quote(cell[1])})"
-    return text.replace("|", "\\|").replace("\n", " ")
+    return md_text(cell) if isinstance(cell, str) else f"[{md_text(cell[0])}]({quote(cell[1])})"
 
 
-def markdown_table(header, rows) -> str:
-    """A GitHub-flavoured Markdown table of :data:`Cell` rows."""
+def markdown_table(header, rows, *, markdown: bool = False) -> str:
+    """A GitHub-flavoured Markdown table of :data:`Cell` rows (of Markdown strings with ``markdown``)."""
+    def cell(c) -> str:
+        return (c if markdown else _md_cell(c)).replace("|", "\\|").replace("\n", " ")
+
     lines = ["| " + " | ".join(map(_md_cell, header)) + " |", "|" + "---|" * len(header)]
-    return "\n".join(lines + ["| " + " | ".join(map(_md_cell, r)) + " |" for r in rows])
+    return "\n".join(lines + ["| " + " | ".join(map(cell, r)) + " |" for r in rows])
 
 
 def _html_cell(cell: Cell) -> str:
@@ -91,17 +103,18 @@ def html_table(header, rows) -> str:
 def _md_block(block) -> str:
     match block:
         case Heading(text, level):
-            return "#" * level + " " + text
+            return "#" * level + " " + md_text(text)
         case Text(text, tone):
-            return f"**{text}**" if tone in ("pass", "fail") else text
+            return f"**{md_text(text)}**" if tone in ("pass", "fail") else md_text(text)
         case Table(header, rows):
             return markdown_table(header, rows)
         case Pictures(items, _):
             return markdown_table([p.caption for p in items],
-                             [[f"![{p.caption}]({quote(p.src)})" if p.present else f"*missing: {p.src}*"
-                               for p in items]])
-        case Code(lines):
-            return "```sh\n" + "\n".join(lines) + "\n```"
+                                  [[(f"![{md_text(p.caption)}]({quote(p.src)})" if p.present
+                                     else f"*missing: {md_text(p.src)}*") for p in items]], markdown=True)
+        case Code(lines):  # a fence longer than any run of backticks inside
+            fence = "`" * max(3, 1 + max((len(r) for r in re.findall("`+", "\n".join(lines))), default=0))
+            return f"{fence}sh\n" + "\n".join(lines) + f"\n{fence}"
     raise TypeError(block)
 
 
@@ -121,7 +134,9 @@ th { background: #f3f3f3; }
 .row { display: flex; flex-wrap: wrap; gap: 12px; align-items: flex-start; margin: .4em 0; }
 figure { margin: 0; }
 figcaption { font-size: .82em; color: #555; text-align: center; max-width: 220px; margin: .2em auto 0; }
-.view img { width: 220px; image-rendering: pixelated; border: 1px solid #ccc; background: #eee; }
+.row.view { display: grid; grid-auto-flow: column; grid-auto-columns: minmax(0, 220px); }
+.view img { width: 100%; image-rendering: pixelated; border: 1px solid #ccc; background: #eee; }
+.view .missing { width: auto; }
 .gallery img { width: 180px; border: 1px solid #ccc; }
 .wide img { max-width: 100%; }
 .wide figcaption { max-width: none; }

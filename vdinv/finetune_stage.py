@@ -39,7 +39,7 @@ from vdinv.designs import Design, save
 from vdinv.errors import InputError
 from vdinv.gamut import gamut_map, nearest_weights
 from vdinv.heightfield import face_colors
-from vdinv.io import atomic_write, withdraw, write_json
+from vdinv.io import withdraw, write_json
 from vdinv.materials import DIFFERENTIABLE_TIER
 from vdinv.optimize import adam_direction
 from vdinv.printability import printed_heights
@@ -103,25 +103,25 @@ def _key(scene: Scene, design: Design, printer: Printer, check_spp: int) -> str:
 
 
 def _plot(history: dict, path: Path) -> None:
-    import matplotlib
+    """``convergence.png``: the loss (top) and each view's mean CIEDE2000 (bottom) against iteration
+    (left) and seconds (right); the loss on a log scale when it stays positive."""
+    from vdinv.plots import new_figure, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(2, 2, figsize=(9, 6), constrained_layout=True)
+    fig = new_figure(9.0, 6.0)
+    axes = fig.subplots(2, 2)
+    positive = min(history["loss"], default=0.0) > 0
     logged = np.asarray(history["logged"], dtype=int)
     de = np.asarray(history["delta_e"])
     for col, (x, label) in enumerate(((np.arange(len(history["loss"])), "iteration"),
                                       (np.asarray(history["seconds"]), "seconds"))):
         axes[0, col].plot(x, history["loss"])
-        axes[0, col].set(xlabel=label, ylabel=f"loss ({history['loss_name']})", yscale="log")
+        axes[0, col].set(xlabel=label, ylabel=f"loss ({history['loss_name']})", yscale="log" if positive else "linear")
         for v in range(de.shape[1] if de.ndim == 2 else 0):
             axes[1, col].plot(x[logged], de[:, v], label=f"view {v}")
         axes[1, col].set(xlabel=label, ylabel="mean CIEDE2000 (iteration's render)")
         if de.ndim == 2:
             axes[1, col].legend()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check_spp: int | None = None,

@@ -1,10 +1,12 @@
 """Figures shared by reports, comparisons and sweeps (matplotlib on the Agg canvas, no pyplot
-state): CIEDE2000 heat maps on the fixed scale ``[0, DELTA_E_MAX]`` so that figures compare across
-views and runs, and the files they are drawn from: CIEDE2000 maps (EXR, one linear float32 channel
+state): CIEDE2000 heat maps on one of a few fixed scales ``[0, top]`` (:data:`DELTA_E_SCALES`), the
+same for every figure of a report or comparison, so that figures compare across views and runs
+whose scale is the same, and the files they are drawn from: CIEDE2000 maps (EXR, one linear float32 channel
 ``Y``, CIEDE2000 units), PNG previews (sRGB-encoded 8-bit) and object masks."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +14,7 @@ import numpy as np
 from vdinv.errors import InputError
 from vdinv.io import atomic_write, existing_file
 
-DELTA_E_MAX = 10.0  # top of the heat maps' colour scale, CIEDE2000 (> 5 reads as another colour)
+DELTA_E_SCALES = (10.0, 20.0, 40.0)  # tops of the heat maps' colour scales, CIEDE2000 (> 5 reads as another colour)
 DELTA_E_CMAP = "inferno"
 
 
@@ -45,21 +47,28 @@ def read_mask(views: Path, i: int) -> np.ndarray | None:
     return read_png(path)[..., 0] > 127 if path.is_file() else None
 
 
-def show_delta_e(ax, delta_e: np.ndarray, title: str, mask: np.ndarray | None = None):
-    """Draw a CIEDE2000 map on ``ax`` on the fixed scale, pixels outside ``mask`` (the object's, when
-    given) in light grey; returns the image for a colour bar."""
+def delta_e_scale(p95s) -> float:
+    """The top of the colour scale for a set of heat maps whose 95th percentiles (CIEDE2000) are
+    ``p95s``: the smallest of :data:`DELTA_E_SCALES` at or above the largest, else the largest scale."""
+    top = max(p95s, default=0.0)
+    return next((s for s in DELTA_E_SCALES if s >= top), DELTA_E_SCALES[-1])
+
+
+def show_delta_e(ax, delta_e: np.ndarray, title: str, mask: np.ndarray | None = None, top: float = DELTA_E_SCALES[0]):
+    """Draw a CIEDE2000 map on ``ax`` on the scale ``[0, top]``, pixels outside ``mask`` (the
+    object's, when given) in light grey; returns the image for a colour bar."""
     from matplotlib import colormaps
 
     cmap = colormaps[DELTA_E_CMAP].with_extremes(bad="lightgrey")
     shown = delta_e if mask is None else np.ma.masked_where(~mask, delta_e)
-    image = ax.imshow(shown, cmap=cmap, vmin=0.0, vmax=DELTA_E_MAX, interpolation="nearest")
+    image = ax.imshow(shown, cmap=cmap, vmin=0.0, vmax=top, interpolation="nearest")
     ax.set_title(title, fontsize=8)
     ax.set_axis_off()
     return image
 
 
 def colour_bar(fig, image, axes) -> None:
-    """One CIEDE2000 colour bar beside ``axes``, open-ended above :data:`DELTA_E_MAX`."""
+    """One CIEDE2000 colour bar beside ``axes``, open-ended above the top of its scale."""
     fig.colorbar(image, ax=axes, label="CIEDE2000", extend="max", shrink=0.9)
 
 
@@ -73,6 +82,11 @@ def new_figure(width_in: float, height_in: float):
     return fig
 
 
+def png_writer(fig) -> Callable[[Path], None]:
+    """A function that writes ``fig`` as PNG (100 dpi) to the path it is given (for :mod:`vdinv.io`'s staging)."""
+    return lambda tmp: fig.savefig(tmp, dpi=100, format="png")
+
+
 def save_figure(fig, path: Path) -> Path:
     """Write ``fig`` as PNG (100 dpi), atomically."""
-    return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
+    return atomic_write(path, png_writer(fig))

@@ -8,8 +8,9 @@ run lacks (a stage skipped, failed or not reached, a file absent) is named in th
 Colour encodings: the images shown are the stages' PNG previews, sRGB-encoded 8-bit, linked in
 place by relative paths (the page opens offline, without external resources); the heat maps are
 drawn (matplotlib, Agg) from the CIEDE2000 maps ``view_{i}_delta_e*.exr`` (one linear float32
-channel, CIEDE2000 units) on the fixed scale of :mod:`vdinv.plots`, so that figures compare across
-views and runs.
+channel, CIEDE2000 units) on one scale for the whole report, the smallest of
+:data:`vdinv.plots.DELTA_E_SCALES` that holds the 95th percentiles of every map shown, so that
+figures compare across views, and across runs on the same scale.
 
 ``metrics.json``::
 
@@ -30,6 +31,7 @@ come from each stage's ``stage.json``.
 
 from __future__ import annotations
 
+import json
 import shlex
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,9 +41,9 @@ import numpy as np
 from vdinv.check_stage import PAIRS, read_check
 from vdinv.documents import Code, Heading, Picture, Pictures, Table, Text, format_number, to_html, to_markdown
 from vdinv.errors import InputError
-from vdinv.io import read_json, write_json, write_text
-from vdinv.plots import DELTA_E_MAX, colour_bar, new_figure, read_delta_e, read_mask, save_figure, show_delta_e
-from vdinv.run_stage import STAGES
+from vdinv.io import file_set, read_json, withdraw
+from vdinv.plots import colour_bar, delta_e_scale, new_figure, read_delta_e, read_mask, save_figure, show_delta_e
+from vdinv.run_stage import GALLERY_AZIMUTHS, REMOVED, STAGES
 
 RUN_STAGES = tuple(s for s in STAGES if s != "report")
 VIEW_IMAGES = (("design/views/view_{i}_target.png", "target"),
@@ -58,12 +60,14 @@ DELTA_E_MAPS = (("check", "delta_e", "target_vs_render", "target vs Mitsuba, bef
 
 @dataclass(frozen=True)
 class Run:
-    """A run folder's saved results; ``None`` where a file is absent."""
+    """A run folder's saved results; ``None`` where a file is absent or its stage is not done (its
+    ``stage.json`` is missing or holds another run's key), so nothing of a stage being redone, or of
+    an earlier run, is reported."""
 
     dir: Path
     config: dict
     stages: dict[str, dict | None]  # each stage's stage.json
-    log: dict[str, str]  # each stage's last run.log message
+    log: dict[str, str]  # each stage's last run.log message since the folder last changed runs
     design_metrics: dict | None
     design_history: dict | None
     printability: dict | None
@@ -78,10 +82,13 @@ class Run:
 
 def last_log_messages(log: Path) -> dict[str, str]:
     """Each stage's last message in ``run.log`` (lines ``TIMESTAMP  stage: message``; bytes that
-    are not UTF-8 are replaced)."""
+    are not UTF-8 are replaced) since the folder's stages were last removed for a run with another key."""
     messages = {}
     for line in log.read_text(errors="replace").splitlines() if log.is_file() else ():
-        stage, _, message = line.split("  ", 1)[-1].partition(": ")
+        text = line.split("  ", 1)[-1]
+        if text.startswith(REMOVED):
+            messages = {}
+        stage, _, message = text.partition(": ")
         messages[stage] = message
     return messages
 
@@ -100,15 +107,16 @@ def load_run(run_dir: Path) -> Run:
     config = read_json(run_dir / "config.json")
     if config is None:
         raise InputError(str(run_dir), "not a run folder: it has no config.json (made by `vdinv run`)")
-    return Run(dir=run_dir, config=config,
-               stages={s: read_json(run_dir / s / "stage.json") for s in RUN_STAGES},
-               log=last_log_messages(run_dir / "run.log"),
-               design_metrics=read_json(run_dir / "design" / "metrics.json"),
-               design_history=read_json(run_dir / "design" / "history.json"),
-               printability=read_json(run_dir / "printability" / "printability.json"),
-               before=read_check(run_dir / "check" / "check.json"),
-               after=read_check(run_dir / "finetune" / "after" / "check.json"),
-               finetune=read_json(run_dir / "finetune" / "finetune.json"))
+    stages = {s: read_json(run_dir / s / "stage.json") for s in RUN_STAGES}
+    done = {s: isinstance(m, dict) and m.get("key") == config.get("key") for s, m in stages.items()}
+
+    def of(stage: str, relative: str, read=read_json):
+        return read(run_dir / stage / relative) if done[stage] else None
+
+    return Run(dir=run_dir, config=config, stages=stages, log=last_log_messages(run_dir / "run.log"),
+               design_metrics=of("design", "metrics.json"), design_history=of("design", "history.json"),
+               printability=of("printability", "printability.json"), before=of("check", "check.json", read_check),
+               after=of("finetune", "after/check.json", read_check), finetune=of("finetune", "finetune.json"))
 
 
 def verdict_check(run: Run) -> tuple[str | None, dict | None]:
@@ -123,19 +131,29 @@ def verdict_check(run: Run) -> tuple[str | None, dict | None]:
 
 def stage_state(run: Run, stage: str) -> str:
     """``done``, ``stale`` (its stage.json holds another run's key), or why it is missing: the
-    stage's last run.log message, else ``not run``."""
+    stage's last run.log message (``started`` for one stopped half-way; a stage logged as done
+    whose stage.json has gone since is ``removed``), else ``not run``."""
     marker = run.stages[stage]
     if marker is not None:
         return "done" if marker.get("key") == run.config["key"] else "stale (another run's key)"
-    return run.log.get(stage, "not run")
+    message = run.log.get(stage, "not run")
+    return "removed (its stage.json is gone)" if message.startswith(("done", "reused")) else message
 
 
 # ---- figures (:mod:`vdinv.plots`) --------------------------------------------------------------
 
-def delta_e_figure(run: Run, i: int, path: Path) -> bool:
+def heat_map_scale(run: Run) -> float:
+    """The top of the report's heat-map scale (:func:`vdinv.plots.delta_e_scale`) for the 95th
+    percentiles of every map of :data:`DELTA_E_MAPS` the run's checks hold."""
+    checks = {"check": run.before, "finetune/after": run.after}
+    return delta_e_scale([v[pair]["p95"] for folder, _, pair, _ in DELTA_E_MAPS if checks[folder] is not None
+                          for v in checks[folder]["views"]])
+
+
+def delta_e_figure(run: Run, i: int, path: Path, top: float) -> bool:
     """View ``i``'s CIEDE2000 heat maps (those of :data:`DELTA_E_MAPS` the run has) side by side
-    with a colour bar, titled with their means over the object's pixels, which the check's mask
-    keeps in colour; ``False`` when it has none."""
+    on the scale ``[0, top]`` with a colour bar, titled with their means over the object's pixels,
+    which the check's mask keeps in colour; ``False`` when it has none."""
     checks = {"check": run.before, "finetune/after": run.after}
     panels = [(checks[folder]["views"][i][pair]["mean"], run.dir / folder / "views", name, label)
               for folder, name, pair, label in DELTA_E_MAPS
@@ -146,33 +164,39 @@ def delta_e_figure(run: Run, i: int, path: Path) -> bool:
     axes = fig.subplots(1, len(panels), squeeze=False)[0]
     for ax, (mean, views, name, label) in zip(axes, panels):
         image = show_delta_e(ax, read_delta_e(views / f"view_{i}_{name}.exr"),
-                             f"{label}\nmean {mean:.2f} over the object", read_mask(views, i))
+                             f"{label}\nmean {mean:.2f} over the object", read_mask(views, i), top)
     colour_bar(fig, image, axes)
     save_figure(fig, path)
     return True
 
 
-def loss_figure(loss: list[float], path: Path) -> None:
-    """The design stage's loss (analytic model) against optimisation step; log scale when positive."""
+def loss_figure(loss: list[float], name: str | None, path: Path) -> None:
+    """The design stage's loss ``name`` (analytic model; ``None`` in runs made before its history
+    named it) against optimisation step; log scale when positive."""
     fig = new_figure(5.5, 3.0)
     ax = fig.subplots()
     ax.plot(np.arange(len(loss)), loss)
-    ax.set(xlabel="step", ylabel="loss", title="design (analytic model)", yscale="log" if min(loss) > 0 else "linear")
+    ax.set(xlabel="step", ylabel="loss" if name is None else f"loss ({name})", title="design (analytic model)",
+           yscale="log" if min(loss) > 0 else "linear")
     save_figure(fig, path)
 
 
 def draw_figures(run: Run) -> None:
-    """Every figure the run's results allow, into ``DIR/figures/``; an earlier report's figures that
-    no longer apply are removed, so a figure exists exactly when it shows this run."""
-    drawn = set()
+    """Every figure the run's results allow, into ``DIR/figures/``. An earlier report's figure whose
+    stage is no longer done is removed, so a figure exists only while it shows this run; one whose
+    stage is done but whose sources have gone (a run folder copied without its EXRs) is kept."""
+    drawn, kept, top = set(), set(), heat_map_scale(run)
     for i in range(run.view_count):
-        if delta_e_figure(run, i, run.dir / "figures" / f"view_{i}_delta_e.png"):
-            drawn.add(f"view_{i}_delta_e.png")
+        name = f"view_{i}_delta_e.png"
+        if delta_e_figure(run, i, run.dir / "figures" / name, top):
+            drawn.add(name)
+        elif run.before is not None:
+            kept.add(name)
     if run.design_history is not None and run.design_history["loss"]:
-        loss_figure(run.design_history["loss"], run.dir / "figures" / "design_loss.png")
+        loss_figure(run.design_history["loss"], run.design_history.get("loss_name"), run.dir / "figures" / "design_loss.png")
         drawn.add("design_loss.png")
     for old in (run.dir / "figures").glob("*.png"):
-        if old.name not in drawn:
+        if old.name not in drawn | kept:
             old.unlink()
 
 
@@ -235,9 +259,9 @@ def _view_title(i: int, view: dict) -> str:
 
 def view_blocks(run: Run) -> list:
     """Per view: target | analytic prediction | Mitsuba before | after, then the heat maps."""
-    blocks = [Heading("Views"), Text(f"Previews (sRGB). Heat maps: CIEDE2000 per pixel on a fixed 0–{DELTA_E_MAX:g} "
-                                     "scale over the object's pixels (grey: not the object); means over "
-                                     "the object's pixels.")]
+    blocks = [Heading("Views"), Text("Previews (sRGB). Heat maps: CIEDE2000 per pixel over the object's pixels (grey: "
+                                     "not the object), on one scale for the whole report (its colour bar); means "
+                                     "over the object's pixels.")]
     for i, view in enumerate(run.config["scene"]["views"]):
         blocks += [Heading(_view_title(i, view), 3),
                    Pictures(tuple(picture(run, src.format(i=i), f"view {i}: {caption}")
@@ -247,21 +271,15 @@ def view_blocks(run: Run) -> list:
 
 
 def gallery_blocks(run: Run) -> list:
-    """The strip of oblique renders of the fine-tuned object, with their azimuths."""
-    import OpenEXR
-
-    pngs = sorted((run.dir / "gallery").glob("oblique_*.png"), key=lambda p: int(p.stem.split("_")[1]))
-    if not pngs:
-        return [Heading("Oblique renders"), Text(f"None: the gallery stage is {stage_state(run, 'gallery')}.", "note")]
-    items = []
-    for png in pngs:
-        caption = png.stem.replace("_", " ")
-        if png.with_suffix(".exr").is_file():
-            with OpenEXR.File(str(png.with_suffix(".exr"))) as f:
-                caption += f", azimuth {f.header()['azimuth_deg']:g}°"
-        items.append(picture(run, png.relative_to(run.dir).as_posix(), caption))
+    """The strip of oblique renders of the fine-tuned object, with their azimuths
+    (:data:`vdinv.run_stage.GALLERY_AZIMUTHS`)."""
+    state = stage_state(run, "gallery")
+    if state != "done":
+        return [Heading("Oblique renders"), Text(f"None: the gallery stage is {state}.", "note")]
+    items = tuple(picture(run, f"gallery/oblique_{k}.png", f"oblique {k}, azimuth {a:g}°")
+                  for k, a in enumerate(GALLERY_AZIMUTHS))
     return [Heading("Oblique renders"), Text("Mitsuba renders of the fine-tuned object from around it (sRGB)."),
-            Pictures(tuple(items), "gallery")]
+            Pictures(items, "gallery")]
 
 
 def convergence_blocks(run: Run) -> list:
@@ -273,7 +291,8 @@ def convergence_blocks(run: Run) -> list:
     if run.finetune is not None:
         f = run.finetune
         blocks.append(Text(f"Fine-tuning: {f['iterations']} iterations of Adam on the {f['loss']} loss, {f['spp']} spp "
-                           f"per render, {f['seconds']:.1f} s."))
+                           f"per render, {f['seconds']:.1f} s of optimisation (the stage's total, with its "
+                           "checks, is under Stages)."))
     return blocks
 
 
@@ -318,11 +337,15 @@ def fidelity_blocks(run: Run, summary: dict) -> list:
     statistics."""
     cols = ("analytic_mean_delta_e", "before_mean_delta_e", "after_mean_delta_e")
     rows = [(str(v["index"]), *(format_number(v[c]) for c in cols), _passed(v["pass"])) for v in summary["views"]]
-    rows.append(("mean", *(format_number(summary["overall"][c]) for c in cols), summary["verdict"]))
+    overall = {"pass": "pass", "fail": "FAIL"}.get(summary["verdict"], summary["verdict"])
+    rows.append(("mean", *(format_number(summary["overall"][c]) for c in cols), overall))
     blocks = [Heading("Fidelity check"), verdict_text(run),
               Table(("view", "analytic prediction", "Mitsuba before fine-tuning", "Mitsuba after fine-tuning",
                      "verdict"), tuple(rows)),
-              Text("Mean CIEDE2000 against the target over the object's pixels.")]
+              Text("Mean CIEDE2000 against the target over the object's pixels: for the analytic prediction, the "
+                   "pixels where the design stage's model sees a bar (design/metrics.json); for the Mitsuba renders, "
+                   "those where the check sees the printed object, its plate included (check.json, where the "
+                   "snapped analytic design is also scored over the same pixels).")]
     for title, check in (("After fine-tuning (finetune/after/check.json)", run.after),
                          ("Before fine-tuning (check/check.json)", run.before)):
         if check is not None:
@@ -344,11 +367,13 @@ def commands(run: Run) -> tuple[tuple[str, ...], list[str]]:
     from vdinv.printers import shipped_printers
 
     scene = run.config["scene"]
-    scene_file = Path(scene["base_dir"]) / f"{scene['name']}.toml"
+    scene_file = run.config.get("scene_file")
     printer = run.config["printer"]["name"]
     notes = []
-    if not scene_file.is_file():
-        notes.append(f"SCENE: the scene file of scene {scene['name']!r} (not found at {scene_file}).")
+    if scene_file is None or not Path(scene_file).is_file():
+        where = ("config.json names none: a sweep's job, or a run from before vdinv recorded it" if scene_file is None
+                 else f"{scene_file} is gone")
+        notes.append(f"SCENE: the scene file of scene {scene['name']!r} ({where}).")
         scene_file = "SCENE"
     if printer not in shipped_printers():
         notes.append(f"PRINTER: the profile .toml of printer {printer!r} (not a shipped profile).")
@@ -392,6 +417,7 @@ def write_report(run_dir: Path) -> None:
     ``run_dir``, from its saved results; :class:`InputError` naming the path when it is not a run
     folder."""
     run = load_run(run_dir)
+    withdraw(run.dir / "metrics.json")  # the summary goes last, with the pages
     try:
         draw_figures(run)
         summary = summarise(run)
@@ -399,6 +425,7 @@ def write_report(run_dir: Path) -> None:
     except (KeyError, TypeError, IndexError, ValueError) as err:
         raise damaged(run_dir, err) from None
     title = f"vdinv run: {summary['scene']} on {summary['printer']}"
-    write_json(run.dir / "metrics.json", summary)
-    write_text(run.dir / "report.md", to_markdown(title, blocks))
-    write_text(run.dir / "index.html", to_html(title, blocks))
+    with file_set() as stage:
+        stage(run.dir / "report.md", lambda tmp: tmp.write_text(to_markdown(title, blocks)))
+        stage(run.dir / "index.html", lambda tmp: tmp.write_text(to_html(title, blocks)))
+        stage(run.dir / "metrics.json", lambda tmp: tmp.write_text(json.dumps(summary, indent=2) + "\n"))

@@ -5,7 +5,8 @@ unprintable design; such a run skips the export and the renders and still writes
 
 A run folder holds:
 
-- ``config.json``: the resolved scene and printer, the versions (vdinv, mitsuba, drjit, variant,
+- ``config.json``: the resolved scene, the scene file it was read from (``null`` when none holds
+  it as it is, as for a sweep's job), the printer, the versions (vdinv, mitsuba, drjit, variant,
   LLVM), the seeds, and the run's key; ``run.log``: one line per stage event;
 - one folder per stage, complete when its ``stage.json`` (written last, atomically) names the
   run's key: ``design/`` (:mod:`vdinv.design_stage`), ``printability/printability.json``,
@@ -15,10 +16,12 @@ A run folder holds:
 - ``index.html``, ``report.md`` and ``metrics.json``: the report (:mod:`vdinv.report`).
 
 The key hashes the scene, the printer and vdinv's sources: a stage whose ``stage.json`` holds
-another key is redone, as is every stage after it. A folder whose ``config.json`` holds another
-key (the scene edited, another printer, another vdinv) loses its stage folders first, checkpoints
-included, so that nothing of the earlier run is resumed or reported; a folder that holds the run
-of another scene (by name) is refused.
+another key is redone, as is every stage after it, and their ``stage.json`` files are removed
+before the first of them starts, so a run stopped half-way shows none of them as done. A folder
+whose ``config.json`` holds another key (the scene edited, another printer, another vdinv) loses
+its stage folders first, checkpoints included, and its report (:data:`REPORT_FILES`), so that
+nothing of the earlier run is resumed or reported; a folder that holds the run of another scene
+(by name) is refused.
 """
 
 from __future__ import annotations
@@ -44,6 +47,8 @@ STAGES = ("design", "printability", "export", "check", "finetune", "gallery", "r
 GALLERY_AZIMUTHS = (-60.0, -20.0, 20.0, 60.0, 120.0, 200.0)
 GALLERY_ELEVATION = 35.0
 GALLERY_PIXELS = 192
+REPORT_FILES = ("metrics.json", "report.md", "index.html", "figures")  # the report's, in a run folder
+REMOVED = "removed the stages of an earlier run with another key"  # run.log's line when _claim removes them
 
 
 def versions() -> dict:
@@ -87,11 +92,15 @@ def _claim(out: Path, scene: Scene, key: str, log: _Log) -> None:
         raise InputError("--out", f"{out} holds the run of scene {name!r} ({out / 'config.json'}), not of "
                                   f"{scene.name!r}; give another folder, or remove that one")
     if found != key:
+        (out / REPORT_FILES[0]).unlink(missing_ok=True)  # the summary first: a report of nothing rather than of it
         stale = [s for s in STAGES[:-1] if (out / s).is_dir()]
         for stage in stale:
             shutil.rmtree(out / stage)
+        for name in REPORT_FILES[1:]:
+            path = out / name
+            shutil.rmtree(path) if path.is_dir() else path.unlink(missing_ok=True)
         if stale:
-            log(f"removed the stages of an earlier run with another key ({found[:8]}): {', '.join(stale)}")
+            log(f"{REMOVED} ({found[:8]}): {', '.join(stale)}")
 
 
 def stage_outputs(stage: str, views: int) -> tuple[str, ...]:
@@ -114,7 +123,7 @@ def _printable(folder: Path) -> bool | None:
     return record["printable"] if record is not None and isinstance(record.get("printable"), bool) else None
 
 
-def _passed(path: Path) -> bool | None:
+def _check_verdict(path: Path) -> bool | None:
     """The verdict of a check's ``check.json``; None when it is missing or damaged."""
     from vdinv.check_stage import read_check
 
@@ -127,7 +136,7 @@ def _passed(path: Path) -> bool | None:
 def _readable(path: Path) -> bool:
     """Whether a JSON summary that the run or the report reads back is there and complete."""
     if path.name == "check.json":
-        return _passed(path) is not None
+        return _check_verdict(path) is not None
     if path.name == "printability.json":
         return _printable(path.parent) is not None
     try:
@@ -182,8 +191,9 @@ def gallery(scene: Scene, design, printer: Printer, out: Path, *, spp: int) -> l
 
 
 def run(scene: Scene, printer: Printer, out: Path, *, command: str, stages: tuple[str, ...] = STAGES,
-        progress: bool = True) -> dict:
-    """Run (or resume) the ``stages`` (in :data:`STAGES` order; the report always runs); returns
+        progress: bool = True, scene_file: Path | None = None) -> dict:
+    """Run (or resume) the ``stages`` (in :data:`STAGES` order; the report always runs) of
+    ``scene``, read from ``scene_file`` (``None`` when no file holds it as it is); returns
     ``{"stages": {name: "done" | "reused" | "skipped"}, "pass": bool | None, "printable": bool}``,
     ``pass`` from the last fidelity check that ran."""
     for s in stages:
@@ -202,6 +212,7 @@ def run(scene: Scene, printer: Printer, out: Path, *, command: str, stages: tupl
     _claim(out, scene, key, log)
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "config.json", {"key": key, "command": command, "scene": to_mapping(scene),
+                                     "scene_file": None if scene_file is None else str(scene_file),
                                      "printer": to_mapping(printer), "versions": versions(),
                                      "seeds": {"design": scene.design.seed, "check": scene.check.seed,
                                                "finetune": scene.finetune.seed}})
@@ -223,6 +234,9 @@ def run(scene: Scene, printer: Printer, out: Path, *, command: str, stages: tupl
             if stage == "printability":
                 summary["printable"] = _printable(folder)
             continue
+        if not redo:  # from here on every stage runs again: none of them is done until it has
+            for later in STAGES[STAGES.index(stage):-1]:
+                (out / later / "stage.json").unlink(missing_ok=True)
         resume, redo = not redo, True  # a checkpoint is this stage's own only while every stage before it was reused
         log(f"{stage}: started")
         t0 = time.perf_counter()
@@ -253,9 +267,6 @@ def run(scene: Scene, printer: Printer, out: Path, *, command: str, stages: tupl
             write_json(folder / "stage.json", {"stage": stage, "key": key, "seconds": seconds})
         status[stage] = "done"
         log(f"{stage}: done in {seconds:.1f} s")
-    for final in (out / "finetune" / "after" / "check.json", out / "check" / "check.json"):
-        passed = _passed(final)
-        if passed is not None:
-            summary["pass"] = passed
-            break
+    final = read_json(out / "metrics.json")  # the report's verdict: from the last check of this run
+    summary["pass"] = {"pass": True, "fail": False}.get(final["verdict"]) if final else None
     return {"stages": status, **summary}
