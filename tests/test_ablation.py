@@ -1,14 +1,15 @@
 """The ablation command: its files, its records, its resumption and its shipped setup."""
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from vdinv.ablation import CONFIGS, ROWS, SEED_TABLE, AblationSetup, Cell, run_cell, top_conflict_bound
+from vdinv.ablation import CONFIGS, ROWS, SEED_TABLE, AblationSetup, Cell, load_setup, run_cell, top_conflict_bound
 from vdinv.cli import main
-from vdinv.config import from_mapping, load_toml
+from vdinv.config import from_mapping
 from vdinv.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -62,7 +63,16 @@ def test_cells_are_deterministic():
 
 
 def test_shipped_setup_file_is_the_builtin_default():
-    assert load_toml(AblationSetup, ROOT / "scenes" / "ablation-2d.toml") == AblationSetup()
+    assert load_setup(ROOT / "scenes" / "ablation-2d.toml") == AblationSetup()
+
+
+def test_a_partial_optimizer_table_changes_only_its_own_keys(tmp_path):
+    path = tmp_path / "setup.toml"
+    path.write_text("[optimizer]\nsteps = 1000\n")
+    assert load_setup(path) == replace(AblationSetup(), optimizer=replace(AblationSetup().optimizer, steps=1000))
+    path.write_text("[optimizer]\nsteps = 3\n")  # the built-in 4 subdivisions need 5 steps
+    with pytest.raises(InputError, match="setup.toml: optimizer.steps: 3 steps cannot reach full resolution through 4"):
+        load_setup(path)
 
 
 def test_setup_rejects_unknown_and_bad_keys():

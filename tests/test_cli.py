@@ -48,7 +48,7 @@ def test_bad_setup_file_through_the_console_script(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "vdinv.cli", "ablation", "--setup", str(setup), "--out", str(tmp_path)],
                           capture_output=True, text=True)
     assert proc.returncode == 2
-    assert proc.stderr.strip() == "vdinv ablation: error: colour: unknown key; valid keys: bands, elevation_left_deg, " \
+    assert proc.stderr.strip() == f"vdinv ablation: error: {setup}: colour: unknown key; valid keys: bands, elevation_left_deg, " \
         "elevation_right_deg, max_height_mm, optimizer, rays, seed, stripe_colors, strips, target_seed, total_width_mm"
     assert "Traceback" not in proc.stderr
 

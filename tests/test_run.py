@@ -161,7 +161,7 @@ def test_a_stage_counts_as_done_only_while_its_outputs_are_there_and_readable(tm
     """A resumed run redoes a stage whose files went missing or were damaged (and so every stage
     after it) instead of reusing it, or stopping with an internal error when it reads them."""
     from vdinv.check_stage import check_files
-    from vdinv.run_stage import _done
+    from vdinv.run_stage import stage_done as _done
 
     folder = tmp_path / "stage"
     folder.mkdir()

@@ -14,13 +14,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from PIL import Image
 
+import vdinv.sweep as sweep_module
 from vdinv.errors import InputError
 from vdinv.imaging import read_exr
 from vdinv.printers import load_printer
 from vdinv.run_stage import run
 from vdinv.scenes import load_scene
-from vdinv.sweep import (SUITE_STAGES, SweepSpec, backend, execute, job_folder, load_sweep, main, override,
+from vdinv.sweep import (SUITE_STAGES, SweepSpec, backend, execute, finished, job_folder, load_sweep, main, override,
                          parse_scheduler, resolve, run_job, suite_spec)
 from vdinv.sweep_report import write_summary
 
@@ -189,13 +191,45 @@ def test_keys_checked_against_each_other_change_together(sweep_file):
     ('scenes = ["scenes/*.toml"]\nseeds = [-1]\n', "seeds"),
     ('scenes = ["scenes/*.toml"]\nprinters = ["no-such-printer"]\n', "printers"),
     ('scenes = ["scenes/*.toml"]\nscene = "x"\n', "scene"),
+    ('scenes = ["scenes/*.toml"]\nseeds = []\n', "seeds"),
+    ('scenes = ["scenes/*.toml"]\nprinters = []\n', "printers"),
+    ('scenes = ["scenes/*.toml"]\n[grid]\n"views.00.elevation_deg" = [30.0]\n', "views.00.elevation_deg"),
+    # the design stage's own checks, before any job runs: too few steps for the subdivisions, a
+    # ridge period wider than the grid
+    ('scenes = ["scenes/*.toml"]\n[grid]\n"design.optimizer.steps" = [1]\n"design.config" = ["subdivide+clamp"]\n',
+     "design.optimizer.steps"),
+    ('scenes = ["scenes/*.toml"]\n[grid]\n"design.init" = ["ridges"]\n"design.config" = ["clamp"]\n'
+     '"design.ridge_period" = [9]\n', "design.ridge_period"),
 ])
 def test_bad_sweep_files_name_the_key(sweep_file, text, field):
     path = sweep_file.parent / f"bad-{abs(hash(text))}.toml"
     path.write_text(text)
     with pytest.raises(InputError) as err:
         resolve(load_sweep(path))
-    assert err.value.field in (field, f"{path}: {field}"), str(err.value)  # what the file's schema refuses names it
+    assert err.value.field.split(": ")[-1] == field, str(err.value)  # what the file's schema refuses names it
+
+
+def test_globs_take_scene_files_and_printers_need_their_own_names(sweep_file, tmp_path):
+    other = tmp_path / "scenes"
+    write_scene(other, "one")
+    (other / "ablation.toml").write_text("strips = 16\n")  # another kind of TOML file: not a scene
+    assert [j.scene.name for j in resolve(SweepSpec(scenes=("scenes/*.toml",), base_dir=str(tmp_path)))] == ["one"]
+    with pytest.raises(InputError, match="bands|strips"):  # named on its own, it is read as a scene
+        resolve(SweepSpec(scenes=("scenes/ablation.toml",), base_dir=str(tmp_path)))
+    profile = (ROOT / "vdinv" / "printers" / "polyjet-j850.toml").read_text()
+    (tmp_path / "rough.toml").write_text(profile)  # the same name as the shipped profile
+    with pytest.raises(InputError, match="^printers: polyjet-j850 and .*rough.toml are both named 'polyjet-j850'"):
+        resolve(SweepSpec(scenes=("scenes/*.toml",), printers=("polyjet-j850", "rough.toml"), base_dir=str(tmp_path)))
+
+
+def test_a_job_id_follows_the_bytes_of_its_target_images(tmp_path):
+    path = write_scene(tmp_path, "picture", 'image = "target.png"')
+    Image.fromarray(np.zeros((4, 4, 3), np.uint8)).save(tmp_path / "target.png")
+    spec = SweepSpec(scenes=("picture.toml",), stages=STAGES, base_dir=str(tmp_path))
+    first = resolve(spec)[0].id
+    Image.fromarray(np.full((4, 4, 3), 255, np.uint8)).save(tmp_path / "target.png")  # edited in place
+    assert resolve(spec)[0].id != first
+    assert load_scene(path).identity()["images"]["target.png"] is not None
 
 
 def test_scheduler_and_workers_options():
@@ -301,8 +335,50 @@ def test_local_pool_resubmits_unfinished_jobs_after_a_killed_worker(sweep_file, 
         assert capsys.readouterr().err.count("go to a fresh pool") == 1
         poison = replace(jobs[1], id="poison", scene=replace(jobs[1].scene, name="poison"))
         records = execute([poison], tmp_path, where, command="test", job_function=quick_job, restarts=1)
-    assert records[0]["status"] == "failed" and records[0]["error"] == "its worker process died 2 times"
+    assert records[0]["status"] == "failed" and records[0]["error"] == "its worker process died 2 times alone"
     assert records[0]["scene"] == "poison" and records[0]["metrics"]["analytic_mean_delta_e"] is None
+
+
+def marking_job(job, out, command):
+    """:func:`quick_job` behind the started marker that run_job writes."""
+    folder = job_folder(out, job)
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "started").write_text("test\n")
+    record = quick_job(job, out, command)
+    (folder / "started").unlink()
+    return record
+
+
+def test_a_job_that_kills_its_worker_fails_alone(sweep_file, tmp_path, capsys):
+    """One worker: the poison job starts first and kills the pool; it runs again alone until it
+    has killed its worker restarts + 1 times, and the jobs that had not started still run."""
+    jobs = resolve(load_sweep(sweep_file))[1:]  # not the job that kills its worker once
+    poison = replace(jobs[0], id="poison", scene=replace(jobs[0].scene, name="poison"))
+    with backend(1) as where:
+        records = execute([poison, *jobs], tmp_path, where, command="test", job_function=marking_job, restarts=2)
+    assert statuses(records) == ["failed", "done", "done", "done"]
+    assert records[0]["error"] == "its worker process died 3 times alone"
+    assert "1 job(s) that were running run again one at a time, 3 go to a fresh pool" in capsys.readouterr().err
+    assert not list(tmp_path.glob("jobs/*/started"))
+
+
+def test_a_complete_job_is_skipped_only_while_its_files_are_whole(dask_run, tmp_path):
+    """finished(): the record as this sweep names the job, and None (the job redone) for a damaged
+    job.json or config.json, or a stage whose files are gone."""
+    out = tmp_path / "out"
+    shutil.copytree(dask_run[0], out)
+    job = dask_run[1][2]
+    relabelled = replace(job, overrides=(("design.config", "relabelled"),))
+    record = finished(relabelled, out)
+    assert record["status"] == "skipped" and record["overrides"] == {"design.config": "relabelled"}
+    folder = job_folder(out, job)
+    saved = (folder / "job.json").read_text()
+    for text in ('{"config_hash": "cbd5', f'{{"config_hash": "{job.id}"}}', "[1]"):
+        (folder / "job.json").write_text(text)
+        assert finished(job, out) is None, text
+    (folder / "job.json").write_text(saved)
+    (folder / "design" / "design.npz").unlink()
+    assert finished(job, out) is None
 
 
 def test_a_running_dask_scheduler_by_address(sweep_file, tmp_path):
@@ -317,7 +393,7 @@ def test_a_running_dask_scheduler_by_address(sweep_file, tmp_path):
 
 
 def test_damaged_jobs_are_redone_failures_recorded_complete_jobs_skipped(dask_run, serial, sweep_file, tmp_path,
-                                                                          capsys):
+                                                                          capsys, monkeypatch):
     out = tmp_path / "out"
     shutil.copytree(dask_run[0], out)
     ids = [j.id for j in dask_run[1]]
@@ -328,6 +404,15 @@ def test_damaged_jobs_are_redone_failures_recorded_complete_jobs_skipped(dask_ru
     write_scene(tmp_path / "extra", "broken", 'image = "missing.png"')
     base = load_sweep(sweep_file)
     spec = replace(base, scenes=base.scenes + (str(tmp_path / "extra" / "broken.toml"),))
+    before = {p: p.stat().st_mtime_ns for p in out.rglob("*")}
+    with pytest.raises(InputError, match=r"broken.toml \(design.config = .clamp.\): views\[0\].target.image: file not found: .*missing.png"):
+        main(spec, out, workers=1, scheduler=None, command="test")
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("*")} == before  # nothing ran, nothing was written
+    # an image there when the sweep is resolved and gone when its jobs run: those jobs fail
+    image = tmp_path / "extra" / "missing.png"
+    Image.fromarray(np.zeros((4, 4, 3), np.uint8)).save(image)
+    real = sweep_module.resolve
+    monkeypatch.setattr(sweep_module, "resolve", lambda spec: (real(spec), image.unlink(missing_ok=True))[0])
     assert main(spec, out, workers=1, scheduler=None, command="test") == 1
     records = json.loads((out / "summary.json").read_text())["jobs"]
     assert statuses(records) == ["done", "done", "skipped", "skipped", "failed", "failed"]
@@ -369,3 +454,12 @@ def test_a_suite_without_a_printer_runs_each_scene_on_its_own(tmp_path):
     jobs = {j.scene.name: j.printer for j in resolve(suite_spec(tmp_path))}
     assert jobs == {"gamut": "fdm-4color", "plain": "polyjet-j850"}
     assert {j.printer for j in resolve(suite_spec(tmp_path, printers=("ideal",)))} == {"ideal"}
+
+
+def test_an_axis_that_only_differs_from_scene_to_scene_is_not_one():
+    """A suite's scenes on their own printers: the printer is the scene's, not a row of the heat maps."""
+    from vdinv.sweep_report import varying_axes
+
+    records = [{"scene": "a", "overrides": {}, "printer": "p1"}, {"scene": "b", "overrides": {}, "printer": "p2"}]
+    assert varying_axes(records) == []
+    assert varying_axes(records + [{"scene": "a", "overrides": {}, "printer": "p2"}]) == ["printer"]

@@ -24,14 +24,14 @@ import json
 import time
 import zipfile
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import Executor
+from concurrent.futures import BrokenExecutor, Executor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from vdinv import __version__
-from vdinv.config import digest, source_digest
+from vdinv.config import digest, from_mapping, read_toml, source_digest, to_mapping
 from vdinv.design2d import StripProblem
 from vdinv.errors import InputError, check_array, check_number
 from vdinv.io import write_npz
@@ -229,13 +229,36 @@ def _run(args: tuple[Cell, AblationSetup, Path | None]) -> CellResult:
     return run_cell_cached(*args)
 
 
-def run_grid(setup: AblationSetup, *, cache: Path | None = None, executor: Executor | None = None,
+def load_setup(path: str | Path) -> AblationSetup:
+    """A setup file: its keys over the built-in setup, its ``[optimizer]`` table over the built-in
+    optimiser (4000 steps, ...), not over :class:`OptimizerSettings`' own defaults; errors name the file."""
+    data = read_toml(path)
+    if isinstance(data.get("optimizer"), dict):
+        data["optimizer"] = {**to_mapping(AblationSetup().optimizer), **data["optimizer"]}
+    try:
+        return from_mapping(AblationSetup, data)
+    except InputError as err:
+        raise err.within(f"{path}:") from None
+
+
+def run_grid(setup: AblationSetup, *, cache: Path | None = None,
+             new_executor: Callable[[], Executor] | None = None, restarts: int = 0,
              progress: Callable[[Iterable], Iterable] = lambda it: it) -> list[CellResult]:
-    """Every cell of the grid, in :func:`cells` order; ``executor`` runs them (default: serially).
+    """Every cell of the grid, in :func:`cells` order; executors from ``new_executor`` run them
+    (default: serially here).
 
     With ``cache``, each finished cell is saved there atomically and reused on the next run, so an
-    interrupted grid resumes where it stopped.
+    interrupted grid resumes where it stopped; a pool that breaks (a worker process died) is
+    replaced by a fresh one, which takes up the cells not yet cached, at most ``restarts`` times
+    (then :class:`concurrent.futures.BrokenExecutor` is raised).
     """
     jobs = [(cell, setup, cache) for cell in cells()]
-    mapped = executor.map(_run, jobs) if executor is not None else map(_run, jobs)
-    return list(progress(mapped))
+    if new_executor is None:
+        return list(progress(map(_run, jobs)))
+    for attempt in range(restarts + 1):
+        try:
+            with new_executor() as pool:
+                return list(progress(pool.map(_run, jobs)))
+        except BrokenExecutor:
+            if cache is None or attempt == restarts:
+                raise

@@ -27,27 +27,33 @@ SCHEDULER_HELP = ("run on Dask instead of local processes: tcp://HOST:PORT, a ru
 
 
 def _ablation(args: argparse.Namespace) -> int:
+    from concurrent.futures import BrokenExecutor
+
     from tqdm import tqdm
 
-    from vdinv.ablation import AblationSetup, cells, run_grid
+    from vdinv.ablation import AblationSetup, cells, load_setup, run_grid
     from vdinv.ablation_report import write_report
-    from vdinv.config import load_toml
-    from vdinv.sweep import MAX_WORKERS, backend
+    from vdinv.sweep import POOL_RESTARTS, backend
 
-    setup = load_toml(AblationSetup, args.setup) if args.setup else AblationSetup()
+    setup = load_setup(args.setup) if args.setup else AblationSetup()
     if args.quick:
         setup = setup.quick()
-    workers = int(check_number("--workers", args.workers, 1, MAX_WORKERS, integer=True))
-    out = Path(args.out)
+    out = Path(args.out).resolve()  # the workers, on a cluster, write the cells there too
     bar = lambda it: tqdm(it, total=sum(1 for _ in cells()), desc="ablation", unit="cell", file=sys.stderr)  # noqa: E731
-    if workers == 1 and args.scheduler is None:
-        results = run_grid(setup, cache=out / "cells", progress=bar)
-    else:
-        with backend(workers, args.scheduler) as where, where.new_executor() as pool:
-            print(f"ablation: on {where.description}", file=sys.stderr)
-            results = run_grid(setup, cache=out / "cells", executor=pool, progress=bar)
+    try:
+        with backend(args.workers, args.scheduler) as where:
+            serial = args.workers == 1 and args.scheduler is None
+            if not serial:
+                print(f"ablation: on {where.description}", file=sys.stderr)
+            results = run_grid(setup, cache=out / "cells", new_executor=None if serial else where.new_executor,
+                               restarts=POOL_RESTARTS, progress=bar)
+    except BrokenExecutor:
+        print(f"vdinv ablation: a worker process died {POOL_RESTARTS + 1} times; the finished cells are kept in "
+              f"{out / 'cells'}: rerun the same command to go on from them", file=sys.stderr)
+        return 1
     write_report(out, setup, results, "vdinv " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
-    print(f"wrote {out / 'ablation.md'}, {out / 'ablation.json'} and {len({r.record['left'] + r.record['right'] for r in results})} figures")
+    figures = len({(r.record["left"], r.record["right"]) for r in results})
+    print(f"wrote {out / 'ablation.md'}, {out / 'ablation.json'} and {figures} figures")
     return 0
 
 
@@ -71,7 +77,11 @@ def _suite(args: argparse.Namespace) -> int:
     # a profile path is the command line's, relative to where it runs, as every --printer is
     printers = () if args.printer is None else (
         str(Path(args.printer).resolve()) if args.printer.endswith(".toml") else args.printer,)
-    return _run_sweep(suite_spec(args.folder, printers=printers, stages=stages), args)
+    try:
+        return _run_sweep(suite_spec(args.folder, printers=printers, stages=stages), args)
+    except InputError as err:  # the suite's flags stand for a sweep file's keys
+        flag = {"stages": "--stages", "printers": "--printer"}.get(err.field)
+        raise (err if flag is None else InputError(flag, err.message)) from None
 
 
 def _scene_file(path: str | None) -> Path:

@@ -14,7 +14,7 @@ linear RGB, so that ``weights @ primaries`` are the design's colours.
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +23,7 @@ from vdinv import __version__
 from vdinv.colour_params import RGB, PaletteMix, mix_weights
 from vdinv.checkpoints import check_arrays, damaged, load_checkpoint, save_checkpoint
 from vdinv.config import digest, source_digest, to_mapping
+from vdinv.design3d import HeightfieldProblem
 from vdinv.designs import Design, save
 from vdinv.errors import InputError
 from vdinv.io import withdraw, write_json, write_npz
@@ -40,7 +41,7 @@ def run_key(scene: Scene, settings: OptimizerSettings) -> str:
     profile's contents, not only its name)."""
     printer = scene.design.printer_profile()
     palette = None if printer is None else dict(printer.palette)
-    return digest(replace(scene, base_dir="."), settings, __version__, source_digest(), palette)
+    return digest(scene.identity(), settings, __version__, source_digest(), palette)
 
 
 def _save_weights(path: Path, weights: np.ndarray, printer: Printer) -> None:
@@ -79,12 +80,26 @@ def _load_checkpoint(path: Path, key: str, settings: OptimizerSettings, start: t
     return Checkpoint(step, state, arrays["history"], meta["accepted"], meta["rng"])
 
 
-def design(scene: Scene, out: Path, *, resume: bool = False, steps: int | None = None,
-           progress: bool = True) -> tuple[Design, dict]:
-    """Optimise the scene's design, save it, predict and score it; returns the design and metrics."""
-    from tqdm import tqdm
+@dataclass(frozen=True)
+class Start:
+    """What a design run of a scene starts from, every setting checked against the others: the
+    optimiser's settings, the problem (cameras and linear-RGB targets), the gamut mode's printer
+    (``None`` without one) and colour model, the axes coarse to fine halves, and the starting
+    heights (mm) and colours (the colour model's parameters) on the coarsest grid."""
 
-    object_masks(scene, np.zeros((scene.grid.ny, scene.grid.nx)))  # every view must see the grid, before any work
+    settings: OptimizerSettings
+    problem: HeightfieldProblem
+    printer: Printer | None
+    color_model: object
+    refine: tuple[int, ...]
+    heights: np.ndarray
+    colors: np.ndarray
+
+
+def prepare(scene: Scene, steps: int | None = None) -> Start:
+    """The :class:`Start` of ``scene`` (with ``steps`` instead of its own when given), or the
+    :class:`InputError` its settings give, before anything is written: sweeps check every job with it."""
+    object_masks(scene, np.zeros((scene.grid.ny, scene.grid.nx)))  # every view must see the grid
     settings = scene.design.settings()
     if steps is not None:
         settings = replace(settings, steps=steps)
@@ -106,6 +121,17 @@ def design(scene: Scene, out: Path, *, resume: bool = False, steps: int | None =
                                 pitch_mm=scene.grid.pitch_mm)
     except InputError as err:
         raise err.within("design") from None
+    return Start(settings, problem, printer, color_model, refine, h0, c0)
+
+
+def design(scene: Scene, out: Path, *, resume: bool = False, steps: int | None = None,
+           progress: bool = True) -> tuple[Design, dict]:
+    """Optimise the scene's design, save it, predict and score it; returns the design and metrics."""
+    from tqdm import tqdm
+
+    begin = prepare(scene, steps)
+    settings, problem, printer, refine = begin.settings, begin.problem, begin.printer, begin.refine
+    h0, c0 = begin.heights, begin.colors
     key = run_key(scene, settings)
     ckpt_path = out / CHECKPOINT
     start = _load_checkpoint(ckpt_path, key, settings, (h0, c0), refine) if resume else None
@@ -118,7 +144,7 @@ def design(scene: Scene, out: Path, *, resume: bool = False, steps: int | None =
                           progress=lambda t, loss: (bar.update(1), bar.set_postfix(loss=f"{loss:.4g}", refresh=False)),
                           resume=start, checkpoint_every=scene.design.checkpoint_every,
                           on_checkpoint=lambda ckpt: _save_checkpoint(ckpt_path, ckpt, key), refine=refine,
-                          color_model=color_model)
+                          color_model=begin.color_model)
     heights, colors = project(result.heights, result.colors, scene.grid.max_height_mm)
     faces = colors if colors.ndim == 4 else None
     result_design = Design(heights, colors[:, :, 0] if faces is not None else colors, scene.grid.pitch_mm, faces)

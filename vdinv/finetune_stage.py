@@ -98,7 +98,7 @@ def _key(scene: Scene, design: Design, printer: Printer, check_spp: int) -> str:
     renders), code."""
     arrays = hashlib.sha256(design.heights.tobytes() + design.render_colors.tobytes()).hexdigest()
     schedule_free = replace(scene.finetune, iterations=1, color_iterations=0)
-    return digest(replace(scene, base_dir=".", finetune=schedule_free), printer, arrays, check_spp, __version__,
+    return digest(replace(scene, finetune=schedule_free).identity(), printer, arrays, check_spp, __version__,
                   source_digest())
 
 

@@ -47,6 +47,7 @@ STAGES = ("design", "printability", "export", "check", "finetune", "gallery", "r
 GALLERY_AZIMUTHS = (-60.0, -20.0, 20.0, 60.0, 120.0, 200.0)
 GALLERY_ELEVATION = 35.0
 GALLERY_PIXELS = 192
+PRINTED_STAGES = ("export", "check", "finetune", "gallery")  # need a printable design: skipped without one
 REPORT_FILES = ("metrics.json", "report.md", "index.html", "figures")  # the report's, in a run folder
 REMOVED = "removed the stages of an earlier run with another key"  # run.log's line when _claim removes them
 
@@ -64,8 +65,8 @@ def versions() -> dict:
 
 
 def run_key(scene: Scene, printer: Printer) -> str:
-    """The identity of a run: scene, printer and vdinv's sources."""
-    return digest(replace(scene, base_dir="."), printer, __version__, source_digest())
+    """The identity of a run: scene (its target images' bytes included), printer and vdinv's sources."""
+    return digest(scene.identity(), printer, __version__, source_digest())
 
 
 class _Log:
@@ -145,7 +146,7 @@ def _readable(path: Path) -> bool:
         return False
 
 
-def _done(folder: Path, key: str, stage: str, views: int) -> bool:
+def stage_done(folder: Path, key: str, stage: str, views: int) -> bool:
     """Whether ``stage`` in ``folder`` finished for this run and its outputs are still there (its
     JSON summaries readable and complete); an unreadable marker means it did not."""
     marker = folder / "stage.json"
@@ -224,11 +225,11 @@ def run(scene: Scene, printer: Printer, out: Path, *, command: str, stages: tupl
         if stage != "report" and stage not in stages:
             status[stage] = "skipped"
             continue
-        if stage in ("export", "check", "finetune", "gallery") and not summary["printable"]:
+        if stage in PRINTED_STAGES and not summary["printable"]:
             status[stage] = "skipped"
             log(f"{stage}: skipped (the design is unprintable on {printer.name})")
             continue
-        if not redo and stage != "report" and _done(folder, key, stage, len(scene.views)):
+        if not redo and stage != "report" and stage_done(folder, key, stage, len(scene.views)):
             status[stage] = "reused"
             log(f"{stage}: reused")
             if stage == "printability":

@@ -19,6 +19,7 @@ bad values are rejected with the key's full name; image paths are relative to th
 
 from __future__ import annotations
 
+import hashlib
 import re
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -26,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from vdinv.cameras import MAX_DISTANCE_MM, MIN_ELEVATION_DEG, PROJECTION_KEYS, Frame, View, frame
-from vdinv.config import INTERNAL, from_mapping, read_toml
+from vdinv.config import INTERNAL, from_mapping, read_toml, to_mapping
 from vdinv.design3d import HeightfieldProblem
 from vdinv.designs import MAX_HEIGHT_MM, MAX_PITCH_MM
 from vdinv.errors import InputError, check_array, check_choice, check_number
@@ -337,6 +338,17 @@ class Scene:
     def color_tail(self) -> tuple[int, ...]:
         """Trailing shape of the colour array: (3,) per bar, (5, 3) per face."""
         return (5, 3) if self.grid.colors == "faces" else (3,)
+
+    def identity(self) -> dict:
+        """What a run's key hashes of the scene: its settings, wherever its file is (``base_dir``
+        left out), and the bytes of every target image it reads (by SHA-256), so that an image
+        edited in place is a new scene; an image that is missing hashes as ``None``."""
+        images = {}
+        for v in self.views:
+            if v.target.image is not None:
+                path = Path(self.base_dir) / v.target.image
+                images[v.target.image] = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
+        return {"scene": to_mapping(replace(self, base_dir=".")), "images": images}
 
     def targets(self) -> tuple[np.ndarray, ...]:
         """Linear-RGB target images, one (height, width, 3) per view."""

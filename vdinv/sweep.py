@@ -1,9 +1,11 @@
 """Sweeps: many staged runs (:func:`vdinv.run_stage.run`) over a grid of scenes and settings, in
 local worker processes or on a Dask cluster, resumable job by job.
 
-A sweep file (TOML; paths relative to it)::
+A sweep file (TOML; its ``scenes`` and ``printers`` paths relative to it, paths among the
+``[grid]`` values relative to each scene file, as if written there)::
 
-    scenes = ["../scenes/figure1-rgb.toml", "../scenes/two-*.toml"]  # paths or globs
+    scenes = ["../scenes/figure1-rgb.toml", "../scenes/two-*.toml"]  # paths or globs (a glob takes
+                                     # only the scene files it matches, those with [[views]])
     printers = ["polyjet-j850"]      # shipped names or profile .toml paths (default: each scene's
                                      # design.printer, else polyjet-j850)
     tiers = ["surface", "albedo"]    # check.tier
@@ -17,18 +19,25 @@ A sweep file (TOML; paths relative to it)::
 
 The jobs are the product scenes x printers x every axis (``tiers`` and ``seeds`` are the axes
 ``check.tier`` and ``design.seed``); each is the staged run of its scene with the axes' values set
-(:func:`override`, the keys of one table together). Every scene, key and value is checked when
-the sweep is resolved, before anything runs: :class:`InputError` names the key.
+(:func:`override`, the keys of one table together; a table given as a value replaces the scene's
+whole table, the keys it leaves out at their defaults, so ``"design.optimizer.steps"`` changes one
+key and ``"views.0.target" = [{hex = "#ff0000"}]`` a whole target). Every scene, key and value is checked when the sweep is resolved, before anything runs,
+with the design stage's own checks of each job (:func:`vdinv.design_stage.prepare`: settings
+against each other and the grid, the start, the target images): :class:`InputError` names the key.
 
 Output ``DIR``:
 
 - ``jobs/<id>/``: the job's run folder (its report ``index.html`` included); the id hashes the
-  resolved scene (``base_dir`` neutralised), the printer profile, the stages and vdinv's version.
+  resolved scene (:meth:`vdinv.scenes.Scene.identity`: its target images' bytes included), the
+  printer profile, the stages and vdinv's version and sources, as the run's own key does.
   ``job.json``, written atomically after everything else, holds the id (the configuration hash) and
-  the job's record: a job whose ``job.json`` names its id and status ``done`` is complete and is
-  skipped when the sweep is run again; any other job is (re)done, its finished stages reused through
-  the run's own ``stage.json`` markers. ``error.txt`` holds a failed job's traceback.
-- ``summary.json``, ``summary.md``, ``index.html`` and the heat maps (:mod:`vdinv.sweep_report`).
+  the job's record: a job whose ``job.json`` names its id and status ``done``, and whose stages are
+  all still done (:func:`vdinv.run_stage.stage_done`), is complete and is skipped when the sweep is
+  run again; any other job is (re)done, its finished stages reused through the run's own
+  ``stage.json`` markers. ``error.txt`` holds a failed job's traceback (removed when it succeeds),
+  ``started`` marks a job that a local worker is running.
+- ``summary.json``, ``summary.md``, ``index.html`` and the heat maps (:mod:`vdinv.sweep_report`);
+  the previous sweep's ``summary.json`` is withdrawn before any job runs.
 
 Record (one per job, in ``summary.json``)::
 
@@ -47,8 +56,11 @@ have several threads, concurrent jobs share the mark.
 Where jobs run (:func:`backend`): local worker processes (``spawn``), a Dask scheduler
 (``tcp://HOST:PORT``; its workers need vdinv installed and ``DIR`` on a shared file system) or a
 Dask LocalCluster on loopback (``local:N``). Both speak :class:`concurrent.futures.Executor`, so
-one loop (:func:`execute`) drives them. A worker that dies mid-job: Dask reschedules its job;
-a local pool breaks, and the unfinished jobs go to a fresh pool, up to :data:`POOL_RESTARTS` times.
+one loop (:func:`execute`) drives them. A worker that dies mid-job: Dask reschedules its job; a
+local pool breaks, the jobs that had started (their ``started`` marker) each run again alone in
+a fresh pool, so that the one that kills its worker is told from those beside it, and the jobs
+that had not started go to a fresh pool together; a job that kills its worker
+:data:`POOL_RESTARTS` + 1 times is recorded as failed.
 """
 
 from __future__ import annotations
@@ -74,12 +86,12 @@ from types import MappingProxyType
 from typing import Any
 
 from vdinv import __version__
-from vdinv.config import INTERNAL, digest, from_mapping, read_toml, to_mapping
+from vdinv.config import INTERNAL, digest, from_mapping, read_toml, source_digest, to_mapping
 from vdinv.errors import InputError, check_choice, check_number
 from vdinv.io import write_json, write_text
 from vdinv.materials import TIERS
 from vdinv.printers import Printer, load_printer, shipped_printers
-from vdinv.run_stage import STAGES, run
+from vdinv.run_stage import PRINTED_STAGES, STAGES, run, stage_done
 from vdinv.scenes import Scene, load_scene
 
 SUITE_STAGES = ("design", "printability", "export", "check")
@@ -142,6 +154,9 @@ def load_sweep(path: str | Path) -> SweepSpec:
     """Read and check a sweep file (its scenes and values are checked by :func:`resolve`)."""
     data = read_toml(path)
     try:
+        for name in ("printers", "tiers", "seeds"):  # an empty array given is a mistake, not "the default"
+            if data.get(name) == []:
+                raise InputError(name, "is an empty array: give at least one value, or leave the key out")
         spec = from_mapping(SweepSpec, data)
         if spec.base_dir != ".":
             raise InputError("base_dir", "is set from the sweep file's folder; leave it out")
@@ -188,7 +203,7 @@ def _set(obj: Any, parts: list[str], leaves: dict[str, Any], key: str, where: st
     full dotted key (``key``: the first one, for errors above the table)."""
     if isinstance(obj, tuple):
         head = parts[0] if parts else ""
-        if not head.isdigit() or int(head) >= len(obj):
+        if not head.isdigit() or head != str(int(head)) or int(head) >= len(obj):
             raise InputError(key, f"{where[:-1]} holds {len(obj)} tables: give an index below {len(obj)}, "
                                   "then a key of that table")
         i = int(head)
@@ -251,9 +266,9 @@ class Job:
 
 
 def job_id(scene: Scene, printer: Printer, stages: tuple[str, ...]) -> str:
-    """The hash of a job's resolved configuration: the scene (``base_dir`` neutralised), the printer
-    profile, the stages and vdinv's version."""
-    return digest(replace(scene, base_dir="."), printer, list(stages), __version__)
+    """The hash of a job's resolved configuration: the scene (:meth:`Scene.identity`), the printer
+    profile, the stages and vdinv's version and sources."""
+    return digest(scene.identity(), printer, list(stages), __version__, source_digest())
 
 
 def scene_files(spec: SweepSpec) -> list[Path]:
@@ -261,8 +276,11 @@ def scene_files(spec: SweepSpec) -> list[Path]:
     files: list[Path] = []
     for pattern in spec.scenes:
         matches = sorted(glob.glob(os.path.join(spec.base_dir, pattern), recursive=True))
+        if glob.has_magic(pattern):  # a glob takes the scene files among what it matches
+            matches = [m for m in matches if Path(m).suffix == ".toml" and is_scene_file(Path(m))]
         if not matches:
-            raise InputError("scenes", f"{pattern!r} matches no file (relative to {spec.base_dir})")
+            raise InputError("scenes", f"{pattern!r} matches no {'scene ' * glob.has_magic(pattern)}file "
+                                       f"(relative to {spec.base_dir})")
         files += [p for p in (Path(m).resolve() for m in matches) if p not in files]
     return files
 
@@ -279,6 +297,10 @@ def _printers(spec: SweepSpec) -> dict[str, Printer]:
         except InputError as err:  # an unknown name, or what is wrong in the profile it names
             raise (InputError("printers", err.message) if err.field == "--printer" else err.within("printers:")) \
                 from None
+        same = [other for other, printer in loaded.items() if printer.name == loaded[ref].name and other != ref]
+        if same:
+            raise InputError("printers", f"{same[0]} and {ref} are both named {loaded[ref].name!r}; the summary "
+                                         "tells printers by name: give one of them another name")
     return loaded
 
 
@@ -293,7 +315,10 @@ def _own_printer(scene: Scene, loaded: dict[str, Printer]) -> dict[str, Printer]
 
 def resolve(spec: SweepSpec) -> list[Job]:
     """Every job of the sweep, in order (scenes, then the axes' product, then printers), each
-    distinct configuration once; every scene, key and value checked."""
+    distinct configuration once; every scene, key and value checked, each job's scene as its
+    design stage will check it (:func:`vdinv.design_stage.prepare`)."""
+    from vdinv.design_stage import prepare
+
     printers, own = _printers(spec), {}
     keys = [key for key, _ in spec.axes]
     jobs: dict[str, Job] = {}
@@ -302,6 +327,11 @@ def resolve(spec: SweepSpec) -> list[Job]:
         base = load_scene(path)
         for values in itertools.product(*(values for _, values in spec.axes)):
             scene = override(base, tuple(zip(keys, values)))
+            try:
+                prepare(scene)
+            except InputError as err:
+                settings = ", ".join(f"{k} = {v!r}" for k, v in zip(keys, values))
+                raise err.within(f"{path}{f' ({settings})' if settings else ''}:") from None
             if names.setdefault(scene.name, path) != path:
                 raise InputError("scenes", f"{names[scene.name]} and {path} both hold scene {scene.name!r}; "
                                            "the summary tells scenes by name")
@@ -369,10 +399,15 @@ def backend(workers: int, scheduler: str | None = None) -> Iterator[Backend]:
 # ---- one job, in a worker -----------------------------------------------------------------------
 
 RENDER_CHECKS = ("finetune/after/check.json", "check/check.json")
+STARTED = "started"  # in a job's folder while a worker runs it
 
 
 def job_folder(out: Path, job: Job) -> Path:
     return Path(out) / "jobs" / job.id
+
+
+def _started(job: Job, out: Path) -> bool:
+    return (job_folder(out, job) / STARTED).is_file()
 
 
 def _read(path: Path) -> dict | None:
@@ -395,12 +430,22 @@ def job_metrics(folder: Path) -> dict:
 
 
 def finished(job: Job, out: Path) -> dict | None:
-    """A complete job's record, status ``skipped``: its ``job.json`` names its configuration hash
-    and status ``done``; else None."""
-    saved = _read(job_folder(out, job) / "job.json")
-    if saved is None or saved.get("config_hash") != job.id or saved["record"]["status"] != "done":
+    """A complete job's record, status ``skipped`` and its configuration as this sweep names it:
+    its ``job.json`` names its configuration hash and status ``done``, and each of its stages
+    that ran is still done in its folder (:func:`vdinv.run_stage.stage_done`); else None, also
+    for a ``job.json`` or ``config.json`` that is damaged."""
+    folder = job_folder(out, job)
+    try:
+        saved, config = _read(folder / "job.json"), _read(folder / "config.json")
+        record, key = saved["record"], config["key"]
+        if saved["config_hash"] != job.id or record["status"] != "done":
+            return None
+        ran = [s for s in job.stages if s != "report" and not (s in PRINTED_STAGES and record["printable"] is False)]
+    except (OSError, ValueError, KeyError, TypeError):
         return None
-    return {**saved["record"], "status": "skipped"}
+    if not all(stage_done(folder / s, key, s, len(job.scene.views)) for s in ran):
+        return None
+    return {**record, **job.describe(), "status": "skipped"}
 
 
 def _record(job: Job, out: Path, status: str, error: str | None = None,
@@ -439,6 +484,7 @@ def run_job(job: Job, out: Path, command: str) -> dict:
     if done is not None:
         return done
     folder = job_folder(out, job)
+    write_text(folder / STARTED, f"{socket.gethostname()}:{os.getpid()}\n")
     reset = _reset_peak_rss()
     started = time.perf_counter()
     try:
@@ -452,7 +498,10 @@ def run_job(job: Job, out: Path, command: str) -> dict:
         "printable": result["printable"], "pass": result["pass"], "seconds": time.perf_counter() - started,
         "peak_rss_mb": _peak_rss_mb(reset), "peak_rss_scope": "job" if reset else "worker process",
         "worker": f"{socket.gethostname()}:{os.getpid()}"})
+    if status == "done":
+        (folder / "error.txt").unlink(missing_ok=True)  # an earlier failure's
     write_json(folder / "job.json", {"config_hash": job.id, "record": record})
+    (folder / STARTED).unlink(missing_ok=True)
     return record
 
 
@@ -500,8 +549,10 @@ def _round(pool: Executor, jobs: list[Job], out: Path, command: str, job_functio
 def execute(jobs: list[Job], out: Path, where: Backend, *, command: str, job_function: JobFunction = run_job,
             restarts: int = POOL_RESTARTS, progress: bool = True) -> list[dict]:
     """Run every job that is not complete in ``out`` on ``where`` (``job_function`` in the
-    workers: :func:`run_job`); returns the records in job order. Jobs left unfinished by a broken
-    pool go to a fresh one, at most ``restarts`` times; after that they are recorded as failed."""
+    workers: :func:`run_job`); returns the records in job order. When a pool breaks, the jobs that
+    had started (all the unfinished ones, when none had) run again one at a time, each alone in a
+    fresh pool, and a job whose pool breaks with it alone more than ``restarts`` times is recorded
+    as failed; the jobs that had not started go to a fresh pool together."""
     from tqdm import tqdm
 
     out = Path(out)
@@ -513,25 +564,35 @@ def execute(jobs: list[Job], out: Path, where: Backend, *, command: str, job_fun
             records[record["id"]] = record
             bar.update(1)
 
-        for attempt in range(restarts + 1):
-            if not todo:
+        for job in todo:  # an interrupted sweep's
+            (job_folder(out, job) / STARTED).unlink(missing_ok=True)
+        deaths: Counter = Counter()
+        while todo:
+            left = _round(where.new_executor(), todo, out, command, job_function, keep)
+            if not left:
                 break
-            if attempt:
-                bar.write(f"sweep: a worker process died; {len(todo)} unfinished job(s) go to a fresh pool",
-                          file=sys.stderr)
-            todo = _round(where.new_executor(), todo, out, command, job_function, keep)
-        for job in todo:
-            keep(_record(job, out, "failed", f"its worker process died {restarts + 1} times"))
+            running = [job for job in left if _started(job, out)] or left
+            bar.write(f"sweep: a worker process died; {len(running)} job(s) that were running run again one at a "
+                      f"time, {len(left) - len(running)} go to a fresh pool", file=sys.stderr)
+            for job in running:  # alone, so that the job that kills its worker is told from those beside it
+                while _round(where.new_executor(), [job], out, command, job_function, keep):
+                    deaths[job.id] += 1
+                    if deaths[job.id] > restarts:
+                        keep(_record(job, out, "failed", f"its worker process died {deaths[job.id]} times alone"))
+                        break
+                (job_folder(out, job) / STARTED).unlink(missing_ok=True)
+            todo = [job for job in left if job.id not in {j.id for j in running}]
     return [records[job.id] for job in jobs]
 
 
 def main(spec: SweepSpec, out: Path, *, workers: int, scheduler: str | None, command: str) -> int:
     """The ``vdinv sweep`` and ``vdinv suite`` commands: resolve the jobs, run them, write the
     summary; exit code 1 when a job failed, else 0."""
-    from vdinv.sweep_report import STATUSES, write_summary
+    from vdinv.sweep_report import STATUSES, withdraw_summary, write_summary
 
-    out = Path(out)
+    out = Path(out).resolve()  # the workers, on a cluster, write there too: not relative to their own folder
     jobs = resolve(spec)
+    withdraw_summary(out)
     started = time.perf_counter()
     with backend(workers, scheduler) as where:
         print(f"sweep: {len(jobs)} job{'s' if len(jobs) != 1 else ''} on {where.description}", file=sys.stderr)

@@ -1,5 +1,6 @@
 """A sweep's summary (:mod:`vdinv.sweep`): ``DIR/summary.json``, ``DIR/summary.md``,
-``DIR/index.html`` and one heat map per quantity, ``DIR/heatmap_<quantity>.png``.
+``DIR/index.html`` and one heat map per quantity, ``DIR/heatmap_<quantity>.png``; ``summary.json``
+is written last, and a previous sweep's is withdrawn before any job runs.
 
 The heat maps and their tables put each configuration (the values of the axes that vary across
 the jobs: grid keys, tiers, seeds, printer) against each scene, like the seed's ablation table.
@@ -16,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from vdinv.documents import Cell, Heading, Picture, Pictures, Table, Text, format_number, to_html, to_markdown
-from vdinv.io import write_json, write_text
+from vdinv.io import withdraw, write_json, write_text
 from vdinv.plots import DELTA_E_CMAP, new_figure, save_figure
 
 STATUSES = ("done", "skipped", "failed")
@@ -42,10 +43,15 @@ def _axes(record: dict) -> dict:
 
 
 def varying_axes(records: list[dict]) -> list[str]:
-    """The axes whose values differ between jobs, in the sweep's order."""
+    """The axes whose values differ between the jobs of one scene, in the sweep's order (a value
+    that differs only from scene to scene, such as each scene's own printer in a suite, is a
+    property of the scene, not an axis)."""
     keys = list(dict.fromkeys(k for r in records for k in _axes(r)))
-    seen = {k: {json.dumps(_axes(r).get(k)) for r in records} for k in keys}
-    return [k for k in keys if len(seen[k]) > 1]
+    seen: dict[tuple[str, str], set] = {}
+    for r in records:
+        for k in keys:
+            seen.setdefault((k, r["scene"]), set()).add(json.dumps(_axes(r).get(k)))
+    return [k for k in keys if any(len(values) > 1 for (key, _), values in seen.items() if key == k)]
 
 
 def configuration(record: dict, axes: list[str]) -> str:
@@ -129,12 +135,16 @@ def _intro(records: list[dict], command: str, seconds: float, backend: str) -> l
             + ("" if scopes in ([], ["job"]) else f" (scope: {', '.join(scopes)}; see vdinv.sweep)") + "."]
 
 
+def withdraw_summary(out: Path) -> None:
+    """Remove a previous sweep's ``summary.json`` and heat maps from ``out`` before jobs run, so
+    that a sweep stopped half-way leaves no summary of another one."""
+    withdraw(Path(out) / "summary.json", "heatmap_*.png")
+
+
 def write_summary(out: Path, records: list[dict], *, command: str, seconds: float, backend: str) -> None:
-    """``summary.json``, the heat maps, ``summary.md`` and ``index.html`` in ``out``."""
+    """The heat maps, ``summary.md``, ``index.html`` and, last, ``summary.json`` in ``out``."""
     out = Path(out)
-    write_json(out / "summary.json", {"command": command, "backend": backend, "seconds": seconds,
-                                      "counts": {s: sum(r["status"] == s for r in records) for s in STATUSES},
-                                      "jobs": records})
+    withdraw_summary(out)
     blocks = [*map(Text, _intro(records, command, seconds, backend)), Heading("Heat maps")]
     for name, title in QUANTITIES:
         rows, cols, values = pivot(records, name)
@@ -147,3 +157,6 @@ def write_summary(out: Path, records: list[dict], *, command: str, seconds: floa
     blocks += [Heading("Jobs"), Table(JOB_HEADER, tuple(job_rows(records, out)))]
     write_text(out / "summary.md", to_markdown("vdinv sweep", blocks))
     write_text(out / "index.html", to_html("vdinv sweep", blocks))
+    write_json(out / "summary.json", {"command": command, "backend": backend, "seconds": seconds,
+                                      "counts": {s: sum(r["status"] == s for r in records) for s in STATUSES},
+                                      "jobs": records})
