@@ -1,6 +1,6 @@
 """How much signal fine-tuning's two height gradients carry on a real design, and what they cost.
 
-    python bench/height_gradients.py [--spp 8 32 128] [--design DESIGN.npz] [--json] [--lower-ridges]
+    python bench/height_gradients.py [--spp 8 32 128] [--design DESIGN.npz] [--json] [--lower-ridges [--fd-spp 256]]
 
 On the Figure 1 scene (PolyJet profile, surface tier) and its analytic design (``--design``, or
 designed here by the scene's own ``[design]`` run, about 45 s), each ``spp`` takes two
@@ -13,11 +13,14 @@ Reported per ``spp``:
   Near 1, a step follows the loss; near 0, it is a random walk;
 - ``projective_vs_analytic``: the cosine between the two methods' mean gradients;
 - ``s_colour_step``: one colour-only step (the baseline, the same run), and the ratios of the
-  projective height pass and of the analytic one to it (``ratio_projective``, ``ratio_analytic``).
+  projective height pass and of the analytic one to it (``ratio_projective``, ``ratio_analytic``);
+  the projective pass is timed as a step with heights less the colour step of the same seed, so at
+  8 spp, where the two are close, noise moves it most.
 
 ``--lower-ridges`` instead compares, along the direction that lowers every bar taller than 3 mm,
-central differences of the loss (+-0.1 mm, 256 spp, two seeds) with the derivative each estimator
-gives at the first ``spp`` (two seeds): the analytic Jacobian, ``direct_projective`` as fine-tuning
+central differences of the loss (+-0.1 mm, ``--fd-spp`` samples per pixel, default 256, two seeds)
+with the derivative each estimator gives at the first ``spp`` (two seeds), each row printed as it
+is measured: the analytic Jacobian, ``direct_projective`` as fine-tuning
 runs it (``sppi = 0``), with its shadow samples (``sppi = spp``), and ``prb_projective`` (every
 bounce's visibility; about 250 s a step at 32 spp).
 """
@@ -28,6 +31,7 @@ import argparse
 import json
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -48,18 +52,19 @@ def cosine(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.dot(a.ravel(), b.ravel()) / (np.linalg.norm(a) * np.linalg.norm(b) + 1e-300))
 
 
-def lower_ridges(scene, printer, d, colors, white, spp: int) -> list[dict]:
-    """The ``--lower-ridges`` records (see the module docstring), central differences first."""
+def lower_ridges(scene, printer, d, colors, white, spp: int, fd_spp: int) -> Iterator[dict]:
+    """The ``--lower-ridges`` records (see the module docstring), each as it is measured: central
+    differences at ``fd_spp`` samples per pixel first."""
     from vdinv.materials import SURFACE_DEPTH
     from vdinv.mitsuba_env import mitsuba
 
     mi = mitsuba()
     u = -(d.heights > 3.0).astype(float)
-    fine = DifferentiableScene(scene, printer, spp=256, white=white, loss=scene.finetune.loss)
+    fine = DifferentiableScene(scene, printer, spp=fd_spp, white=white, loss=scene.finetune.loss)
     eps = 0.1
     fd = [(fine.step(d.heights + eps * u, colors, s, with_heights=False).loss
            - fine.step(d.heights - eps * u, colors, s, with_heights=False).loss) / (2 * eps) for s in (11, 12)]
-    rows = [{"estimator": "central differences (256 spp)", "along": [round(v, 5) for v in fd]}]
+    yield {"estimator": f"central differences ({fd_spp} spp)", "along": [round(v, 5) for v in fd]}
     projective = {"type": "direct_projective", "sppc": spp, "sppp": spp, "hide_emitters": True}
     estimators = {"direct_projective (sppi = 0, fine-tuning's)": {**projective, "sppi": 0},
                   "direct_projective (sppi = spp)": {**projective, "sppi": spp},
@@ -74,15 +79,16 @@ def lower_ridges(scene, printer, d, colors, white, spp: int) -> list[dict]:
             if k == 0:  # the analytic Jacobian of fine-tuning's own image gradients, once
                 grad = analytic_height_grad(scene, printer, d.heights, colors, step.image_grads)
                 analytic.append(round(float((grad * u).sum()), 5))
-        rows.append({"estimator": name, "along": along, "s_step": round((time.perf_counter() - started) / 2, 1)})
+        yield {"estimator": name, "along": along, "s_step": round((time.perf_counter() - started) / 2, 1)}
         if k == 0:
-            rows.append({"estimator": "analytic Jacobian (the default)", "along": analytic})
-    return rows
+            yield {"estimator": "analytic Jacobian (the default)", "along": analytic}
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--spp", type=int, nargs="+", default=[8, 32, 128])
+    p.add_argument("--spp", type=int, nargs="+", default=[8, 32, 128],
+                   help="samples per pixel of the steps compared, one row each (with --lower-ridges: the first)")
+    p.add_argument("--fd-spp", type=int, default=256, help="samples per pixel of --lower-ridges' central differences")
     p.add_argument("--design", type=Path, default=None, help="design.npz (default: design the scene here)")
     p.add_argument("--json", action="store_true", help="one JSON object per spp")
     p.add_argument("--lower-ridges", action="store_true",
@@ -96,7 +102,7 @@ def main() -> None:
     white = [np.asarray(v["white_level"]) for v in before["views"]]
     colors = np.clip(d.render_colors, 0.0, 1.0)
     if args.lower_ridges:
-        for row in lower_ridges(scene, printer, d, colors, white, args.spp[0]):
+        for row in lower_ridges(scene, printer, d, colors, white, args.spp[0], args.fd_spp):
             print(json.dumps(row), flush=True)
         return
     if not args.json:
@@ -104,7 +110,8 @@ def main() -> None:
               "| projective / colour | analytic / colour |\n|---|---|---|---|---|---|---|")
     for spp in args.spp:
         diff = DifferentiableScene(scene, printer, spp=spp, white=white, loss=scene.finetune.loss)
-        diff.step(d.heights, colors, 0, with_heights=True)  # compiles both integrators' kernels
+        warm = diff.step(d.heights, colors, 0, with_heights=True)  # compiles both integrators' kernels
+        analytic_height_grad(scene, printer, d.heights, colors, warm.image_grads)  # and loads the analytic ones
         projective, analytic, colour_s, projective_s, analytic_s = [], [], [], [], []
         for seed in (1, 2):
             t = time.perf_counter()

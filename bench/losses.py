@@ -6,9 +6,10 @@ views of random colours (the size of the Figure 1 and Figure 6 designs' images: 
 ``delta_E``) and the gradient by central differences of the whole score in each RGB channel: what
 one would write with the library alone. As a check it prints how far the two gradients are apart
 per pixel (relative to the pixel's largest component): the median, and the share of pixels over
-1e-3, which sit where CIEDE2000 itself jumps (hue differences of 180 degrees).
+1e-3, which sit where CIEDE2000 itself jumps (hue differences of 180 degrees). The compiled passes
+run on numba's threads (their count is in each row), the baseline in numpy on one.
 
-    python bench/losses.py [--json]
+    python bench/losses.py [--json] [--quick]
 """
 
 from __future__ import annotations
@@ -17,9 +18,10 @@ import argparse
 import json
 import time
 
+import numba
 import numpy as np
 
-from vdinv.colorimetry import delta_e_2000, linear_rgb_to_lab
+from vdinv.colorimetry import linear_rgb_to_lab
 from vdinv.losses import de2000_loss, lab_loss
 
 CASES = [(3, 128), (3, 256)]
@@ -31,19 +33,23 @@ def baseline(name: str, images: list[np.ndarray], targets: list[np.ndarray]) -> 
     """The loss ``name`` and its gradient from colour-science's functions alone."""
     count = sum(t.size // 3 for t in targets)
 
-    def per_pixel(img, tgt):
+    import colour
+
+    def per_pixel(img, lab_target):
+        lab = linear_rgb_to_lab(img)
         if name == "de2000":
-            return delta_e_2000(tgt, img) / 100.0
-        return np.sum((linear_rgb_to_lab(img) - linear_rgb_to_lab(tgt)) ** 2, axis=-1) / 1e4
+            return colour.delta_E(lab_target, lab, method="CIE 2000") / 100.0
+        return np.sum((lab - lab_target) ** 2, axis=-1) / 1e4
 
     loss, grads = 0.0, []
     for img, tgt in zip(images, targets):
-        loss += float(per_pixel(img, tgt).sum())
+        lab_target = linear_rgb_to_lab(tgt)  # once per target, as one would write it
+        loss += float(per_pixel(img, lab_target).sum())
         grad = np.empty_like(img)
         for k in range(3):
             e = np.zeros(3)
             e[k] = STEP
-            grad[..., k] = (per_pixel(img + e, tgt) - per_pixel(img - e, tgt)) / (2 * STEP)
+            grad[..., k] = (per_pixel(img + e, lab_target) - per_pixel(img - e, lab_target)) / (2 * STEP)
         grads.append(grad / count)
     return loss / count, grads
 
@@ -60,12 +66,13 @@ def best_ms(f) -> float:
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--json", action="store_true", help="one JSON object per case")
+    p.add_argument("--quick", action="store_true", help="one view of 16x16 per loss (checks that the bench runs)")
     args = p.parse_args()
     rng = np.random.default_rng(0)
     if not args.json:
         print("| loss | views | pixels/view | ms compiled | ms colour-science | ratio |\n|---|---|---|---|---|---|")
     for name, compiled in (("de2000", de2000_loss), ("lab", lab_loss)):
-        for views, px in CASES:
+        for views, px in [(1, 16)] if args.quick else CASES:
             images = [rng.uniform(0.02, 1, (px, px, 3)) for _ in range(views)]
             targets = [rng.uniform(0.02, 1, (px, px, 3)) for _ in range(views)]
             compiled(images, targets)  # compiles
@@ -78,7 +85,7 @@ def main():
                    "pixels": views * px * px, "ms_compiled": round(ms, 2), "ms_colour_science": round(ms_ref, 1),
                    "ratio": round(ms_ref / ms, 1), "loss_relative_difference": abs(value - ref_value) / ref_value,
                    "gradient_median_relative_difference": float(np.median(relative)),
-                   "gradient_share_over_1e-3": float(np.mean(relative > 1e-3))}
+                   "gradient_share_over_1e-3": float(np.mean(relative > 1e-3)), "threads_numba": numba.get_num_threads()}
             if args.json:
                 print(json.dumps(row))
             else:

@@ -1,11 +1,12 @@
 """Mitsuba render cost per view and tier, and how much each tier changes the picture.
 
-    python bench/mitsuba_tiers.py [--spp 64] [--json] [SCENE=DESIGN ...]
+    python bench/mitsuba_tiers.py [--spp 64] [--design DESIGN] [--repeats 3] [--json] [SCENE=DESIGN ...]
 
 Timing: the Figure 1 scene's first view at 128x128 and 256x256 px, for each tier, on the given
-design (default: a random 64x64 design), ``spp`` samples per pixel; seconds per view after a
-warm-up render that compiles the kernels (reported apart), with the analytic ``box`` render of
-the same view timed in the same run as the baseline.
+design (default: a random 64x64 design), ``spp`` samples per pixel; seconds per view (the median of
+``--repeats`` renders with fresh seeds) after a warm-up render that compiles the kernels (reported
+apart), with the analytic ``box`` render of the same view timed in the same run as the baseline
+(the median of as many).
 
 Effect: for each ``SCENE=DESIGN`` pair, the fidelity check's mean analytic-vs-render CIEDE2000
 per view for each tier (polyjet-j850 profile), i.e. how far the physical model moves the picture
@@ -35,7 +36,17 @@ ROOT = Path(__file__).resolve().parents[1]
 PRINTER = "polyjet-j850"
 
 
-def timing(design: Design, spp: int) -> list[dict]:
+def median_s(render, repeats: int) -> float:
+    """The median time (s) of ``render(k)`` for ``k`` = 1 .. ``repeats``."""
+    times = []
+    for k in range(1, repeats + 1):
+        t = time.perf_counter()
+        render(k)
+        times.append(time.perf_counter() - t)
+    return float(np.median(times))
+
+
+def timing(design: Design, spp: int, repeats: int) -> list[dict]:
     from vdinv.mitsuba_env import mitsuba
     from vdinv.mitsuba_render import render_view as mitsuba_view
     from vdinv.mitsuba_scene import scene_dict
@@ -51,9 +62,7 @@ def timing(design: Design, spp: int) -> list[dict]:
         analytic = lambda: render_view(design.heights, face_colors(design.render_colors), view.camera(),  # noqa: E731
                                        canvas, Step(name="box"), lateral_samples=base.render.lateral_samples)
         analytic()  # compiles
-        t = time.perf_counter()
-        analytic()
-        analytic_s = time.perf_counter() - t
+        analytic_s = median_s(lambda k: analytic(), repeats)
         for tier in TIERS:
             t = time.perf_counter()
             mi_scene = mi.load_dict(scene_dict(design, scene, printer, tier, spp=spp))
@@ -61,9 +70,7 @@ def timing(design: Design, spp: int) -> list[dict]:
             t = time.perf_counter()
             mitsuba_view(mi_scene, 0, spp, 0)
             first_s = time.perf_counter() - t
-            t = time.perf_counter()
-            mitsuba_view(mi_scene, 0, spp, 1)
-            seconds = time.perf_counter() - t
+            seconds = median_s(lambda k: mitsuba_view(mi_scene, 0, spp, k), repeats)
             rows.append({"tier": tier, "pixels": f"{res}x{res}", "spp": spp, "s_per_view": round(seconds, 3),
                          "s_first_render": round(first_s, 3), "s_scene_load": round(load_s, 3),
                          "s_analytic_box": round(analytic_s, 4), "ratio_to_analytic": round(seconds / analytic_s, 1)})
@@ -94,11 +101,12 @@ def main() -> None:
     p.add_argument("pairs", nargs="*", metavar="SCENE=DESIGN", help="scenes and designs for the effect table")
     p.add_argument("--spp", type=int, default=64)
     p.add_argument("--design", help="design for the timing (default: random 64x64)")
+    p.add_argument("--repeats", type=int, default=3, help="renders timed per tier and size, their median (default 3)")
     p.add_argument("--json", action="store_true", help="one JSON object per row")
     args = p.parse_args()
     rng = np.random.default_rng(0)
     design = load(args.design) if args.design else Design(rng.uniform(0, 4, (64, 64)), rng.uniform(0, 1, (64, 64, 3)), 0.5)
-    for row in timing(design, args.spp) + effect(args.pairs, args.spp):
+    for row in timing(design, args.spp, args.repeats) + effect(args.pairs, args.spp):
         print(json.dumps(row) if args.json else "  ".join(f"{k}={v}" for k, v in row.items()))
 
 

@@ -5,7 +5,7 @@ Both run in the same process on the same designs: the fast path (:func:`vdinv.st
 rays x breakpoints step matrix (:func:`vdinv.steps.composite_dense`). Reported: milliseconds per
 forward+gradient (best of several repeats) and their ratio.
 
-    python bench/strips.py [--json] [--step box|logistic|hard]
+    python bench/strips.py [--json] [--step box|logistic|hard] [--quick]
 """
 
 from __future__ import annotations
@@ -44,8 +44,7 @@ def naive(scene, h, c, targets, step):
     for cam, tgt in zip(scene.cameras, targets):
         breaks, tape = camera_breaks(h, cam, width)
         levels = camera_levels(faces, cam, scene)
-        values = composite_dense(breaks, levels, cam.rays, step)
-        _, grad_b, grad_l = composite_dense(breaks, levels, cam.rays, step, 2 * (values - tgt))
+        _, grad_b, grad_l = composite_dense(breaks, levels, cam.rays, step, lambda values: 2 * (values - tgt))
         grad_h += camera_breaks_grad(tape, grad_b, cam)
         grad_f += camera_levels_grad(grad_l, cam)
     return grad_h, grad_f.sum(1)
@@ -64,12 +63,13 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--json", action="store_true", help="one JSON object per case")
     p.add_argument("--step", default="box", choices=["box", "logistic", "hard"])
+    p.add_argument("--quick", action="store_true", help="the first case only (checks that the bench runs)")
     args = p.parse_args()
     step = Step(name=args.step, tau_mm=0.02)
     rng = np.random.default_rng(0)
     if not args.json:
         print(f"step = {args.step}\n| strips | rays/camera | cameras | fast ms | naive ms | naive/fast |\n|---|---|---|---|---|---|")
-    for n, m, cams in CASES:
+    for n, m, cams in CASES[:1] if args.quick else CASES:
         scene, h, c, targets = setup(n, m, cams, rng)
         gf = fast(scene, h, c, targets, step)
         ms_fast = best_ms(fast, scene, h, c, targets, step)
@@ -78,7 +78,8 @@ def main():
             gn = naive(scene, h, c, targets, step)
             # the logistic fast path drops tails beyond 16 temperatures (1.1e-7 of each jump)
             tol = 1e-5 if args.step == "logistic" else 1e-8
-            np.testing.assert_allclose(gf[0], gn[0], atol=tol * (1 + np.abs(gn[0]).max()))
+            for fast_grad, naive_grad in zip(gf, gn):  # heights, then colours
+                np.testing.assert_allclose(fast_grad, naive_grad, atol=tol * (1 + np.abs(naive_grad).max()))
             ms_naive = best_ms(naive, scene, h, c, targets, step, repeats=2)
         ratio = ms_naive / ms_fast if ms_naive else None
         row = {"case": f"{n}x{m}x{cams}", "strips": n, "rays_per_camera": m, "cameras": cams, "step": args.step,

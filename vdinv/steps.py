@@ -24,6 +24,7 @@ benchmarked against.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -183,13 +184,17 @@ def step_matrix_dense(breaks: np.ndarray, rays: Rays, step: Step) -> tuple[np.nd
 
 
 def composite_dense(breaks: np.ndarray, levels: np.ndarray, rays: Rays, step: Step,
-                    grad_values: np.ndarray | None = None):
-    """Naive ``O(m K)`` reference of :func:`composite` (and of its gradient if ``grad_values``)."""
+                    grad_values: np.ndarray | Callable[[np.ndarray], np.ndarray] | None = None):
+    """Naive ``O(m K)`` reference of :func:`composite` (and of its gradient if ``grad_values``: the
+    loss's gradient w.r.t. the values, or a function that gives it from the values, so that a loss of
+    the values themselves needs one step matrix, not two)."""
     s, ds = step_matrix_dense(breaks, rays, step)
     jumps = np.diff(levels, axis=0)
     values = levels[0] + s @ jumps
     if grad_values is None:
         return values
+    if callable(grad_values):
+        grad_values = grad_values(values)
     grad_breaks = np.einsum("pk,pc,kc->k", ds, grad_values, jumps)
     grad_jumps = s.T @ grad_values
     grad_levels = np.zeros_like(levels)

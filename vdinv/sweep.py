@@ -457,7 +457,7 @@ def _record(job: Job, out: Path, status: str, error: str | None = None,
             "metrics": job_metrics(job_folder(out, job))}
 
 
-def _reset_peak_rss() -> bool:
+def reset_peak_rss() -> bool:
     """Reset this process's resident-set high-water mark (Linux); whether it could."""
     try:
         Path("/proc/self/clear_refs").write_text("5")
@@ -466,7 +466,7 @@ def _reset_peak_rss() -> bool:
         return False
 
 
-def _peak_rss_mb(reset: bool) -> float:
+def peak_rss_mb(reset: bool) -> float:
     """The high-water mark since the reset (``VmHWM``), else over the process's life (getrusage)."""
     if reset:
         for line in Path("/proc/self/status").read_text().splitlines():
@@ -485,7 +485,7 @@ def run_job(job: Job, out: Path, command: str) -> dict:
         return done
     folder = job_folder(out, job)
     write_text(folder / STARTED, f"{socket.gethostname()}:{os.getpid()}\n")
-    reset = _reset_peak_rss()
+    reset = reset_peak_rss()
     started = time.perf_counter()
     try:
         result = run(job.scene, load_printer(job.printer), folder, command=command, stages=job.stages, progress=False)
@@ -496,7 +496,7 @@ def run_job(job: Job, out: Path, command: str) -> dict:
         write_text(folder / "error.txt", traceback.format_exc())
     record = _record(job, out, status, error, {
         "printable": result["printable"], "pass": result["pass"], "seconds": time.perf_counter() - started,
-        "peak_rss_mb": _peak_rss_mb(reset), "peak_rss_scope": "job" if reset else "worker process",
+        "peak_rss_mb": peak_rss_mb(reset), "peak_rss_scope": "job" if reset else "worker process",
         "worker": f"{socket.gethostname()}:{os.getpid()}"})
     if status == "done":
         (folder / "error.txt").unlink(missing_ok=True)  # an earlier failure's
