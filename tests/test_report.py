@@ -324,6 +324,12 @@ def test_heat_maps_take_the_smallest_scale_that_holds_the_run(tmp_path):
     assert delta_e_scale([55.0]) == 40.0 and delta_e_scale([]) == 10.0
 
 
+def test_markdown_tables_escape_their_header_cells_too():
+    from vdinv.documents import markdown_table
+
+    assert markdown_table(["a|b", "c\nd"], [["x|y", "z"]]).splitlines()[0] == "| a\\|b | c d |"
+
+
 def test_report_text_is_shown_literally_in_markdown(tmp_path):
     run = make_run(tmp_path / "run")
     config = json.loads((run / "config.json").read_text())

@@ -103,10 +103,12 @@ def test_a_run_writes_every_stage_and_resumes_after_a_failure(scene_file, tmp_pa
     assert main(["run", str(scene_file), "--printer", "polyjet-j850", "--out", str(out)]) == EXIT_INTERNAL
     assert [s for s in STAGES[:-1] if (out / s / "stage.json").is_file()] == ["design", "printability", "export"]
     assert (out / "finetune" / "after" / "check.json").is_file()
+    assert not any((out / name).exists() for name in ("metrics.json", "report.md", "index.html"))  # withdrawn
     assert main(["report", str(out)]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["verdict"] == "not checked" and metrics["missing"] == ["check", "finetune", "gallery"]
     assert metrics["stages"]["check"] == "started" and metrics["views"][0]["after_mean_delta_e"] is None
+    assert metrics["stages"]["finetune"] == "to be redone (after export)"  # the first stage redone
 
 
 def test_an_unprintable_design_stops_before_rendering_and_still_reports(tmp_path):

@@ -217,8 +217,12 @@ def test_globs_take_scene_files_and_printers_need_their_own_names(sweep_file, tm
     with pytest.raises(InputError, match="bands|strips"):  # named on its own, it is read as a scene
         resolve(SweepSpec(scenes=("scenes/ablation.toml",), base_dir=str(tmp_path)))
     profile = (ROOT / "vdinv" / "printers" / "polyjet-j850.toml").read_text()
-    (tmp_path / "rough.toml").write_text(profile)  # the same name as the shipped profile
-    with pytest.raises(InputError, match="^printers: polyjet-j850 and .*rough.toml are both named 'polyjet-j850'"):
+    (tmp_path / "same.toml").write_text(profile)  # the shipped profile under another reference: one printer
+    assert len(resolve(SweepSpec(scenes=("scenes/*.toml",), printers=("polyjet-j850", "same.toml"),
+                                 base_dir=str(tmp_path)))) == 1
+    assert "base_thickness_mm = 1.0" in profile
+    (tmp_path / "rough.toml").write_text(profile.replace("base_thickness_mm = 1.0", "base_thickness_mm = 2.0"))
+    with pytest.raises(InputError, match="^printers: polyjet-j850 and .*rough.toml are both named 'polyjet-j850' but"):
         resolve(SweepSpec(scenes=("scenes/*.toml",), printers=("polyjet-j850", "rough.toml"), base_dir=str(tmp_path)))
 
 
@@ -230,6 +234,12 @@ def test_a_job_id_follows_the_bytes_of_its_target_images(tmp_path):
     Image.fromarray(np.full((4, 4, 3), 255, np.uint8)).save(tmp_path / "target.png")  # edited in place
     assert resolve(spec)[0].id != first
     assert load_scene(path).identity()["images"]["target.png"] is not None
+    profile = (ROOT / "vdinv" / "printers" / "fdm-4color.toml").read_text()
+    (tmp_path / "mine.toml").write_text(profile)
+    path.write_text(path.read_text().replace("[design]\n", '[design]\nprinter = "mine.toml"\n'))
+    first = load_scene(path).identity()
+    (tmp_path / "mine.toml").write_text(profile.replace("black = [0.0, 0.0, 0.0]", "black = [0.02, 0.02, 0.02]"))
+    assert load_scene(path).identity() != first  # the gamut mode's palette edited in place
 
 
 def test_scheduler_and_workers_options():

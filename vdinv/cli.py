@@ -530,8 +530,8 @@ def parser() -> argparse.ArgumentParser:
                                    "sRGB PNG texture), obj (design.obj + design.mtl + design.png: sRGB texture atlas; "
                                    "design-palette.obj + design-palette.mtl: one material per printer palette colour, "
                                    "nearest by CIEDE2000, Kd sRGB-encoded), wrl (design.wrl: VRML 2.0, one sRGB colour "
-                                   "per face, for PolyJet software), ply (sRGB face colours), glb (linear vertex "
-                                   "colours, one colour per face; metres, +y up, as glTF defines). Coordinates "
+                                   "per face, for PolyJet software), ply (sRGB face colours), glb (a matte material "
+                                   "textured by the sRGB atlas; metres, +y up, as glTF defines). Coordinates "
                                    "in mm, z up, in the others.")
     e.add_argument("design", metavar="DESIGN", help="design.npz")
     e.add_argument("--printer", required=True, metavar="NAME", help="shipped profile name or a profile .toml")

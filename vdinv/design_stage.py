@@ -96,10 +96,13 @@ class Start:
     colors: np.ndarray
 
 
-def prepare(scene: Scene, steps: int | None = None) -> Start:
+def prepare(scene: Scene, steps: int | None = None, *, framing: bool = True) -> Start:
     """The :class:`Start` of ``scene`` (with ``steps`` instead of its own when given), or the
-    :class:`InputError` its settings give, before anything is written: sweeps check every job with it."""
-    object_masks(scene, np.zeros((scene.grid.ny, scene.grid.nx)))  # every view must see the grid
+    :class:`InputError` its settings give, before anything is written: sweeps check every job with
+    it. ``framing=False`` leaves out the check that every view sees the grid (it renders each view;
+    a sweep does it once per grid and views)."""
+    if framing:
+        object_masks(scene, np.zeros((scene.grid.ny, scene.grid.nx)))  # every view must see the grid
     settings = scene.design.settings()
     if steps is not None:
         settings = replace(settings, steps=steps)

@@ -83,7 +83,8 @@ def markdown_table(header, rows, *, markdown: bool = False) -> str:
     def cell(c) -> str:
         return (c if markdown else _md_cell(c)).replace("|", "\\|").replace("\n", " ")
 
-    lines = ["| " + " | ".join(map(_md_cell, header)) + " |", "|" + "---|" * len(header)]
+    head = (_md_cell(h).replace("|", "\\|").replace("\n", " ") for h in header)
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(header)]
     return "\n".join(lines + ["| " + " | ".join(map(cell, r)) + " |" for r in rows])
 
 

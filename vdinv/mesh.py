@@ -14,8 +14,9 @@ piece per column face, in time linear in the bars:
   along a vertical edge: each of them takes its own copy of the vertex at the top of that edge, so
   the edge is two edges (one per bar) and the mesh stays manifold there.
 
-The result is watertight, consistently wound (counter-clockwise seen from outside) and manifold,
-which the tests check against a union of boxes by manifold3d. Colours:
+The result is watertight, consistently wound (counter-clockwise seen from outside) and manifold;
+the tests check that, the area of every face of every column, and that manifold3d accepts the
+mesh (``bench/mesh.py`` times it against a union of boxes by manifold3d). Colours:
 
 - a bar's top (the plate's top where the bar has height 0): the bar's top colour; its walls: the
   bar's colour for that face, so a wall between two bars of different heights, which only the taller

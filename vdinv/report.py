@@ -151,14 +151,14 @@ def heat_map_scale(run: Run) -> float:
 
 
 def delta_e_figure(run: Run, i: int, path: Path, top: float) -> bool:
-    """View ``i``'s CIEDE2000 heat maps (those of :data:`DELTA_E_MAPS` the run has) side by side
-    on the scale ``[0, top]`` with a colour bar, titled with their means over the object's pixels,
-    which the check's mask keeps in colour; ``False`` when it has none."""
+    """View ``i``'s CIEDE2000 heat maps (those of :data:`DELTA_E_MAPS` of the checks that are done)
+    side by side on the scale ``[0, top]`` with a colour bar, titled with their means over the
+    object's pixels, which the check's mask keeps in colour; ``False`` (nothing drawn) when no check
+    is done or a map's EXR is missing."""
     checks = {"check": run.before, "finetune/after": run.after}
     panels = [(checks[folder]["views"][i][pair]["mean"], run.dir / folder / "views", name, label)
-              for folder, name, pair, label in DELTA_E_MAPS
-              if checks[folder] is not None and (run.dir / folder / "views" / f"view_{i}_{name}.exr").is_file()]
-    if not panels:
+              for folder, name, pair, label in DELTA_E_MAPS if checks[folder] is not None]
+    if not panels or not all((views / f"view_{i}_{name}.exr").is_file() for _, views, name, _ in panels):
         return False
     fig = new_figure(2.4 * len(panels) + 1.0, 2.8)
     axes = fig.subplots(1, len(panels), squeeze=False)[0]

@@ -16,8 +16,8 @@ A run folder holds:
 - ``index.html``, ``report.md`` and ``metrics.json``: the report (:mod:`vdinv.report`).
 
 The key hashes the scene, the printer and vdinv's sources: a stage whose ``stage.json`` holds
-another key is redone, as is every stage after it, and their ``stage.json`` files are removed
-before the first of them starts, so a run stopped half-way shows none of them as done. A folder
+another key is redone, as is every stage after it, and their ``stage.json`` files and the report
+are removed before the first of them starts, so a run stopped half-way shows none of them as done. A folder
 whose ``config.json`` holds another key (the scene edited, another printer, another vdinv) loses
 its stage folders first, checkpoints included, and its report (:data:`REPORT_FILES`), so that
 nothing of the earlier run is resumed or reported; a folder that holds the run of another scene
@@ -97,11 +97,17 @@ def _claim(out: Path, scene: Scene, key: str, log: _Log) -> None:
         stale = [s for s in STAGES[:-1] if (out / s).is_dir()]
         for stage in stale:
             shutil.rmtree(out / stage)
-        for name in REPORT_FILES[1:]:
-            path = out / name
-            shutil.rmtree(path) if path.is_dir() else path.unlink(missing_ok=True)
+        _withdraw_report(out)
         if stale:
             log(f"{REMOVED} ({found[:8]}): {', '.join(stale)}")
+
+
+def _withdraw_report(out: Path) -> None:
+    """Remove a run folder's report (:data:`REPORT_FILES`), its summary first; the report stage
+    writes it again from the stages that are done."""
+    for name in REPORT_FILES:
+        path = out / name
+        shutil.rmtree(path) if path.is_dir() else path.unlink(missing_ok=True)
 
 
 def stage_outputs(stage: str, views: int) -> tuple[str, ...]:
@@ -235,9 +241,14 @@ def run(scene: Scene, printer: Printer, out: Path, *, command: str, stages: tupl
             if stage == "printability":
                 summary["printable"] = _printable(folder)
             continue
-        if not redo:  # from here on every stage runs again: none of them is done until it has
+        if not redo:  # from here on every stage runs again: none of them is done, or reported, until it has
+            _withdraw_report(out)
             for later in STAGES[STAGES.index(stage):-1]:
-                (out / later / "stage.json").unlink(missing_ok=True)
+                marker = out / later / "stage.json"
+                if marker.is_file():
+                    marker.unlink()
+                    if later != stage:
+                        log(f"{later}: to be redone (after {stage})")
         resume, redo = not redo, True  # a checkpoint is this stage's own only while every stage before it was reused
         log(f"{stage}: started")
         t0 = time.perf_counter()

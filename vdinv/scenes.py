@@ -341,14 +341,17 @@ class Scene:
 
     def identity(self) -> dict:
         """What a run's key hashes of the scene: its settings, wherever its file is (``base_dir``
-        left out), and the bytes of every target image it reads (by SHA-256), so that an image
-        edited in place is a new scene; an image that is missing hashes as ``None``."""
+        left out), the bytes of every target image it reads (by SHA-256; a missing image as
+        ``None``) and the contents of the gamut mode's printer profile, so that a file edited in
+        place makes a new scene."""
         images = {}
         for v in self.views:
             if v.target.image is not None:
                 path = Path(self.base_dir) / v.target.image
                 images[v.target.image] = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
-        return {"scene": to_mapping(replace(self, base_dir=".")), "images": images}
+        printer = self.design.printer_profile()
+        return {"scene": to_mapping(replace(self, base_dir=".")), "images": images,
+                "design_printer": None if printer is None else to_mapping(printer)}
 
     def targets(self) -> tuple[np.ndarray, ...]:
         """Linear-RGB target images, one (height, width, 3) per view."""

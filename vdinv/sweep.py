@@ -59,7 +59,7 @@ Dask LocalCluster on loopback (``local:N``). Both speak :class:`concurrent.futur
 one loop (:func:`execute`) drives them. A worker that dies mid-job: Dask reschedules its job; a
 local pool breaks, the jobs that had started (their ``started`` marker) each run again alone in
 a fresh pool, so that the one that kills its worker is told from those beside it, and the jobs
-that had not started go to a fresh pool together; a job that kills its worker
+that had not started go to a fresh pool together; a job that kills its worker alone
 :data:`POOL_RESTARTS` + 1 times is recorded as failed.
 """
 
@@ -297,11 +297,18 @@ def _printers(spec: SweepSpec) -> dict[str, Printer]:
         except InputError as err:  # an unknown name, or what is wrong in the profile it names
             raise (InputError("printers", err.message) if err.field == "--printer" else err.within("printers:")) \
                 from None
-        same = [other for other, printer in loaded.items() if printer.name == loaded[ref].name and other != ref]
-        if same:
-            raise InputError("printers", f"{same[0]} and {ref} are both named {loaded[ref].name!r}; the summary "
-                                         "tells printers by name: give one of them another name")
+        _one_profile_per_name(loaded, ref)
     return loaded
+
+
+def _one_profile_per_name(loaded: dict[str, Printer], ref: str) -> None:
+    """Refuse the profile ``ref`` when another of ``loaded`` has its name but other contents: the
+    summary tells printers by name (the same profile under two references is one printer)."""
+    same = [other for other, printer in loaded.items()
+            if printer.name == loaded[ref].name and other != ref and printer != loaded[ref]]
+    if same:
+        raise InputError("printers", f"{same[0]} and {ref} are both named {loaded[ref].name!r} but differ; the "
+                                     "summary tells printers by name: give one of them another name")
 
 
 def _own_printer(scene: Scene, loaded: dict[str, Printer]) -> dict[str, Printer]:
@@ -310,6 +317,7 @@ def _own_printer(scene: Scene, loaded: dict[str, Printer]) -> dict[str, Printer]
     ref = scene.printer()
     if ref not in loaded:
         loaded[ref] = load_printer(ref)
+        _one_profile_per_name(loaded, ref)
     return {ref: loaded[ref]}
 
 
@@ -317,9 +325,13 @@ def resolve(spec: SweepSpec) -> list[Job]:
     """Every job of the sweep, in order (scenes, then the axes' product, then printers), each
     distinct configuration once; every scene, key and value checked, each job's scene as its
     design stage will check it (:func:`vdinv.design_stage.prepare`)."""
+    import numpy as np
+
     from vdinv.design_stage import prepare
+    from vdinv.predict_stage import object_masks
 
     printers, own = _printers(spec), {}
+    framed: set[str] = set()  # the grids and views already seen to frame each other
     keys = [key for key, _ in spec.axes]
     jobs: dict[str, Job] = {}
     names: dict[str, Path] = {}
@@ -328,7 +340,11 @@ def resolve(spec: SweepSpec) -> list[Job]:
         for values in itertools.product(*(values for _, values in spec.axes)):
             scene = override(base, tuple(zip(keys, values)))
             try:
-                prepare(scene)
+                framing = digest(scene.grid, scene.views, scene.render)
+                if framing not in framed:
+                    object_masks(scene, np.zeros((scene.grid.ny, scene.grid.nx)))
+                    framed.add(framing)
+                prepare(scene, framing=False)
             except InputError as err:
                 settings = ", ".join(f"{k} = {v!r}" for k, v in zip(keys, values))
                 raise err.within(f"{path}{f' ({settings})' if settings else ''}:") from None

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vdinv.documents import Cell, Heading, Picture, Pictures, Table, Text, format_number, to_html, to_markdown
+from vdinv.documents import Cell, Code, Heading, Picture, Pictures, Table, Text, format_number, to_html, to_markdown
 from vdinv.io import withdraw, write_json, write_text
 from vdinv.plots import DELTA_E_CMAP, new_figure, save_figure
 
@@ -127,7 +127,7 @@ def grid_rows(rows: list[str], values: np.ndarray) -> list[tuple[Cell, ...]]:
 def _intro(records: list[dict], command: str, seconds: float, backend: str) -> list[str]:
     counts = Counter(r["status"] for r in records)
     scopes = sorted({r["peak_rss_scope"] for r in records if r["peak_rss_scope"]})
-    return [f"Produced by `{command}` on {backend} in {seconds:.0f} s: {len(records)} jobs, "
+    return [f"Produced on {backend} in {seconds:.0f} s by the command below: {len(records)} jobs, "
             + ", ".join(f"{counts[s]} {s}" for s in STATUSES) + " (skipped: complete from an earlier run).",
             "CIEDE2000: means over each view's object pixels; mean over views and worst view. Analytic: "
             "design/metrics.json; render: the last Mitsuba check (finetune/after, else check). Peak RSS: the "
@@ -145,7 +145,8 @@ def write_summary(out: Path, records: list[dict], *, command: str, seconds: floa
     """The heat maps, ``summary.md``, ``index.html`` and, last, ``summary.json`` in ``out``."""
     out = Path(out)
     withdraw_summary(out)
-    blocks = [*map(Text, _intro(records, command, seconds, backend)), Heading("Heat maps")]
+    first, *rest = _intro(records, command, seconds, backend)
+    blocks = [Text(first), Code((command,)), *map(Text, rest), Heading("Heat maps")]
     for name, title in QUANTITIES:
         rows, cols, values = pivot(records, name)
         if not np.isfinite(values).any():
