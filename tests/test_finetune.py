@@ -314,3 +314,18 @@ def test_a_design_taller_than_the_scene_allows_is_refused_before_fine_tuning(tmp
                                          r"scene's grid.max_height_mm \(2 mm\)"):
         finetune(sc, tall, load_printer("polyjet-j850"), tmp_path / "out")
     assert not (tmp_path / "out").exists()
+
+
+def test_projective_heights_with_no_silhouette_in_view_give_no_gradient(tmp_path):
+    """A single bar of height 0 seen straight down: Mitsuba's silhouette sampler finds no edge
+    (it used to stop the run with 'empty distribution'); the projective height gradient is zero
+    there, and fine-tuning goes on."""
+    path = tmp_path / "flat.toml"
+    path.write_text('name = "flat"\n[grid]\nnx = 1\nny = 1\npitch_mm = 1.0\nmax_height_mm = 1.0\ncolors = "faces"\n'
+                    '[check]\nspp = 4\n[finetune]\niterations = 2\ncolor_iterations = 0\nspp = 2\n'
+                    'height_gradient = "projective"\n[[views]]\nazimuth_deg = 0.0\nelevation_deg = 90.0\n'
+                    'projection = "perspective"\ndistance_mm = 20.0\nfov_deg = 8.0\nresolution = [16, 16]\n'
+                    'target = { color = [0.2, 0.6, 0.3] }\n')
+    save(Design(np.zeros((1, 1)), np.full((1, 1, 3), 0.5), 1.0), tmp_path / "flat.npz")
+    assert main(["finetune", str(tmp_path / "flat.npz"), str(path), "--out", str(tmp_path / "out")]) == 0
+    assert load(tmp_path / "out" / "design.npz").heights[0, 0] == 0.0

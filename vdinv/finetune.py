@@ -15,7 +15,8 @@ through Mitsuba by a linear surrogate ``sum(image * dL/dimage)``:
   only: where a bar's top and wall differ in colour, the colour edge between them moves with the
   height without any visibility change, and that term is missing (measured: a black-topped white
   bar's height gradient -0.003 against finite differences of 0.057); under gloss the top's edge
-  is a shading edge too, and a bar at height 0 (walls of no area) gets no gradient. By default
+  is a shading edge too, and a bar at height 0 (walls of no area) gets no gradient (a view with no
+  silhouette at all, which Mitsuba's sampler refuses, adds none). By default
   :mod:`vdinv.finetune_stage` therefore pulls the same image gradients through the analytic
   model's visibility Jacobian instead, which counts every colour edge (0.047 there).
 
@@ -155,7 +156,12 @@ class DifferentiableScene:
                 self.params.update()
                 out = mi.render(self.mi_scene, self.params, sensor=self.sensors[f"view_{i}"],
                                 integrator=self.projective, seed=_seed(seed, i, 1))
-                dr.backward(self._surrogate(out, grads[i], i))
+                try:
+                    dr.backward(self._surrogate(out, grads[i], i))
+                except RuntimeError as err:  # Mitsuba's sampler of silhouettes finds none in this view
+                    if "empty distribution" not in str(err):
+                        raise
+                    # then the boundary term, all that sppi = 0 leaves, is zero in this view
             grad_h = np.asarray(dr.grad(h), dtype=np.float64)
         return StepResult(loss, images, grads, grad_h.reshape(heights.shape), grad_table[:-1].reshape(faces.shape))
 
