@@ -170,6 +170,8 @@ def test_image_targets_are_decoded_and_resampled(tmp_path):
     (dict(image="a.png", angle_deg=30.0), "target.angle_deg: applies only to the stripes and gradient patterns, "
                                           "not to an image target"),
     (dict(pattern="checker", cells=4), "target.cells: applies only to the random pattern, not to the checker pattern"),
+    (dict(color=(0, 1, 0), fit="crop"), "target.fit: applies only to an image target, not to a color target"),
+    (dict(image="a.png", fit="pad"), "target.fit: unknown value 'pad'; valid: stretch, crop"),
 ])
 def test_bad_targets(kwargs, message):
     with pytest.raises(InputError, match=message):
@@ -238,3 +240,17 @@ def test_resampling_averages_along_an_axis_that_shrinks_while_the_other_grows(tm
     white = np.array([sum(max(0.0, min(b, k + 1) - max(a, k)) for k in range(0, 300, 3)) for a, b in
                       zip(edges[:-1], edges[1:])]) / (300 / 64)
     np.testing.assert_allclose(image[..., 0], np.broadcast_to(white, (64, 64)), atol=1e-6)
+
+
+def test_crop_fills_a_view_of_another_aspect_from_the_image_centre(tmp_path):
+    """A 40 x 10 image (three bands across: 15 red, 10 green, 15 blue) in a 16 x 16 view: stretched,
+    all three bands; cropped, the centred 10 x 10 region, the green band alone."""
+    image = np.zeros((10, 40, 3), np.float32)
+    image[:, :15, 0], image[:, 15:25, 1], image[:, 25:, 2] = 1.0, 1.0, 1.0
+    write_exr(tmp_path / "wide.exr", image)
+    stretched = target_image(TargetSpec(image="wide.exr"), 16, 16, tmp_path)
+    assert stretched[..., 0].max() == 1.0 and stretched[..., 2].max() == 1.0
+    cropped = target_image(TargetSpec(image="wide.exr", fit="crop"), 16, 16, tmp_path)
+    np.testing.assert_allclose(cropped, np.broadcast_to([0.0, 1.0, 0.0], (16, 16, 3)), atol=1e-7)
+    tall = target_image(TargetSpec(image="wide.exr", fit="crop"), 4, 16, tmp_path)  # 2.5 columns of 10 rows: 2
+    np.testing.assert_allclose(tall, np.broadcast_to([0.0, 1.0, 0.0], (16, 4, 3)), atol=1e-7)

@@ -11,6 +11,7 @@ import numpy as np
 from vdinv.errors import InputError, check_array, check_choice, check_number
 
 PATTERNS = ("stripes", "checker", "random", "gradient")
+FITS = ("stretch", "crop")  # how an image of another aspect ratio fills the view
 PATTERN_PARAMETERS = {"colors": ("stripes", "checker", "gradient"), "period_px": ("stripes", "checker"),
                       "angle_deg": ("stripes", "gradient"), "cells": ("random",), "cells_y": ("random",),
                       "seed": ("random",)}  # which patterns each parameter shapes
@@ -27,6 +28,10 @@ class TargetSpec:
     colour changes from left to right), ``cells`` and ``cells_y`` (random: blocks of uniformly
     random linear RGB, ``cells`` along the width, default 8, and ``cells_y`` down the height,
     default square blocks) and ``seed`` (random, default 0).
+
+    ``fit`` (image targets only): how an image whose aspect ratio is not the view's fills it,
+    ``"stretch"`` (the default: the whole image, scaled along each axis on its own) or ``"crop"``
+    (the largest centred region of the view's aspect ratio, scaled alike along both axes).
     """
 
     color: tuple[float, float, float] | None = None
@@ -39,6 +44,7 @@ class TargetSpec:
     cells: int | None = None
     cells_y: int | None = None
     seed: int | None = None
+    fit: str | None = None
 
     def __post_init__(self) -> None:
         given = [k for k in ("color", "hex", "pattern", "image") if getattr(self, k) is not None]
@@ -57,6 +63,10 @@ class TargetSpec:
                 names = " and ".join(", ".join(patterns).rsplit(", ", 1))
                 raise InputError(f"target.{name}", f"applies only to the {names} pattern{'s' * (len(patterns) > 1)}, "
                                                    f"not to {kind}")
+        if self.fit is not None:
+            if self.image is None:
+                raise InputError("target.fit", f"applies only to an image target, not to {kind}")
+            check_choice("target.fit", self.fit, FITS)
         if self.colors is not None:
             check_array("target.colors", self.colors, ndim=2, lo=0.0, hi=1.0, shape={0: 2, 1: 3})
         if self.period_px is not None:
@@ -186,6 +196,17 @@ def _along(image: np.ndarray, n: int, axis: int) -> np.ndarray:
     return _linear_at(image, centres, axis)
 
 
+def _centre_crop(image: np.ndarray, width: int, height: int) -> np.ndarray:
+    """The largest centred region of ``image`` with the aspect ratio ``width : height``, whole
+    pixels (at least one along each axis)."""
+    h, w = image.shape[:2]
+    if w * height > h * width:  # wider than the view
+        keep = max(1, round(h * width / height))
+        return image[:, (w - keep) // 2:(w - keep) // 2 + keep]
+    keep = max(1, round(w * height / width))
+    return image[(h - keep) // 2:(h - keep) // 2 + keep]
+
+
 def target_image(spec: TargetSpec, width: int, height: int, base_dir: Path) -> np.ndarray:
     """The target of one view as linear RGB (height, width, 3)."""
     if spec.color is not None:
@@ -194,4 +215,7 @@ def target_image(spec: TargetSpec, width: int, height: int, base_dir: Path) -> n
         return np.broadcast_to(srgb_to_linear(_hex_to_srgb(spec.hex)), (height, width, 3)).copy()
     if spec.pattern is not None:
         return _pattern(spec, width, height)
-    return _resample(_read_image(base_dir / spec.image), width, height)
+    image = _read_image(base_dir / spec.image)
+    if spec.fit == "crop":
+        image = _centre_crop(image, width, height)
+    return _resample(image, width, height)
