@@ -8,6 +8,8 @@ same volume, and the surface area they report is printed: the union's is larger 
 back-to-back faces inside the solid. Reported: seconds per mesh (best of ``--repeats``) and their ratio.
 
     python bench/mesh.py [--json] [--repeats N] [--sizes 32 64 128]
+
+manifold3d, the baseline's library, comes with the test extras (``pip install -e '.[test]'``).
 """
 
 from __future__ import annotations
