@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 
 import numba
 import numpy as np
+from _timing import timings
 
 from vdinv.colorimetry import linear_rgb_to_lab
 from vdinv.losses import de2000_loss, lab_loss
@@ -55,12 +55,7 @@ def baseline(name: str, images: list[np.ndarray], targets: list[np.ndarray]) -> 
 
 
 def best_ms(f) -> float:
-    times = []
-    for _ in range(REPEATS):
-        t = time.perf_counter()
-        f()
-        times.append(time.perf_counter() - t)
-    return 1e3 * min(times)
+    return 1e3 * min(timings(lambda k: f(), REPEATS))
 
 
 def main():

@@ -16,9 +16,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 
 import numpy as np
+from _timing import timings
 
 from vdinv.mesh import BarMesh, build_mesh
 
@@ -56,12 +56,7 @@ def union_of_boxes(heights: np.ndarray, colors: np.ndarray, pitch: float, plate:
 
 
 def best_s(f, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        f()
-        times.append(time.perf_counter() - t)
-    return min(times)
+    return min(timings(lambda k: f(), repeats))
 
 
 def main():

@@ -23,6 +23,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from _timing import timings
 
 from vdinv.check_stage import check, printed_canvas, settings_for
 from vdinv.designs import Design, load
@@ -38,12 +39,7 @@ PRINTER = "polyjet-j850"
 
 def median_s(render, repeats: int) -> float:
     """The median time (s) of ``render(k)`` for ``k`` = 1 .. ``repeats``."""
-    times = []
-    for k in range(1, repeats + 1):
-        t = time.perf_counter()
-        render(k)
-        times.append(time.perf_counter() - t)
-    return float(np.median(times))
+    return float(np.median(timings(render, repeats)))
 
 
 def timing(design: Design, spp: int, repeats: int) -> list[dict]:

@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 
 import numpy as np
+from _timing import timings
 
 from vdinv.steps import Step, composite_dense
 from vdinv.strips import (Camera2D, StripScene, camera_breaks, camera_breaks_grad, camera_levels, camera_levels_grad,
@@ -51,12 +51,7 @@ def naive(scene, h, c, targets, step):
 
 
 def best_ms(fn, *args, repeats=5):
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn(*args)
-        times.append(time.perf_counter() - t)
-    return 1e3 * min(times)
+    return 1e3 * min(timings(lambda k: fn(*args), repeats))
 
 
 def main():
