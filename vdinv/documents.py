@@ -78,13 +78,17 @@ def _md_cell(cell: Cell) -> str:
     return md_text(cell) if isinstance(cell, str) else f"[{md_text(cell[0])}]({quote(cell[1])})"
 
 
+def _in_row(text: str) -> str:
+    """Markdown ``text`` as it can stand in a table row (its ``|`` escaped, on one line)."""
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
 def markdown_table(header, rows, *, markdown: bool = False) -> str:
     """A GitHub-flavoured Markdown table of :data:`Cell` rows (of Markdown strings with ``markdown``)."""
     def cell(c) -> str:
-        return (c if markdown else _md_cell(c)).replace("|", "\\|").replace("\n", " ")
+        return _in_row(c if markdown else _md_cell(c))
 
-    head = (_md_cell(h).replace("|", "\\|").replace("\n", " ") for h in header)
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(header)]
+    lines = ["| " + " | ".join(_in_row(_md_cell(h)) for h in header) + " |", "|" + "---|" * len(header)]
     return "\n".join(lines + ["| " + " | ".join(map(cell, r)) + " |" for r in rows])
 
 

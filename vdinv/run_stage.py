@@ -93,11 +93,10 @@ def _claim(out: Path, scene: Scene, key: str, log: _Log) -> None:
         raise InputError("--out", f"{out} holds the run of scene {name!r} ({out / 'config.json'}), not of "
                                   f"{scene.name!r}; give another folder, or remove that one")
     if found != key:
-        (out / REPORT_FILES[0]).unlink(missing_ok=True)  # the summary first: a report of nothing rather than of it
+        _withdraw_report(out)  # first: a report of nothing rather than of it
         stale = [s for s in STAGES[:-1] if (out / s).is_dir()]
         for stage in stale:
             shutil.rmtree(out / stage)
-        _withdraw_report(out)
         if stale:
             log(f"{REMOVED} ({found[:8]}): {', '.join(stale)}")
 

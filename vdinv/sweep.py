@@ -325,10 +325,7 @@ def resolve(spec: SweepSpec) -> list[Job]:
     """Every job of the sweep, in order (scenes, then the axes' product, then printers), each
     distinct configuration once; every scene, key and value checked, each job's scene as its
     design stage will check it (:func:`vdinv.design_stage.prepare`)."""
-    import numpy as np
-
     from vdinv.design_stage import prepare
-    from vdinv.predict_stage import object_masks
 
     printers, own = _printers(spec), {}
     framed: set[str] = set()  # the grids and views already seen to frame each other
@@ -341,10 +338,8 @@ def resolve(spec: SweepSpec) -> list[Job]:
             scene = override(base, tuple(zip(keys, values)))
             try:
                 framing = digest(scene.grid, scene.views, scene.render)
-                if framing not in framed:
-                    object_masks(scene, np.zeros((scene.grid.ny, scene.grid.nx)))
-                    framed.add(framing)
-                prepare(scene, framing=False)
+                prepare(scene, framing=framing not in framed)
+                framed.add(framing)
             except InputError as err:
                 settings = ", ".join(f"{k} = {v!r}" for k, v in zip(keys, values))
                 raise err.within(f"{path}{f' ({settings})' if settings else ''}:") from None
