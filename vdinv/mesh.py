@@ -127,6 +127,7 @@ def build_mesh(heights: np.ndarray, colors: np.ndarray, pitch_mm: float, *, base
         top = np.minimum(quads[..., high[0]], quads[..., high[1]])
         for j, i in zip(*np.nonzero(top > np.maximum(quads[..., low[0]], quads[..., low[1]]))):
             pinched[j, i] = top[j, i]
+    ends = [[sorted(set(c)) for c in row] for row in quads.tolist()]  # the heights columns end at, per corner
     index: dict[tuple, int] = {}
 
     def vertex(j: int, i: int, height: float, cell: tuple[int, int]) -> int:
@@ -155,9 +156,8 @@ def build_mesh(heights: np.ndarray, colors: np.ndarray, pitch_mm: float, *, base
                     continue
                 ladders = []
                 for cy, cx in sides:
-                    levels = np.unique(quads[j + cy, i + cx])
-                    ladders.append([(float(v), vertex(j + cy, i + cx, float(v), cell))
-                                    for v in levels[(levels >= lo) & (levels <= zc)]])
+                    ladders.append([(v, vertex(j + cy, i + cx, v, cell))
+                                    for v in ends[j + cy][i + cx] if lo <= v <= zc])
                 add(_ladder(*ladders), own[kind], 5 if frame[j, i] else kind)
     corners = np.array(list(index), dtype=object)
     vertices = np.column_stack([xs[corners[:, 1].astype(int)], ys[corners[:, 0].astype(int)],
