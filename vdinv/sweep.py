@@ -592,7 +592,8 @@ def execute(jobs: list[Job], out: Path, where: Backend, *, command: str, job_fun
                         keep(_record(job, out, "failed", f"its worker process died {deaths[job.id]} times alone"))
                         break
                 (job_folder(out, job) / STARTED).unlink(missing_ok=True)
-            todo = [job for job in left if job.id not in {j.id for j in running}]
+            rerun = {job.id for job in running}
+            todo = [job for job in left if job.id not in rerun]
     return [records[job.id] for job in jobs]
 
 
