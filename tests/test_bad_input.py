@@ -344,7 +344,8 @@ def test_a_16_bit_grey_png_target_keeps_its_levels(tmp_path):
 
     ramp = np.tile(np.linspace(0, 65535, 64).astype(np.uint16), (8, 1))
     Image.fromarray(ramp).save(tmp_path / "ramp.png")
-    linear = _read_image(tmp_path / "ramp.png")
+    linear, alpha = _read_image(tmp_path / "ramp.png")
+    assert alpha is None
     assert linear.shape == (8, 64, 3) and linear[..., 0].min() == 0.0 and linear[..., 0].max() == 1.0
     np.testing.assert_allclose(linear[0, 32, 0], linear[0, 32, 2])
     assert 0.2 < linear[0, 32, 0] < 0.25  # sRGB 0.51 decodes to about 0.22 in linear light

@@ -10,6 +10,8 @@ from vdinv.imaging import read_exr, write_exr
 from vdinv.losses import LOSSES, _ciede2000_terms, ciede2000, de2000_loss, lab_loss, weighted_loss
 from vdinv.targets import TargetSpec, target_image
 
+BLACK = (0.0, 0.0, 0.0)  # a scene's default background
+
 # Sharma, Wu and Dalal (2005), pairs 1, 7 and 17: Lab 1, Lab 2, CIEDE2000
 SHARMA = [((50.0, 2.6772, -79.7751), (50.0, 0.0, -82.7485), 2.0425),
           ((50.0, 0.0, 0.0), (50.0, -1.0, 2.0), 2.3669),
@@ -127,20 +129,22 @@ def test_a_view_of_weight_2_counts_as_the_view_listed_twice(name):
 
 
 def test_colour_and_hex_targets(tmp_path):
-    np.testing.assert_array_equal(target_image(TargetSpec(color=(0.0, 1.0, 0.0)), 3, 2, tmp_path)[1, 2], [0, 1, 0])
-    np.testing.assert_allclose(target_image(TargetSpec(hex="#00ff00"), 3, 2, tmp_path)[0, 0], [0, 1, 0], atol=1e-12)
-    grey = target_image(TargetSpec(hex="#808080"), 1, 1, tmp_path)[0, 0]
+    green = target_image(TargetSpec(color=(0.0, 1.0, 0.0)), 3, 2, tmp_path, background=BLACK)
+    np.testing.assert_array_equal(green[1, 2], [0, 1, 0])
+    np.testing.assert_allclose(target_image(TargetSpec(hex="#00ff00"), 3, 2, tmp_path, background=BLACK)[0, 0],
+                               [0, 1, 0], atol=1e-12)
+    grey = target_image(TargetSpec(hex="#808080"), 1, 1, tmp_path, background=BLACK)[0, 0]
     np.testing.assert_allclose(grey, 0.2158605, atol=1e-6)  # sRGB 128/255 decoded
 
 
 def test_patterns():
-    stripes = target_image(TargetSpec(pattern="stripes", period_px=4), 8, 2, None)
+    stripes = target_image(TargetSpec(pattern="stripes", period_px=4), 8, 2, None, background=BLACK)
     np.testing.assert_array_equal(stripes[0, :, 0], [0, 0, 1, 1, 0, 0, 1, 1])
-    checker = target_image(TargetSpec(pattern="checker", period_px=2), 2, 2, None)
+    checker = target_image(TargetSpec(pattern="checker", period_px=2), 2, 2, None, background=BLACK)
     np.testing.assert_array_equal(checker[..., 0], [[0, 1], [1, 0]])
-    rnd = target_image(TargetSpec(pattern="random", cells=2, cells_y=4, seed=3), 4, 8, None)
+    rnd = target_image(TargetSpec(pattern="random", cells=2, cells_y=4, seed=3), 4, 8, None, background=BLACK)
     assert len(np.unique(rnd[:, :, 0])) == 8 and rnd.min() >= 0 and rnd.max() <= 1
-    grad = target_image(TargetSpec(pattern="gradient"), 5, 1, None)
+    grad = target_image(TargetSpec(pattern="gradient"), 5, 1, None, background=BLACK)
     assert np.all(np.diff(grad[0, :, 0]) > 0)
 
 
@@ -148,13 +152,14 @@ def test_image_targets_are_decoded_and_resampled(tmp_path):
     encoded = np.zeros((4, 6, 3), dtype=np.uint8)
     encoded[:, 3:] = 255
     Image.fromarray(encoded).save(tmp_path / "half.png")
-    img = target_image(TargetSpec(image="half.png"), 3, 2, tmp_path)
+    img = target_image(TargetSpec(image="half.png"), 3, 2, tmp_path, background=BLACK)
     np.testing.assert_allclose(img[:, 0], 0.0, atol=1e-12)
     np.testing.assert_allclose(img[:, 2], 1.0, atol=1e-12)
     np.testing.assert_allclose(img[:, 1], 0.5, atol=1e-9)  # area average in linear light
     linear = np.random.default_rng(0).uniform(size=(2, 3, 3))
     write_exr(tmp_path / "t.exr", linear, {"scene": "test"})
-    np.testing.assert_allclose(target_image(TargetSpec(image="t.exr"), 3, 2, tmp_path), linear, atol=1e-7)
+    np.testing.assert_allclose(target_image(TargetSpec(image="t.exr"), 3, 2, tmp_path, background=BLACK), linear,
+                               atol=1e-7)
     np.testing.assert_allclose(read_exr(tmp_path / "t.exr"), linear.astype(np.float32))
 
 
@@ -180,7 +185,7 @@ def test_bad_targets(kwargs, message):
 
 def test_missing_image(tmp_path):
     with pytest.raises(InputError, match="target.image: file not found"):
-        target_image(TargetSpec(image="nope.png"), 2, 2, tmp_path)
+        target_image(TargetSpec(image="nope.png"), 2, 2, tmp_path, background=BLACK)
 
 
 def test_losses_mean_over_every_value_and_refuse_mixed_channel_counts():
@@ -215,7 +220,7 @@ def test_images_without_an_exact_decoding_are_refused_by_name(tmp_path):
     Image.fromarray(np.full((4, 5), 0.5, np.float32), mode="F").save(tmp_path / "float.tif")
     for name, message in (("deep.png", "a 16-bit colour PNG"), ("float.tif", "F pixels have no sRGB encoding")):
         with pytest.raises(InputError, match=f"^target.image: .*{name}: {message}"):
-            target_image(TargetSpec(image=name), 4, 3, tmp_path)
+            target_image(TargetSpec(image=name), 4, 3, tmp_path, background=BLACK)
 
 
 def test_a_jpeg_target_stands_as_its_orientation_tag_says(tmp_path):
@@ -224,7 +229,7 @@ def test_a_jpeg_target_stands_as_its_orientation_tag_says(tmp_path):
     exif = Image.Exif()
     exif[0x0112] = 6  # rotate 90 degrees clockwise to display
     Image.fromarray(stored).save(tmp_path / "turned.jpg", exif=exif, quality=95)
-    shown = target_image(TargetSpec(image="turned.jpg"), 20, 40, tmp_path)
+    shown = target_image(TargetSpec(image="turned.jpg"), 20, 40, tmp_path, background=BLACK)
     assert shown[:20].mean() > 0.9 and shown[20:].mean() < 0.1
 
 
@@ -235,7 +240,7 @@ def test_resampling_averages_along_an_axis_that_shrinks_while_the_other_grows(tm
     columns = np.zeros((32, 300, 3), np.float32)
     columns[:, ::3] = 1.0
     write_exr(tmp_path / "columns.exr", columns)
-    image = target_image(TargetSpec(image="columns.exr"), 64, 64, tmp_path)
+    image = target_image(TargetSpec(image="columns.exr"), 64, 64, tmp_path, background=BLACK)
     edges = np.linspace(0, 300, 65)
     white = np.array([sum(max(0.0, min(b, k + 1) - max(a, k)) for k in range(0, 300, 3)) for a, b in
                       zip(edges[:-1], edges[1:])]) / (300 / 64)
@@ -248,9 +253,56 @@ def test_crop_fills_a_view_of_another_aspect_from_the_image_centre(tmp_path):
     image = np.zeros((10, 40, 3), np.float32)
     image[:, :15, 0], image[:, 15:25, 1], image[:, 25:, 2] = 1.0, 1.0, 1.0
     write_exr(tmp_path / "wide.exr", image)
-    stretched = target_image(TargetSpec(image="wide.exr"), 16, 16, tmp_path)
+    stretched = target_image(TargetSpec(image="wide.exr"), 16, 16, tmp_path, background=BLACK)
     assert stretched[..., 0].max() == 1.0 and stretched[..., 2].max() == 1.0
-    cropped = target_image(TargetSpec(image="wide.exr", fit="crop"), 16, 16, tmp_path)
+    cropped = target_image(TargetSpec(image="wide.exr", fit="crop"), 16, 16, tmp_path, background=BLACK)
     np.testing.assert_allclose(cropped, np.broadcast_to([0.0, 1.0, 0.0], (16, 16, 3)), atol=1e-7)
-    tall = target_image(TargetSpec(image="wide.exr", fit="crop"), 4, 16, tmp_path)  # 2.5 columns of 10 rows: 2
+    tall = target_image(TargetSpec(image="wide.exr", fit="crop"), 4, 16, tmp_path,
+                        background=BLACK)  # 2.5 columns of 10 rows: 2
     np.testing.assert_allclose(tall, np.broadcast_to([0.0, 1.0, 0.0], (16, 4, 3)), atol=1e-7)
+
+
+def test_transparent_image_pixels_ask_for_the_background(tmp_path):
+    """A PNG's straight alpha and an EXR's premultiplied one are composited over the scene's
+    background in linear light, before resampling: a half-transparent white pixel over a blue
+    background is (0.5, 0.5, 1) whichever file holds it; a palette PNG's transparent index and a
+    2 x 2 block of opaque red and transparent pixels averaged into one pixel give the same."""
+    import OpenEXR
+
+    blue = (0.0, 0.0, 1.0)
+    rgba = np.zeros((1, 2, 4), np.uint8)
+    rgba[0, 0] = (255, 255, 255, 128)  # straight white at alpha 128/255
+    rgba[0, 1] = (10, 200, 30, 0)  # hidden colour: it must not show
+    Image.fromarray(rgba, "RGBA").save(tmp_path / "a.png")
+    alpha = 128 / 255
+    png = target_image(TargetSpec(image="a.png"), 2, 1, tmp_path, background=blue)
+    np.testing.assert_allclose(png[0], [[alpha, alpha, 1.0], [0.0, 0.0, 1.0]], atol=1e-12)
+    premultiplied = np.array([[[alpha, alpha, alpha, alpha], [0.0, 0.0, 0.0, 0.0]]], np.float32)
+    with OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION}, {"RGBA": premultiplied}) as f:
+        f.write(str(tmp_path / "a.exr"))
+    exr = target_image(TargetSpec(image="a.exr"), 2, 1, tmp_path, background=blue)
+    np.testing.assert_allclose(exr, png, atol=1e-7)
+    np.testing.assert_allclose(read_exr(tmp_path / "a.exr"), premultiplied[..., :3])  # RGB readers keep the colours
+
+    palette = Image.fromarray(np.array([[0, 1]], np.uint8), "P")
+    palette.putpalette([255, 0, 0, 0, 255, 0])
+    palette.save(tmp_path / "p.png", transparency=1)  # index 1 (green) is transparent
+    shown = target_image(TargetSpec(image="p.png"), 2, 1, tmp_path, background=blue)
+    np.testing.assert_allclose(shown[0], [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]], atol=1e-12)
+
+    block = np.zeros((2, 2, 4), np.uint8)
+    block[0, :] = (255, 0, 0, 255)  # the top row opaque red, the bottom row transparent white
+    block[1, :] = (255, 255, 255, 0)
+    Image.fromarray(block, "RGBA").save(tmp_path / "b.png")
+    np.testing.assert_allclose(target_image(TargetSpec(image="b.png"), 1, 1, tmp_path, background=blue)[0, 0],
+                               [0.5, 0.0, 0.5], atol=1e-12)
+
+
+def test_an_exr_target_with_colours_above_its_alpha_is_refused(tmp_path):
+    import OpenEXR
+
+    pixels = np.array([[[0.8, 0.2, 0.2, 0.5]]], np.float32)  # not premultiplied: red 0.8 over alpha 0.5
+    with OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION}, {"RGBA": pixels}) as f:
+        f.write(str(tmp_path / "straight.exr"))
+    with pytest.raises(InputError, match=r"^target.image: .*straight.exr: colours above their alpha"):
+        target_image(TargetSpec(image="straight.exr"), 1, 1, tmp_path, background=BLACK)

@@ -31,16 +31,24 @@ def write_exr(path: str | Path, image: np.ndarray, metadata: dict[str, str | int
 
 def read_exr(path: str | Path) -> np.ndarray:
     """Linear RGB (h, w, 3) float64 from an EXR with an RGB layer or R, G, B channels."""
+    return read_exr_rgba(path)[0]
+
+
+def read_exr_rgba(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """Linear RGB (h, w, 3) float64 from an EXR with an RGB or RGBA layer or R, G, B channels, and
+    its alpha (h, w) if it has one (else ``None``). OpenEXR's colours are premultiplied by alpha."""
     import OpenEXR
 
     try:
         with OpenEXR.File(str(existing_file(path))) as f:
             channels = f.channels()
             if "RGB" in channels:
-                return np.asarray(channels["RGB"].pixels, dtype=np.float64)[..., :3]
+                return np.asarray(channels["RGB"].pixels, dtype=np.float64)[..., :3], None
             if "RGBA" in channels:
-                return np.asarray(channels["RGBA"].pixels, dtype=np.float64)[..., :3]
-            return np.stack([np.asarray(channels[c].pixels, dtype=np.float64) for c in "RGB"], -1)
+                rgba = np.asarray(channels["RGBA"].pixels, dtype=np.float64)
+                return rgba[..., :3], rgba[..., 3]
+            rgb = np.stack([np.asarray(channels[c].pixels, dtype=np.float64) for c in "RGB"], -1)
+            return rgb, np.asarray(channels["A"].pixels, dtype=np.float64) if "A" in channels else None
     except (KeyError, RuntimeError, OSError) as err:
         raise InputError(str(path), f"cannot read RGB from this EXR ({err})") from None
 

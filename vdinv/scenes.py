@@ -358,7 +358,8 @@ class Scene:
         out = []
         for i, v in enumerate(self.views):
             try:
-                out.append(target_image(v.target, v.camera().width, v.camera().height, Path(self.base_dir)))
+                out.append(target_image(v.target, v.camera().width, v.camera().height, Path(self.base_dir),
+                                        background=self.render.background))
             except InputError as err:
                 raise err.within(f"views[{i}]") from None
         return tuple(out)

@@ -29,6 +29,10 @@ class TargetSpec:
     random linear RGB, ``cells`` along the width, default 8, and ``cells_y`` down the height,
     default square blocks) and ``seed`` (random, default 0).
 
+    An image with transparency (a PNG's alpha, straight; an EXR's ``A``, premultiplied as OpenEXR
+    stores it) asks for the scene's background where it is transparent: it is composited over
+    ``render.background`` in linear light before it is resampled.
+
     ``fit`` (image targets only): how an image whose aspect ratio is not the view's fills it,
     ``"stretch"`` (the default: the whole image, scaled along each axis on its own) or ``"crop"``
     (the largest centred region of the view's aspect ratio, scaled alike along both axes).
@@ -119,19 +123,25 @@ def _pattern(spec: TargetSpec, width: int, height: int) -> np.ndarray:
     return np.where(pick[..., None], b, a)
 
 
-def _read_image(path: Path) -> np.ndarray:
-    """Linear RGB (h, w, 3) from an EXR (linear) or a PNG/JPEG (sRGB-encoded)."""
+def _read_image(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """Linear RGB (h, w, 3) premultiplied by alpha, and the alpha (h, w) in [0, 1] of an image that
+    has one (else ``None``), from an EXR (linear) or a PNG/JPEG (sRGB-encoded)."""
     if not path.is_file():
         raise InputError("target.image", f"file not found: {path}")
     if path.suffix.lower() == ".exr":
-        from vdinv.imaging import read_exr
+        from vdinv.imaging import read_exr_rgba
 
         try:
-            linear = read_exr(path)
+            linear, alpha = read_exr_rgba(path)
         except InputError as err:
             raise InputError("target.image", str(err)) from None
         check_array(f"target.image ({path})", linear, ndim=3, lo=0.0, hi=1.0)
-        return linear
+        if alpha is not None:
+            check_array(f"target.image ({path}) alpha", alpha, ndim=2, lo=0.0, hi=1.0)
+            if np.any(linear > alpha[..., None] + 1e-6):  # a premultiplied colour is at most its alpha
+                raise InputError("target.image", f"{path}: colours above their alpha; an EXR's colours are "
+                                                 "premultiplied by its A channel, so each must lie in [0, A]")
+        return linear, alpha
     from PIL import Image, ImageOps, UnidentifiedImageError
 
     try:
@@ -143,18 +153,23 @@ def _read_image(path: Path) -> np.ndarray:
                 raise InputError("target.image", f"{path}: {img.mode} pixels have no sRGB encoding to decode; give "
                                                  "an 8-bit PNG or JPEG (sRGB), a 16-bit grey PNG, or an EXR (linear)")
             img = ImageOps.exif_transpose(img)  # a camera's JPEG shows as it is meant to stand
+            alpha = None
             if img.mode.startswith("I"):  # 16-bit greyscale: 0 to 65535 (convert("RGB") would clip it at 255)
                 grey = np.clip(np.asarray(img, dtype=np.float64) / 65535.0, 0.0, 1.0)
                 encoded = np.repeat(grey[..., None], 3, axis=-1)
+            elif {"A", "a"} & set(img.getbands()) or "transparency" in img.info:  # straight alpha once converted
+                rgba = np.asarray(img.convert("RGBA"), dtype=np.float64) / 255.0
+                encoded, alpha = rgba[..., :3], rgba[..., 3]
             else:
                 encoded = np.asarray(img.convert("RGB"), dtype=np.float64) / 255.0
     except (UnidentifiedImageError, OSError, Image.DecompressionBombError) as err:
         raise InputError("target.image", f"cannot read {path}: {err}") from None
-    return srgb_to_linear(encoded)
+    linear = srgb_to_linear(encoded)
+    return (linear, None) if alpha is None else (linear * alpha[..., None], alpha)
 
 
 # Pillow's pixel modes that hold sRGB-encoded values (8 bits a channel, palettes, CMYK JPEGs) or
-# 16-bit greys; alpha is ignored
+# 16-bit greys, with or without alpha
 DECODED_MODES = {"1", "L", "LA", "La", "P", "PA", "RGB", "RGBA", "RGBa", "RGBX", "CMYK", "YCbCr", "LAB", "HSV",
                  "I;16", "I;16L", "I;16B", "I;16N", "I"}
 
@@ -207,15 +222,19 @@ def _centre_crop(image: np.ndarray, width: int, height: int) -> np.ndarray:
     return image[(h - keep) // 2:(h - keep) // 2 + keep]
 
 
-def target_image(spec: TargetSpec, width: int, height: int, base_dir: Path) -> np.ndarray:
-    """The target of one view as linear RGB (height, width, 3)."""
+def target_image(spec: TargetSpec, width: int, height: int, base_dir: Path, *,
+                 background: tuple[float, float, float]) -> np.ndarray:
+    """The target of one view as linear RGB (height, width, 3); an image's transparent pixels show
+    ``background`` (linear RGB, the scene's ``render.background``)."""
     if spec.color is not None:
         return np.broadcast_to(np.asarray(spec.color, dtype=np.float64), (height, width, 3)).copy()
     if spec.hex is not None:
         return np.broadcast_to(srgb_to_linear(_hex_to_srgb(spec.hex)), (height, width, 3)).copy()
     if spec.pattern is not None:
         return _pattern(spec, width, height)
-    image = _read_image(base_dir / spec.image)
+    image, alpha = _read_image(base_dir / spec.image)
+    if alpha is not None:  # premultiplied colour over the background
+        image = image + (1.0 - alpha[..., None]) * np.asarray(background, dtype=np.float64)
     if spec.fit == "crop":
         image = _centre_crop(image, width, height)
     return _resample(image, width, height)
