@@ -99,6 +99,11 @@ def damaged(run_dir: Path, err: Exception) -> InputError:
                                     "remove the damaged stage's folder and rerun `vdinv run` with this --out")
 
 
+def _of_this_run(marker: dict | None, config: dict) -> bool:
+    """Whether a stage's ``stage.json`` (``None`` when absent) holds the run's key (``config.json``'s)."""
+    return marker is not None and marker.get("key") == config.get("key")
+
+
 def load_run(run_dir: Path) -> Run:
     """Read a run folder; :class:`InputError` naming the path when it is not one."""
     run_dir = Path(run_dir)
@@ -108,10 +113,9 @@ def load_run(run_dir: Path) -> Run:
     if config is None:
         raise InputError(str(run_dir), "not a run folder: it has no config.json (made by `vdinv run`)")
     stages = {s: read_json(run_dir / s / "stage.json") for s in RUN_STAGES}
-    done = {s: isinstance(m, dict) and m.get("key") == config.get("key") for s, m in stages.items()}
 
     def of(stage: str, relative: str, read=read_json):
-        return read(run_dir / stage / relative) if done[stage] else None
+        return read(run_dir / stage / relative) if _of_this_run(stages[stage], config) else None
 
     return Run(dir=run_dir, config=config, stages=stages, log=last_log_messages(run_dir / "run.log"),
                design_metrics=of("design", "metrics.json"), design_history=of("design", "history.json"),
@@ -135,7 +139,7 @@ def stage_state(run: Run, stage: str) -> str:
     whose stage.json has gone since is ``removed``), else ``not run``."""
     marker = run.stages[stage]
     if marker is not None:
-        return "done" if marker.get("key") == run.config["key"] else "stale (another run's key)"
+        return "done" if _of_this_run(marker, run.config) else "stale (another run's key)"
     message = run.log.get(stage, "not run")
     return "removed (its stage.json is gone)" if message.startswith(("done", "reused")) else message
 
