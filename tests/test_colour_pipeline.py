@@ -146,6 +146,8 @@ def test_patterns():
     assert len(np.unique(rnd[:, :, 0])) == 8 and rnd.min() >= 0 and rnd.max() <= 1
     grad = target_image(TargetSpec(pattern="gradient"), 5, 1, None, background=BLACK)
     assert np.all(np.diff(grad[0, :, 0]) > 0)
+    up = target_image(TargetSpec(pattern="gradient", angle_deg=90.0), 1, 5, None, background=BLACK)
+    assert np.all(np.diff(up[:, 0, 0]) < 0)  # counter-clockwise as displayed: black at the bottom row, white at the top
 
 
 def test_image_targets_are_decoded_and_resampled(tmp_path):

@@ -24,10 +24,11 @@ class TargetSpec:
 
     Pattern parameters, each only for the patterns named: ``colors`` (stripes, checker, gradient: two
     linear-RGB colours; default black and white), ``period_px`` (stripes and checker, 1 to 1e6
-    pixels; default an eighth of the width), ``angle_deg`` (stripes and gradient; default 0: the
-    colour changes from left to right), ``cells`` and ``cells_y`` (random: blocks of uniformly
-    random linear RGB, ``cells`` along the width, default 8, and ``cells_y`` down the height,
-    default square blocks) and ``seed`` (random, default 0).
+    pixels, one whole cycle of both colours: a checker's squares are half of it; default an eighth
+    of the width), ``angle_deg`` (stripes and gradient, counter-clockwise as the image is displayed;
+    default 0: the colour changes from left to right, at 90 from bottom to top), ``cells`` and
+    ``cells_y`` (random: blocks of uniformly random linear RGB, ``cells`` along the width, default
+    8, and ``cells_y`` down the height, default square blocks) and ``seed`` (random, default 0).
 
     An image with transparency (a PNG's alpha, straight; an EXR's ``A``, premultiplied as OpenEXR
     stores it) asks for the scene's background where it is transparent: it is composited over
