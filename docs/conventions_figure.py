@@ -33,7 +33,7 @@ def main():
         ax.text(*(eye - 0.8 * f.forward), f"az {az:g}", color=colour)
     for vec, name in (((4, 0, 0), "x"), ((0, 4, 0), "y"), ((0, 0, 4), "z")):
         ax.quiver(0, 0, 0, *vec, color="k", arrow_length_ratio=0.15)
-        ax.text(*(1.1 * np.array(vec)), name)
+        ax.text(*(1.1 * np.array(vec)), name, ha="right" if name == "z" else "left")  # z: clear of the az 90 label
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm)")
     ax.set_zlabel("z (mm)")
