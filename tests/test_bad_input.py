@@ -126,13 +126,30 @@ def test_a_view_that_misses_the_grid_stops_the_design_before_it_starts(files, ca
     assert not (tmp / "out" / "design.npz").exists()
 
 
-def test_a_run_whose_view_misses_the_grid_makes_no_folder(files, capsys, monkeypatch):
+@pytest.mark.parametrize("edit, message", [
+    (("extent_mm = 4.0", "extent_mm = 4.0\ntarget_mm = [100.0, 0.0, 0.0]"), "views[0]: no pixel"),
+    (("color = [0.0, 1.0, 0.0]", 'image = "missing.png"'), "views[0].target.image: file not found"),
+    (('config = "clamp"', 'config = "subdivide+clamp"\n[design.optimizer]\nsteps = 2'),
+     "design.optimizer.steps: 2 steps cannot reach full resolution"),
+])
+def test_a_run_whose_scene_the_design_stage_refuses_makes_no_folder(files, capsys, monkeypatch, edit, message):
+    """Everything the design stage checks before it starts is checked before a run's folder exists."""
     tmp, _ = files
     scene = tmp / "scene.toml"
-    scene.write_text(SCENE.replace("extent_mm = 4.0", "extent_mm = 4.0\ntarget_mm = [100.0, 0.0, 0.0]"))
+    scene.write_text(SCENE.replace(*edit))
     monkeypatch.chdir(tmp)
-    assert "views[0]: no pixel" in _run(["run", scene], capsys)
-    assert not (tmp / "runs").exists()
+    assert message in _run(["run", scene], capsys)
+    assert message in _run(["run", scene, "--out", tmp / "out"], capsys)
+    assert not (tmp / "runs").exists() and not (tmp / "out").exists()
+
+
+def test_a_steps_flag_that_does_not_fit_coarse_to_fine_names_the_flag(files, capsys):
+    tmp, _ = files
+    scene = tmp / "scene.toml"
+    scene.write_text(SCENE.replace('config = "clamp"', 'config = "subdivide+clamp"'))
+    assert _run(["design", scene, "--out", tmp / "out", "--steps", "2"], capsys).startswith(
+        "vdinv design: error: --steps: 2 steps cannot reach full resolution")
+    assert not (tmp / "out").exists()
 
 
 def test_a_scene_that_is_not_utf8(files, capsys):

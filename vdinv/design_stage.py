@@ -105,7 +105,10 @@ def prepare(scene: Scene, steps: int | None = None, *, framing: bool = True) -> 
         object_masks(scene, np.zeros((scene.grid.ny, scene.grid.nx)))  # every view must see the grid
     settings = scene.design.settings()
     if steps is not None:
-        settings = replace(settings, steps=steps)
+        try:
+            settings = replace(settings, steps=steps)
+        except InputError as err:  # the command line's --steps stands for the scene's steps
+            raise (InputError("--steps", err.message) if err.field == "steps" else err) from None
     problem = scene.problem()
     printer = scene.design.printer_profile()
     color_model = RGB if printer is None else PaletteMix(printer.primaries)

@@ -205,14 +205,13 @@ def run(scene: Scene, printer: Printer, out: Path, *, command: str, stages: tupl
     for s in stages:
         check_choice("stages", s, STAGES)
     from vdinv.check_stage import check, settings_for
-    from vdinv.design_stage import CHECKPOINT as DESIGN_CHECKPOINT, design as design_stage
+    from vdinv.design_stage import CHECKPOINT as DESIGN_CHECKPOINT, design as design_stage, prepare
     from vdinv.exports import export
     from vdinv.finetune_stage import CHECKPOINT as FINETUNE_CHECKPOINT, finetune
-    from vdinv.predict_stage import object_masks
     from vdinv.printability import check as printability
     from vdinv.report import write_report
 
-    object_masks(scene, np.zeros((scene.grid.ny, scene.grid.nx)))  # every view must see the grid, before any folder
+    prepare(scene)  # the design run's settings, targets and framing, checked before any folder
     key = run_key(scene, printer)
     log = _Log(out / "run.log")
     _claim(out, scene, key, log)

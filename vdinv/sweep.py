@@ -604,9 +604,9 @@ def main(spec: SweepSpec, out: Path, *, workers: int, scheduler: str | None, com
 
     out = Path(out).resolve()  # the workers, on a cluster, write there too: not relative to their own folder
     jobs = resolve(spec)
-    withdraw_summary(out)
     started = time.perf_counter()
-    with backend(workers, scheduler) as where:
+    with backend(workers, scheduler) as where:  # checks --workers and --scheduler before the summary goes
+        withdraw_summary(out)
         print(f"sweep: {len(jobs)} job{'s' if len(jobs) != 1 else ''} on {where.description}", file=sys.stderr)
         records = execute(jobs, out, where, command=command)
     write_summary(out, records, command=command, seconds=time.perf_counter() - started, backend=where.description)
