@@ -84,6 +84,15 @@ def test_setup_rejects_unknown_and_bad_keys():
         from_mapping(AblationSetup, {"optimizer": {"train_step": {"name": "soft"}}})
     with pytest.raises(InputError, match="^optimizer.subdivide_levels: grid axis 0 has 100 cells"):
         from_mapping(AblationSetup, {"strips": 100})
+    for setting, message in (({"strips": 10**15}, r"^strips: 1000000000000000 is outside the valid range \[1, 4096\]"),
+                             ({"rays": 10**15}, r"^rays: 1000000000000000 is outside the valid range \[1, 65536\]"),
+                             ({"rays": 65536, "strips": 512}, "^rays: 65536 rays over 512 strips cross 33554432 strips "
+                                                             "in all; at most 16777216"),
+                             ({"max_height_mm": 1e300}, r"^max_height_mm: 1e\+300 is outside the valid range"),
+                             ({"total_width_mm": 1e300}, r"^total_width_mm: 1e\+300 is outside the valid range "
+                                                         r"\(0, 12800\]")):
+        with pytest.raises(InputError, match=message):
+            from_mapping(AblationSetup, setting)
 
 
 def test_top_conflict_bound():

@@ -33,6 +33,7 @@ import numpy as np
 from vdinv import __version__
 from vdinv.config import digest, from_mapping, read_toml, source_digest, to_mapping
 from vdinv.design2d import StripProblem
+from vdinv.designs import MAX_HEIGHT_MM, MAX_PITCH_MM
 from vdinv.errors import InputError, check_array, check_number
 from vdinv.io import write_npz
 from vdinv.optimize import INITS, OptimizerSettings, coarse_shape, initial_design, optimize, parse_config, project
@@ -44,6 +45,9 @@ ROWS = (("black", "green"), ("black", "random"), ("red", "random"), ("red", "str
 CONFIGS = ("plain", "barrier", "clamp", "subdivide+barrier", "subdivide+clamp", "subdivide+barrier+perturb",
            "subdivide+barrier+perturb+smooth")
 SOLID = {"black": (0.0, 0.0, 0.0), "green": (0.0, 1.0, 0.0), "red": (1.0, 0.0, 0.0)}
+MAX_STRIPS = 4096  # as many as a 3D grid's bars along one axis
+MAX_RAYS = 65_536  # rays per camera
+MAX_RAY_STRIPS = 2**24  # rays times strips: the strip model's arrays of every ray's breakpoints (about 1 GiB)
 
 # The seed's Figure 5 as read in shared/design/seed-ablation.md: per row, 7 uniform-init then
 # 7 random-init values in CONFIGS order; None where the source lost the cell.
@@ -84,12 +88,15 @@ class AblationSetup:
         steps=4000, lr_height_mm=0.1, subdivide_levels=4))
 
     def __post_init__(self) -> None:
-        check_number("strips", self.strips, 1, integer=True)
-        check_number("total_width_mm", self.total_width_mm, 0.0, lo_open=True)
-        check_number("max_height_mm", self.max_height_mm, 0.0, lo_open=True)
+        check_number("strips", self.strips, 1, MAX_STRIPS, integer=True)
+        check_number("total_width_mm", self.total_width_mm, 0.0, self.strips * MAX_PITCH_MM, lo_open=True)
+        check_number("max_height_mm", self.max_height_mm, 0.0, MAX_HEIGHT_MM, lo_open=True)
         check_number("elevation_left_deg", self.elevation_left_deg, 0.0, 90.0, lo_open=True, hi_open=True)
         check_number("elevation_right_deg", self.elevation_right_deg, 0.0, 90.0, lo_open=True, hi_open=True)
-        check_number("rays", self.rays, 1, integer=True)
+        check_number("rays", self.rays, 1, MAX_RAYS, integer=True)
+        if self.rays * self.strips > MAX_RAY_STRIPS:
+            raise InputError("rays", f"{self.rays} rays over {self.strips} strips cross {self.rays * self.strips} "
+                                     f"strips in all; at most {MAX_RAY_STRIPS} (fewer rays or strips)")
         check_number("bands", self.bands, 1, self.rays, integer=True)
         check_array("stripe_colors", self.stripe_colors, ndim=2, lo=0.0, hi=1.0, shape={1: 3})
         check_number("target_seed", self.target_seed, 0, integer=True)

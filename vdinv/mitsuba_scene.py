@@ -101,15 +101,15 @@ def emitters(lighting: LightingSpec, grid_size_mm: tuple[float, float]) -> dict:
     if lighting.kind == "environment":
         return {"environment": {"type": "constant", "radiance": {"type": "rgb", "value": radiance}}}
     f = lighting.frame(grid_size_mm)
-    centre, position = f.target, f.back(lighting.distance_mm)
-    half = 0.5 * lighting.size_mm
+    centre, position = f.target, f.back(lighting.area("distance_mm"))
+    half = 0.5 * lighting.area("size_mm")
     # a rectangle faces +z in its own frame; look_at points +z at the print
     to_world = _look_at(mi, position, centre, f.up) @ mi.ScalarTransform4f().scale([half, half, 1.0])
     out = {"light": {"type": "rectangle", "to_world": to_world, "flip_normals": False,
                      "emitter": {"type": "area", "radiance": {"type": "rgb", "value": radiance}}}}
-    if lighting.ambient > 0:
-        out["environment"] = {"type": "constant",
-                              "radiance": {"type": "rgb", "value": [lighting.ambient * v for v in radiance]}}
+    ambient = lighting.area("ambient")
+    if ambient > 0:
+        out["environment"] = {"type": "constant", "radiance": {"type": "rgb", "value": [ambient * v for v in radiance]}}
     return out
 
 

@@ -79,9 +79,9 @@ class RenderSpec:
         check_array("render.background", self.background, ndim=1, lo=0.0, hi=1.0, shape={0: 3})
         if self.base_color is not None:
             check_array("render.base_color", self.base_color, ndim=1, lo=0.0, hi=1.0, shape={0: 3})
-        check_number("render.base_depth_mm", self.base_depth_mm, 0.0)
+        check_number("render.base_depth_mm", self.base_depth_mm, 0.0, MAX_HEIGHT_MM)
         check_choice("render.step", self.step, STEP_NAMES)
-        check_number("render.tau_mm", self.tau_mm, 0.0, lo_open=True)
+        check_number("render.tau_mm", self.tau_mm, 0.0, MAX_HEIGHT_MM, lo_open=True)
         check_number("render.lateral_samples", self.lateral_samples, 1, 64, integer=True)
 
     def canvas(self, pitch_mm: float) -> Canvas:
@@ -183,6 +183,10 @@ class DesignSpec:
             raise InputError("design.printer", str(err)) from None
 
 
+AREA_LIGHT = {"azimuth_deg": -60.0, "elevation_deg": 60.0, "distance_mm": 200.0, "size_mm": 100.0,
+              "ambient": 0.1}  # an area light's keys, and their values when left out
+
+
 @dataclass(frozen=True, kw_only=True)
 class LightingSpec:
     """How the physically based renderer lights the print.
@@ -191,17 +195,18 @@ class LightingSpec:
     Mitsuba's RGB variants) from every direction. ``area``: a square emitter of side ``size_mm``
     facing the grid's centre from ``azimuth_deg``/``elevation_deg`` (the conventions of the views)
     at ``distance_mm``, emitting ``radiance``, plus a uniform environment of ``ambient`` times
-    ``radiance``. Renders are divided by a white reference under the same light, so only the
-    light's shape matters, not its scale.
+    ``radiance`` (defaults in :data:`AREA_LIGHT`; with an environment those keys do not apply).
+    Renders are divided by a white reference under the same light, so only the light's shape
+    matters, not its scale.
     """
 
     kind: str = "environment"
     radiance: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    azimuth_deg: float = -60.0
-    elevation_deg: float = 60.0
-    distance_mm: float = 200.0
-    size_mm: float = 100.0
-    ambient: float = 0.1
+    azimuth_deg: float | None = None
+    elevation_deg: float | None = None
+    distance_mm: float | None = None
+    size_mm: float | None = None
+    ambient: float | None = None
 
     def __post_init__(self) -> None:
         check_choice("lighting.kind", self.kind, LIGHTS)
@@ -209,16 +214,27 @@ class LightingSpec:
         if radiance.min() <= 0.0:  # the white reference would be black in that channel: nothing to divide by
             raise InputError("lighting.radiance", f"each channel must lie in (0, {MAX_RADIANCE:g}], got "
                                                   f"{[float(v) for v in radiance]}")
-        check_number("lighting.azimuth_deg", self.azimuth_deg, -360.0, 360.0)
-        check_number("lighting.elevation_deg", self.elevation_deg, MIN_ELEVATION_DEG, 90.0)
-        check_number("lighting.distance_mm", self.distance_mm, 0.0, MAX_DISTANCE_MM, lo_open=True)
-        check_number("lighting.size_mm", self.size_mm, MIN_LIGHT_MM, MAX_DISTANCE_MM)
-        check_number("lighting.ambient", self.ambient, 0.0, MAX_RADIANCE)
+        if self.kind == "environment":
+            for name in AREA_LIGHT:
+                if getattr(self, name) is not None:
+                    raise InputError(f"lighting.{name}", 'applies only to kind = "area", not to the environment')
+            return
+        check_number("lighting.azimuth_deg", self.area("azimuth_deg"), -360.0, 360.0)
+        check_number("lighting.elevation_deg", self.area("elevation_deg"), MIN_ELEVATION_DEG, 90.0)
+        check_number("lighting.distance_mm", self.area("distance_mm"), 0.0, MAX_DISTANCE_MM, lo_open=True)
+        check_number("lighting.size_mm", self.area("size_mm"), MIN_LIGHT_MM, MAX_DISTANCE_MM)
+        check_number("lighting.ambient", self.area("ambient"), 0.0, MAX_RADIANCE)
+
+    def area(self, name: str) -> float:
+        """The area light's setting ``name`` (a key of :data:`AREA_LIGHT`): as given, else its default."""
+        value = getattr(self, name)
+        return AREA_LIGHT[name] if value is None else value
 
     def frame(self, grid_size_mm: tuple[float, float]) -> Frame:
         """The area light's frame: facing the centre of a grid ``grid_size_mm`` across (its
         ``target``) from ``azimuth_deg``/``elevation_deg``, as a view would."""
-        return frame(View(azimuth_deg=self.azimuth_deg, elevation_deg=self.elevation_deg, extent_mm=1.0), grid_size_mm)
+        return frame(View(azimuth_deg=self.area("azimuth_deg"), elevation_deg=self.area("elevation_deg"),
+                          extent_mm=1.0), grid_size_mm)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -308,8 +324,8 @@ class Scene:
         for i, v in enumerate(self.views):
             self._check_eye(i, v.camera())
         if self.lighting.kind == "area":
-            self._check_outside("lighting.distance_mm", self.lighting.distance_mm, "the light",
-                                self.lighting.frame(self.size_mm).back(self.lighting.distance_mm))
+            distance = self.lighting.area("distance_mm")
+            self._check_outside("lighting.distance_mm", distance, "the light", self.lighting.frame(self.size_mm).back(distance))
         tune = self.finetune
         if tune.height_gradient == "projective" and tune.color_iterations < tune.iterations and \
                 not any(v.projection == "perspective" for v in self.views):
