@@ -414,19 +414,26 @@ class _Prepared:
 PERSPECTIVE_BOX_ROWS = 4  # sub-pixel rows of a perspective box pixel, each box-averaged to first order
 
 
-@lru_cache(maxsize=64)
-def _prepare(view: View, grid_mm: tuple[float, float], step: Step, lateral_samples: int) -> _Prepared:
-    """Rays for one view (cached: they depend on the view and the grid's size only). A box step
-    integrates exactly along each orthographic pixel column, and to first order along each of
-    ``PERSPECTIVE_BOX_ROWS`` sub-rows of a perspective pixel; a straight-down orthographic view has
-    no vertical extent to integrate along, so there it averages square sub-samples of the hard step."""
-    if step.name != "box":
-        return _Prepared(rays(view, grid_mm), MODES[step.name], step.tau_mm)
+def box_sampling(view: View, lateral_samples: int) -> tuple[int, int, str]:
+    """How the ``box`` step samples a pixel of ``view``: sub-samples across and down, and the step
+    each traces. A box step integrates exactly along each orthographic pixel column, and to first
+    order along each of ``PERSPECTIVE_BOX_ROWS`` sub-rows of a perspective pixel; a straight-down
+    orthographic view has no vertical extent to integrate along, so there it averages square
+    sub-samples of the hard step."""
     if view.projection == "orthographic" and view.elevation_deg > 90.0 - STRAIGHT_DOWN_DEG:
         n = max(lateral_samples, 4)
-        return _Prepared(rays(view, grid_mm, lateral_samples=n, vertical_samples=n), MODES["hard"], 1.0)
-    rows = PERSPECTIVE_BOX_ROWS if view.projection == "perspective" else 1
-    return _Prepared(rays(view, grid_mm, lateral_samples=lateral_samples, vertical_samples=rows), MODES["box"], 1.0)
+        return n, n, "hard"
+    return lateral_samples, PERSPECTIVE_BOX_ROWS if view.projection == "perspective" else 1, "box"
+
+
+@lru_cache(maxsize=64)
+def _prepare(view: View, grid_mm: tuple[float, float], step: Step, lateral_samples: int) -> _Prepared:
+    """Rays for one view (cached: they depend on the view and the grid's size only), sampled as
+    :func:`box_sampling` says for the box step, one per pixel centre otherwise."""
+    if step.name != "box":
+        return _Prepared(rays(view, grid_mm), MODES[step.name], step.tau_mm)
+    across, down, mode = box_sampling(view, lateral_samples)
+    return _Prepared(rays(view, grid_mm, lateral_samples=across, vertical_samples=down), MODES[mode], 1.0)
 
 
 def _tape(threads: int, entries: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

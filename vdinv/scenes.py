@@ -20,6 +20,7 @@ bad values are rejected with the key's full name; image paths are relative to th
 from __future__ import annotations
 
 import hashlib
+import math
 import re
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -31,7 +32,7 @@ from vdinv.config import INTERNAL, from_mapping, read_toml, to_mapping
 from vdinv.design3d import HeightfieldProblem
 from vdinv.designs import MAX_HEIGHT_MM, MAX_PITCH_MM
 from vdinv.errors import InputError, check_array, check_choice, check_number
-from vdinv.heightfield import Canvas
+from vdinv.heightfield import Canvas, box_sampling
 from vdinv.losses import LOSSES
 from vdinv.materials import TIERS
 from vdinv.optimize import (INITS, PATTERN_INITS, RIDGE_ALONG, OptimizerSettings, RidgeLines, parse_config,
@@ -47,7 +48,8 @@ SEED_MAX = 2**32 - 1  # Mitsuba's sampler seeds are 32-bit
 HEIGHT_GRADIENTS = ("projective", "analytic")
 MAX_RADIANCE = 1e6  # only the light's shape matters (renders are divided by a white reference)
 MIN_LIGHT_MM = 0.01  # the smallest area light: a smaller one lights nothing next to the ambient term
-MAX_PIXELS = 2**24  # the views' pixels in all: the analytic renderer needs about 0.5 kB each (8 GiB here)
+MAX_PIXELS = 2**24  # the views' pixels in all
+MAX_RAYS = 2**27  # the box step's rays over the views' pixels: the analytic renderer needs about 64 bytes each (8 GiB)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -319,13 +321,21 @@ class Scene:
         self.ridge_lines()
         pixels = sum(v.camera().width * v.camera().height for v in self.views)
         if pixels > MAX_PIXELS:
-            raise InputError("views", f"{pixels} pixels in all; at most {MAX_PIXELS} (the analytic renderer needs "
-                                      "about 0.5 kB of memory per pixel): lower the resolutions")
+            raise InputError("views", f"{pixels} pixels in all; at most {MAX_PIXELS}: lower the resolutions")
+        cameras = [v.camera() for v in self.views]
+        traced = sum(c.width * c.height * math.prod(box_sampling(c, self.render.lateral_samples)[:2])
+                     for c in cameras)  # the box step's rays, the most any step traces
+        if traced > MAX_RAYS:
+            raise InputError("render.lateral_samples", f"{self.render.lateral_samples} gives the views' pixels "
+                                                       f"{traced} rays in all (the box step's); at most {MAX_RAYS} (the "
+                                                       "analytic renderer needs about 64 bytes of memory per ray): "
+                                                       "lower it or the resolutions")
         for i, v in enumerate(self.views):
             self._check_eye(i, v.camera())
         if self.lighting.kind == "area":
             distance = self.lighting.area("distance_mm")
-            self._check_outside("lighting.distance_mm", distance, "the light", self.lighting.frame(self.size_mm).back(distance))
+            self._check_outside("lighting.distance_mm", distance, "the light",
+                                self.lighting.frame(self.size_mm).back(distance))
         tune = self.finetune
         if tune.height_gradient == "projective" and tune.color_iterations < tune.iterations and \
                 not any(v.projection == "perspective" for v in self.views):
