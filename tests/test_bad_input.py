@@ -398,3 +398,14 @@ def test_a_design_of_another_grid_names_its_file(files, capsys, command):
     args = ["bounds", scene, "--design", other] if command == "bounds" else [command, other, scene, "--out", tmp / "o"]
     assert _run(args, capsys).endswith(f"{other}: pitch_mm: 0.25 mm, the scene's grid has 0.5 mm")
     assert not (tmp / "o").exists()
+
+
+def test_a_design_too_tall_to_fine_tune_names_its_file(files, capsys):
+    tmp, _ = files
+    scene = tmp / "scene.toml"
+    scene.write_text(SCENE)
+    tall = tmp / "tall.npz"
+    save(Design(np.full((4, 4), 1.5), np.full((4, 4, 3), 0.5), 0.5), tall)  # the scene allows 1 mm
+    assert f"error: {tall}: bars up to 1.5 mm, and fine-tuning keeps heights within" in _run(
+        ["finetune", tall, scene, "--out", tmp / "o"], capsys)
+    assert not (tmp / "o").exists()

@@ -216,11 +216,13 @@ def _png16_rgb(path, samples):
 
 
 def test_images_without_an_exact_decoding_are_refused_by_name(tmp_path):
-    """Pillow reads a 16-bit colour PNG as its high bytes and a float TIFF as black: both are
-    refused with what to give instead."""
+    """Pillow reads a 16-bit colour PNG as its high bytes, a float TIFF as black and a 32-bit
+    integer TIFF as levels beyond 16 bits: all are refused with what to give instead."""
     _png16_rgb(tmp_path / "deep.png", np.full((3, 4, 3), 40000, np.uint16))
     Image.fromarray(np.full((4, 5), 0.5, np.float32), mode="F").save(tmp_path / "float.tif")
-    for name, message in (("deep.png", "a 16-bit colour PNG"), ("float.tif", "F pixels have no sRGB encoding")):
+    Image.fromarray(np.array([[0, 1_000_000]], np.int32), mode="I").save(tmp_path / "wide.tif")
+    for name, message in (("deep.png", "a 16-bit colour PNG"), ("float.tif", "F pixels have no sRGB encoding"),
+                          ("wide.tif", "grey levels from 0 to 1e\\+06, not those of a 16-bit grey image")):
         with pytest.raises(InputError, match=f"^target.image: .*{name}: {message}"):
             target_image(TargetSpec(image=name), 4, 3, tmp_path, background=BLACK)
 
@@ -308,3 +310,17 @@ def test_an_exr_target_with_colours_above_its_alpha_is_refused(tmp_path):
         f.write(str(tmp_path / "straight.exr"))
     with pytest.raises(InputError, match=r"^target.image: .*straight.exr: colours above their alpha"):
         target_image(TargetSpec(image="straight.exr"), 1, 1, tmp_path, background=BLACK)
+
+
+def test_a_grey_exr_target_is_grey_and_one_without_colour_channels_is_refused_by_what_it_has(tmp_path):
+    import OpenEXR
+
+    grey = np.array([[0.25, 0.5]], np.float32)
+    write_exr(tmp_path / "grey.exr", grey)  # a single channel is written as Y
+    np.testing.assert_allclose(target_image(TargetSpec(image="grey.exr"), 2, 1, tmp_path, background=BLACK)[0],
+                               [[0.25] * 3, [0.5] * 3])
+    with OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION}, {"Z": grey}) as f:
+        f.write(str(tmp_path / "depth.exr"))
+    with pytest.raises(InputError, match="^target.image: .*depth.exr: an EXR needs R, G and B channels "
+                                         r"\(or Y alone\), and this one has Z"):
+        target_image(TargetSpec(image="depth.exr"), 2, 1, tmp_path, background=BLACK)

@@ -21,7 +21,8 @@ from vdinv.errors import InputError
 from vdinv.imaging import read_exr
 from vdinv.printers import load_printer
 from vdinv.run_stage import run
-from vdinv.scenes import load_scene
+from vdinv.scenes import ViewSpec, load_scene
+from vdinv.targets import TargetSpec
 from vdinv.sweep import (SUITE_STAGES, SweepSpec, backend, execute, finished, job_folder, load_sweep, main, override,
                          parse_scheduler, resolve, run_job, suite_spec)
 from vdinv.sweep_report import write_summary
@@ -152,6 +153,11 @@ def test_override_converts_and_checks_values(sweep_file):
     assert changed.views[1].elevation_deg == 30.0 and changed.views[0] == scene.views[0]
     assert override(scene, [("views.0.target", {"hex": "#ff0000"})]).views[0].target.hex == "#ff0000"
     assert override(scene, [("check.tier", "albedo")]).check.tier == "albedo"
+    whole = override(scene, [("views.1", {"elevation_deg": 30.0, "extent_mm": 9.0, "target": {"hex": "#0000ff"}})])
+    assert whole.views[1] == ViewSpec(elevation_deg=30.0, extent_mm=9.0, target=TargetSpec(hex="#0000ff"))
+    assert whole.views[0] == scene.views[0]  # a whole view replaced, its keys left out at their defaults
+    with pytest.raises(InputError, match="^views.2: views holds 2 tables: give an index below 2"):
+        override(scene, [("views.2", {"elevation_deg": 30.0})])
 
 
 def test_keys_checked_against_each_other_change_together(sweep_file):
@@ -276,7 +282,7 @@ def test_a_suite_takes_its_printer_profile_from_where_the_command_runs(tmp_path,
     (tmp_path / "here").mkdir()
     monkeypatch.chdir(tmp_path / "here")
     assert cli(["suite", str(tmp_path / "scenes"), "--printer", "mine.toml", "--out", str(tmp_path / "out")]) == 2
-    assert f"{(tmp_path / 'here' / 'mine.toml').resolve()}: file not found" in capsys.readouterr().err
+    assert f"error: --printer: {(tmp_path / 'here' / 'mine.toml').resolve()}: file not found" in capsys.readouterr().err
 
 
 def test_shipped_example_sweeps_resolve():

@@ -79,9 +79,11 @@ def _suite(args: argparse.Namespace) -> int:
         str(Path(args.printer).resolve()) if args.printer.endswith(".toml") else args.printer,)
     try:
         return _run_sweep(suite_spec(args.folder, printers=printers, stages=stages), args)
-    except InputError as err:  # the suite's flags stand for a sweep file's keys
-        flag = {"stages": "--stages", "printers": "--printer"}.get(err.field)
-        raise (err if flag is None else InputError(flag, err.message)) from None
+    except InputError as err:  # the suite's flags stand for a sweep file's keys (``printers: FILE: key`` too)
+        for key, flag in (("stages", "--stages"), ("printers", "--printer")):
+            if err.field == key or err.field.startswith(key + ":"):
+                raise InputError(flag + err.field[len(key):], err.message) from None
+        raise
 
 
 def _scene_file(path: str | None) -> Path:
@@ -218,8 +220,10 @@ def _finetune(args: argparse.Namespace) -> int:
     out = Path(args.out)
     design = _design_for(args.design, scene)
     _no_checkpoint(args, CHECKPOINT)
-    result = finetune(scene, design, _printer_of(args, scene), out, check_spp=spp,
-                      resume=args.resume)
+    try:
+        result = finetune(scene, design, _printer_of(args, scene), out, check_spp=spp, resume=args.resume)
+    except InputError as err:  # what is wrong with the design names its file
+        raise (InputError(str(_design_path(args.design)), err.message) if err.field == "design" else err) from None
     print("view  before mean dE00  after mean dE00  change")
     for v in result["views"]:
         b, a = v["before"]["mean"], v["after"]["mean"]

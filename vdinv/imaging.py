@@ -30,13 +30,14 @@ def write_exr(path: str | Path, image: np.ndarray, metadata: dict[str, str | int
 
 
 def read_exr(path: str | Path) -> np.ndarray:
-    """Linear RGB (h, w, 3) float64 from an EXR with an RGB layer or R, G, B channels."""
+    """Linear RGB (h, w, 3) float64 from an EXR (see :func:`read_exr_rgba`)."""
     return read_exr_rgba(path)[0]
 
 
 def read_exr_rgba(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
-    """Linear RGB (h, w, 3) float64 from an EXR with an RGB or RGBA layer or R, G, B channels, and
-    its alpha (h, w) if it has one (else ``None``). OpenEXR's colours are premultiplied by alpha."""
+    """Linear RGB (h, w, 3) float64 from an EXR with an RGB or RGBA layer, R, G, B channels or a Y
+    channel alone (grey), and its alpha (h, w) if it has one (else ``None``). OpenEXR's colours are
+    premultiplied by alpha."""
     import OpenEXR
 
     try:
@@ -47,8 +48,13 @@ def read_exr_rgba(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
             if "RGBA" in channels:
                 rgba = np.asarray(channels["RGBA"].pixels, dtype=np.float64)
                 return rgba[..., :3], rgba[..., 3]
-            rgb = np.stack([np.asarray(channels[c].pixels, dtype=np.float64) for c in "RGB"], -1)
-            return rgb, np.asarray(channels["A"].pixels, dtype=np.float64) if "A" in channels else None
+            alpha = np.asarray(channels["A"].pixels, dtype=np.float64) if "A" in channels else None
+            if "Y" in channels and not {"R", "G", "B"} & set(channels):  # luminance only: a grey image
+                return np.repeat(np.asarray(channels["Y"].pixels, dtype=np.float64)[..., None], 3, axis=-1), alpha
+            if not {"R", "G", "B"} <= set(channels):
+                raise InputError(str(path), f"an EXR needs R, G and B channels (or Y alone), and this one has "
+                                            f"{', '.join(sorted(channels)) or 'none'}")
+            return np.stack([np.asarray(channels[c].pixels, dtype=np.float64) for c in "RGB"], -1), alpha
     except (KeyError, RuntimeError, OSError) as err:
         raise InputError(str(path), f"cannot read RGB from this EXR ({err})") from None
 

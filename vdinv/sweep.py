@@ -195,6 +195,15 @@ def _is_table(value: Any) -> bool:
     return is_dataclass(value) or isinstance(value, tuple) and bool(value) and is_dataclass(value[0])
 
 
+def _index(tables: tuple, head: str, key: str, where: str) -> int:
+    """The index ``head`` of the array of tables ``tables`` (at ``where``), or :class:`InputError`
+    naming ``key``."""
+    if not head.isdigit() or head != str(int(head)) or int(head) >= len(tables):
+        raise InputError(key, f"{where[:-1]} holds {len(tables)} tables: give an index below {len(tables)}, "
+                              "then a key of that table, or a table as the value")
+    return int(head)
+
+
 def _set(obj: Any, parts: list[str], leaves: dict[str, Any], key: str, where: str) -> Any:
     """``obj`` with the keys ``leaves`` of the table at the dotted path ``parts`` (below ``where``)
     set to their values: every level above that table by :func:`dataclasses.replace`; the table's
@@ -202,11 +211,13 @@ def _set(obj: Any, parts: list[str], leaves: dict[str, Any], key: str, where: st
     converted (arrays to tuples, tables to dataclasses) and checked together, errors named by their
     full dotted key (``key``: the first one, for errors above the table)."""
     if isinstance(obj, tuple):
-        head = parts[0] if parts else ""
-        if not head.isdigit() or head != str(int(head)) or int(head) >= len(obj):
-            raise InputError(key, f"{where[:-1]} holds {len(obj)} tables: give an index below {len(obj)}, "
-                                  "then a key of that table")
-        i = int(head)
+        if not parts:  # whole tables by index ("views.0" = {...}), each rebuilt from its value alone
+            tables = list(obj)
+            for head, value in leaves.items():
+                i = _index(obj, head, where + head, where)
+                tables[i] = from_mapping(type(obj[i]), value, f"{where}{i}.")
+            return tuple(tables)
+        i = _index(obj, parts[0], key, where)
         return obj[:i] + (_set(obj[i], parts[1:], leaves, key, f"{where}{i}."),) + obj[i + 1:]
     for head in parts[:1] or leaves:
         if head not in _keys_of(obj):

@@ -156,8 +156,12 @@ def _read_image(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
             img = ImageOps.exif_transpose(img)  # a camera's JPEG shows as it is meant to stand
             alpha = None
             if img.mode.startswith("I"):  # 16-bit greyscale: 0 to 65535 (convert("RGB") would clip it at 255)
-                grey = np.clip(np.asarray(img, dtype=np.float64) / 65535.0, 0.0, 1.0)
-                encoded = np.repeat(grey[..., None], 3, axis=-1)
+                levels = np.asarray(img, dtype=np.float64)
+                if levels.min() < 0.0 or levels.max() > 65535.0:  # Pillow's "I" also holds 32-bit TIFFs
+                    raise InputError("target.image", f"{path}: grey levels from {levels.min():g} to {levels.max():g}, "
+                                                     "not those of a 16-bit grey image (0 to 65535); give an 8-bit "
+                                                     "or 16-bit image, or an EXR in linear light")
+                encoded = np.repeat(levels[..., None] / 65535.0, 3, axis=-1)
             elif {"A", "a"} & set(img.getbands()) or "transparency" in img.info:  # straight alpha once converted
                 rgba = np.asarray(img.convert("RGBA"), dtype=np.float64) / 255.0
                 encoded, alpha = rgba[..., :3], rgba[..., 3]
