@@ -152,13 +152,14 @@ def test_a_run_whose_scene_the_design_stage_refuses_makes_no_folder(files, capsy
 
 
 def test_the_rays_of_the_box_step_count_against_the_memory_budget(files, capsys):
-    """2048 x 1100 pixels are within the pixel budget, but 64 lateral samples trace 144 million rays."""
+    """2048 x 1100 pixels are within the pixel budget, but 64 lateral samples and the masks' 4 trace
+    153 million rays."""
     tmp, design = files
     scene = tmp / "scene.toml"
     scene.write_text(SCENE.replace("background = [0.0, 0.0, 0.0]", "background = [0.0, 0.0, 0.0]\nlateral_samples = 64")
                      .replace("resolution = [16, 16]", "resolution = [2048, 1100]"))
-    assert ("render.lateral_samples: 64 gives the views' pixels 144179200 rays in all (the box step's); at most "
-            "134217728" in _run(["predict", design, scene, "--out", tmp / "out"], capsys))
+    assert ("render.lateral_samples: 64 gives the views' pixels 153190400 rays in all (the box step's and the "
+            "coverage masks'); at most 134217728" in _run(["predict", design, scene, "--out", tmp / "out"], capsys))
     assert not (tmp / "out").exists()
 
 

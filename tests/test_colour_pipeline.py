@@ -269,8 +269,11 @@ def test_crop_fills_a_view_of_another_aspect_from_the_image_centre(tmp_path):
 def test_transparent_image_pixels_ask_for_the_background(tmp_path):
     """A PNG's straight alpha and an EXR's premultiplied one are composited over the scene's
     background in linear light, before resampling: a half-transparent white pixel over a blue
-    background is (0.5, 0.5, 1) whichever file holds it; a palette PNG's transparent index and a
-    2 x 2 block of opaque red and transparent pixels averaged into one pixel give the same."""
+    background is (0.5, 0.5, 1) whichever file holds it (a PNG, an EXR, a premultiplied grey TIFF);
+    the transparent level of a 16-bit grey PNG and index of a palette PNG show the background; a
+    2 x 2 block of opaque red and transparent pixels averaged into one pixel is half red, half blue."""
+    import struct
+
     import OpenEXR
 
     blue = (0.0, 0.0, 1.0)
@@ -287,6 +290,20 @@ def test_transparent_image_pixels_ask_for_the_background(tmp_path):
     exr = target_image(TargetSpec(image="a.exr"), 2, 1, tmp_path, background=blue)
     np.testing.assert_allclose(exr, png, atol=1e-7)
     np.testing.assert_allclose(read_exr(tmp_path / "a.exr"), premultiplied[..., :3])  # RGB readers keep the colours
+
+    deep = Image.fromarray(np.array([[65535, 7]], np.uint16))
+    deep.save(tmp_path / "g16.png", transparency=7)  # a 16-bit grey PNG's transparent level
+    np.testing.assert_allclose(target_image(TargetSpec(image="g16.png"), 2, 1, tmp_path, background=blue)[0],
+                               [[1.0, 1.0, 1.0], [0.0, 0.0, 1.0]], atol=1e-12)
+    Image.fromarray(np.array([[[128, 128], [90, 0]]], np.uint8), "LA").save(tmp_path / "la.tif")
+    tiff = bytearray((tmp_path / "la.tif").read_bytes())  # its ExtraSamples tag (338) from straight (2) to
+    at = tiff.find(struct.pack("<HHI", 338, 3, 1))  # premultiplied (1) alpha: Pillow reads it as mode La
+    tiff[at + 8:at + 10] = struct.pack("<H", 1)
+    (tmp_path / "la.tif").write_bytes(bytes(tiff))
+    with Image.open(tmp_path / "la.tif") as stored:
+        assert stored.mode == "La"
+    np.testing.assert_allclose(target_image(TargetSpec(image="la.tif"), 2, 1, tmp_path, background=blue)[0],
+                               [[alpha, alpha, 1.0], [0.0, 0.0, 1.0]], atol=1e-12)  # premultiplied 128 at 128: white
 
     palette = Image.fromarray(np.array([[0, 1]], np.uint8), "P")
     palette.putpalette([255, 0, 0, 0, 255, 0])
@@ -321,6 +338,9 @@ def test_a_grey_exr_target_is_grey_and_one_without_colour_channels_is_refused_by
                                [[0.25] * 3, [0.5] * 3])
     with OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION}, {"Z": grey}) as f:
         f.write(str(tmp_path / "depth.exr"))
-    with pytest.raises(InputError, match="^target.image: .*depth.exr: an EXR needs R, G and B channels "
-                                         r"\(or Y alone\), and this one has Z"):
-        target_image(TargetSpec(image="depth.exr"), 2, 1, tmp_path, background=BLACK)
+    with OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION}, {"Y": grey, "RY": grey, "BY": grey}) as f:
+        f.write(str(tmp_path / "chroma.exr"))  # luminance and chroma: not a grey image
+    for name, channels in (("depth.exr", "Z"), ("chroma.exr", "BY, RY, Y")):
+        with pytest.raises(InputError, match=f"^target.image: .*{name}: an EXR needs R, G and B channels "
+                                             rf"\(or Y alone, with or without A\), and this one has {channels}$"):
+            target_image(TargetSpec(image=name), 2, 1, tmp_path, background=BLACK)

@@ -412,6 +412,7 @@ class _Prepared:
 
 
 PERSPECTIVE_BOX_ROWS = 4  # sub-pixel rows of a perspective box pixel, each box-averaged to first order
+MASK_SAMPLES = 4  # sub-columns per pixel of the coverage masks (vdinv.predict_stage), whatever the scene renders with
 
 
 def box_sampling(view: View, lateral_samples: int) -> tuple[int, int, str]:
@@ -427,13 +428,19 @@ def box_sampling(view: View, lateral_samples: int) -> tuple[int, int, str]:
 
 
 @lru_cache(maxsize=64)
+def _rays(view: View, grid_mm: tuple[float, float], across: int, down: int) -> RayBundle:
+    """The rays of one view with ``across`` x ``down`` sub-samples per pixel (cached: they depend on
+    the view and the grid's size only, not on the step's temperature)."""
+    return rays(view, grid_mm, lateral_samples=across, vertical_samples=down)
+
+
 def _prepare(view: View, grid_mm: tuple[float, float], step: Step, lateral_samples: int) -> _Prepared:
-    """Rays for one view (cached: they depend on the view and the grid's size only), sampled as
-    :func:`box_sampling` says for the box step, one per pixel centre otherwise."""
+    """Rays for one view, sampled as :func:`box_sampling` says for the box step, one per pixel
+    centre otherwise, and the step mode and temperature the kernels take."""
     if step.name != "box":
-        return _Prepared(rays(view, grid_mm), MODES[step.name], step.tau_mm)
+        return _Prepared(_rays(view, grid_mm, 1, 1), MODES[step.name], step.tau_mm)
     across, down, mode = box_sampling(view, lateral_samples)
-    return _Prepared(rays(view, grid_mm, lateral_samples=across, vertical_samples=down), MODES[mode], 1.0)
+    return _Prepared(_rays(view, grid_mm, across, down), MODES[mode], 1.0)
 
 
 def _tape(threads: int, entries: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -49,11 +49,11 @@ def read_exr_rgba(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
                 rgba = np.asarray(channels["RGBA"].pixels, dtype=np.float64)
                 return rgba[..., :3], rgba[..., 3]
             alpha = np.asarray(channels["A"].pixels, dtype=np.float64) if "A" in channels else None
-            if "Y" in channels and not {"R", "G", "B"} & set(channels):  # luminance only: a grey image
+            if set(channels) in ({"Y"}, {"Y", "A"}):  # luminance alone: a grey image
                 return np.repeat(np.asarray(channels["Y"].pixels, dtype=np.float64)[..., None], 3, axis=-1), alpha
             if not {"R", "G", "B"} <= set(channels):
-                raise InputError(str(path), f"an EXR needs R, G and B channels (or Y alone), and this one has "
-                                            f"{', '.join(sorted(channels)) or 'none'}")
+                raise InputError(str(path), f"an EXR needs R, G and B channels (or Y alone, with or without A), and "
+                                            f"this one has {', '.join(sorted(channels)) or 'none'}")
             return np.stack([np.asarray(channels[c].pixels, dtype=np.float64) for c in "RGB"], -1), alpha
     except (KeyError, RuntimeError, OSError) as err:
         raise InputError(str(path), f"cannot read RGB from this EXR ({err})") from None

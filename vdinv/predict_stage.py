@@ -16,7 +16,7 @@ from vdinv.colorimetry import delta_e_2000, statistics
 from vdinv.design3d import HeightfieldProblem
 from vdinv.designs import Design
 from vdinv.errors import InputError
-from vdinv.heightfield import Canvas, face_colors, render_view
+from vdinv.heightfield import MASK_SAMPLES, Canvas, face_colors, render_view
 from vdinv.imaging import write_view
 from vdinv.io import withdraw, write_json
 from vdinv.scenes import Scene
@@ -31,9 +31,6 @@ def check_fits(design: Design, scene: Scene, name: str = "design") -> None:
         raise InputError(name, f"has {nx} x {ny} bars, the scene's grid is {scene.grid.nx} x {scene.grid.ny}")
     if not np.isclose(design.pitch_mm, scene.grid.pitch_mm):
         raise InputError(f"{name}: pitch_mm", f"{design.pitch_mm:g} mm, the scene's grid has {scene.grid.pitch_mm:g} mm")
-
-
-MASK_SAMPLES = 4  # sub-columns per pixel of the coverage estimate, whatever the scene renders with
 
 
 def object_masks(scene: Scene, heights: np.ndarray, base_depth_mm: float | None = None) -> list[np.ndarray]:

@@ -32,7 +32,7 @@ from vdinv.config import INTERNAL, from_mapping, read_toml, to_mapping
 from vdinv.design3d import HeightfieldProblem
 from vdinv.designs import MAX_HEIGHT_MM, MAX_PITCH_MM
 from vdinv.errors import InputError, check_array, check_choice, check_number
-from vdinv.heightfield import Canvas, box_sampling
+from vdinv.heightfield import MASK_SAMPLES, Canvas, box_sampling
 from vdinv.losses import LOSSES
 from vdinv.materials import TIERS
 from vdinv.optimize import (INITS, PATTERN_INITS, RIDGE_ALONG, OptimizerSettings, RidgeLines, parse_config,
@@ -49,7 +49,7 @@ HEIGHT_GRADIENTS = ("projective", "analytic")
 MAX_RADIANCE = 1e6  # only the light's shape matters (renders are divided by a white reference)
 MIN_LIGHT_MM = 0.01  # the smallest area light: a smaller one lights nothing next to the ambient term
 MAX_PIXELS = 2**24  # the views' pixels in all
-MAX_RAYS = 2**27  # the box step's rays over the views' pixels: the analytic renderer needs about 64 bytes each (8 GiB)
+MAX_RAYS = 2**27  # the box step's and the masks' rays over the views: the analytic renderer keeps 64 bytes each
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -322,14 +322,13 @@ class Scene:
         pixels = sum(v.camera().width * v.camera().height for v in self.views)
         if pixels > MAX_PIXELS:
             raise InputError("views", f"{pixels} pixels in all; at most {MAX_PIXELS}: lower the resolutions")
-        cameras = [v.camera() for v in self.views]
-        traced = sum(c.width * c.height * math.prod(box_sampling(c, self.render.lateral_samples)[:2])
-                     for c in cameras)  # the box step's rays, the most any step traces
+        traced = sum(c.width * c.height * math.prod(box_sampling(c, n)[:2]) for c in (v.camera() for v in self.views)
+                     for n in (self.render.lateral_samples, MASK_SAMPLES))  # the box step's and the masks' rays
         if traced > MAX_RAYS:
             raise InputError("render.lateral_samples", f"{self.render.lateral_samples} gives the views' pixels "
-                                                       f"{traced} rays in all (the box step's); at most {MAX_RAYS} (the "
-                                                       "analytic renderer needs about 64 bytes of memory per ray): "
-                                                       "lower it or the resolutions")
+                                                       f"{traced} rays in all (the box step's and the coverage "
+                                                       f"masks'); at most {MAX_RAYS} (the analytic renderer keeps "
+                                                       "about 64 bytes per ray): lower it or the resolutions")
         for i, v in enumerate(self.views):
             self._check_eye(i, v.camera())
         if self.lighting.kind == "area":

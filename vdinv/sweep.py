@@ -21,7 +21,9 @@ The jobs are the product scenes x printers x every axis (``tiers`` and ``seeds``
 ``check.tier`` and ``design.seed``); each is the staged run of its scene with the axes' values set
 (:func:`override`, the keys of one table together; a table given as a value replaces the scene's
 whole table, the keys it leaves out at their defaults, so ``"design.optimizer.steps"`` changes one
-key and ``"views.0.target" = [{hex = "#ff0000"}]`` a whole target). Every scene, key and value is checked when the sweep is resolved, before anything runs,
+key and ``"views.0.target" = [{hex = "#ff0000"}]`` a whole target; an area-light scene that sets the light's keys
+becomes an environment-lit one by ``"lighting" = [{kind = "environment"}]``, as those keys apply to area lights
+alone). Every scene, key and value is checked when the sweep is resolved, before anything runs,
 with the design stage's own checks of each job (:func:`vdinv.design_stage.prepare`: settings
 against each other and the grid, the start, the target images): :class:`InputError` names the key.
 

@@ -154,6 +154,8 @@ def _read_image(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
                 raise InputError("target.image", f"{path}: {img.mode} pixels have no sRGB encoding to decode; give "
                                                  "an 8-bit PNG or JPEG (sRGB), a 16-bit grey PNG, or an EXR (linear)")
             img = ImageOps.exif_transpose(img)  # a camera's JPEG shows as it is meant to stand
+            if img.mode == "La":  # premultiplied grey: Pillow converts it to nothing but straight LA
+                img = img.convert("LA")
             alpha = None
             if img.mode.startswith("I"):  # 16-bit greyscale: 0 to 65535 (convert("RGB") would clip it at 255)
                 levels = np.asarray(img, dtype=np.float64)
@@ -162,6 +164,8 @@ def _read_image(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
                                                      "not those of a 16-bit grey image (0 to 65535); give an 8-bit "
                                                      "or 16-bit image, or an EXR in linear light")
                 encoded = np.repeat(levels[..., None] / 65535.0, 3, axis=-1)
+                if "transparency" in img.info:  # the one grey level that is transparent
+                    alpha = (levels != img.info["transparency"]).astype(np.float64)
             elif {"A", "a"} & set(img.getbands()) or "transparency" in img.info:  # straight alpha once converted
                 rgba = np.asarray(img.convert("RGBA"), dtype=np.float64) / 255.0
                 encoded, alpha = rgba[..., :3], rgba[..., 3]

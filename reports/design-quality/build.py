@@ -111,12 +111,14 @@ def attaining_design(scene, work: Path) -> dict:
     faces = np.zeros((scene.grid.ny, n, 5, 3))
     faces[:, white] = 1.0
     faces[:, fins, 0], faces[:, fins, 1], faces[:, fins, 2] = grey, 1.0, 0.0
-    pair = replace(scene, views=tuple(replace(v, resolution=(v.resolution[0] * ATTAINING_FACTOR,
-                                                             v.resolution[1] * ATTAINING_FACTOR))
-                                      for v in scene.views[:2]))
-    metrics = predict(pair, Design(heights, faces[:, :, 0], scene.grid.pitch_mm, faces), work)
+    design = Design(heights, faces[:, :, 0], scene.grid.pitch_mm, faces)
+    means = []
+    for i, v in enumerate(scene.views[:2]):  # one at a time: both at once are more pixels than a scene takes
+        alone = replace(scene, views=(replace(v, resolution=(v.resolution[0] * ATTAINING_FACTOR,
+                                                             v.resolution[1] * ATTAINING_FACTOR)),))
+        means += view_means(predict(alone, design, work / f"view_{i}"))
     return {"fins_at_bars": fins.tolist(), "top_color": [round(float(x), 4) for x in grey],
-            "resolution_factor": ATTAINING_FACTOR, "view_means": view_means(metrics)}
+            "resolution_factor": ATTAINING_FACTOR, "view_means": means}
 
 
 def orthographic_counterpart(scene):
