@@ -200,28 +200,31 @@ def test_losses_mean_over_every_value_and_refuse_mixed_channel_counts():
         LOSSES["mse"]([images[0], images[1][:, :1]], [targets[0], targets[1][:, :1]])
 
 
-def _png16_rgb(path, samples):
-    """A 16-bit RGB PNG of ``samples`` (h, w, 3) uint16, which Pillow cannot write: the format's
-    signature, header, one zlib stream of unfiltered rows, and end (the PNG specification)."""
+def _png16(path, samples):
+    """A 16-bit PNG of ``samples`` (h, w, 3) uint16 (RGB) or (h, w, 2) (grey and alpha), which
+    Pillow cannot write: the format's signature, header, one zlib stream of unfiltered rows, and end
+    (the PNG specification)."""
     import struct
     import zlib
 
     def chunk(kind, data):
         return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
 
-    h, w, _ = samples.shape
+    h, w, channels = samples.shape
     rows = b"".join(b"\x00" + samples[y].astype(">u2").tobytes() for y in range(h))
-    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 16, 2, 0, 0, 0))
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 16, {3: 2, 2: 4}[channels], 0, 0, 0))
                      + chunk(b"IDAT", zlib.compress(rows)) + chunk(b"IEND", b""))
 
 
 def test_images_without_an_exact_decoding_are_refused_by_name(tmp_path):
     """Pillow reads a 16-bit colour PNG as its high bytes, a float TIFF as black and a 32-bit
     integer TIFF as levels beyond 16 bits: all are refused with what to give instead."""
-    _png16_rgb(tmp_path / "deep.png", np.full((3, 4, 3), 40000, np.uint16))
+    _png16(tmp_path / "deep.png", np.full((3, 4, 3), 40000, np.uint16))
+    _png16(tmp_path / "deep-grey.png", np.full((3, 4, 2), 40000, np.uint16))
     Image.fromarray(np.full((4, 5), 0.5, np.float32), mode="F").save(tmp_path / "float.tif")
     Image.fromarray(np.array([[0, 1_000_000]], np.int32), mode="I").save(tmp_path / "wide.tif")
-    for name, message in (("deep.png", "a 16-bit colour PNG"), ("float.tif", "F pixels have no sRGB encoding"),
+    for name, message in (("deep.png", "a 16-bit colour PNG"), ("deep-grey.png", "a 16-bit grey and alpha PNG"),
+                          ("float.tif", "F pixels have no sRGB encoding"),
                           ("wide.tif", "grey levels from 0 to 1e\\+06, not those of a 16-bit grey image")):
         with pytest.raises(InputError, match=f"^target.image: .*{name}: {message}"):
             target_image(TargetSpec(image=name), 4, 3, tmp_path, background=BLACK)

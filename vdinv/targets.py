@@ -147,8 +147,9 @@ def _read_image(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
 
     try:
         with Image.open(path) as img:
-            if _sixteen_bit_colour_png(path):
-                raise InputError("target.image", f"{path}: a 16-bit colour PNG, which Pillow reads as its high bytes "
+            kind = _sixteen_bit_png_kind(path)
+            if kind is not None:
+                raise InputError("target.image", f"{path}: a 16-bit {kind} PNG, which Pillow reads as its high bytes "
                                                  "only; give the image as an 8-bit PNG, or as an EXR in linear light")
             if img.mode not in DECODED_MODES:
                 raise InputError("target.image", f"{path}: {img.mode} pixels have no sRGB encoding to decode; give "
@@ -183,11 +184,15 @@ DECODED_MODES = {"1", "L", "LA", "La", "P", "PA", "RGB", "RGBA", "RGBa", "RGBX",
                  "I;16", "I;16L", "I;16B", "I;16N", "I"}
 
 
-def _sixteen_bit_colour_png(path: Path) -> bool:
-    """Whether ``path`` is a PNG of 16-bit RGB or RGBA samples (its header's bit depth and colour type)."""
+def _sixteen_bit_png_kind(path: Path) -> str | None:
+    """``"colour"``, ``"colour and alpha"`` or ``"grey and alpha"`` when ``path`` is a PNG of 16-bit
+    samples of that kind (its header's bit depth and colour type), which Pillow reads as 8 bits;
+    else ``None`` (16-bit grey alone Pillow reads whole)."""
     with open(path, "rb") as f:
         head = f.read(26)
-    return head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR" and head[24] == 16 and head[25] in (2, 6)
+    if len(head) < 26 or head[:8] != b"\x89PNG\r\n\x1a\n" or head[12:16] != b"IHDR" or head[24] != 16:
+        return None
+    return {2: "colour", 4: "grey and alpha", 6: "colour and alpha"}.get(head[25])
 
 
 def _resample(image: np.ndarray, width: int, height: int) -> np.ndarray:
