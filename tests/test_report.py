@@ -225,6 +225,11 @@ def test_a_folder_that_is_not_a_run_is_refused_by_name(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(InputError, match="empty.*config.json"):
         write_report(tmp_path / "empty")
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "config.json").write_text('{"key": "k", "seeds": {}}')  # some other tool's config.json
+    with pytest.raises(InputError, match=r"other/config.json: lacks command, scene, printer, versions: not the "
+                                         "config.json of a `vdinv run`"):
+        write_report(tmp_path / "other")
 
 
 def test_compare_writes_figure_and_tables(tmp_path):

@@ -99,6 +99,9 @@ def damaged(run_dir: Path, err: Exception) -> InputError:
                                     "remove the damaged stage's folder and rerun `vdinv run` with this --out")
 
 
+CONFIG_KEYS = ("key", "command", "scene", "printer", "versions", "seeds")  # what every run's config.json holds
+
+
 def _of_this_run(marker: dict | None, config: dict) -> bool:
     """Whether a stage's ``stage.json`` (``None`` when absent) holds the run's key (``config.json``'s)."""
     return marker is not None and marker.get("key") == config.get("key")
@@ -112,6 +115,10 @@ def load_run(run_dir: Path) -> Run:
     config = read_json(run_dir / "config.json")
     if config is None:
         raise InputError(str(run_dir), "not a run folder: it has no config.json (made by `vdinv run`)")
+    missing = [k for k in CONFIG_KEYS if k not in config]
+    if missing:
+        raise InputError(str(run_dir / "config.json"), f"lacks {', '.join(missing)}: not the config.json of a "
+                                                         "`vdinv run` (rerun it with this --out)")
     stages = {s: read_json(run_dir / s / "stage.json") for s in RUN_STAGES}
 
     def of(stage: str, relative: str, read=read_json):
