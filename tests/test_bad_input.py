@@ -262,6 +262,9 @@ def test_a_damaged_run_folder(tmp_path, capsys):
     (tmp_path / "config.json").write_text("[]")
     assert "expected a JSON object" in _run(["report", tmp_path], capsys)
     (tmp_path / "config.json").write_text(json.dumps({"scene": {}}))
+    assert "config.json: lacks key, command, printer, versions, seeds" in _run(["report", tmp_path], capsys)
+    (tmp_path / "config.json").write_text(json.dumps({k: {} for k in ("key", "command", "scene", "printer", "versions",
+                                                                      "seeds")}))
     assert "holds damaged or incomplete results" in _run(["report", tmp_path], capsys)
 
 
