@@ -2,6 +2,7 @@
 
 import dataclasses
 import io
+import json
 import re
 
 import numpy as np
@@ -69,7 +70,14 @@ def test_ply_round_trip(design, printer, mesh, tmp_path):
 
 
 def test_glb_round_trip_keeps_srgb8_face_colours(design, printer, mesh, tmp_path):
-    scene = trimesh.load(written(design, printer, "glb", tmp_path)["design.glb"], process=False)
+    path = written(design, printer, "glb", tmp_path)["design.glb"]
+    data = path.read_bytes()  # the GLB's JSON chunk: after the 12-byte header, its length, type and text
+    length = int.from_bytes(data[12:16], "little")
+    assert data[16:20] == b"JSON"
+    tree = json.loads(data[20:20 + length])
+    assert tree["samplers"] == [{"magFilter": 9728, "minFilter": 9728, "wrapS": 33071, "wrapT": 33071}]
+    assert tree["textures"] and all(t["sampler"] == 0 for t in tree["textures"])  # nearest texels, no mipmaps
+    scene = trimesh.load(path, process=False)
     (geom,) = scene.geometry.values()
     image = np.asarray(geom.visual.material.baseColorTexture.convert("RGB"))
     for corner in range(3):  # every corner of a triangle reads its face's colour

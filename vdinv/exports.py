@@ -16,7 +16,7 @@ Colour encodings, as each format expects:
 - VRML 2.0 (``design.wrl``): one ``Color`` per face, sRGB-encoded floats ``n / 255``, the display
   values Stratasys software reads;
 - GLB (glTF 2.0): the same atlas as the base colour texture of a matte material (glTF reads base
-  colour textures as sRGB-encoded), the mesh unwelded (three vertices per triangle) so that each
+  colour textures as sRGB-encoded) with a nearest-texel sampler and no mipmaps, the mesh unwelded (three vertices per triangle) so that each
   triangle takes its own colour; coordinates in metres, +y up (the design's +z), its -y towards +z.
 
 Texture atlases hold one block of :data:`TEXEL_BLOCK` x :data:`TEXEL_BLOCK` texels per distinct
@@ -248,7 +248,19 @@ def _glb(mesh: BarMesh, printer: Printer, out: Path, stage) -> tuple[Path, ...]:
     material = PBRMaterial(baseColorTexture=Image.fromarray(atlas.image), metallicFactor=0.0, roughnessFactor=1.0)
     visual = TextureVisuals(uv=np.repeat(atlas.uv[atlas.index], 3, axis=0), material=material)
     tm = trimesh.Trimesh(vertices, faces, visual=visual, process=False)
-    return (_bytes(stage, out / "design.glb", tm.export(file_type="glb")),)
+    return (_bytes(stage, out / "design.glb", tm.export(file_type="glb", tree_postprocessor=_nearest_sampler)),)
+
+
+GL_NEAREST, GL_CLAMP_TO_EDGE = 9728, 33071  # glTF sampler enums (OpenGL's)
+
+
+def _nearest_sampler(tree: dict) -> None:
+    """Give every texture of a glTF ``tree`` (in place) a nearest-texel sampler without mipmaps,
+    clamped at the edges: a viewer then shows each face's texel as it is, at any distance."""
+    tree["samplers"] = [{"magFilter": GL_NEAREST, "minFilter": GL_NEAREST, "wrapS": GL_CLAMP_TO_EDGE,
+                         "wrapT": GL_CLAMP_TO_EDGE}]
+    for texture in tree.get("textures", []):
+        texture["sampler"] = 0
 
 
 WRITERS = {"3mf": _3mf, "obj": _obj, "wrl": _wrl, "ply": _ply, "glb": _glb}
