@@ -1,9 +1,10 @@
 """How much signal fine-tuning's two height gradients carry on a real design, and what they cost.
 
-    python bench/height_gradients.py [--spp 8 32 128] [--design DESIGN.npz] [--json] [--lower-ridges [--fd-spp 256]]
+    python bench/height_gradients.py [--spp 8 32 128] [--scene SCENE.toml] [--design DESIGN.npz] [--json]
+                                     [--lower-ridges [--fd-spp 256]]
 
-On the Figure 1 scene (PolyJet profile, surface tier) and its analytic design (``--design``, or
-designed here by the scene's own ``[design]`` run, about 45 s), each ``spp`` takes two
+On the Figure 1 scene (or ``--scene``; PolyJet profile, surface tier) and its analytic design
+(``--design``, or designed here by the scene's own ``[design]`` run, about 45 s for Figure 1), each ``spp`` takes two
 fine-tuning steps with independent seeds, at the design's own colours. Each step gives the height
 gradient of Mitsuba's ``direct_projective`` (``finetune.height_gradient = "projective"``) and the
 one through the analytic model's visibility Jacobian from the same image gradients (``"analytic"``).
@@ -17,7 +18,8 @@ Reported per ``spp``:
   the projective pass is timed as a step with heights less the colour step of the same seed, so at
   8 spp, where the two are close, noise moves it most.
 
-``--lower-ridges`` instead compares, along the direction that lowers every bar taller than 3 mm,
+``--lower-ridges`` instead compares, along the direction that lowers every bar taller than 3/4 of
+``grid.max_height_mm`` (3 mm on Figure 1),
 central differences of the loss (+-0.1 mm, ``--fd-spp`` samples per pixel, default 256, two seeds)
 with the derivative each estimator gives at the first ``spp`` (two seeds), each row printed as it
 is measured: the analytic Jacobian, ``direct_projective`` as fine-tuning
@@ -59,7 +61,7 @@ def lower_ridges(scene, printer, d, colors, white, spp: int, fd_spp: int) -> Ite
     from vdinv.mitsuba_env import mitsuba
 
     mi = mitsuba()
-    u = -(d.heights > 3.0).astype(float)
+    u = -(d.heights > 0.75 * scene.grid.max_height_mm).astype(float)
     fine = DifferentiableScene(scene, printer, spp=fd_spp, white=white, loss=scene.finetune.loss)
     eps = 0.1
     fd = [(fine.step(d.heights + eps * u, colors, s, with_heights=False).loss
@@ -89,12 +91,14 @@ def main() -> None:
     p.add_argument("--spp", type=int, nargs="+", default=[8, 32, 128],
                    help="samples per pixel of the steps compared, one row each (with --lower-ridges: the first)")
     p.add_argument("--fd-spp", type=int, default=256, help="samples per pixel of --lower-ridges' central differences")
+    p.add_argument("--scene", type=Path, default=ROOT / "scenes" / "figure1-rgb.toml",
+                   help="scene file (default: Figure 1)")
     p.add_argument("--design", type=Path, default=None, help="design.npz (default: design the scene here)")
     p.add_argument("--json", action="store_true", help="one JSON object per spp")
     p.add_argument("--lower-ridges", action="store_true",
                    help="compare the estimators with central differences along 'lower the ridges' instead")
     args = p.parse_args()
-    scene = load_scene(ROOT / "scenes" / "figure1-rgb.toml")
+    scene = load_scene(args.scene)
     printer = load_printer(PRINTER)
     work = Path(tempfile.mkdtemp(prefix="vdinv-height-grads-"))
     d = load(args.design) if args.design else run_design(scene, work / "design", progress=False)[0]

@@ -36,6 +36,56 @@ def test_benches_run_and_check_their_baselines(args):
             assert r["gradient_median_relative_difference"] < 1e-6 and r["loss_relative_difference"] < 1e-12
 
 
+TINY_PERSPECTIVE = """
+name = "tiny-perspective"
+[grid]
+nx = 6
+ny = 6
+pitch_mm = 1.0
+max_height_mm = 2.0
+colors = "faces"
+[design]
+config = "clamp"
+init = "random"
+[design.optimizer]
+steps = 3
+[check]
+spp = 4
+[finetune]
+spp = 2
+loss = "mse"
+""" + "".join(f"""
+[[views]]
+azimuth_deg = {azimuth}
+elevation_deg = 45.0
+projection = "perspective"
+distance_mm = 40.0
+fov_deg = 20.0
+resolution = [16, 16]
+target = {{ color = [0.2, 0.5, 0.3] }}
+""" for azimuth in (0.0, 90.0))
+
+
+def test_height_gradients_bench_compares_both_estimators(tmp_path):
+    scene = tmp_path / "tiny.toml"
+    scene.write_text(TINY_PERSPECTIVE)
+    (row,) = rows("height_gradients.py", "--scene", str(scene), "--spp", "2")
+    assert {"spp", "agreement_projective", "agreement_analytic", "projective_vs_analytic", "s_colour_step",
+            "ratio_projective", "ratio_analytic"} <= set(row)
+    assert all(-1.0 <= row[k] <= 1.0 for k in ("agreement_projective", "agreement_analytic", "projective_vs_analytic"))
+    assert row["s_colour_step"] > 0
+
+
+@pytest.mark.slow
+def test_height_gradients_bench_lowers_the_ridges(tmp_path):
+    scene = tmp_path / "tiny.toml"
+    scene.write_text(TINY_PERSPECTIVE)
+    found = rows("height_gradients.py", "--scene", str(scene), "--spp", "2", "--lower-ridges", "--fd-spp", "4")
+    assert [r["estimator"] for r in found][:2] == ["central differences (4 spp)",
+                                                   "direct_projective (sppi = 0, fine-tuning's)"]
+    assert all(len(r["along"]) == 2 for r in found)
+
+
 @pytest.mark.slow
 def test_mitsuba_tiers_bench_runs():
     found = rows("mitsuba_tiers.py", "--spp", "1", "--repeats", "1")
