@@ -103,3 +103,26 @@ def test_top_conflict_bound():
     assert top_conflict_bound(("black", "green"), setup) == pytest.approx(1.5 / (2 * 512 * 3))
     assert top_conflict_bound(("red", "random"), setup) is None
     assert min(v for v in SEED_TABLE[("black", "green")] if v is not None) < top_conflict_bound(("black", "green"), setup)
+
+
+def test_a_report_stopped_half_way_leaves_no_report_of_another_setup(tmp_path, monkeypatch):
+    """The earlier report goes first (``ablation.json``, its page and every row figure) and the new
+    ``ablation.json`` is written last: stopped in its second figure, the folder holds no report."""
+    import vdinv.ablation_report as ablation_report
+
+    for name in ("ablation.json", "ablation.md", "row_0_black-green.png", "row_4_random-stripes.png"):
+        (tmp_path / name).write_text("an earlier setup's")
+    drawn = []
+
+    def second_fails(path, *args):
+        if drawn:
+            raise KeyboardInterrupt
+        drawn.append(path)
+        path.write_text("new")
+
+    monkeypatch.setattr(ablation_report, "row_figure", second_fails)
+    monkeypatch.setattr(ablation_report, "best_of_row", lambda results, row: None)
+    with pytest.raises(KeyboardInterrupt):
+        ablation_report.write_report(tmp_path, AblationSetup(), [], "test")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["row_0_black-green.png"]  # the new one, alone
+    assert (tmp_path / "row_0_black-green.png").read_text() == "new"

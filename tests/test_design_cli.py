@@ -120,6 +120,18 @@ def test_interrupted_design_resumes_to_the_same_result(colors, printer, tmp_path
             np.testing.assert_array_equal(wa["weights"], wb["weights"])
 
 
+def test_a_design_stopped_before_its_first_checkpoint_leaves_no_earlier_design(tmp_path, monkeypatch, capsys):
+    """A second design into the same folder, of another scene, stopped at once: the first run's
+    design, history and metrics are gone, so no command reads them as this scene's."""
+    out = tmp_path / "out"
+    assert main(["design", str(write_scene(tmp_path / "a.toml", "bar")), "--out", str(out)]) == 0
+    design_interrupted(monkeypatch, [write_scene(tmp_path / "b.toml", "faces"), "--out", out])
+    assert not any((out / name).exists() for name in ("design.npz", "history.json", "metrics.json"))
+    capsys.readouterr()
+    assert main(["check", str(out), str(tmp_path / "b.toml"), "--out", str(tmp_path / "c")]) == 2
+    assert "design.npz" in capsys.readouterr().err
+
+
 def test_resume_refuses_another_scenes_checkpoint(scene_file, tmp_path, capsys, monkeypatch):
     out = tmp_path / "out"
     design_interrupted(monkeypatch, [scene_file, "--out", out])

@@ -329,3 +329,26 @@ def test_projective_heights_with_no_silhouette_in_view_give_no_gradient(tmp_path
     save(Design(np.zeros((1, 1)), np.full((1, 1, 3), 0.5), 1.0), tmp_path / "flat.npz")
     assert main(["finetune", str(tmp_path / "flat.npz"), str(path), "--out", str(tmp_path / "out")]) == 0
     assert load(tmp_path / "out" / "design.npz").heights[0, 0] == 0.0
+
+
+def test_a_fine_tuning_stopped_at_its_start_leaves_no_earlier_result(tmp_path, monkeypatch):
+    """A fresh fine-tuning into a folder that holds an earlier one's results, stopped in its first
+    check: the earlier summary and its check of the refined design are gone (compare and report
+    read them), not left beside the new run's files."""
+    import vdinv.check_stage
+
+    scene_file, design = _gloss(tmp_path, iterations=2)
+    out = tmp_path / "ft"
+    (out / "after").mkdir(parents=True)
+    (out / "after" / "check.json").write_text('{"views": []}')
+    (out / "finetune.json").write_text('{"views": []}')
+
+    def stopped(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(vdinv.check_stage, "check", stopped)
+    from vdinv.scenes import load_scene
+
+    with pytest.raises(KeyboardInterrupt):
+        finetune(load_scene(scene_file), load(design), load_printer("polyjet-j850"), out, progress=False)
+    assert not (out / "after" / "check.json").exists() and not (out / "finetune.json").exists()

@@ -484,3 +484,53 @@ def test_an_axis_that_only_differs_from_scene_to_scene_is_not_one():
     records = [{"scene": "a", "overrides": {}, "printer": "p1"}, {"scene": "b", "overrides": {}, "printer": "p2"}]
     assert varying_axes(records) == []
     assert varying_axes(records + [{"scene": "a", "overrides": {}, "printer": "p2"}]) == ["printer"]
+
+
+def test_a_new_sweep_withdraws_the_whole_summary_of_the_last(tmp_path):
+    from vdinv.sweep_report import withdraw_summary
+
+    names = ("summary.json", "summary.md", "index.html", "heatmap_mean.png", "notes.txt")
+    for name in names:
+        (tmp_path / name).write_text("the last sweep's")
+    withdraw_summary(tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]  # what is not the summary stays
+
+
+DRIVER = """
+import time
+from vdinv.sweep import backend
+with backend(2) as where:
+    pool = where.new_executor()
+    futures = [pool.submit(time.sleep, 600) for _ in range(2)]  # both workers busy
+    while len(pool._processes) < 2:
+        time.sleep(0.1)
+    print(" ".join(map(str, pool._processes)), flush=True)
+    time.sleep(600)
+"""
+
+
+def test_local_workers_end_when_their_driver_is_killed(tmp_path):
+    """A driver killed with SIGKILL (no handler runs) leaves no worker behind: each notices that its
+    parent has gone within PARENT_POLL_S and exits, instead of finishing its jobs orphaned."""
+    driver = subprocess.Popen([sys.executable, "-c", DRIVER], stdout=subprocess.PIPE, text=True)
+    workers = [int(p) for p in driver.stdout.readline().split()]
+    assert len(workers) == 2
+    driver.kill()
+    driver.wait()
+    deadline = time.monotonic() + 20 * sweep_module.PARENT_POLL_S
+    alive = workers
+    while alive and time.monotonic() < deadline:
+        time.sleep(0.2)
+        alive = [p for p in workers if _running(p)]
+    for p in alive:  # do not leave them to the rest of the suite
+        os.kill(p, signal.SIGKILL)
+    assert not alive, f"workers {alive} outlived their driver"
+
+
+def _running(pid: int) -> bool:
+    """Whether process ``pid`` exists and is not a zombie."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False

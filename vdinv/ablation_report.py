@@ -13,7 +13,7 @@ import numpy as np
 
 from vdinv.ablation import CONFIGS, ROWS, SEED_TABLE, AblationSetup, CellResult, row_problem, top_conflict_bound
 from vdinv.config import to_mapping
-from vdinv.io import atomic_write, write_json, write_text
+from vdinv.io import atomic_write, withdraw, write_json, write_text
 from vdinv.optimize import INITS
 from vdinv.steps import Step
 from vdinv.strips import render
@@ -171,13 +171,21 @@ def _column_text(results: list[CellResult]) -> str:
     return "\n".join(text)
 
 
+def withdraw_report(out: Path) -> None:
+    """Remove an earlier report from ``out`` (``ablation.json`` first), so that a run stopped
+    half-way leaves no report of another setup beside its cells."""
+    withdraw(Path(out) / "ablation.json", "ablation.md", "row_*.png")
+
+
 def write_report(out: Path, setup: AblationSetup, results: list[CellResult], command: str) -> None:
-    """``ablation.json``, one ``row_{i}_{left}-{right}.png`` per row and ``ablation.md`` in ``out``."""
+    """One ``row_{i}_{left}-{right}.png`` per row, ``ablation.md`` and, last, ``ablation.json`` in
+    ``out``, after the earlier report is withdrawn."""
     out.mkdir(parents=True, exist_ok=True)
+    withdraw_report(out)
     figures = {}
     for i, row in enumerate(ROWS):
         name = f"row_{i}_{row[0]}-{row[1]}.png"
         row_figure(out / name, setup, best_of_row(results, row))
         figures[row] = name
-    write_json(out / "ablation.json", [r.record for r in results])
     write_text(out / "ablation.md", markdown(setup, results, figures, command))
+    write_json(out / "ablation.json", [r.record for r in results])

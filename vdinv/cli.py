@@ -32,7 +32,7 @@ def _ablation(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from vdinv.ablation import AblationSetup, cells, load_setup, run_grid
-    from vdinv.ablation_report import write_report
+    from vdinv.ablation_report import withdraw_report, write_report
     from vdinv.sweep import POOL_RESTARTS, backend
 
     setup = load_setup(args.setup) if args.setup else AblationSetup()
@@ -45,6 +45,7 @@ def _ablation(args: argparse.Namespace) -> int:
             serial = args.workers == 1 and args.scheduler is None
             if not serial:
                 print(f"ablation: on {where.description}", file=sys.stderr)
+            withdraw_report(out)  # the cells may be another setup's: no report until this one's is written
             results = run_grid(setup, cache=out / "cells", new_executor=None if serial else where.new_executor,
                                restarts=POOL_RESTARTS, progress=bar)
     except BrokenExecutor:

@@ -142,7 +142,7 @@ def design(scene: Scene, out: Path, *, resume: bool = False, steps: int | None =
     ckpt_path = out / CHECKPOINT
     start = _load_checkpoint(ckpt_path, key, settings, (h0, c0), refine) if resume else None
     out.mkdir(parents=True, exist_ok=True)
-    withdraw(out / "metrics.json")
+    withdraw(out / "metrics.json", "design.npz", "history.json", "palette_weights.npz")  # an earlier run's design
     write_json(out / "scene.json", to_mapping(scene))
     with tqdm(total=settings.steps, initial=start.step if start else 0, desc=f"design {scene.name}", unit="step",
               disable=not progress) as bar:
@@ -155,11 +155,8 @@ def design(scene: Scene, out: Path, *, resume: bool = False, steps: int | None =
     faces = colors if colors.ndim == 4 else None
     result_design = Design(heights, colors[:, :, 0] if faces is not None else colors, scene.grid.pitch_mm, faces)
     save(result_design, out / "design.npz")
-    weights_path = out / "palette_weights.npz"
-    if printer is None:
-        weights_path.unlink(missing_ok=True)  # a former gamut-mode run's, no longer this design's
-    else:
-        _save_weights(weights_path, mix_weights(result.color_vars), printer)
+    if printer is not None:  # (a former gamut-mode run's weights went with its design, above)
+        _save_weights(out / "palette_weights.npz", mix_weights(result.color_vars), printer)
     write_json(out / "history.json", {"loss": result.loss_history.tolist(), "loss_name": scene.design.loss,
                                       "accepted_perturbations": result.accepted_perturbations})
     metrics = predict(scene, result_design, out, problem=problem)

@@ -141,7 +141,7 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
         raise InputError("design", f"bars up to {design.heights.max():.4g} mm, and fine-tuning keeps heights within "
                                    f"the scene's grid.max_height_mm ({scene.grid.max_height_mm:g} mm): design it for "
                                    "this scene")
-    withdraw(out / "finetune.json")
+    withdraw(out / "finetune.json", "after/check.json")  # an earlier run's check of its refined design too
     spec = scene.finetune
     started = time.perf_counter()
     settings = settings_for(scene, tier=DIFFERENTIABLE_TIER, spp=check_spp)

@@ -76,6 +76,7 @@ import re
 import resource
 import socket
 import sys
+import threading
 import time
 import traceback
 from collections import Counter
@@ -389,6 +390,21 @@ def parse_scheduler(text: str) -> tuple[str, str | int]:
     raise InputError("--scheduler", f"expected {SCHEDULER_FORMS}, got {text!r}")
 
 
+PARENT_POLL_S = 1.0  # how often a local worker looks for its driver
+
+
+def exit_with_parent(parent: int) -> None:
+    """A local pool worker's initializer: a daemon thread ends the worker once its driver process
+    ``parent`` has gone (killed with SIGKILL, which no handler sees), instead of leaving it to finish
+    its jobs orphaned and then wait forever, writing beside a rerun."""
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(PARENT_POLL_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
 @contextmanager
 def backend(workers: int, scheduler: str | None = None) -> Iterator[Backend]:
     """The executor factory of the command line's ``--workers N`` and ``--scheduler ADDRESS``:
@@ -398,7 +414,8 @@ def backend(workers: int, scheduler: str | None = None) -> Iterator[Backend]:
     if scheduler is None:
         n = int(check_number("--workers", workers, 1, MAX_WORKERS, integer=True))
         context = multiprocessing.get_context("spawn")
-        yield Backend(lambda: ProcessPoolExecutor(n, mp_context=context),
+        yield Backend(lambda: ProcessPoolExecutor(n, mp_context=context, initializer=exit_with_parent,
+                                                  initargs=(os.getpid(),)),
                       f"{n} local worker process{'es' if n > 1 else ''}")
         return
     kind, arg = parse_scheduler(scheduler)

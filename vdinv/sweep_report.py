@@ -136,9 +136,10 @@ def _intro(records: list[dict], command: str, seconds: float, backend: str) -> l
 
 
 def withdraw_summary(out: Path) -> None:
-    """Remove a previous sweep's ``summary.json`` and heat maps from ``out`` before jobs run, so
-    that a sweep stopped half-way leaves no summary of another one."""
-    withdraw(Path(out) / "summary.json", "heatmap_*.png")
+    """Remove a previous sweep's summary (``summary.json`` first, then ``summary.md``, ``index.html``
+    and the heat maps) from ``out`` before jobs run, so that a sweep stopped half-way leaves no
+    summary of another one."""
+    withdraw(Path(out) / "summary.json", "summary.md", "index.html", "heatmap_*.png")
 
 
 def write_summary(out: Path, records: list[dict], *, command: str, seconds: float, backend: str) -> None:
