@@ -39,7 +39,7 @@ Output ``DIR``:
   ``stage.json`` markers. ``error.txt`` holds a failed job's traceback (removed when it succeeds),
   ``started`` marks a job that a local worker is running.
 - ``summary.json``, ``summary.md``, ``index.html`` and the heat maps (:mod:`vdinv.sweep_report`);
-  the previous sweep's ``summary.json`` is withdrawn before any job runs.
+  the previous sweep's summary (all of these) is withdrawn before any job runs.
 
 Record (one per job, in ``summary.json``)::
 
