@@ -182,3 +182,16 @@ def test_a_stage_counts_as_done_only_while_its_outputs_are_there_and_readable(tm
         (folder / name).write_bytes(b"")
     (folder / "check.json").write_text('{"views": []}')
     assert not _done(folder, "k", "check", 2)  # a check.json without its views
+
+
+def test_a_second_run_into_a_folder_in_use_is_refused(scene_file, tmp_path, capsys):
+    """While one process holds a run folder (its lock), a second run into it is refused before it
+    writes anything; the lock goes with the first run."""
+    from vdinv.io import folder_lock
+
+    out = tmp_path / "out"
+    with folder_lock(out, "vdinv run"):  # as a run in another process holds it
+        assert main(["run", str(scene_file), "--printer", "fdm-4color", "--out", str(out)]) == 2
+        assert f"{out}: another vdinv run is writing into this folder now" in capsys.readouterr().err
+        assert sorted(p.name for p in out.iterdir()) == [".vdinv.lock"]
+    assert main(["run", str(scene_file), "--printer", "fdm-4color", "--out", str(out)]) == 0  # the lock released

@@ -96,6 +96,27 @@ def withdraw(summary: str | Path, *stale: str) -> None:
             old.unlink()
 
 
+LOCK_FILE = ".vdinv.lock"  # in a folder that one command at a time writes into
+
+
+@contextmanager
+def folder_lock(folder: Path, what: str) -> Iterator[None]:
+    """Hold an exclusive lock on ``folder`` (made if missing) while the block runs; the system
+    releases it when the process ends, however it ends. Another process holding it is an
+    :class:`InputError` naming the folder: ``what`` (a command) is writing there."""
+    import fcntl
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / LOCK_FILE, "a") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise InputError(str(folder), f"another {what} is writing into this folder now: wait until it ends, "
+                                          "or give another --out") from None
+        yield
+
+
 def existing_file(path: str | Path) -> Path:
     """``path``, or an :class:`InputError` naming it when it is missing or not a file (checked
     before readers such as OpenEXR's, which print a line of their own for a missing file)."""
