@@ -439,7 +439,7 @@ def test_damaged_jobs_are_redone_failures_recorded_complete_jobs_skipped(dask_ru
     assert main(base, out, workers=1, scheduler=None, command="test") == 0  # the failures left out: all complete
     assert statuses(json.loads((out / "summary.json").read_text())["jobs"]) == ["skipped"] * 4
     summary = {p: p.read_bytes() for p in out.iterdir() if p.is_file()}
-    for workers, scheduler, flag in ((0, None, "--workers"), (1, "local:0", "--scheduler")):  # refused, the summary kept
+    for workers, scheduler, flag in ((0, None, "--workers"), (1, "local:0", "--scheduler")):  # refused; summary kept
         with pytest.raises(InputError, match=flag):
             main(base, out, workers=workers, scheduler=scheduler, command="test")
         assert {p: p.read_bytes() for p in out.iterdir() if p.is_file()} == summary

@@ -47,7 +47,7 @@ CONFIGS = ("plain", "barrier", "clamp", "subdivide+barrier", "subdivide+clamp", 
 SOLID = {"black": (0.0, 0.0, 0.0), "green": (0.0, 1.0, 0.0), "red": (1.0, 0.0, 0.0)}
 MAX_STRIPS = 4096  # as many as a 3D grid's bars along one axis
 MAX_RAYS = 65_536  # rays per camera
-MAX_RAY_STRIPS = 2**24  # rays times strips: the strip model's arrays of every ray's breakpoints (about 3 GiB at the cap)
+MAX_RAY_STRIPS = 2**24  # rays times strips: the strip model's arrays of every ray's breakpoints (3 GiB at the cap)
 
 # The seed's Figure 5 as read in shared/design/seed-ablation.md: per row, 7 uniform-init then
 # 7 random-init values in CONFIGS order; None where the source lost the cell.

@@ -16,8 +16,9 @@ Colour encodings, as each format expects:
 - VRML 2.0 (``design.wrl``): one ``Color`` per face, sRGB-encoded floats ``n / 255``, the display
   values Stratasys software reads;
 - GLB (glTF 2.0): the same atlas as the base colour texture of a matte material (glTF reads base
-  colour textures as sRGB-encoded) with a nearest-texel sampler and no mipmaps, the mesh unwelded (three vertices per triangle) so that each
-  triangle takes its own colour; coordinates in metres, +y up (the design's +z), its -y towards +z.
+  colour textures as sRGB-encoded) with a nearest-texel sampler and no mipmaps, the mesh unwelded
+  (three vertices per triangle) so that each triangle takes its own colour; coordinates in metres,
+  +y up (the design's +z), its -y towards +z.
 
 Texture atlases hold one block of :data:`TEXEL_BLOCK` x :data:`TEXEL_BLOCK` texels per distinct
 8-bit colour; all three corners of a triangle take the texture coordinates of its colour's centre

@@ -90,9 +90,8 @@ def _previous(out: Path) -> tuple[str, str] | None:
         return None
 
 
-def _refuse_another_scene(out: Path, scene: Scene) -> None:
-    """An :class:`InputError` when ``out`` is the run folder of another scene."""
-    previous = _previous(out)
+def _refuse_another_scene(out: Path, scene: Scene, previous: tuple[str, str] | None) -> None:
+    """An :class:`InputError` when ``out`` is the run folder (its :func:`_previous` run) of another scene."""
     if previous is not None and previous[0] != scene.name:
         raise InputError("--out", f"{out} holds the run of scene {previous[0]!r} ({out / 'config.json'}), not of "
                                   f"{scene.name!r}; give another folder, or remove that one")
@@ -101,8 +100,8 @@ def _refuse_another_scene(out: Path, scene: Scene) -> None:
 def _claim(out: Path, scene: Scene, key: str, log: _Log) -> None:
     """Makes ``out`` this run's folder: refuses the run folder of another scene, and removes the
     stage folders of an earlier run of this scene with another key."""
-    _refuse_another_scene(out, scene)
     previous = _previous(out)
+    _refuse_another_scene(out, scene, previous)
     if previous is not None and previous[1] != key:
         _withdraw_report(out)  # first: a report of nothing rather than of it
         stale = [s for s in STAGES[:-1] if (out / s).is_dir()]
@@ -215,81 +214,89 @@ def run(scene: Scene, printer: Printer, out: Path, *, command: str, stages: tupl
     ``pass`` from the last fidelity check that ran."""
     for s in stages:
         check_choice("stages", s, STAGES)
+    from vdinv.design_stage import prepare
+
+    prepare(scene)  # the design run's settings, targets and framing, checked before any folder
+    key = run_key(scene, printer)
+    _refuse_another_scene(out, scene, _previous(out))  # before the lock file goes into that folder
+    with folder_lock(out, "vdinv run"):  # two runs at once would interleave their stages
+        return _run_stages(scene, printer, out, key, command=command, stages=stages, progress=progress,
+                           scene_file=scene_file)
+
+
+def _run_stages(scene: Scene, printer: Printer, out: Path, key: str, *, command: str, stages: tuple[str, ...],
+                progress: bool, scene_file: Path | None) -> dict:
+    """:func:`run` in its folder ``out`` (made, and locked), its key ``key`` computed."""
     from vdinv.check_stage import check, settings_for
-    from vdinv.design_stage import CHECKPOINT as DESIGN_CHECKPOINT, design as design_stage, prepare
+    from vdinv.design_stage import CHECKPOINT as DESIGN_CHECKPOINT, design as design_stage
     from vdinv.exports import export
     from vdinv.finetune_stage import CHECKPOINT as FINETUNE_CHECKPOINT, finetune
     from vdinv.printability import check as printability
     from vdinv.report import write_report
 
-    prepare(scene)  # the design run's settings, targets and framing, checked before any folder
-    key = run_key(scene, printer)
-    _refuse_another_scene(out, scene)  # before the lock file goes into that folder
-    with folder_lock(out, "vdinv run"):  # two runs at once would interleave their stages
-        log = _Log(out / "run.log")
-        _claim(out, scene, key, log)
-        out.mkdir(parents=True, exist_ok=True)
-        write_json(out / "config.json", {"key": key, "command": command, "scene": to_mapping(scene),
-                                         "scene_file": None if scene_file is None else str(scene_file),
-                                         "printer": to_mapping(printer), "versions": versions(),
-                                         "seeds": {"design": scene.design.seed, "check": scene.check.seed,
-                                                   "finetune": scene.finetune.seed}})
-        status, redo = {}, False
-        summary = {"printable": True, "pass": None}
-        settings = settings_for(scene)
-        for stage in STAGES:
-            folder = out / stage if stage != "report" else out
-            if stage != "report" and stage not in stages:
-                status[stage] = "skipped"
-                continue
-            if stage in PRINTED_STAGES and not summary["printable"]:
-                status[stage] = "skipped"
-                log(f"{stage}: skipped (the design is unprintable on {printer.name})")
-                continue
-            if not redo and stage != "report" and stage_done(folder, key, stage, len(scene.views)):
-                status[stage] = "reused"
-                log(f"{stage}: reused")
-                if stage == "printability":
-                    summary["printable"] = _printable(folder)
-                continue
-            if not redo:  # from here on every stage runs again: none of them is done, or reported, until it has
-                _withdraw_report(out)
-                for later in STAGES[STAGES.index(stage):-1]:
-                    marker = out / later / "stage.json"
-                    if marker.is_file():
-                        marker.unlink()
-                        if later != stage:
-                            log(f"{later}: to be redone (after {stage})")
-            resume, redo = not redo, True  # a checkpoint is the stage's own only while every stage before was reused
-            log(f"{stage}: started")
-            t0 = time.perf_counter()
-            if stage == "design":
-                design_stage(scene, folder, resume=resume and (folder / DESIGN_CHECKPOINT).is_file(), progress=progress)
-            elif stage == "export":
-                for fmt in ("3mf", "glb"):
-                    export(load(out / "design" / "design.npz"), printer, fmt, folder)
-            elif stage == "printability":
-                findings = printability(load(out / "design" / "design.npz"), printer)
-                summary["printable"] = not any(f.fatal for f in findings)
-                write_json(folder / "printability.json", {"printer": printer.name, "printable": summary["printable"],
-                                                          "findings": [vars(f) for f in findings]})
-            elif stage == "check":
-                check(scene, load(out / "design" / "design.npz"), printer, settings, folder, progress=progress)
-            elif stage == "finetune":
-                reuse = out / "check" if settings.tier == DIFFERENTIABLE_TIER else None  # it is finetune's before check
-                finetune(scene, load(out / "design" / "design.npz"), printer, folder, before=reuse,
-                         resume=resume and (folder / FINETUNE_CHECKPOINT).is_file(), progress=progress)
-            elif stage == "gallery":
-                final = out / "finetune" / "design.npz"
-                gallery(scene, load(final if final.is_file() else out / "design" / "design.npz"), printer, folder,
-                        spp=settings.spp)
-            else:
-                write_report(out)
-            seconds = time.perf_counter() - t0
-            if stage != "report":
-                write_json(folder / "stage.json", {"stage": stage, "key": key, "seconds": seconds})
-            status[stage] = "done"
-            log(f"{stage}: done in {seconds:.1f} s")
-        final = read_json(out / "metrics.json")  # the report's verdict: from the last check of this run
-        summary["pass"] = {"pass": True, "fail": False}.get(final["verdict"]) if final else None
-        return {"stages": status, **summary}
+    log = _Log(out / "run.log")
+    _claim(out, scene, key, log)
+    write_json(out / "config.json", {"key": key, "command": command, "scene": to_mapping(scene),
+                                     "scene_file": None if scene_file is None else str(scene_file),
+                                     "printer": to_mapping(printer), "versions": versions(),
+                                     "seeds": {"design": scene.design.seed, "check": scene.check.seed,
+                                               "finetune": scene.finetune.seed}})
+    status, redo = {}, False
+    summary = {"printable": True, "pass": None}
+    settings = settings_for(scene)
+    for stage in STAGES:
+        folder = out / stage if stage != "report" else out
+        if stage != "report" and stage not in stages:
+            status[stage] = "skipped"
+            continue
+        if stage in PRINTED_STAGES and not summary["printable"]:
+            status[stage] = "skipped"
+            log(f"{stage}: skipped (the design is unprintable on {printer.name})")
+            continue
+        if not redo and stage != "report" and stage_done(folder, key, stage, len(scene.views)):
+            status[stage] = "reused"
+            log(f"{stage}: reused")
+            if stage == "printability":
+                summary["printable"] = _printable(folder)
+            continue
+        if not redo:  # from here on every stage runs again: none of them is done, or reported, until it has
+            _withdraw_report(out)
+            for later in STAGES[STAGES.index(stage):-1]:
+                marker = out / later / "stage.json"
+                if marker.is_file():
+                    marker.unlink()
+                    if later != stage:
+                        log(f"{later}: to be redone (after {stage})")
+        resume, redo = not redo, True  # a checkpoint is this stage's own only while every stage before it was reused
+        log(f"{stage}: started")
+        t0 = time.perf_counter()
+        if stage == "design":
+            design_stage(scene, folder, resume=resume and (folder / DESIGN_CHECKPOINT).is_file(), progress=progress)
+        elif stage == "export":
+            for fmt in ("3mf", "glb"):
+                export(load(out / "design" / "design.npz"), printer, fmt, folder)
+        elif stage == "printability":
+            findings = printability(load(out / "design" / "design.npz"), printer)
+            summary["printable"] = not any(f.fatal for f in findings)
+            write_json(folder / "printability.json", {"printer": printer.name, "printable": summary["printable"],
+                                                      "findings": [vars(f) for f in findings]})
+        elif stage == "check":
+            check(scene, load(out / "design" / "design.npz"), printer, settings, folder, progress=progress)
+        elif stage == "finetune":
+            reuse = out / "check" if settings.tier == DIFFERENTIABLE_TIER else None  # it is finetune's before check
+            finetune(scene, load(out / "design" / "design.npz"), printer, folder, before=reuse,
+                     resume=resume and (folder / FINETUNE_CHECKPOINT).is_file(), progress=progress)
+        elif stage == "gallery":
+            final = out / "finetune" / "design.npz"
+            gallery(scene, load(final if final.is_file() else out / "design" / "design.npz"), printer, folder,
+                    spp=settings.spp)
+        else:
+            write_report(out)
+        seconds = time.perf_counter() - t0
+        if stage != "report":
+            write_json(folder / "stage.json", {"stage": stage, "key": key, "seconds": seconds})
+        status[stage] = "done"
+        log(f"{stage}: done in {seconds:.1f} s")
+    final = read_json(out / "metrics.json")  # the report's verdict: from the last check of this run
+    summary["pass"] = {"pass": True, "fail": False}.get(final["verdict"]) if final else None
+    return {"stages": status, **summary}
