@@ -297,5 +297,13 @@ def test_cli_export_lists_every_file_and_checks_the_border(design, tmp_path, cap
     assert sum(w.startswith(str(out)) for w in printed) == 5
     assert main(["export", str(path), "--printer", "fdm-4color", "--format", "ply", "--border-mm", "0.2",
                  "--out", str(tmp_path / "thin")]) == 2  # a frame narrower than one extrusion
-    assert "border" in capsys.readouterr().err
-    assert not (tmp_path / "thin").exists()
+    fdm = load_printer("fdm-4color")
+    widest = (min(fdm.build_volume_mm[:2]) - 3.0) / 2  # the grid is 6 x 5 bars of 0.5 mm
+    assert capsys.readouterr().err.strip() == (
+        f"vdinv export: error: --border-mm: frame 0.2 mm wide, minimum feature {fdm.min_feature_mm:g} mm: give 0 "
+        f"(no frame) or {fdm.min_feature_mm:g} to {widest:.2f} mm (printer fdm-4color)")
+    assert main(["export", str(path), "--printer", "fdm-4color", "--format", "ply", "--border-mm", "1000",
+                 "--out", str(tmp_path / "wide")]) == 2  # a frame wider than the bed
+    err = capsys.readouterr().err
+    assert "--border-mm: 2003.0 x 2002.5" in err and f"does not fit; a frame fits up to {widest:.2f} mm wide" in err
+    assert not (tmp_path / "thin").exists() and not (tmp_path / "wide").exists()

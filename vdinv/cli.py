@@ -298,8 +298,13 @@ def _export(args: argparse.Namespace) -> int:
     from vdinv.exports import export
     from vdinv.printers import load_printer
 
-    paths = export(load(args.design), load_printer(args.printer), args.format, Path(args.out),
-                   border_mm=check_number("--border-mm", args.border_mm, 0.0))
+    try:
+        paths = export(load(args.design), load_printer(args.printer), args.format, Path(args.out),
+                       border_mm=check_number("--border-mm", args.border_mm, 0.0))
+    except InputError as e:
+        if e.field == "border_mm":
+            raise InputError("--border-mm", e.message) from None
+        raise
     for path in paths:
         print(f"wrote {path}")
     return 0

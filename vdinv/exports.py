@@ -48,13 +48,16 @@ TEXTURE_RELATIONSHIP = "http://schemas.microsoft.com/3dmanufacturing/2013/01/3dt
 
 
 def printable_mesh(design: Design, printer: Printer, *, border_mm: float = 0.0) -> BarMesh:
-    """The mesh the printer gets, or an error naming the first fatal printability finding.
+    """The mesh the printer gets, or an error naming the first fatal printability finding (as
+    ``border_mm`` where only the frame makes it fatal).
 
     ``border_mm`` > 0 adds a frame that wide (mm) around the grid, as tall as the tallest snapped
     bar, in the base colour (the palette's white, else white)."""
     fatal = [f for f in check(design, printer, border_mm=border_mm, gamut=False) if f.fatal]
     if fatal:
-        raise InputError(fatal[0].check, f"{fatal[0].message} (printer {printer.name})")
+        unframed = {f.check for f in check(design, printer, gamut=False) if f.fatal} if border_mm > 0 else None
+        field = fatal[0].check if unframed is None or fatal[0].check in unframed else "border_mm"
+        raise InputError(field, f"{fatal[0].message} (printer {printer.name})")
     return build_mesh(printed_heights(design.heights, printer), design.render_colors, design.pitch_mm,
                       base_thickness_mm=printer.base_thickness_mm, base_color=tuple(printer.base_color),
                       border_mm=border_mm)

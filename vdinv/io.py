@@ -5,8 +5,10 @@ rewritten and written last, so that a folder with a summary holds the files of o
 from __future__ import annotations
 
 import errno
+import glob
 import json
 import os
+import socket
 import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -34,7 +36,8 @@ def file_set() -> Iterator[Callable[[str | Path, Callable[[Path], None]], Path]]
     def stage(path: str | Path, write: Callable[[Path], None]) -> Path:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+        _remove_orphans(path)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.{_writer()}.", suffix=path.suffix)
         os.close(fd)
         staged.append((Path(tmp), path))
         write(Path(tmp))
@@ -56,6 +59,33 @@ def file_set() -> Iterator[Callable[[str | Path, Callable[[Path], None]], Path]]
     finally:
         for tmp, _ in staged:
             tmp.unlink(missing_ok=True)
+
+
+def _writer() -> str:
+    """This process as the writer of a temporary file: host (dots made underscores) and process id."""
+    return f"{socket.gethostname().replace('.', '_')}-{os.getpid()}"
+
+
+def _remove_orphans(path: Path) -> None:
+    """Removes the temporary files beside ``path`` whose writer, a process on this host, is gone
+    (one killed mid-write, by SIGKILL or a power cut, leaves its file; a live writer's, or another
+    host's on a shared disk, stay)."""
+    host = _writer().rpartition("-")[0]
+    prefix = f".{path.name}."
+    for tmp in path.parent.glob(glob.escape(prefix) + "*"):
+        name, _, pid = tmp.name[len(prefix):].split(".", 1)[0].rpartition("-")
+        if name == host and pid.isdigit() and not _alive(int(pid)):
+            tmp.unlink(missing_ok=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's
+        return True
+    return True
 
 
 def _umask() -> int:

@@ -42,6 +42,16 @@ def printed_heights(heights: np.ndarray, printer: Printer, max_mm: float | None 
     return snap_heights(heights, printer.layer_height_mm, top)
 
 
+def widest_border_mm(design: Design, printer: Printer) -> float:
+    """The widest frame (mm) around the grid with which the print still fits the build volume,
+    turned either way on the plate; negative when not even the grid alone fits (the frame never
+    changes the height, which is checked on its own)."""
+    ny, nx = design.heights.shape
+    grid = np.array([nx, ny]) * design.pitch_mm
+    x, y = printer.build_volume_mm[:2]
+    return float(max(min(x - grid[0], y - grid[1]), min(x - grid[1], y - grid[0])) / 2)
+
+
 def check(design: Design, printer: Printer, *, border_mm: float = 0.0, gamut: bool = True) -> list[Finding]:
     """Every check, in a fixed order; ``border_mm`` is the width of a frame around the grid (mm).
     ``gamut=False`` leaves out the gamut finding, which is never fatal and the slowest (the export's
@@ -52,9 +62,12 @@ def check(design: Design, printer: Printer, *, border_mm: float = 0.0, gamut: bo
     size = np.array([nx * p + 2 * border_mm, ny * p + 2 * border_mm, snapped.max() + printer.base_thickness_mm])
     volume = np.asarray(printer.build_volume_mm)
     fits = bool(np.all(size <= volume) or np.all(size[[1, 0, 2]] <= volume))
+    widest = widest_border_mm(design, printer)
+    frame = ("" if border_mm == 0 or fits or widest < 0 or size[2] > volume[2]
+             else f"; a frame fits up to {widest:.2f} mm wide")
     findings = [Finding("build volume", f"{size[0]:.1f} x {size[1]:.1f} x {size[2]:.2f} mm in "
-                        f"{volume[0]:g} x {volume[1]:g} x {volume[2]:g} mm: {'fits' if fits else 'does not fit'}",
-                        not fits)]
+                        f"{volume[0]:g} x {volume[1]:g} x {volume[2]:g} mm: {'fits' if fits else 'does not fit'}"
+                        + frame, not fits)]
     too_tall = design.heights.max() > printer.max_height_mm
     findings.append(Finding("height", f"tallest bar {design.heights.max():.3f} mm, printer maximum "
                             f"{printer.max_height_mm:g} mm", bool(too_tall)))
@@ -62,7 +75,9 @@ def check(design: Design, printer: Printer, *, border_mm: float = 0.0, gamut: bo
     findings.append(Finding("feature size", f"bar pitch {p:g} mm, minimum feature {printer.min_feature_mm:g} mm",
                             bool(narrow)))
     if border_mm > 0:
-        findings.append(Finding("border", f"frame {border_mm:g} mm wide, minimum feature {printer.min_feature_mm:g} mm",
+        findings.append(Finding("border", f"frame {border_mm:g} mm wide, minimum feature {printer.min_feature_mm:g} mm"
+                                + (f": give 0 (no frame) or {printer.min_feature_mm:g} to {widest:.2f} mm"
+                                   if border_mm < printer.min_feature_mm and widest >= printer.min_feature_mm else ""),
                                 bool(border_mm < printer.min_feature_mm)))
     if printer.xy_addressability_mm > 0:
         voxels = p / printer.xy_addressability_mm

@@ -1,0 +1,42 @@
+"""Atomic output: files appear whole or not at all, and a killed writer's temporary file goes."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from vdinv.io import _writer, atomic_write, file_set, write_text
+
+
+def test_a_set_of_files_appears_together_or_not_at_all(tmp_path):
+    with pytest.raises(RuntimeError), file_set() as stage:
+        stage(tmp_path / "a.txt", lambda p: p.write_text("a"))
+        raise RuntimeError("stopped half-way")
+    assert list(tmp_path.iterdir()) == []
+    with file_set() as stage:
+        stage(tmp_path / "a.txt", lambda p: p.write_text("a"))
+        stage(tmp_path / "b.txt", lambda p: p.write_text("b"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt", "b.txt"]
+
+
+def test_a_killed_writers_temporary_file_goes_with_the_next_write_of_that_file(tmp_path):
+    """A writer killed mid-write (SIGKILL: no cleanup runs) leaves ``.name.<host>-<pid>.*``; the
+    next write of the file removes it once that process is gone. A live writer's file, another
+    host's (a shared disk) and another file's stay."""
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True, check=True)
+    dead_pid = int(gone.stdout)
+    host = _writer().rpartition("-")[0]
+    orphan = tmp_path / f".design.npz.{host}-{dead_pid}.x1y2.npz"
+    live = tmp_path / f".design.npz.{host}-{os.getppid()}.a1b2.npz"
+    remote = tmp_path / f".design.npz.other_host-{dead_pid}.c3d4.npz"
+    other = tmp_path / f".history.json.{host}-{dead_pid}.e5f6.json"
+    for path in (orphan, live, remote, other):
+        path.write_text("half-written")
+    atomic_write(tmp_path / "design.npz", lambda p: p.write_text("whole"))
+    assert (tmp_path / "design.npz").read_text() == "whole"
+    assert not orphan.exists() and live.exists() and remote.exists() and other.exists()
+    write_text(tmp_path / "history.json", "{}")
+    assert not other.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["design.npz", "history.json", live.name, remote.name])
