@@ -355,7 +355,9 @@ def test_an_npz_whose_members_are_not_arrays(files, capsys):
 @pytest.mark.parametrize("edit, message", [
     (("max_height_mm = 200.0", "max_height_mm = 1000.0"), "max_height_mm: 1000.0 is outside the valid range [0.014, 200]"),
     (("min_feature_mm = 0.1", "min_feature_mm = 0.001"), "min_feature_mm: 0.001 is outside the valid range [0.0423, "),
-    (("base_thickness_mm = 1.0", "base_thickness_mm = 500.0"), "base_thickness_mm: 500.0 is outside the valid range (0, "),
+    (("base_thickness_mm = 1.008", "base_thickness_mm = 500.0"), "base_thickness_mm: 500.0 is outside the valid range (0, "),
+    (("base_thickness_mm = 1.008", "base_thickness_mm = 1.0"),
+     "base_thickness_mm: 1 mm is 71.43 layers of 0.014 mm: give a whole number of layers (such as 0.994 or 1.008 mm)"),
     (('name = "polyjet-j850"', "name = 3"), "name: expected a string, got 3"),
     (("build_volume_mm = [490.0, 390.0, 200.0]", "build_volume_mm = [0.05, 0.05, 200.0]"),
      "build_volume_mm: 0.05 x 0.05 mm across is less than min_feature_mm (0.1 mm): no bar fits"),

@@ -28,13 +28,13 @@ def test_snapped_bars_stay_within_the_printer_height_and_the_volume_counts_them_
     from vdinv.exports import printable_mesh
 
     printer = replace(load_printer("polyjet-j850"), layer_height_mm=0.3, max_height_mm=10.1,
-                      build_volume_mm=(490.0, 390.0, 11.1), base_thickness_mm=1.0)
+                      build_volume_mm=(490.0, 390.0, 11.1), base_thickness_mm=0.9)
     tall = Design(np.full((4, 4), 10.1), np.full((4, 4, 3), 0.5), 0.5)
     assert not any(f.fatal for f in check(tall, printer))
     mesh = printable_mesh(tall, printer)
-    assert np.ptp(mesh.vertices[:, 2]) == pytest.approx(9.9 + 1.0)
+    assert np.ptp(mesh.vertices[:, 2]) == pytest.approx(9.9 + 0.9)
     np.testing.assert_allclose(snap_heights(np.array([10.1, 10.2, 9.0]), 0.3, 10.1), [9.9, 10.2, 9.0])
-    taller = replace(printer, build_volume_mm=(490.0, 390.0, 10.5))  # 9.9 mm of bars on the 1 mm plate: too tall
+    taller = replace(printer, build_volume_mm=(490.0, 390.0, 10.5))  # 9.9 mm of bars on the 0.9 mm plate: too tall
     assert [f.check for f in check(tall, taller) if f.fatal] == ["build volume"]
     # a lower limit of the caller's (fine-tuning keeps the scene's) holds too: 2 mm bars round to 2.1, print at 1.8
     np.testing.assert_allclose(printed_heights(np.array([2.0, 1.0]), printer, max_mm=2.0), [1.8, 0.9])

@@ -226,8 +226,8 @@ def test_globs_take_scene_files_and_printers_need_their_own_names(sweep_file, tm
     (tmp_path / "same.toml").write_text(profile)  # the shipped profile under another reference: one printer
     assert len(resolve(SweepSpec(scenes=("scenes/*.toml",), printers=("polyjet-j850", "same.toml"),
                                  base_dir=str(tmp_path)))) == 1
-    assert "base_thickness_mm = 1.0" in profile
-    (tmp_path / "rough.toml").write_text(profile.replace("base_thickness_mm = 1.0", "base_thickness_mm = 2.0"))
+    assert "base_thickness_mm = 1.008" in profile
+    (tmp_path / "rough.toml").write_text(profile.replace("base_thickness_mm = 1.008", "base_thickness_mm = 2.002"))
     with pytest.raises(InputError, match="^printers: polyjet-j850 and .*rough.toml are both named 'polyjet-j850' but"):
         resolve(SweepSpec(scenes=("scenes/*.toml",), printers=("polyjet-j850", "rough.toml"), base_dir=str(tmp_path)))
 

@@ -8,6 +8,7 @@ says where every number comes from (a spec sheet, a measurement, or an assumptio
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from importlib.resources import files
 from pathlib import Path
@@ -75,6 +76,13 @@ class Printer:
                                                 f"is less than min_feature_mm ({self.min_feature_mm:g} mm): no bar fits")
         check_number("max_height_mm", self.max_height_mm, self.layer_height_mm, build_z)  # one layer to the volume
         check_number("base_thickness_mm", self.base_thickness_mm, 0.0, build_z - self.layer_height_mm, lo_open=True)
+        layers = self.base_thickness_mm / self.layer_height_mm if self.layer_height_mm > 0 else 0.0
+        if abs(layers - round(layers)) > 1e-6 * max(layers, 1.0):  # heights snap to layers from the plate's top
+            below, above = (max(math.floor(layers), 1) * self.layer_height_mm, math.ceil(layers) * self.layer_height_mm)
+            raise InputError("base_thickness_mm", f"{self.base_thickness_mm:g} mm is {layers:.2f} layers of "
+                                                  f"{self.layer_height_mm:g} mm: give a whole number of layers "
+                                                  f"(such as {below:.6g} or {above:.6g} mm), so that the bars' tops, "
+                                                  "snapped to layers from the plate's top, are the printer's layers")
         if not isinstance(self.palette, Mapping) or not self.palette:
             raise InputError("palette", "a table of at least one named linear-RGB colour is required")
         for name, rgb in self.palette.items():
