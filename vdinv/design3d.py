@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -47,7 +48,7 @@ class HeightfieldProblem:
         """The canvas at the resolution of ``heights`` (ny, nx): square bars over ``size_mm``."""
         ny, nx = heights.shape
         pitch = self.size_mm[0] / nx
-        if not np.isclose(pitch, self.size_mm[1] / ny):
+        if not math.isclose(pitch, self.size_mm[1] / ny, rel_tol=1e-5, abs_tol=1e-8):
             raise InputError("grid", f"{nx} x {ny} bars over {self.size_mm} mm are not square")
         return replace(self.canvas, pitch_mm=pitch)
 

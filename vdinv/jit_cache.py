@@ -26,17 +26,22 @@ def compile_once(dispatcher) -> Callable:
     from filelock import FileLock
 
     lock = FileLock(LOCK)
+    ready = False  # a call has returned: the kernel is compiled (asking numba for its signatures costs 30 us a call)
 
     def call(*args):
-        if dispatcher.signatures:
+        nonlocal ready
+        if ready or dispatcher.signatures:
+            ready = True
             return dispatcher(*args)
         try:
             lock.acquire()
         except OSError:
             return dispatcher(*args)
         try:
-            return dispatcher(*args)
+            result = dispatcher(*args)
         finally:
             lock.release()
+        ready = True
+        return result
 
     return call
