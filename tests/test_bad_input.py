@@ -71,6 +71,9 @@ def _run(args, capsys, code=2):
     (("resolution = [16, 16]", "resolution = [8192, 4096]"), "views: 33554432 pixels in all; at most 16777216"),
     (('config = "clamp"', 'config = "clamp"\n[finetune]\nheight_gradient = "projective"'),
      "finetune.height_gradient: 'projective' moves heights through the perspective views, and this scene has none"),
+    (("background = [0.0, 0.0, 0.0]", 'background = [0.0, 0.0, 0.5]\n[finetune]\nheight_gradient = "projective"'),
+     "finetune.height_gradient: 'projective' gives no gradient where a silhouette moves over the background, so it "
+     "needs render.background = [0, 0, 0]"),
     (("resolution = [16, 16]", "resolution = [16, inf]"), "views[0].resolution: expected an integer, got inf"),
     (("background = [0.0, 0.0, 0.0]", 'background = "black"'), "render.background: expected an array, got 'black'"),
     (('config = "clamp"', "config = 3"), "design.config: expected a string, got 3"),

@@ -37,6 +37,21 @@ def test_statistics_over_a_mask():
     de = np.array([[0.0, 1.0], [4.0, 100.0]])
     s = statistics(de, np.array([[True, True], [True, False]]))
     assert s["max"] == 4.0 and s["median"] == 1.0 and s["frac_over_3"] == pytest.approx(1 / 3)
+    assert s["mean"] == pytest.approx(5 / 3) and s["p95"] == pytest.approx(3.7)  # linear between 1 and 4 at 0.95
+    ramp = statistics(np.arange(101.0).reshape(1, 101))  # 0, 1, ..., 100 without a mask
+    assert (ramp["mean"], ramp["median"], ramp["p95"], ramp["max"]) == (50.0, 50.0, 95.0, 100.0)
+    assert ramp["frac_over_3"] == pytest.approx(97 / 101)
+
+
+def test_srgb_previews_carry_the_standard_transfer_function():
+    """8-bit sRGB of linear values, against the standard's formula (IEC 61966-2-1) written out."""
+    from vdinv.imaging import to_srgb8
+
+    assert to_srgb8(np.array([0.0, 0.0031308, 0.18, 0.2158605, 1.0, 1.5, -0.2])).tolist() == [0, 10, 118, 128, 255,
+                                                                                              255, 0]
+    codes = np.arange(256) / 255.0
+    linear = np.where(codes <= 0.04045, codes / 12.92, ((codes + 0.055) / 1.055) ** 2.4)
+    np.testing.assert_array_equal(to_srgb8(linear), np.arange(256))
 
 
 def test_differentiable_lab_matches_colour_science_and_finite_differences():

@@ -21,7 +21,7 @@ from vdinv.mitsuba_render import render_view
 from vdinv.mitsuba_scene import scene_dict
 from vdinv.printers import load_printer
 from vdinv.render_mesh import BASE, render_mesh, visible_patches
-from vdinv.scenes import FinetuneSpec, GridSpec, Scene, ViewSpec
+from vdinv.scenes import FinetuneSpec, GridSpec, RenderSpec, Scene, ViewSpec
 from vdinv.targets import TargetSpec
 
 COLOR_RTOL = 0.02  # colour gradients: prb re-traces the same paths, so the estimate is exact per sample set
@@ -72,15 +72,16 @@ def test_visible_patches_cover_the_printable_surface():
     assert np.all(np.einsum("ij,ij->i", normals, centres - bar_centres) > 0)  # wound outwards
 
 
-def _tiny(grid, printer="ideal", target=(0.1, 0.1, 0.1)):
+def _tiny(grid, printer="ideal", target=(0.1, 0.1, 0.1), background=(0.0, 0.0, 0.0)):
     view = ViewSpec(azimuth_deg=20.0, elevation_deg=30.0, projection="perspective", distance_mm=20.0, fov_deg=12.0,
                     resolution=(32, 32), target=TargetSpec(color=target))
     return Scene(name="tiny", grid=GridSpec(nx=grid, ny=grid, pitch_mm=1.0, max_height_mm=3.0, colors="faces"),
-                 views=(view,)), load_printer(printer)
+                 views=(view,), render=RenderSpec(background=background)), load_printer(printer)
 
 
-def test_colour_gradient_matches_finite_differences(mi):
-    sc, printer = _tiny(3)
+@pytest.mark.parametrize("printer", ["ideal", "polyjet-j850"])  # the PolyJet's 0.3 mm bleed mixes the 1 mm faces
+def test_colour_gradient_matches_finite_differences(mi, printer):
+    sc, printer = _tiny(3, printer)
     rng = np.random.default_rng(0)
     h, c = rng.uniform(0.5, 2.0, (3, 3)), rng.uniform(0.2, 0.9, (3, 3, 5, 3))
     diff = DifferentiableScene(sc, printer, spp=64, white=[np.ones(3)])
@@ -104,6 +105,21 @@ def test_height_gradient_of_an_isolated_bar_matches_finite_differences(mi):
     grads = [DifferentiableScene(sc, printer, spp=64, white=[np.ones(3)]).step(h, c, s, with_heights=True).grad_heights
              for s in range(3)]
     assert np.mean(grads) == pytest.approx(_height_difference(sc, printer, h, c), rel=HEIGHT_RTOL)
+
+
+def test_the_default_height_gradient_sees_a_silhouette_move_over_a_coloured_background(mi):
+    """Over a background that is not black, raising the bar covers more of it. The analytic
+    Jacobian counts that (0.0123 against 0.0126 by central differences, within HEIGHT_RTOL);
+    Mitsuba's projective sampling gives the coverage no gradient (0.066), which is why a scene with
+    a background refuses ``height_gradient = "projective"``."""
+    sc, printer = _tiny(1, background=(0.9, 0.6, 0.3))
+    h, c = np.array([[1.5]]), np.full((1, 1, 5, 3), 0.8)
+    diff = DifferentiableScene(sc, printer, spp=64, white=[np.ones(3)])
+    grads = [analytic_height_grad(sc, printer, h, c, diff.step(h, c, s, with_heights=False).image_grads).item()
+             for s in range(3)]
+    assert np.mean(grads) == pytest.approx(_height_difference(sc, printer, h, c), rel=HEIGHT_RTOL)
+    with pytest.raises(InputError, match="^finetune.height_gradient: 'projective' gives no gradient where a silhouette"):
+        replace(sc, finetune=replace(sc.finetune, height_gradient="projective"))
 
 
 def test_the_default_height_gradient_counts_the_colour_edge_between_top_and_walls(mi):

@@ -112,20 +112,32 @@ def test_perturbation_is_seeded_and_helps_hidden_strips():
     assert a.accepted_perturbations > 0
 
 
-def test_height_smoothness_penalty_and_its_gradient():
+def test_height_smoothness_and_barrier_penalties_and_their_gradients():
+    """Central differences of both penalties, with heights and colours partly outside their bounds
+    (where the barrier acts) and partly inside (where its gradient is 0), to 1e-6 relative."""
     rng = np.random.default_rng(0)
-    h, c = rng.uniform(0, K_H, (5, 7)), rng.uniform(0, 1, (5, 7, 3))
+    h, c = rng.uniform(-0.25 * K_H, 1.25 * K_H, (5, 7)), rng.uniform(-0.3, 1.3, (5, 7, 3))
     settings = OptimizerSettings(techniques=("heightsmooth", "barrier"))
     loss, gh, gc = penalties(h, c, settings, K_H)
     flat = np.full((5, 7), 1.0)
     assert penalties(flat, np.clip(c, 0, 1), settings, K_H)[0] == 0.0
     eps = 1e-6
+    for x, g in ((h, gh), (c, gc)):
+        inside = (x > 0) & (x < (K_H if x is h else 1.0))
+        assert inside.any() and (~inside).any()
+        for idx in zip(*(a[:4] for a in np.nonzero(~inside)), strict=True):
+            e = np.zeros_like(x)
+            e[idx] = eps
+            plus, minus = ((h + e, c), (h - e, c)) if x is h else ((h, c + e), (h, c - e))
+            fd = (penalties(*plus, settings, K_H)[0] - penalties(*minus, settings, K_H)[0]) / (2 * eps)
+            assert g[idx] == pytest.approx(fd, rel=1e-6) and g[idx] != 0.0
+    assert np.all(gc[(c > 0) & (c < 1)] == 0)  # no smoothness term on colours, no barrier inside the bounds
+    smooth = OptimizerSettings(techniques=("heightsmooth",))
     for idx in [(0, 0), (2, 3), (4, 6)]:
         e = np.zeros_like(h)
         e[idx] = eps
-        fd = (penalties(h + e, c, settings, K_H)[0] - penalties(h - e, c, settings, K_H)[0]) / (2 * eps)
-        assert gh[idx] == pytest.approx(fd, rel=1e-6)
-    assert np.all(gc == 0)
+        fd = (penalties(h + e, c, smooth, K_H)[0] - penalties(h - e, c, smooth, K_H)[0]) / (2 * eps)
+        assert penalties(h, c, smooth, K_H)[1][idx] == pytest.approx(fd, rel=1e-6)
 
 
 def test_bad_option_names_are_rejected():

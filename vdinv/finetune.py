@@ -176,7 +176,10 @@ class DifferentiableScene:
         return dr.ravel(mi.Point3f(fixed.x, fixed.y, z))
 
     def _surrogate(self, out, grad: np.ndarray, i: int):
-        """``sum(image * dL/dimage)`` for the normalised image of render ``out`` (rgba tensor)."""
+        """``sum(image * dL/dimage)`` for the normalised image of render ``out`` (rgba tensor). Its
+        alpha term (the background showing through) carries no gradient: colours do not move the
+        coverage, and Mitsuba's projective sampling gives it none w.r.t. the geometry (which is why
+        :class:`vdinv.scenes.Scene` refuses projective height gradients over a background)."""
         import drjit as dr
         import mitsuba as mi
 

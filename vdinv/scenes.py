@@ -340,6 +340,14 @@ class Scene:
                 not any(v.projection == "perspective" for v in self.views):
             raise InputError("finetune.height_gradient", "'projective' moves heights through the perspective views, "
                                                          "and this scene has none: use 'analytic'")
+        if tune.height_gradient == "projective" and tune.color_iterations < tune.iterations and \
+                any(self.render.background):
+            # Mitsuba's projective sampling gives the coverage (alpha) no gradient, so a bar's silhouette
+            # moving over a coloured background goes unseen (an isolated bar: 0.066 against 0.0126 by
+            # central differences; the analytic Jacobian, 0.0123)
+            raise InputError("finetune.height_gradient", "'projective' gives no gradient where a silhouette moves "
+                                                         "over the background, so it needs render.background = "
+                                                         "[0, 0, 0]: use 'analytic' (the default)")
 
     def _check_eye(self, i: int, view: View) -> None:
         """A perspective eye inside the print sees nothing."""
