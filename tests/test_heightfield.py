@@ -70,6 +70,8 @@ def test_rising_rays_of_a_low_eye_meet_walls_or_nothing(projection):
     for step in (Step(name="logistic", tau_mm=0.02), Step(name="box")):
         image = render_view(heights, colors, v, WALLS, step)
         assert image.min() >= -1e-12 and image.max() <= 1 + 1e-12, step.name
+    box = render_view(heights, colors, v, WALLS, Step(name="box"), lateral_samples=8)
+    assert np.abs(box - reference(heights, colors, v, 8, 8, canvas=WALLS)).mean() <= 2e-3
 
 
 # the printed object's canvas by default; the plain base's sides too with -m slow (about 5 s a case)
@@ -83,6 +85,37 @@ def test_box_mode_matches_supersampled_reference(projection, azimuth, elevation,
     v = view(projection, azimuth, elevation, resolution=(64, 48))
     image = render_view(heights, colors, v, canvas, Step(name="box"), lateral_samples=8)
     assert np.abs(image - reference(heights, colors, v, 8, 8, canvas=canvas)).mean() <= 2e-3
+
+
+@pytest.mark.parametrize("projection", ["orthographic", "perspective"])
+@pytest.mark.parametrize("azimuth, elevation", [(0, 45), (30, 30), (135, 60), (250, 8)])
+def test_the_box_half_width_is_the_pixels_spread_where_its_rays_cross_a_wall(projection, azimuth, elevation):
+    """The box step's half-width at a wall (``_half_width``) is half the height between the rays
+    through a pixel's top and bottom edges where they cross that wall: exactly for orthographic
+    pixels, to first order (here 1e-3 relative) for perspective ones. The supersampled reference
+    above checks the image; this checks the width itself, which a perspective image's error hides
+    (a 30% wider step moved its mean error by 15% only)."""
+    from vdinv.heightfield import _half_width
+
+    v = view(projection, azimuth, elevation)
+    b = rays(v, (NX * PITCH, NY * PITCH))
+    half = 0.5 * b.pixel_height
+    checked = 0
+    for axis, plane in ((0, 3.0), (1, 2.5)):
+        for r in range(0, len(b.directions), 7):
+            o, d = b.origins[r], b.directions[r]
+            if abs(d[axis]) < 0.2 * np.linalg.norm(d) or (plane - o[axis]) / d[axis] <= 0:  # along it, or behind
+                continue
+            heights = []
+            for delta in (half, -half):  # the pixel's top and bottom edge rays
+                o_edge, d_edge = (o, d + delta * b.up) if b.perspective else (o + delta * b.up, d)
+                t = (plane - o_edge[axis]) / d_edge[axis]
+                heights.append(o_edge[2] + t * d_edge[2])
+            t = (plane - o[axis]) / d[axis]
+            width = _half_width(t, axis, d[0], d[1], d[2], b.up, b.perspective, half)
+            assert width == pytest.approx(abs(heights[0] - heights[1]) / 2, rel=1e-3 if b.perspective else 1e-9)
+            checked += 1
+    assert checked > 100
 
 
 def test_rays_off_the_grid_see_the_background_and_the_base_side_is_seen():
@@ -109,14 +142,18 @@ def test_plate_walls_continue_the_border_bars_outer_walls():
     np.testing.assert_allclose(grad_c[:, 0, 1].sum(0), side.sum() * np.ones(3), rtol=1e-12)
 
 
+LOW_EYE = replace(view("perspective", 0, 8, resolution=(40, 30)), distance_mm=15.0)  # its upper rays rise
+
+
 @pytest.mark.parametrize("step", [Step(name="logistic", tau_mm=0.1), Step(name="box")], ids=lambda s: s.name)
-@pytest.mark.parametrize("projection", ["orthographic", "perspective"])
+@pytest.mark.parametrize("projection", ["orthographic", "perspective", "low eye"])
 @pytest.mark.parametrize("per_face", [False, True])
 def test_gradients_match_finite_differences(step, projection, per_face):
-    """Central differences, h = 1e-6: agreement to 1e-6 of the largest gradient, heights and colours."""
+    """Central differences, h = 1e-6: agreement to 1e-6 of the largest gradient, heights and colours
+    (the low eye: a perspective eye below the tallest bars, whose rays rise over part of the grid)."""
     heights, colors = design(3, per_face=per_face, zeros=False)
     rng = np.random.default_rng(5)
-    v = view(projection, 37, 50, resolution=(40, 30))
+    v = LOW_EYE if projection == "low eye" else view(projection, 37, 50, resolution=(40, 30))
     target = rng.uniform(0, 1, (30, 40, 3))
 
     def loss(h, c):
