@@ -6,7 +6,7 @@ from raycast2d import cast
 
 from vdinv.errors import InputError
 from vdinv.steps import Rays, Step
-from vdinv.strips import Camera2D, StripScene, camera_breaks, check_design, render, render_grad
+from vdinv.strips import Camera2D, StripScene, camera_breaks, camera_breaks_grad, check_design, render, render_grad
 
 WIDTH, K_H = 6.0, 4.0
 
@@ -80,6 +80,26 @@ def test_gradients_match_finite_differences(step, per_face):
         flat[i] = eps
         fd_c[i] = fd(heights, colors, 0.0, flat.reshape(colors.shape))
     np.testing.assert_allclose(grad_c.ravel(), fd_c, atol=1e-5 * np.abs(fd_c).max())
+
+
+@pytest.mark.parametrize("side", ["left", "right"])
+def test_a_tied_running_max_passes_its_gradient_to_the_earlier_strip(side):
+    """Two strips whose exit margins tie (strip 1 stands exactly one slope-step of width taller
+    than strip 0 would need): the running max after both passes its gradient to strip 0, the
+    earlier one along the camera's rays, as the docstring says; a strip above the tie takes it."""
+    cam = Camera2D.covering(side, 45, 8, total_width_mm=3.0, max_height_mm=K_H)
+    w = 1.0  # three strips over 3 mm
+    step = cam.slope * w
+    order = [0, 1, 2] if side == "left" else [2, 1, 0]  # strip indices in camera order
+    for above, holder in ((0.0, 0), (0.5, 1)):
+        h = np.zeros(3)
+        h[order[0]], h[order[1]], h[order[2]] = 2.0, 2.0 - step + above, 0.0  # theta_1 = theta_0 (+ above)
+        theta = h[order] + cam.slope * w * np.arange(1, 4)  # as camera_breaks computes the exit margins
+        assert (theta[1] == theta[0]) == (above == 0.0)  # an exact tie, not one rounded either way
+        breaks, tape = camera_breaks(h, cam, w)
+        grad = np.zeros_like(breaks)
+        grad[4] = 1.0  # M_1, the running max after the first two strips in camera order
+        assert camera_breaks_grad(tape, grad, cam).tolist() == np.eye(3)[order[holder]].tolist(), above
 
 
 def test_hidden_strip_gets_no_height_gradient():
