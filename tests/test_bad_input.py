@@ -71,7 +71,9 @@ def _run(args, capsys, code=2):
     (("resolution = [16, 16]", "resolution = [8192, 4096]"), "views: 33554432 pixels in all; at most 16777216"),
     (('config = "clamp"', 'config = "clamp"\n[finetune]\nheight_gradient = "projective"'),
      "finetune.height_gradient: 'projective' moves heights through the perspective views, and this scene has none"),
-    (("background = [0.0, 0.0, 0.0]", 'background = [0.0, 0.0, 0.5]\n[finetune]\nheight_gradient = "projective"'),
+    (('background = [0.0, 0.0, 0.0]\n[design]\nconfig = "clamp"\n[[views]]\nelevation_deg = 45.0\nextent_mm = 4.0',
+      'background = [0.0, 0.0, 0.5]\n[design]\nconfig = "clamp"\n[finetune]\nheight_gradient = "projective"\n'
+      '[[views]]\nelevation_deg = 45.0\nprojection = "perspective"\ndistance_mm = 20.0\nfov_deg = 20.0'),
      "finetune.height_gradient: 'projective' gives no gradient where a silhouette moves over the background, so it "
      "needs render.background = [0, 0, 0]"),
     (("resolution = [16, 16]", "resolution = [16, inf]"), "views[0].resolution: expected an integer, got inf"),

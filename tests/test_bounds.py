@@ -3,6 +3,7 @@ bound, and the opposite-view bound (tops seen from both ends of a row, checked b
 
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -16,7 +17,7 @@ from vdinv.bounds import (
     shared_top_bound,
     shared_top_lengths,
     shared_top_shares,
-    targets_at_tops,
+    targets_over_tops,
     top_fraction_bound,
 )
 from vdinv.cameras import View
@@ -154,15 +155,27 @@ def test_shared_top_bound_is_zero_without_conflict_and_below_simple_designs():
     assert shared_top_bound(black, np.full((1, 3), 0.2), f).bound > 0.0
 
 
-def test_targets_at_tops_follow_the_straight_down_image():
-    """Azimuth 90 straight down: image right is +x and image up is +y (method.md section 4)."""
+def test_the_targets_over_tops_are_every_pixel_the_grid_covers():
+    """Straight down, azimuth 90: image right is +x and image up is +y (method.md section 4). A
+    grid that fills the image gives every pixel; one that covers part of a pixel row gives that
+    row too, and no pixel farther than half a pixel diagonal from the footprint."""
     v = View(azimuth_deg=90.0, elevation_deg=90.0, projection="orthographic", resolution=(8, 6), extent_mm=4.0)
     target = np.zeros((6, 8, 3))
     target[..., 0] = np.arange(8)[None, :]  # column index
     target[..., 1] = np.arange(6)[:, None]  # row index
-    at = targets_at_tops(v, target, (6, 8), 0.5)  # the grid fills the image: one pixel per bar
-    np.testing.assert_array_equal(at[..., 0], np.broadcast_to(np.arange(8), (6, 8)))
-    np.testing.assert_array_equal(at[..., 1], np.broadcast_to(np.arange(6)[::-1, None], (6, 8)))
+    at = targets_over_tops(v, target, (6, 8), 0.5)  # the grid fills the image: one pixel per bar
+    assert sorted(map(tuple, at[:, :2].astype(int))) == [(c, r) for c in range(8) for r in range(6)]
+    centred = replace(v, resolution=(16, 12))  # pixels of 0.25 mm: the grid 8 x 6 bars of 0.5 mm at the centre
+    big = np.zeros((12, 16, 3))
+    big[..., 0], big[..., 1] = np.arange(16)[None, :], np.arange(12)[:, None]
+    small = targets_over_tops(centred, big, (3, 3), 0.5)  # a 1.5 mm grid, off-centre by the target's place
+    cols, rows = small[:, 0].astype(int), small[:, 1].astype(int)
+    assert sorted(set(cols)) == list(range(5, 11)) and sorted(set(rows)) == list(range(3, 9)) and len(small) == 36
+    shifted = replace(centred, target_mm=(0.6, 0.7, 0.0))  # the footprint's edges now cross pixels: those count
+    cols = targets_over_tops(shifted, big, (3, 3), 0.5)[:, 0].astype(int)
+    assert sorted(set(cols)) == list(range(5, 12))  # x from -1.4 mm: 0 falls in column 5, 1.5 mm in column 11
+    turned = replace(centred, azimuth_deg=45.0)  # a diamond of pixels around the footprint's square
+    assert 36 < len(targets_over_tops(turned, big, (3, 3), 0.5)) < 64
 
 
 def seen_from(heights, points, elevation, towards_plus_x):

@@ -179,19 +179,30 @@ def shared_top_shares(rows: np.ndarray, pitch_mm: float, elevation_a_deg: float,
     return shares[0], shares[1]
 
 
-def targets_at_tops(view: View, target: np.ndarray, shape: tuple[int, int], pitch_mm: float) -> np.ndarray:
-    """The straight-down orthographic ``view``'s target (height, width, 3) at the centre of every
-    bar's top (ny, nx, 3): the pixel each top's centre falls in (clamped to the image)."""
+def targets_over_tops(view: View, target: np.ndarray, shape: tuple[int, int], pitch_mm: float) -> np.ndarray:
+    """The straight-down orthographic ``view``'s target (height, width, 3) at every pixel that
+    overlaps the footprint of the ``shape = (ny, nx)`` grid (by a positive area), (k, 3). A top's
+    colour meets the targets of every pixel it covers, so the shared-top bound, a minimum over
+    tops, takes the minimum over all of them (the pixel under each top's centre alone overstates
+    it where the target varies within a top)."""
     if view.projection != "orthographic" or view.elevation_deg < 90.0:
         raise InputError("view", "the shared-top bound needs a straight-down orthographic view (elevation 90)")
     ny, nx = shape
-    f = frame(view, (nx * pitch_mm, ny * pitch_mm))
+    size_mm = (nx * pitch_mm, ny * pitch_mm)
+    f = frame(view, size_mm)
     size = view.extent_mm / view.width
-    gx, gy = np.meshgrid((np.arange(nx) + 0.5) * pitch_mm, (np.arange(ny) + 0.5) * pitch_mm)
-    offsets = np.stack([gx, gy, np.zeros_like(gx)], -1) - f.target
-    col = np.floor(offsets @ f.right / size + view.width / 2).astype(int).clip(0, view.width - 1)
-    row = np.floor(view.height / 2 - offsets @ f.up / size).astype(int).clip(0, view.height - 1)
-    return np.asarray(target)[row, col]
+    sx = (np.arange(view.width) + 0.5 - view.width / 2) * size
+    sy = (view.height / 2 - np.arange(view.height) - 0.5) * size
+    centres = (f.target + sx[None, :, None] * f.right + sy[:, None, None] * f.up)[..., :2]  # (height, width, 2)
+    corners = np.array([[x, y] for x in (0.0, size_mm[0]) for y in (0.0, size_mm[1])])
+    overlap = np.ones(centres.shape[:2], dtype=bool)
+    # two convex shapes overlap by an area iff their projections on every edge direction overlap by a length
+    for axis in (np.array([1.0, 0.0]), np.array([0.0, 1.0]), f.right[:2], f.up[:2]):
+        reach = 0.5 * size * (abs(f.right[:2] @ axis) + abs(f.up[:2] @ axis))  # the pixel's half-extent
+        ends = corners @ axis
+        centre = centres @ axis
+        overlap &= (centre + reach > ends.min() + 1e-9) & (centre - reach < ends.max() - 1e-9)
+    return np.asarray(target)[overlap]
 
 
 @dataclass(frozen=True)
@@ -283,8 +294,9 @@ def shared_top_bound(color_a: np.ndarray, top_targets: np.ndarray, fraction: flo
 
 
 ENVELOPE_CELLS = 160  # cells per axis of the search over the far ends' envelopes (a lower bound on each cell)
-# where the colour minimum mu(rho) is sampled: interpolated linearly in between (mu is concave, so from
-# below) and held beyond the last (mu does not fall)
+# where the colour minimum mu(rho) is sampled: interpolated linearly in between (mu is concave, so its
+# chords lie below it, given samples at the minima: an independent search found them at most 1.3e-6 high)
+# and held beyond the last (mu does not fall)
 RHOS = np.concatenate([np.linspace(0.0, 2.0, 81), np.linspace(2.0, 10.0, 33)[1:], [20.0, 40.0]])
 
 

@@ -5,7 +5,8 @@ Every bound is on a view's mean CIEDE2000 over its object pixels in the resolved
 smaller than a bar) for designs with per-face colours (per-bar colours can only do worse):
 
 - ``views[i].top_fraction``: the least share of tops in view ``i``, for orthographic views at an
-  axis-aligned azimuth or straight down (:func:`vdinv.bounds.top_fraction_bound`; 1 straight down);
+  axis-aligned azimuth or straight down (:func:`vdinv.bounds.top_fraction_bound`; 1 straight down),
+  over a base without visible sides (``render.base_depth_mm = 0``; else none, and no shared-top pair);
 - ``pairs`` of kind ``shared-top``: an orthographic axis-aligned view with a solid target and an
   orthographic view straight down; ``bound`` is the least possible score of the worse of the two;
 - ``pairs`` of kind ``opposite``: two orthographic views with solid targets at opposite
@@ -29,7 +30,7 @@ from vdinv.bounds import (
     rows_from,
     shared_top_bound,
     shared_top_shares,
-    targets_at_tops,
+    targets_over_tops,
     top_fraction_bound,
 )
 from vdinv.cameras import frame
@@ -71,13 +72,14 @@ def scene_bounds(scene: Scene, heights: np.ndarray | None = None) -> dict:
     framed = [v.projection == "orthographic" and _frames_grid(v, g, base) for v in views]
     oblique = [framed[i] and _axis_aligned(v) for i, v in enumerate(views)]
     above = [i for i, v in enumerate(views) if framed[i] and v.elevation_deg >= 90.0]
+    # the top-area share counts the bars' surface only: with a base whose sides show, it bounds nothing
     fractions = [top_fraction_bound(g.pitch_mm, g.max_height_mm, v.elevation_deg)
-                 if oblique[i] or i in above else None for i, v in enumerate(views)]
+                 if base == 0.0 and (oblique[i] or i in above) else None for i, v in enumerate(views)]
     pairs = []
     for b in above:
-        tops = targets_at_tops(views[b], targets[b], (g.ny, g.nx), g.pitch_mm)
+        tops = targets_over_tops(views[b], targets[b], (g.ny, g.nx), g.pitch_mm)
         for a, f in enumerate(fractions):
-            if oblique[a] and (color := _solid(targets[a])) is not None:
+            if f is not None and oblique[a] and (color := _solid(targets[a])) is not None:
                 pairs.append(_entry("shared-top", (a, b), f, shared_top_bound(color, tops, f)))
     for a, va in enumerate(views):
         for c in range(a + 1, len(views)):
