@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import tempfile
 import time
 from dataclasses import replace
@@ -27,10 +28,11 @@ from _timing import timings
 
 from vdinv.check_stage import check, printed_canvas, settings_for
 from vdinv.designs import Design, load
+from vdinv.errors import InputError
 from vdinv.heightfield import face_colors, render_view
 from vdinv.materials import TIERS
 from vdinv.printers import load_printer
-from vdinv.scenes import load_scene
+from vdinv.scenes import Scene, load_scene
 from vdinv.steps import Step
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -73,12 +75,24 @@ def timing(design: Design, spp: int, repeats: int) -> list[dict]:
     return rows
 
 
-def effect(pairs: list[str], spp: int) -> list[dict]:
+def read_pairs(pairs: list[str]) -> list[tuple[Scene, Design]]:
+    """The ``SCENE=DESIGN`` arguments, read before any timing: a scene is a path or the name of a
+    shipped scene (``figure1-rgb`` for ``scenes/figure1-rgb.toml``), a design a ``design.npz``."""
+    read = []
+    for pair in pairs:
+        scene_path, sep, design_path = pair.partition("=")
+        if not sep or not scene_path or not design_path:
+            raise InputError(pair, "expected SCENE=DESIGN (a scene file or shipped scene name, then a design.npz)")
+        shipped = ROOT / "scenes" / f"{scene_path}.toml"
+        scene = load_scene(shipped if not Path(scene_path).exists() and shipped.is_file() else scene_path)
+        read.append((scene, load(design_path)))
+    return read
+
+
+def effect(pairs: list[tuple[Scene, Design]], spp: int) -> list[dict]:
     rows = []
     printer = load_printer(PRINTER)
-    for pair in pairs:
-        scene_path, design_path = pair.split("=", 1)
-        scene, design = load_scene(scene_path), load(design_path)
+    for scene, design in pairs:
         for tier in TIERS:
             with tempfile.TemporaryDirectory() as tmp:
                 result = check(scene, design, printer, settings_for(scene, tier=tier, spp=spp), Path(tmp),
@@ -101,9 +115,17 @@ def main() -> None:
     p.add_argument("--json", action="store_true", help="one JSON object per row")
     args = p.parse_args()
     rng = np.random.default_rng(0)
-    design = load(args.design) if args.design else Design(rng.uniform(0, 4, (64, 64)), rng.uniform(0, 1, (64, 64, 3)), 0.5)
-    for row in timing(design, args.spp, args.repeats) + effect(args.pairs, args.spp):
-        print(json.dumps(row) if args.json else "  ".join(f"{k}={v}" for k, v in row.items()))
+    try:
+        design = load(args.design) if args.design else Design(rng.uniform(0, 4, (64, 64)),
+                                                               rng.uniform(0, 1, (64, 64, 3)), 0.5)
+        pairs = read_pairs(args.pairs)
+    except InputError as err:
+        print(f"mitsuba_tiers.py: error: {err}", file=sys.stderr)
+        sys.exit(2)
+    for row in timing(design, args.spp, args.repeats):
+        print(json.dumps(row) if args.json else "  ".join(f"{k}={v}" for k, v in row.items()), flush=True)
+    for row in effect(pairs, args.spp):
+        print(json.dumps(row) if args.json else "  ".join(f"{k}={v}" for k, v in row.items()), flush=True)
 
 
 if __name__ == "__main__":

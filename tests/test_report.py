@@ -347,7 +347,9 @@ def test_report_text_is_shown_literally_in_markdown(tmp_path):
     assert "````sh\n" in md  # a fence longer than the backticks inside
 
 
-def test_the_reproduce_command_names_the_recorded_scene_file(tmp_path):
+def test_the_reproduce_command_names_the_recorded_scene_file(tmp_path, monkeypatch):
+    (tmp_path / "elsewhere").mkdir()
+    monkeypatch.chdir(tmp_path / "elsewhere")  # paths outside the working folder are shown absolute
     run = make_run(tmp_path / "run")
     write_report(run)
     assert f"vdinv run {run / 'tiny.toml'} --printer" in (run / "report.md").read_text()
@@ -357,6 +359,20 @@ def test_the_reproduce_command_names_the_recorded_scene_file(tmp_path):
     write_report(run)
     md = (run / "report.md").read_text()
     assert "vdinv run SCENE --printer" in md and "config.json names none" in md
+    config["scene_file"] = "/elsewhere/site-packages/vdinv/data/figure1-rgb.toml"  # the default scene, installed
+    write_json(run / "config.json", config)  # on another machine: this install's copy stands for it
+    write_report(run)
+    from importlib.resources import files
+    packaged = Path(str(files('vdinv') / 'data' / 'figure1-rgb.toml')).resolve()
+    assert f"vdinv run {packaged} --printer" in (run / "report.md").read_text()
+
+
+def test_the_reproduce_commands_name_files_under_the_working_folder_relative_to_it(tmp_path, monkeypatch):
+    run = make_run(tmp_path / "run")
+    monkeypatch.chdir(tmp_path)
+    write_report(run)
+    lines = (run / "report.md").read_text().splitlines()
+    assert "vdinv run run/tiny.toml --printer polyjet-j850 --out run" in lines and "vdinv report run" in lines
 
 
 def test_compare_rejects_views_of_other_sizes(tmp_path):

@@ -107,8 +107,43 @@ def test_a_run_writes_every_stage_and_resumes_after_a_failure(scene_file, tmp_pa
     assert main(["report", str(out)]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["verdict"] == "not checked" and metrics["missing"] == ["check", "finetune", "gallery"]
-    assert metrics["stages"]["check"] == "started" and metrics["views"][0]["after_mean_delta_e"] is None
+    assert metrics["stages"]["check"] == "failed (RuntimeError: the renderer fell over)"  # run.log's last line
+    assert metrics["views"][0]["after_mean_delta_e"] is None
     assert metrics["stages"]["finetune"] == "to be redone (after export)"  # the first stage redone
+
+
+def test_an_interrupted_run_says_how_to_resume_it_and_logs_where_it_stopped(scene_file, tmp_path, monkeypatch,
+                                                                            capsys):
+    """Without --out a run makes a new folder each time, so the interrupt names the folder to give
+    (the same command would start afresh); run.log says which stage was interrupted, and the rerun
+    that its design resumes from its checkpoint."""
+    import vdinv.design_stage as design_stage
+
+    real, resumed = design_stage.optimize, []
+
+    def stopped_at_step_10(*args, **kwargs):
+        def progress(t, loss):
+            if t == 10:
+                raise KeyboardInterrupt
+        return real(*args, **{**kwargs, "progress": progress, "checkpoint_every": 5})
+
+    monkeypatch.setattr(design_stage, "optimize", stopped_at_step_10)
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", str(scene_file), "--printer", "polyjet-j850"]) == 130
+    (folder,) = (tmp_path / "runs" / "tiny-run").iterdir()
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        f"vdinv run: interrupted; rerun it with --out runs/tiny-run/{folder.name} to resume")  # after the progress bar
+    assert (folder / "run.log").read_text().splitlines()[-1].endswith("  design: interrupted")
+
+    def stopped_again(*args, resume=None, **kwargs):
+        resumed.append(resume is not None and resume.step == 10)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(design_stage, "optimize", stopped_again)
+    assert main(["run", str(scene_file), "--printer", "polyjet-j850", "--out", f"runs/tiny-run/{folder.name}"]) == 130
+    assert resumed == [True]
+    assert "interrupted; rerun the same command to resume" in capsys.readouterr().err
+    assert (folder / "run.log").read_text().splitlines()[-2].endswith("  design: started (resumes from its checkpoint)")
 
 
 def test_an_unprintable_design_stops_before_rendering_and_still_reports(tmp_path):

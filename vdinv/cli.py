@@ -154,6 +154,7 @@ def _run(args: argparse.Namespace) -> int:
     else:
         out = Path("runs") / scene.name / f"{time.strftime('%Y%m%d-%H%M%S')}-{run_key(scene, printer)[:8]}"
         check_out_dir(str(out))
+        args.chosen_out = out  # a rerun without --out would start a new folder: the interrupt says which to give
     result = run(scene, printer, out, command="vdinv " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
                  scene_file=_scene_file(args.scene).resolve())
     for stage, state in result["stages"].items():
@@ -375,6 +376,8 @@ class _Parser(argparse.ArgumentParser):
 
 def _after_interrupt(args: argparse.Namespace) -> str:
     """What to do after Ctrl-C: how this command continues where it stopped, if it can."""
+    if getattr(args, "chosen_out", None) is not None:
+        return f"rerun it with --out {shlex.quote(str(args.chosen_out))} to resume"
     if hasattr(args, "resume"):
         return "rerun it with --resume to continue from its last checkpoint"
     if args.command in RESUMED_BY_RERUN:

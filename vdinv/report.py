@@ -381,6 +381,8 @@ def commands(run: Run) -> tuple[tuple[str, ...], list[str]]:
     scene_file = run.config.get("scene_file")
     printer = run.config["printer"]["name"]
     notes = []
+    if scene_file is not None and _is_packaged_scene(Path(scene_file)):
+        scene_file = _packaged_scene(Path(scene_file).name) or scene_file  # this install's copy of it
     if scene_file is None or not Path(scene_file).is_file():
         where = ("config.json names none: a sweep's job, or a run from before vdinv recorded it" if scene_file is None
                  else f"{scene_file} is gone")
@@ -389,11 +391,36 @@ def commands(run: Run) -> tuple[tuple[str, ...], list[str]]:
     if printer not in shipped_printers():
         notes.append(f"PRINTER: the profile .toml of printer {printer!r} (not a shipped profile).")
         printer = "PRINTER"
-    out = shlex.quote(str(run.dir.resolve()))
+    out = shlex.quote(_shown(run.dir))
+    scene_arg = scene_file if scene_file == "SCENE" else shlex.quote(_shown(Path(scene_file)))
     return (("# as recorded, from the folder it ran in:", run.config["command"],
              "# the same run, spelled out (rerun with the same --out to resume):",
-             f"vdinv run {shlex.quote(str(scene_file))} --printer {shlex.quote(printer)} --out {out}",
+             f"vdinv run {scene_arg} --printer {shlex.quote(printer)} --out {out}",
              "# redraw this report:", f"vdinv report {out}"), notes)
+
+
+def _shown(path: Path) -> str:
+    """``path`` as a command line shows it: relative to the working folder when under it (a report
+    redrawn in a clone of the repository names its own files), else absolute."""
+    path = path.resolve()
+    try:
+        return str(path.relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
+def _is_packaged_scene(path: Path) -> bool:
+    """Whether ``path`` is a scene shipped inside the vdinv package (``vdinv/data/*.toml``), which
+    every install has at a path of its own."""
+    return path.parent.name == "data" and path.parent.parent.name == "vdinv" and path.suffix == ".toml"
+
+
+def _packaged_scene(name: str) -> str | None:
+    """This install's path of the packaged scene ``name``, None when it has none."""
+    from importlib.resources import files
+
+    candidate = files("vdinv") / "data" / name
+    return str(candidate) if candidate.is_file() else None
 
 
 def reproduce_blocks(run: Run) -> list:

@@ -227,12 +227,9 @@ def run(scene: Scene, printer: Printer, out: Path, *, command: str, stages: tupl
 def _run_stages(scene: Scene, printer: Printer, out: Path, key: str, *, command: str, stages: tuple[str, ...],
                 progress: bool, scene_file: Path | None) -> dict:
     """:func:`run` in its folder ``out`` (made, and locked), its key ``key`` computed."""
-    from vdinv.check_stage import check, settings_for
-    from vdinv.design_stage import CHECKPOINT as DESIGN_CHECKPOINT, design as design_stage
-    from vdinv.exports import export
-    from vdinv.finetune_stage import CHECKPOINT as FINETUNE_CHECKPOINT, finetune
-    from vdinv.printability import check as printability
-    from vdinv.report import write_report
+    from vdinv.check_stage import settings_for
+    from vdinv.design_stage import CHECKPOINT as DESIGN_CHECKPOINT
+    from vdinv.finetune_stage import CHECKPOINT as FINETUNE_CHECKPOINT
 
     log = _Log(out / "run.log")
     _claim(out, scene, key, log)
@@ -268,31 +265,17 @@ def _run_stages(scene: Scene, printer: Printer, out: Path, key: str, *, command:
                     if later != stage:
                         log(f"{later}: to be redone (after {stage})")
         resume, redo = not redo, True  # a checkpoint is this stage's own only while every stage before it was reused
-        log(f"{stage}: started")
-        t0 = time.perf_counter()
-        if stage == "design":
-            design_stage(scene, folder, resume=resume and (folder / DESIGN_CHECKPOINT).is_file(), progress=progress)
-        elif stage == "export":
-            for fmt in ("3mf", "glb"):
-                export(load(out / "design" / "design.npz"), printer, fmt, folder)
-        elif stage == "printability":
-            findings = printability(load(out / "design" / "design.npz"), printer)
-            summary["printable"] = not any(f.fatal for f in findings)
-            write_json(folder / "printability.json", {"printer": printer.name, "printable": summary["printable"],
-                                                      "findings": [vars(f) for f in findings]})
-        elif stage == "check":
-            check(scene, load(out / "design" / "design.npz"), printer, settings, folder, progress=progress)
-        elif stage == "finetune":
-            reuse = out / "check" if settings.tier == DIFFERENTIABLE_TIER else None  # it is finetune's before check
-            finetune(scene, load(out / "design" / "design.npz"), printer, folder, before=reuse,
-                     resume=resume and (folder / FINETUNE_CHECKPOINT).is_file(), progress=progress)
-        elif stage == "gallery":
-            final = out / "finetune" / "design.npz"
-            gallery(scene, load(final if final.is_file() else out / "design" / "design.npz"), printer, folder,
-                    spp=settings.spp)
-        else:
-            write_report(out)
-        seconds = time.perf_counter() - t0
+        checkpoint = {"design": DESIGN_CHECKPOINT, "finetune": FINETUNE_CHECKPOINT}.get(stage)
+        resumes = resume and checkpoint is not None and (folder / checkpoint).is_file()
+        log(f"{stage}: started" + (" (resumes from its checkpoint)" if resumes else ""))
+        try:
+            seconds = _run_stage(stage, scene, printer, out, folder, settings, summary, resumes, progress)
+        except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the rerun resumes here
+            log(f"{stage}: interrupted")
+            raise
+        except Exception as err:
+            log(f"{stage}: failed ({type(err).__name__}: {err})")
+            raise
         if stage != "report":
             write_json(folder / "stage.json", {"stage": stage, "key": key, "seconds": seconds})
         status[stage] = "done"
@@ -300,3 +283,40 @@ def _run_stages(scene: Scene, printer: Printer, out: Path, key: str, *, command:
     final = read_json(out / "metrics.json")  # the report's verdict: from the last check of this run
     summary["pass"] = {"pass": True, "fail": False}.get(final["verdict"]) if final else None
     return {"stages": status, **summary}
+
+
+def _run_stage(stage: str, scene: Scene, printer: Printer, out: Path, folder: Path, settings, summary: dict,
+               resumes: bool, progress: bool) -> float:
+    """Run one stage of :func:`_run_stages` into ``folder`` (``summary["printable"]`` set by the
+    printability stage); ``resumes``: from its checkpoint, which is this run's. Returns its seconds."""
+    from vdinv.check_stage import check
+    from vdinv.design_stage import design as design_stage
+    from vdinv.exports import export
+    from vdinv.finetune_stage import finetune
+    from vdinv.printability import check as printability
+    from vdinv.report import write_report
+
+    t0 = time.perf_counter()
+    if stage == "design":
+        design_stage(scene, folder, resume=resumes, progress=progress)
+    elif stage == "export":
+        for fmt in ("3mf", "glb"):
+            export(load(out / "design" / "design.npz"), printer, fmt, folder)
+    elif stage == "printability":
+        findings = printability(load(out / "design" / "design.npz"), printer)
+        summary["printable"] = not any(f.fatal for f in findings)
+        write_json(folder / "printability.json", {"printer": printer.name, "printable": summary["printable"],
+                                                  "findings": [vars(f) for f in findings]})
+    elif stage == "check":
+        check(scene, load(out / "design" / "design.npz"), printer, settings, folder, progress=progress)
+    elif stage == "finetune":
+        reuse = out / "check" if settings.tier == DIFFERENTIABLE_TIER else None  # it is finetune's before check
+        finetune(scene, load(out / "design" / "design.npz"), printer, folder, before=reuse, resume=resumes,
+                 progress=progress)
+    elif stage == "gallery":
+        final = out / "finetune" / "design.npz"
+        gallery(scene, load(final if final.is_file() else out / "design" / "design.npz"), printer, folder,
+                spp=settings.spp)
+    else:
+        write_report(out)
+    return time.perf_counter() - t0
