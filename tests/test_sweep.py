@@ -534,3 +534,39 @@ def _running(pid: int) -> bool:
             return f.read().rsplit(")", 1)[1].split()[0] != "Z"
     except FileNotFoundError:
         return False
+
+
+def test_a_terminated_sweep_stops_its_workers_at_once_and_exits_143(tmp_path):
+    """SIGTERM to a sweep whose two workers are busy with long jobs (a third queued), the driver
+    started as under a shell's ``&`` (SIGINT ignored, which its spawned workers inherit): it exits
+    with 143 within seconds and leaves no worker, where it used to wait for every running and
+    queued job (minutes) or, with SIGINT ignored, for ever."""
+    root = tmp_path / "long"
+    for name in ("a", "b", "c"):
+        write_scene(root / "scenes", name)
+        path = root / "scenes" / f"{name}.toml"
+        path.write_text(path.read_text().replace("steps = 20", "steps = 1000000"))
+    (root / "sweep.toml").write_text('scenes = ["scenes/*.toml"]\nstages = ["design"]\n')
+    out = tmp_path / "out"
+    driver = subprocess.Popen([sys.executable, "-m", "vdinv.cli", "sweep", str(root / "sweep.toml"), "--out",
+                               str(out), "--workers", "2"], stderr=subprocess.PIPE, text=True,
+                              preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    try:
+        deadline = time.monotonic() + 240  # the workers start and compile, then their jobs checkpoint
+        while len(list(out.glob("jobs/*/design/checkpoint.npz"))) < 2 and time.monotonic() < deadline:
+            time.sleep(0.5)
+        assert len(list(out.glob("jobs/*/design/checkpoint.npz"))) == 2, "two jobs were running"
+        workers = [int(p) for p in subprocess.run(["pgrep", "-P", str(driver.pid)], capture_output=True,
+                                                  text=True).stdout.split()]
+        started = time.monotonic()
+        driver.send_signal(signal.SIGTERM)
+        assert driver.wait(timeout=60) == 143
+        assert time.monotonic() - started < 30
+        assert "sweep: terminated; rerun the same command to resume" in driver.stderr.read()
+        time.sleep(1.0)
+        assert not [p for p in workers if _running(p)]
+    finally:
+        if driver.poll() is None:
+            driver.kill()
+        for p in subprocess.run(["pgrep", "-f", str(out)], capture_output=True, text=True).stdout.split():
+            os.kill(int(p), signal.SIGKILL)

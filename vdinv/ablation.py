@@ -39,6 +39,7 @@ from vdinv.io import write_npz
 from vdinv.optimize import INITS, OptimizerSettings, coarse_shape, initial_design, optimize, parse_config, project
 from vdinv.steps import Step
 from vdinv.strips import Camera2D, StripScene
+from vdinv.sweep import stop_workers
 
 TARGETS = ("black", "green", "red", "random", "stripes")
 ROWS = (("black", "green"), ("black", "random"), ("red", "random"), ("red", "stripes"), ("random", "stripes"))
@@ -265,7 +266,11 @@ def run_grid(setup: AblationSetup, *, cache: Path | None = None,
     for attempt in range(restarts + 1):
         try:
             with new_executor() as pool:
-                return list(progress(pool.map(_run, jobs)))
+                try:
+                    return list(progress(pool.map(_run, jobs)))
+                except KeyboardInterrupt:  # not the pool's own exit, which waits for every cell queued
+                    stop_workers(pool)
+                    raise
         except BrokenExecutor:
             if cache is None or attempt == restarts:
                 raise

@@ -393,6 +393,18 @@ def parse_scheduler(text: str) -> tuple[str, str | int]:
 PARENT_POLL_S = 1.0  # how often a local worker looks for its driver
 
 
+def stop_workers(pool: Executor) -> None:
+    """Ends a local pool's worker processes now: a sweep or ablation stopped by Ctrl-C or SIGTERM
+    reruns their jobs when it is rerun. Left alone, they finish their jobs and start the ones
+    already queued to them, while the interpreter, exiting, waits for them (minutes; forever where
+    the workers ignore SIGINT, as under a shell's ``&``). A Dask executor's tasks are left to the
+    cluster, which :func:`backend` closes (``local:N``) or does not own (``tcp://``)."""
+    workers = list((getattr(pool, "_processes", None) or {}).values())  # a ProcessPoolExecutor's (shutdown drops them)
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in workers:
+        process.terminate()
+
+
 def exit_with_parent(parent: int) -> None:
     """A local pool worker's initializer: a daemon thread ends the worker once its driver process
     ``parent`` has gone (killed with SIGKILL, which no handler sees), instead of leaving it to finish
@@ -580,6 +592,9 @@ def _round(pool: Executor, jobs: list[Job], out: Path, command: str, job_functio
         wait(pending)  # a broken pool fails every pending future at once
         for future in [f for f in pending if not _broke(f)]:
             keep(_outcome(future, pending.pop(future), out))
+    except KeyboardInterrupt:
+        stop_workers(pool)
+        raise
     finally:
         for future in pending:
             future.cancel()
