@@ -295,6 +295,12 @@ def test_cli_export_lists_every_file_and_checks_the_border(design, tmp_path, cap
     assert {p.name for p in out.iterdir()} == {"design.obj", "design.mtl", "design.png", "design-palette.obj",
                                                "design-palette.mtl"}
     assert sum(w.startswith(str(out)) for w in printed) == 5
+    run = tmp_path / "a-run"  # a vdinv run folder stands for its design, as for predict, check and finetune
+    (run / "design").mkdir(parents=True)
+    save(design, run / "design" / "design.npz")
+    assert main(["export", str(run), "--printer", "polyjet-j850", "--format", "ply", "--out", str(tmp_path / "r")]) == 0
+    assert main(["printability", str(run), "--printer", "polyjet-j850"]) == 0
+    capsys.readouterr()
     assert main(["export", str(path), "--printer", "fdm-4color", "--format", "ply", "--border-mm", "0.2",
                  "--out", str(tmp_path / "thin")]) == 2  # a frame narrower than one extrusion
     fdm = load_printer("fdm-4color")

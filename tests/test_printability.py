@@ -66,5 +66,16 @@ def test_printability_command_exit_codes(tmp_path, capsys):
     assert "printable on polyjet-j850" in capsys.readouterr().out
     assert main(["printability", str(bad), "--printer", "fdm-4color"]) == 1
     assert "PROBLEM  feature size" in capsys.readouterr().out
+    # printable, but visibly off the design: 0.5 mm bars on a 0.4 mm extrusion grid, colours out of gamut
+    assert main(["printability", str(good), "--printer", "fdm-4color"]) == 0
+    out = capsys.readouterr().out
+    assert "   warn  addressability  a bar is 1.25 printer pixels wide; edges move by up to 0.2000 mm, 40% of a bar" in out
+    assert "   warn  gamut" in out and "printable on fdm-4color" in out
+    assert "     ok  gamut" in main_output(good, "polyjet-j850", capsys)  # inside the nominal PolyJet gamut
     assert main(["printability", str(good), "--printer", "nope"]) == 2
     assert "unknown printer 'nope'" in capsys.readouterr().err
+
+
+def main_output(path, printer, capsys):
+    assert main(["printability", str(path), "--printer", printer]) == 0
+    return capsys.readouterr().out

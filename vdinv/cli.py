@@ -286,9 +286,9 @@ def _printability(args: argparse.Namespace) -> int:
     from vdinv.printers import load_printer
 
     printer = load_printer(args.printer)
-    findings = check(load(args.design), printer)
+    findings = check(load(_design_path(args.design)), printer)
     for f in findings:
-        print(f"{'PROBLEM' if f.fatal else 'ok':>7}  {f.check:<15} {f.message}")
+        print(f"{f.label:>7}  {f.check:<15} {f.message}")
     unprintable = any(f.fatal for f in findings)
     print(f"{'unprintable' if unprintable else 'printable'} on {printer.name}")
     return 1 if unprintable else 0
@@ -300,7 +300,7 @@ def _export(args: argparse.Namespace) -> int:
     from vdinv.printers import load_printer
 
     try:
-        paths = export(load(args.design), load_printer(args.printer), args.format, Path(args.out),
+        paths = export(load(_design_path(args.design)), load_printer(args.printer), args.format, Path(args.out),
                        border_mm=check_number("--border-mm", args.border_mm, 0.0))
     except InputError as e:
         if e.field == "border_mm":
@@ -361,9 +361,11 @@ def _sweep_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP)
 
 
+DESIGN_HELP = "design.npz, or a folder holding one (a vdinv run folder: its design/design.npz)"
+
+
 def _design_and_scene(p: argparse.ArgumentParser) -> None:
-    p.add_argument("design", metavar="DESIGN_OR_RUN_DIR",
-                   help="design.npz, or a folder holding one (a vdinv run folder: its design/design.npz)")
+    p.add_argument("design", metavar="DESIGN_OR_RUN_DIR", help=DESIGN_HELP)
     p.add_argument("scene", metavar="SCENE", help="scene file (TOML)")
 
 
@@ -532,7 +534,7 @@ def parser() -> argparse.ArgumentParser:
     b = sub.add_parser("printability", help="check a design against a printer profile",
                        description="List each printability finding (build volume, height, feature size, "
                                    "addressability, layers, gamut); exit code 1 when the design is unprintable.")
-    b.add_argument("design", metavar="DESIGN", help="design.npz")
+    b.add_argument("design", metavar="DESIGN_OR_RUN_DIR", help=DESIGN_HELP)
     b.add_argument("--printer", required=True, metavar="NAME", help="shipped profile name or a profile .toml")
     b.set_defaults(run=_printability)
 
@@ -546,7 +548,7 @@ def parser() -> argparse.ArgumentParser:
                                    "per face, for PolyJet software), ply (sRGB face colours), glb (a matte material "
                                    "textured by the sRGB atlas; metres, +y up, as glTF defines). Coordinates "
                                    "in mm, z up, in the others.")
-    e.add_argument("design", metavar="DESIGN", help="design.npz")
+    e.add_argument("design", metavar="DESIGN_OR_RUN_DIR", help=DESIGN_HELP)
     e.add_argument("--printer", required=True, metavar="NAME", help="shipped profile name or a profile .toml")
     e.add_argument("--format", required=True, metavar="FORMAT", help="3mf, obj, wrl, ply or glb")
     e.add_argument("--border-mm", type=float, default=0.0, metavar="MM",

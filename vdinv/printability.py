@@ -16,13 +16,24 @@ from vdinv.gamut import distance_to_gamut
 from vdinv.printers import Printer
 
 
+EDGE_SHIFT_WARN = 0.1  # edges that move by more than this share of the bar pitch deserve a look
+GAMUT_WARN_DELTA_E = 3.0  # a design colour farther than this from the printer's gamut is visibly lost
+
+
 @dataclass(frozen=True)
 class Finding:
-    """One result: which check, what was found, and whether it makes the design unprintable."""
+    """One result: which check, what was found, whether it makes the design unprintable
+    (``fatal``), and whether it prints but visibly differs from the design (``warn``)."""
 
     check: str
     message: str
     fatal: bool
+    warn: bool = False
+
+    @property
+    def label(self) -> str:
+        """``PROBLEM``, ``warn`` or ``ok``, as the command and the report show it."""
+        return "PROBLEM" if self.fatal else "warn" if self.warn else "ok"
 
 
 def snap_heights(heights: np.ndarray, layer_mm: float, max_mm: float = np.inf) -> np.ndarray:
@@ -81,14 +92,18 @@ def check(design: Design, printer: Printer, *, border_mm: float = 0.0, gamut: bo
                                 bool(border_mm < printer.min_feature_mm)))
     if printer.xy_addressability_mm > 0:
         voxels = p / printer.xy_addressability_mm
+        whole = abs(voxels - round(voxels)) < 1e-6
+        shift = 0.0 if whole else printer.xy_addressability_mm / 2
         findings.append(Finding("addressability", f"a bar is {voxels:.2f} printer pixels wide"
-                                + ("" if abs(voxels - round(voxels)) < 1e-6 else
-                                   f"; edges move by up to {printer.xy_addressability_mm / 2:.4f} mm"), False))
+                                + ("" if whole else f"; edges move by up to {shift:.4f} mm"
+                                   + (f", {100 * shift / p:.0f}% of a bar" if shift > EDGE_SHIFT_WARN * p else "")),
+                                False, shift > EDGE_SHIFT_WARN * p))
     findings.append(Finding("layers", f"heights snap to {printer.layer_height_mm:g} mm layers, moving by up to "
                             f"{np.abs(snapped - design.heights).max():.4f} mm", False))
     if not gamut:
         return findings
     s = statistics(distance_to_gamut(design.render_colors.reshape(-1, 3), printer.primaries))
     findings.append(Finding("gamut", f"CIEDE2000 to the nearest printable colour: mean {s['mean']:.2f}, "
-                            f"max {s['max']:.2f}, {100 * s['frac_over_3']:.0f}% above 3", False))
+                            f"max {s['max']:.2f}, {100 * s['frac_over_3']:.0f}% above {GAMUT_WARN_DELTA_E:g}", False,
+                            s["max"] > GAMUT_WARN_DELTA_E))
     return findings

@@ -309,6 +309,7 @@ def convergence_blocks(run: Run) -> list:
 
 def printability_blocks(run: Run) -> list:
     """The printability findings, the gamut finding among them."""
+    from vdinv.printability import Finding
     if run.printability is None:
         return [Heading("Printability and gamut"),
                 Text(f"No printability.json: the printability stage is {stage_state(run, 'printability')}.", "note")]
@@ -317,7 +318,7 @@ def printability_blocks(run: Run) -> list:
             Text(f"{'Printable' if p['printable'] else 'Unprintable'} on {p['printer']}.",
                  "pass" if p["printable"] else "fail"),
             Table(("check", "result", "finding"),
-                  tuple((f["check"], "PROBLEM" if f["fatal"] else "ok", f["message"]) for f in p["findings"]))]
+                  tuple((f["check"], Finding(**f).label, f["message"]) for f in p["findings"]))]
 
 
 def verdict_text(run: Run) -> Text:
