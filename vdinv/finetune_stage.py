@@ -104,21 +104,20 @@ def _key(scene: Scene, design: Design, printer: Printer, check_spp: int) -> str:
 
 def _plot(history: dict, path: Path) -> None:
     """``convergence.png``: the loss (top) and each view's mean CIEDE2000 (bottom) against iteration
-    (left) and seconds (right); the loss on a log scale when it stays positive."""
-    from vdinv.plots import new_figure, save_figure
+    (left) and seconds (right); the loss's axis as :func:`vdinv.plots.loss_axis` draws it."""
+    from vdinv.plots import loss_axis, new_figure, save_figure
 
     fig = new_figure(9.0, 6.0)
     axes = fig.subplots(2, 2)
-    positive = min(history["loss"], default=0.0) > 0
     logged = np.asarray(history["logged"], dtype=int)
     de = np.asarray(history["delta_e"])
     for col, (x, label) in enumerate(((np.arange(len(history["loss"])), "iteration"),
                                       (np.asarray(history["seconds"]), "seconds"))):
         axes[0, col].plot(x, history["loss"])
-        axes[0, col].set(xlabel=label, ylabel=f"loss ({history['loss_name']})", yscale="log" if positive else "linear")
+        loss_axis(axes[0, col], history["loss"], history["loss_name"], xlabel=label)
         for v in range(de.shape[1] if de.ndim == 2 else 0):
             axes[1, col].plot(x[logged], de[:, v], label=f"view {v}")
-        axes[1, col].set(xlabel=label, ylabel="mean CIEDE2000 (iteration's render)")
+        axes[1, col].set(xlabel=label, ylabel="mean CIEDE2000, object pixels\n(the iteration's render)")
         if de.ndim == 2:
             axes[1, col].legend()
     save_figure(fig, path)

@@ -265,3 +265,5 @@ def de2000_loss(images: list[np.ndarray], targets: list[np.ndarray]) -> tuple[fl
 
 
 LOSSES = {"mse": mse, "lab": lab_loss, "de2000": de2000_loss}
+LOSS_AXIS_LABELS = {"mse": "mse loss\n(linear RGB, all pixels)", "lab": "lab loss\n(CIE76² / 100², all pixels)",
+                    "de2000": "de2000 loss\n(CIEDE2000 / 100, all pixels)"}  # the plots' axis labels

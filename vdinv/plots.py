@@ -90,3 +90,21 @@ def png_writer(fig) -> Callable[[Path], None]:
 def save_figure(fig, path: Path) -> Path:
     """Write ``fig`` as PNG (100 dpi), atomically."""
     return atomic_write(path, png_writer(fig))
+
+
+def loss_axis(ax, loss, name: str | None, **labels) -> None:
+    """An axis for a loss curve of the loss ``name`` (:data:`vdinv.losses.LOSSES`; None: unnamed):
+    its label says what the loss measures (background pixels count too: the de2000 loss is not a
+    view's score over its object); a log scale only where the curve spans more than a decade and
+    stays positive, with plain tick labels."""
+    from matplotlib.ticker import ScalarFormatter
+
+    from vdinv.losses import LOSS_AXIS_LABELS
+
+    values = np.asarray(loss, dtype=float)
+    log = values.size > 0 and values.min() > 0 and values.max() > 10 * values.min()
+    ax.set(ylabel=LOSS_AXIS_LABELS.get(name, "loss" if name is None else f"loss ({name})"),
+           yscale="log" if log else "linear", **labels)
+    if log:
+        ax.yaxis.set_major_formatter(ScalarFormatter())
+        ax.yaxis.set_minor_formatter(ScalarFormatter())

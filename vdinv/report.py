@@ -42,7 +42,8 @@ from vdinv.check_stage import PAIRS, read_check
 from vdinv.documents import Code, Heading, Picture, Pictures, Table, Text, format_number, to_html, to_markdown
 from vdinv.errors import InputError
 from vdinv.io import file_set, read_json, withdraw
-from vdinv.plots import colour_bar, delta_e_scale, new_figure, read_delta_e, read_mask, save_figure, show_delta_e
+from vdinv.plots import (colour_bar, delta_e_scale, loss_axis, new_figure, read_delta_e, read_mask, save_figure,
+                         show_delta_e)
 from vdinv.run_stage import GALLERY_AZIMUTHS, REMOVED, STAGES
 
 RUN_STAGES = tuple(s for s in STAGES if s != "report")
@@ -183,12 +184,11 @@ def delta_e_figure(run: Run, i: int, path: Path, top: float) -> bool:
 
 def loss_figure(loss: list[float], name: str | None, path: Path) -> None:
     """The design stage's loss ``name`` (analytic model; ``None`` in runs made before its history
-    named it) against optimisation step; log scale when positive."""
+    named it) against optimisation step (:func:`vdinv.plots.loss_axis`)."""
     fig = new_figure(5.5, 3.0)
     ax = fig.subplots()
     ax.plot(np.arange(len(loss)), loss)
-    ax.set(xlabel="step", ylabel="loss" if name is None else f"loss ({name})", title="design (analytic model)",
-           yscale="log" if min(loss) > 0 else "linear")
+    loss_axis(ax, loss, name, xlabel="step", title="design (analytic model)")
     save_figure(fig, path)
 
 
