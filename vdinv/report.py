@@ -44,7 +44,7 @@ from vdinv.errors import InputError
 from vdinv.io import file_set, read_json, withdraw
 from vdinv.plots import (colour_bar, delta_e_scale, loss_axis, new_figure, read_delta_e, read_mask, save_figure,
                          show_delta_e)
-from vdinv.run_stage import GALLERY_AZIMUTHS, REMOVED, STAGES
+from vdinv.run_stage import GALLERY_AZIMUTHS, GALLERY_ELEVATION, REMOVED, STAGES
 
 RUN_STAGES = tuple(s for s in STAGES if s != "report")
 VIEW_IMAGES = (("design/views/view_{i}_target.png", "target"),
@@ -287,7 +287,7 @@ def gallery_blocks(run: Run) -> list:
     state = stage_state(run, "gallery")
     if state != "done":
         return [Heading("Oblique renders"), Text(f"None: the gallery stage is {state}.", "note")]
-    items = tuple(picture(run, f"gallery/oblique_{k}.png", f"oblique {k}, azimuth {a:g}°")
+    items = tuple(picture(run, f"gallery/oblique_{k}.png", f"oblique {k}, azimuth {a:g}°, elevation {GALLERY_ELEVATION:g}°")
                   for k, a in enumerate(GALLERY_AZIMUTHS))
     return [Heading("Oblique renders"), Text("Mitsuba renders of the fine-tuned object from around it (sRGB)."),
             Pictures(items, "gallery")]

@@ -46,7 +46,8 @@ from vdinv.scenes import Scene
 STAGES = ("design", "printability", "export", "check", "finetune", "gallery", "report")
 GALLERY_AZIMUTHS = (-60.0, -20.0, 20.0, 60.0, 120.0, 200.0)
 GALLERY_ELEVATION = 35.0
-GALLERY_PIXELS = 192
+GALLERY_PIXELS = 320
+GALLERY_MARGIN = 1.25  # the image is this many times as wide as the grid's diagonal at the grid's centre
 PRINTED_STAGES = ("export", "check", "finetune", "gallery")  # need a printable design: skipped without one
 REPORT_FILES = ("metrics.json", "report.md", "index.html", "figures")  # the report's, in a run folder
 REMOVED = "removed the stages of an earlier run with another key"  # run.log's line when _claim removes them
@@ -186,7 +187,7 @@ def gallery(scene: Scene, design, printer: Printer, out: Path, *, spp: int) -> l
     from vdinv.targets import TargetSpec
 
     w, d = scene.size_mm
-    distance = 2.2 * float(np.hypot(w, d)) / (2 * np.tan(np.radians(15.0)))
+    distance = GALLERY_MARGIN * float(np.hypot(w, d)) / (2 * np.tan(np.radians(15.0)))  # fov 30 degrees
     views = tuple(ViewSpec(azimuth_deg=a, elevation_deg=GALLERY_ELEVATION, projection="perspective",
                            distance_mm=distance, fov_deg=30.0, resolution=(GALLERY_PIXELS, GALLERY_PIXELS),
                            target=TargetSpec(color=(0.0, 0.0, 0.0))) for a in GALLERY_AZIMUTHS)
