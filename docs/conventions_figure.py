@@ -31,13 +31,16 @@ def main():
         ax.quiver(*eye, *(2.0 * f.right), color=colour, arrow_length_ratio=0.25, linestyle="dashed")
         ax.quiver(*eye, *(2.0 * f.up), color=colour, arrow_length_ratio=0.25, linestyle="dotted")
         ax.text(*(eye - 0.8 * f.forward), f"az {az:g}", color=colour)
+    corner = np.array([-2.0, -2.0, 0.0])  # the axes drawn off the grid, where no bar hides them
     for vec, name in (((4, 0, 0), "x"), ((0, 4, 0), "y"), ((0, 0, 4), "z")):
-        ax.quiver(0, 0, 0, *vec, color="k", arrow_length_ratio=0.15)
-        ax.text(*(1.1 * np.array(vec)), name, ha="right" if name == "z" else "left")  # z: clear of the az 90 label
+        ax.quiver(*corner, *vec, color="k", arrow_length_ratio=0.15, linewidth=1.5)
+        ax.text(*(corner + 1.15 * np.array(vec)), name, fontsize=12, fontweight="bold")
+    ax.scatter([0], [0], [0], color="k", s=12)  # the grid's corner, the origin
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm)")
     ax.set_zlabel("z (mm)")
-    ax.set_title("World: bars on z = 0; views at elevation 40\nsolid: forward, dashed: image right, dotted: image up")
+    ax.set_title("World: bars on z = 0 from the origin (dot); views at elevation 40\n"
+                 "solid: forward, dashed: image right, dotted: image up")
     ax.view_init(elev=28, azim=-62)
     ax2 = fig.add_subplot(1, 2, 2)
     ax2.set_xlim(0, 4)
