@@ -32,7 +32,7 @@ from vdinv.bounds_stage import scene_bounds
 from vdinv.colorimetry import delta_e_2000
 from vdinv.design_stage import design
 from vdinv.designs import Design
-from vdinv.imaging import write_png
+from vdinv.imaging import to_srgb8
 from vdinv.io import write_json
 from vdinv.plots import new_figure, save_figure
 from vdinv.predict_stage import predict
@@ -57,12 +57,20 @@ def resolved(scene, result, work: Path) -> list[float]:
     return view_means(predict(replace(scene, views=views), result, work))
 
 
-def figure(scene, result, path: Path) -> None:
-    """Targets (top row) over the analytic predictions (bottom row), sRGB previews at twice the size."""
+def figure(scene, result, means: list[float], path: Path) -> None:
+    """Each view's target (top row) over the design's analytic prediction (bottom row), sRGB, each
+    labelled with its view and the prediction with its mean CIEDE2000 over the object."""
     problem = scene.problem()
     images = problem.render(result.heights, result.render_colors, scene.render.step_function())
-    grid = np.concatenate([np.concatenate(problem.targets, 1), np.concatenate(images, 1)], 0)
-    write_png(path, grid.repeat(2, axis=0).repeat(2, axis=1))
+    fig = new_figure(2.4 * len(images), 5.2)
+    axes = fig.subplots(2, len(images), squeeze=False)
+    for i, (view, target, image) in enumerate(zip(scene.views, problem.targets, images, strict=True)):
+        for ax, picture, title in ((axes[0, i], target, f"view {i} (azimuth {view.azimuth_deg:g}°): target"),
+                                   (axes[1, i], image, f"view {i}: prediction\nmean CIEDE2000 {means[i]:.2f}")):
+            ax.imshow(to_srgb8(picture), interpolation="nearest")
+            ax.set_title(title, fontsize=9)
+            ax.set_axis_off()
+    save_figure(fig, path)
 
 
 def opposite_view_figure(path: Path, rows: list[tuple[str, np.ndarray]], pitch: float, elevation: float) -> None:
@@ -159,7 +167,7 @@ def main() -> None:
                      "resolved_view_means": resolved(scene, result, work / f"{name}-{colors}-resolved")})
         print(json.dumps(rows[-1]), flush=True)
         if colors == "faces" and name in FIGURES:
-            figure(scene, result, HERE / FIGURES[name])
+            figure(scene, result, rows[-1]["view_means"], HERE / FIGURES[name])
     f6_scene, f6 = designs["figure6-white-black", "faces"]
     ortho_scene, ortho = designs["figure1-rgb-orthographic", "faces"]
     bounds = {"figure6-white-black": {**scene_bounds(f6_scene, f6.heights),
