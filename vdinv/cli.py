@@ -11,7 +11,6 @@ import threading
 import tempfile
 from pathlib import Path
 
-from importlib.resources import as_file as resources_path
 
 from vdinv import __version__
 from vdinv.errors import InputError, check_number
@@ -89,12 +88,9 @@ def _suite(args: argparse.Namespace) -> int:
 
 def _scene_file(path: str | None) -> Path:
     """The scene file a SCENE argument names: ``path``, or the packaged default scene."""
-    from importlib.resources import files
+    from vdinv.scenes import packaged_scene
 
-    if path is not None:
-        return Path(path)
-    with resources_path(files("vdinv") / "data" / DEFAULT_SCENE) as default:
-        return Path(default)
+    return Path(path) if path is not None else packaged_scene(DEFAULT_SCENE)
 
 
 def _scene(path: str | None):
@@ -225,7 +221,7 @@ def _finetune(args: argparse.Namespace) -> int:
     try:
         result = finetune(scene, design, _printer_of(args, scene), out, check_spp=spp, resume=args.resume)
     except InputError as err:  # what is wrong with the design names its file
-        raise (InputError(str(_design_path(args.design)), err.message) if err.field == "design" else err) from None
+        raise err.renamed("design", str(_design_path(args.design))) from None
     print("view  before mean dE00  after mean dE00  change")
     for v in result["views"]:
         b, a = v["before"]["mean"], v["after"]["mean"]
@@ -302,10 +298,8 @@ def _export(args: argparse.Namespace) -> int:
     try:
         paths = export(load(_design_path(args.design)), load_printer(args.printer), args.format, Path(args.out),
                        border_mm=check_number("--border-mm", args.border_mm, 0.0))
-    except InputError as e:
-        if e.field == "border_mm":
-            raise InputError("--border-mm", e.message) from None
-        raise
+    except InputError as err:  # a frame too narrow or too wide for the printer: the flag gave it
+        raise err.renamed("border_mm", "--border-mm") from None
     for path in paths:
         print(f"wrote {path}")
     return 0

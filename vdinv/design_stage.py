@@ -108,7 +108,7 @@ def prepare(scene: Scene, steps: int | None = None, *, framing: bool = True) -> 
         try:
             settings = replace(settings, steps=steps)
         except InputError as err:  # the command line's --steps stands for the scene's steps
-            raise (InputError("--steps", err.message) if err.field == "steps" else err) from None
+            raise err.renamed("steps", "--steps") from None
     problem = scene.problem()
     printer = scene.design.printer_profile()
     color_model = RGB if printer is None else PaletteMix(printer.primaries)

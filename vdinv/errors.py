@@ -20,6 +20,11 @@ class InputError(ValueError):
         self.field, self.message = field, message
         super().__init__(f"{field}: {message}")
 
+    def renamed(self, field: str, name: str) -> InputError:
+        """This error named ``name`` where it is about ``field`` (a flag or a file that stands for
+        that key), else itself."""
+        return InputError(name, self.message) if self.field == field else self
+
     def within(self, prefix: str) -> InputError:
         """The same error with its field named from ``prefix`` (``prefix.field``, or ``prefix: field``
         when ``prefix`` ends with a colon: a file)."""

@@ -45,6 +45,7 @@ from vdinv.io import file_set, read_json, withdraw
 from vdinv.plots import (colour_bar, delta_e_scale, loss_axis, new_figure, read_delta_e, read_mask, save_figure,
                          show_delta_e)
 from vdinv.run_stage import GALLERY_AZIMUTHS, GALLERY_ELEVATION, REMOVED, STAGES
+from vdinv.scenes import is_packaged_scene, packaged_scene
 
 RUN_STAGES = tuple(s for s in STAGES if s != "report")
 VIEW_IMAGES = (("design/views/view_{i}_target.png", "target"),
@@ -382,8 +383,8 @@ def commands(run: Run) -> tuple[tuple[str, ...], list[str]]:
     scene_file = run.config.get("scene_file")
     printer = run.config["printer"]["name"]
     notes = []
-    if scene_file is not None and _is_packaged_scene(Path(scene_file)):
-        scene_file = _packaged_scene(Path(scene_file).name) or scene_file  # this install's copy of it
+    if scene_file is not None and is_packaged_scene(Path(scene_file)):
+        scene_file = str(packaged_scene(Path(scene_file).name) or scene_file)  # this install's copy of it
     if scene_file is None or not Path(scene_file).is_file():
         where = ("config.json names none: a sweep's job, or a run from before vdinv recorded it" if scene_file is None
                  else f"{scene_file} is gone")
@@ -408,20 +409,6 @@ def _shown(path: Path) -> str:
         return str(path.relative_to(Path.cwd().resolve()))
     except ValueError:
         return str(path)
-
-
-def _is_packaged_scene(path: Path) -> bool:
-    """Whether ``path`` is a scene shipped inside the vdinv package (``vdinv/data/*.toml``), which
-    every install has at a path of its own."""
-    return path.parent.name == "data" and path.parent.parent.name == "vdinv" and path.suffix == ".toml"
-
-
-def _packaged_scene(name: str) -> str | None:
-    """This install's path of the packaged scene ``name``, None when it has none."""
-    from importlib.resources import files
-
-    candidate = files("vdinv") / "data" / name
-    return str(candidate) if candidate.is_file() else None
 
 
 def reproduce_blocks(run: Run) -> list:

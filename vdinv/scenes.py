@@ -421,6 +421,24 @@ class Scene:
         return tuple(v.weight for v in self.views)
 
 
+PACKAGED_SCENES = "data"  # the vdinv package's folder of the scenes it ships (the default scene)
+
+
+def packaged_scene(name: str) -> Path | None:
+    """This install's path of the scene file ``name`` that the vdinv package ships, None when it
+    ships none of that name."""
+    from importlib.resources import as_file, files
+
+    with as_file(files("vdinv") / PACKAGED_SCENES / name) as path:
+        return Path(path) if Path(path).is_file() else None
+
+
+def is_packaged_scene(path: Path) -> bool:
+    """Whether ``path`` is a scene file shipped inside the vdinv package (``vdinv/data/*.toml``),
+    which every install has at a path of its own."""
+    return path.parent.name == PACKAGED_SCENES and path.parent.parent.name == "vdinv" and path.suffix == ".toml"
+
+
 def load_scene(path: str | Path) -> Scene:
     """Read and validate a scene file; its relative paths (target images, ``design.printer``) are
     taken from the file's folder."""
