@@ -1,7 +1,10 @@
 """Small scenes and designs shared by the Mitsuba tests (scenarios as data)."""
 
+from dataclasses import replace
+
 import numpy as np
 
+from vdinv.cameras import frame
 from vdinv.designs import Design
 from vdinv.scenes import GridSpec, Scene, ViewSpec
 from vdinv.targets import TargetSpec
@@ -15,6 +18,22 @@ VIEWS = {
     "top-down": ViewSpec(azimuth_deg=-70.0, elevation_deg=90.0, projection="perspective", distance_mm=30.0,
                          fov_deg=15.0, resolution=(24, 24), target=BLACK),
 }
+GRID_MM = (4.0, 3.0)  # the designs' footprint: 8 x 6 bars of 0.5 mm
+
+
+def _moved(spec: ViewSpec, along_mm: float) -> ViewSpec:
+    """``spec`` with its look-at point moved ``along_mm`` along its viewing direction, away from
+    the grid's centre: the same picture from farther back (negative) or nearer (positive)."""
+    f = frame(spec.camera(), GRID_MM)
+    return replace(spec, target_mm=tuple(float(v) for v in f.target + along_mm * f.forward))
+
+
+# a moved look-at point: the print 70 mm from a portrait perspective's eye, and 60 mm in front of
+# an orthographic view's look-at point (the clipping planes must reach both)
+VIEWS["portrait-far"] = _moved(ViewSpec(azimuth_deg=120.0, elevation_deg=35.0, projection="perspective",
+                                        distance_mm=10.0, fov_deg=12.0, resolution=(24, 40), target=BLACK), -60.0)
+VIEWS["orthographic-near"] = _moved(ViewSpec(azimuth_deg=301.0, elevation_deg=25.0, projection="orthographic",
+                                             extent_mm=8.0, resolution=(40, 24), target=BLACK), 60.0)
 
 
 def random_design(ny=6, nx=8, seed=1, top=2.0):

@@ -67,6 +67,9 @@ def _run(args, capsys, code=2):
     (("elevation_deg = 45.0", "elevation_deg = 1e-300"), "views[0].elevation_deg: 1e-300 is outside the valid range [0.5, 90]"),
     (("extent_mm = 4.0", 'projection = "perspective"\ndistance_mm = 0.001\nfov_deg = 20.0'),
      "views[0].distance_mm: 0.001 puts the eye inside the print"),
+    (("extent_mm = 4.0", 'projection = "perspective"\ndistance_mm = 10.0\nfov_deg = 20.0\ntarget_mm = [1.0, 1.0, -8.0]'),
+     "views[0].target_mm: z = -8 puts the eye below the plate's top, at z = -0.929 mm; the eye must look from z >= 0: "
+     "raise z to at least -7.07"),
     (("extent_mm = 4.0", "extent_mm = 1e308"), "views[0].extent_mm: 1e+308 is outside the valid range (0, 1e+06]"),
     (("resolution = [16, 16]", "resolution = [8192, 4096]"), "views: 33554432 pixels in all; at most 16777216"),
     (('config = "clamp"', 'config = "clamp"\n[finetune]\nheight_gradient = "projective"'),

@@ -73,10 +73,13 @@ def sensor(view: View, grid_size_mm: tuple[float, float], reach_mm: float, *, sp
            sample_border: bool = False) -> dict:
     """The Mitsuba sensor of ``view``: image right, up and pixel rows as in :mod:`vdinv.cameras`
     (Mitsuba's film x runs along ``cross(forward, up)``, which is the view's right). ``reach_mm``
-    bounds the scene's size, for clipping planes. Projective gradients want ``sample_border``."""
+    bounds the print's size (mm); the clipping planes also take in how far the view's look-at point
+    is from the grid's centre, so that a moved ``target_mm`` clips nothing. Projective gradients want
+    ``sample_border``."""
     mi = mitsuba()
 
     f = frame(view, grid_size_mm)
+    reach_mm += float(np.linalg.norm(f.target - np.array([grid_size_mm[0] / 2, grid_size_mm[1] / 2, 0.0])))
     film = {"type": "hdrfilm", "width": view.width, "height": view.height, "pixel_format": "rgba",
             "rfilter": {"type": "box"}, "sample_border": sample_border}
     sampler = ({"type": "stratified", "sample_count": 1, "jitter": False} if centred
@@ -147,7 +150,8 @@ def _medium(obj: PrintedObject, printer: Printer, grid_size_mm: tuple[float, flo
 
 def reach(scene: Scene, tallest_mm: float, base_thickness_mm: float) -> float:
     """A length (mm) that bounds a print of bars up to ``tallest_mm`` on a plate ``base_thickness_mm``
-    thick over the scene's grid, and its distance from the look-at points."""
+    thick over the scene's grid, and its distance from the grid's centre (:func:`sensor` adds a
+    moved look-at point's distance from there)."""
     w, d = scene.size_mm
     return float(math.hypot(w, d) + 2.0 * tallest_mm + base_thickness_mm)
 

@@ -350,10 +350,17 @@ class Scene:
                                                          "[0, 0, 0]: use 'analytic' (the default)")
 
     def _check_eye(self, i: int, view: View) -> None:
-        """A perspective eye inside the print sees nothing."""
+        """A perspective eye inside the print sees nothing, and one below the plate's top (``z < 0``,
+        only a lowered ``target_mm`` puts it there) would see the plate from beneath, which the
+        analytic model does not draw."""
         if view.projection == "perspective":
-            self._check_outside(f"views[{i}].distance_mm", view.distance_mm, "the eye",
-                                frame(view, self.size_mm).back(view.distance_mm))
+            eye = frame(view, self.size_mm).back(view.distance_mm)
+            self._check_outside(f"views[{i}].distance_mm", view.distance_mm, "the eye", eye)
+            if eye[2] < 0.0:
+                lowest = -view.distance_mm * math.sin(math.radians(view.elevation_deg))
+                raise InputError(f"views[{i}].target_mm", f"z = {view.target_mm[2]:g} puts the eye below the "
+                                                          f"plate's top, at z = {eye[2]:.3g} mm; the eye must look "
+                                                          f"from z >= 0: raise z to at least {lowest:.3g}")
 
     def _check_outside(self, field: str, distance_mm: float, what: str, point: np.ndarray) -> None:
         """``point`` (mm), placed ``distance_mm`` away by ``field``, must lie outside the print's box
