@@ -16,13 +16,14 @@ from __future__ import annotations
 
 import argparse
 import json
+from functools import partial
 
 import numba
 import numpy as np
 from _timing import timings
 
 from vdinv.colorimetry import linear_rgb_to_lab
-from vdinv.losses import de2000_loss, lab_loss
+from vdinv.losses import weighted_loss
 
 CASES = [(3, 128), (3, 256)]
 REPEATS = 10  # best of
@@ -66,7 +67,8 @@ def main():
     rng = np.random.default_rng(0)
     if not args.json:
         print("| loss | views | pixels/view | ms compiled | ms colour-science | ratio |\n|---|---|---|---|---|---|")
-    for name, compiled in (("de2000", de2000_loss), ("lab", lab_loss)):
+    for name in ("de2000", "lab"):
+        compiled = partial(weighted_loss, name)
         for views, px in [(1, 16)] if args.quick else CASES:
             images = [rng.uniform(0.02, 1, (px, px, 3)) for _ in range(views)]
             targets = [rng.uniform(0.02, 1, (px, px, 3)) for _ in range(views)]

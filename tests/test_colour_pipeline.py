@@ -7,7 +7,7 @@ from PIL import Image
 from vdinv.colorimetry import delta_e_2000, linear_rgb_to_lab, statistics
 from vdinv.errors import InputError
 from vdinv.imaging import read_exr, write_exr
-from vdinv.losses import LOSSES, _ciede2000_terms, ciede2000, de2000_loss, lab_loss, weighted_loss
+from vdinv.losses import LOSSES, _ciede2000_terms, ciede2000, weighted_loss
 from vdinv.targets import TargetSpec, target_image
 
 BLACK = (0.0, 0.0, 0.0)  # a scene's default background
@@ -59,27 +59,27 @@ def test_differentiable_lab_matches_colour_science_and_finite_differences():
     rgb = rng.uniform(0, 1, (2, 50, 3))
     rgb[:, :5] *= 0.002  # the linear branch of the companding function
     d = linear_rgb_to_lab(rgb[0]) - linear_rgb_to_lab(rgb[1])
-    assert lab_loss([rgb[0]], [rgb[1]])[0] == pytest.approx(np.mean(np.sum(d**2, -1)) / 1e4, rel=1e-12)
+    assert weighted_loss("lab", [rgb[0]], [rgb[1]])[0] == pytest.approx(np.mean(np.sum(d**2, -1)) / 1e4, rel=1e-12)
     img, tgt = [rng.uniform(size=(3, 4, 3))], [rng.uniform(size=(3, 4, 3))]
-    _, (g,) = lab_loss(img, tgt)
+    _, (g,) = weighted_loss("lab", img, tgt)
     eps = 1e-7
     for idx in [(0, 0, 0), (1, 2, 1), (2, 3, 2)]:
         e = np.zeros_like(img[0])
         e[idx] = eps
-        fd = (lab_loss([img[0] + e], tgt)[0] - lab_loss([img[0] - e], tgt)[0]) / (2 * eps)
+        fd = (weighted_loss("lab", [img[0] + e], tgt)[0] - weighted_loss("lab", [img[0] - e], tgt)[0]) / (2 * eps)
         assert g[idx] == pytest.approx(fd, rel=1e-5)
 
 
 def test_de2000_loss_is_the_mean_score_and_its_gradient_matches_finite_differences():
     rng = np.random.default_rng(3)
     img, tgt = [rng.uniform(0.05, 1, (3, 4, 3))], [rng.uniform(0.05, 1, (3, 4, 3))]
-    loss, (g,) = de2000_loss(img, tgt)
+    loss, (g,) = weighted_loss("de2000", img, tgt)
     assert loss == pytest.approx(delta_e_2000(tgt[0], img[0]).mean() / 100.0, rel=1e-12)
     eps = 1e-6
     for idx in [(0, 0, 0), (1, 2, 1), (2, 3, 2), (0, 3, 1)]:
         e = np.zeros_like(img[0])
         e[idx] = eps
-        fd = (de2000_loss([img[0] + e], tgt)[0] - de2000_loss([img[0] - e], tgt)[0]) / (2 * eps)
+        fd = (weighted_loss("de2000", [img[0] + e], tgt)[0] - weighted_loss("de2000", [img[0] - e], tgt)[0]) / (2 * eps)
         assert g[idx] == pytest.approx(fd, rel=1e-4, abs=1e-9)
 
 
@@ -90,7 +90,7 @@ def test_the_de2000_gradient_stays_bounded_across_the_jump_at_opposite_hues():
     target = [np.array([[[0.6, 0.2, 0.2]]])]
 
     def at(blue):
-        loss, (g,) = de2000_loss([np.array([[[0.15, 0.35, blue]]])], target)
+        loss, (g,) = weighted_loss("de2000", [np.array([[[0.15, 0.35, blue]]])], target)
         return loss, np.abs(g).max()
 
     lo, hi = 0.0, 0.6
@@ -129,17 +129,28 @@ def test_compiled_ciede2000_matches_colour_science():
     np.testing.assert_allclose(slope, fd, rtol=1e-5, atol=1e-7)
 
 
+def test_every_loss_runs_its_own_per_pixel_function():
+    """A name registered in LOSSES without its branch in pixel_loss gives NaN, and two names that
+    share a code or a branch give equal values: every loss must be finite and differ from the rest."""
+    rng = np.random.default_rng(5)
+    images, targets = [rng.uniform(0.05, 1, (3, 4, 3))], [rng.uniform(0.05, 1, (3, 4, 3))]
+    values = {name: weighted_loss(name, images, targets)[0] for name in LOSSES}
+    assert all(np.isfinite(v) for v in values.values()), values
+    assert len({round(v, 12) for v in values.values()}) == len(values), values
+    assert len({spec.code for spec in LOSSES.values()}) == len(LOSSES)
+
+
 @pytest.mark.parametrize("name", sorted(LOSSES))
 def test_a_view_of_weight_2_counts_as_the_view_listed_twice(name):
     rng = np.random.default_rng(4)
     images = [rng.uniform(0.05, 1, (3, 4, 3)), rng.uniform(0.05, 1, (2, 5, 3))]
     targets = [rng.uniform(0.05, 1, (3, 4, 3)), rng.uniform(0.05, 1, (2, 5, 3))]
     loss, grads = weighted_loss(name, images, targets, (2.0, 1.0))
-    twice, twice_grads = LOSSES[name]([images[0]] + images, [targets[0]] + targets)
+    twice, twice_grads = weighted_loss(name, [images[0]] + images, [targets[0]] + targets)
     assert loss == pytest.approx(twice, rel=1e-12)
     np.testing.assert_allclose(grads[0], twice_grads[0] + twice_grads[1], rtol=1e-10, atol=1e-14)
     np.testing.assert_allclose(grads[1], twice_grads[2], rtol=1e-10, atol=1e-14)
-    plain = LOSSES[name](images, targets)
+    plain = weighted_loss(name, images, targets)
     assert weighted_loss(name, images, targets, (1.0, 1.0))[0] == plain[0]
 
 
@@ -209,10 +220,10 @@ def test_losses_mean_over_every_value_and_refuse_mixed_channel_counts():
     rng = np.random.default_rng(9)
     images = [rng.uniform(size=(5, 2)), rng.uniform(size=(3, 2))]
     targets = [rng.uniform(size=(5, 2)), rng.uniform(size=(3, 2))]
-    loss, _ = LOSSES["mse"](images, targets)
+    loss, _ = weighted_loss("mse", images, targets)
     assert loss == pytest.approx(sum(((i - t) ** 2).sum() for i, t in zip(images, targets)) / 16, rel=1e-12)
     with pytest.raises(InputError, match="channel count"):
-        LOSSES["mse"]([images[0], images[1][:, :1]], [targets[0], targets[1][:, :1]])
+        weighted_loss("mse", [images[0], images[1][:, :1]], [targets[0], targets[1][:, :1]])
 
 
 def _png16(path, samples):

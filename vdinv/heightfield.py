@@ -58,7 +58,7 @@ from vdinv.allocator import retain_freed_memory
 from vdinv.cameras import STRAIGHT_DOWN_DEG, RayBundle, View, rays
 from vdinv.errors import check_choice
 from vdinv.jit_cache import compile_once
-from vdinv.losses import LOSS_CODES, loss_matrix, pixel_loss, view_scales
+from vdinv.losses import LOSSES, loss_matrix, pixel_loss, view_scales
 from vdinv.steps import LOGISTIC_WINDOW, Step
 
 retain_freed_memory()  # each render allocates and frees its images: keep them off fresh pages
@@ -344,7 +344,7 @@ def _kernel(grad: bool, nc: int, per_face: bool):
 @cache
 def _fused_kernel(nc: int, per_face: bool, loss: int):
     """The pass of :func:`render_views_loss_grad` over one view, compile-time constants as in
-    :func:`_kernel` and the loss's code (:data:`vdinv.losses.LOSS_CODES`), the step ``mode`` an
+    :func:`_kernel` and the loss's code (:data:`vdinv.losses.LOSSES`), the step ``mode`` an
     argument. Per pixel it traces the rays, recording the crossings that carry a gradient on its
     thread's tape (``codes`` (threads, n, 3), ``weights`` (threads, n, 2), ``cursors`` (threads,
     PAD); ``n`` bounds a pixel's crossings), writes the colour into ``pixels`` (P, nc), adds ``scale`` times the pixel's loss against
@@ -515,7 +515,7 @@ def render_views_loss_grad(heights: np.ndarray, colors: np.ndarray, views: Seque
         image = np.empty((view.height * view.width, nc))
         # a ray crosses at most nx + ny - 1 cells, each with two breakpoints, and three more
         tape = _tape(threads, args[0].shape[0] // image.shape[0] * (2 * sum(heights.shape) + 3))
-        _fused_kernel(nc, colors.ndim == 4, LOSS_CODES[loss])(
+        _fused_kernel(nc, colors.ndim == 4, LOSSES[loss].code)(
             mode, *args, image, np.ascontiguousarray(target, dtype=np.float64).reshape(image.shape), m, scale, grad_h,
             grad_levels, *tape, grad_pixels, totals)
         images.append(image.reshape(view.height, view.width, nc))

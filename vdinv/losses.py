@@ -21,6 +21,7 @@ of a design step. :func:`ciede2000` is tested against colour-science's to 1e-9.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from functools import cache, lru_cache
 
 import numba as nb
@@ -176,28 +177,43 @@ def _slope(below, at, above, step):
     return back if abs(back) < abs(forth) else forth
 
 
-LOSS_CODES = {"mse": 0, "lab": 1, "de2000": 2}
+@dataclass(frozen=True)
+class Loss:
+    """What the code needs to know of a loss besides its per-pixel function: ``code``, its branch of
+    :func:`pixel_loss`; ``norm``, what the mean over pixels is divided by (None: the channel count,
+    a mean over channels too); ``cielab``, whether it reads CIELAB (its ``m`` is
+    :func:`rgb_to_xyz_over_white`); ``axis_label``, the plots' label of its curves."""
+
+    code: int
+    norm: float | None
+    cielab: bool
+    axis_label: str
+
+
+LOSSES = {"mse": Loss(0, None, False, "mse loss\n(linear RGB, all pixels)"),
+          "lab": Loss(1, 1e4, True, "lab loss\n(CIE76² / 100², all pixels)"),
+          "de2000": Loss(2, 100.0, True, "de2000 loss\n(CIEDE2000 / 100, all pixels)")}
 
 
 @nb.njit(cache=True, inline="always")
 def pixel_loss(code, rgb, target, m, scale, grad):
-    """The per-pixel loss of :data:`LOSS_CODES` ``code``, ``f(rgb, target, m, scale, grad) -> value``:
+    """The per-pixel loss of code ``code`` (:data:`LOSSES`), ``f(rgb, target, m, scale, grad) -> value``:
     what :func:`weighted_loss`'s pass and the analytic renderer's fused pass run per pixel (a
-    compile-time constant ``code`` in both, so the branch goes)."""
+    compile-time constant ``code`` in both, so the branch goes). A code with no branch here gives
+    NaN (tests/test_colour_pipeline.py checks that every loss has its own)."""
     if code == 0:
         return _mse_pixel(rgb, target, m, scale, grad)
     if code == 1:
         return _lab_pixel(rgb, target, m, scale, grad)
-    return _de2000_pixel(rgb, target, m, scale, grad)
-
-
-_NORMS = {"mse": None, "lab": 1e4, "de2000": 100.0}  # None: the channel count (a mean over channels)
+    if code == 2:
+        return _de2000_pixel(rgb, target, m, scale, grad)
+    return math.nan
 
 
 def loss_matrix(name: str) -> np.ndarray:
     """The ``m`` that :func:`pixel_loss` takes for the loss ``name``: :func:`rgb_to_xyz_over_white`
-    for the CIELAB losses; ``mse`` reads none (a placeholder, so that it loads no colour-science)."""
-    return np.eye(3) if name == "mse" else rgb_to_xyz_over_white()
+    for the CIELAB losses; the others read none (a placeholder, so that they load no colour-science)."""
+    return rgb_to_xyz_over_white() if LOSSES[name].cielab else np.eye(3)
 
 
 def view_scales(name: str, targets: list[np.ndarray], weights: tuple[float, ...] | None = None) -> list[float]:
@@ -209,7 +225,7 @@ def view_scales(name: str, targets: list[np.ndarray], weights: tuple[float, ...]
     if len(channels) > 1:
         raise InputError("targets", f"the views' images differ in their channel count (last axis): {sorted(channels)}")
     pixels = [t.size // t.shape[-1] for t in targets]
-    norm = _NORMS[name] or targets[0].shape[-1]
+    norm = LOSSES[name].norm or targets[0].shape[-1]
     total = sum(w * n for w, n in zip(weights, pixels, strict=True))
     return [w / (total * norm) for w in weights]
 
@@ -218,7 +234,7 @@ def view_scales(name: str, targets: list[np.ndarray], weights: tuple[float, ...]
 def _image_pass(name: str):
     """The parallel loop of the loss ``name`` over an image's pixels (P, C): returns the sum of
     ``scale`` times each pixel's value and writes ``scale`` times its gradient into ``grad`` (P, C)."""
-    code = LOSS_CODES[name]
+    code = LOSSES[name].code
 
     @nb.njit(parallel=True, cache=True)
     def run(image, target, m, scale, grad):
@@ -250,20 +266,3 @@ def mse(images: list[np.ndarray], targets: list[np.ndarray]) -> tuple[float, lis
     """Mean squared error over every pixel and channel of every view, and its gradient
     (``images`` and ``targets``: lists of equally shaped arrays in any encoding both share)."""
     return weighted_loss("mse", images, targets)
-
-
-def lab_loss(images: list[np.ndarray], targets: list[np.ndarray]) -> tuple[float, list[np.ndarray]]:
-    """Mean squared CIE76 difference / 100**2 over every pixel of every view, and its gradient;
-    images and targets (h, w, 3) are linear RGB."""
-    return weighted_loss("lab", images, targets)
-
-
-def de2000_loss(images: list[np.ndarray], targets: list[np.ndarray]) -> tuple[float, list[np.ndarray]]:
-    """Mean CIEDE2000 / 100 over every pixel of every view, and its gradient; images and targets
-    (h, w, 3) are linear RGB."""
-    return weighted_loss("de2000", images, targets)
-
-
-LOSSES = {"mse": mse, "lab": lab_loss, "de2000": de2000_loss}
-LOSS_AXIS_LABELS = {"mse": "mse loss\n(linear RGB, all pixels)", "lab": "lab loss\n(CIE76² / 100², all pixels)",
-                    "de2000": "de2000 loss\n(CIEDE2000 / 100, all pixels)"}  # the plots' axis labels

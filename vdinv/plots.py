@@ -99,11 +99,11 @@ def loss_axis(ax, loss, name: str | None, **labels) -> None:
     stays positive, with plain tick labels."""
     from matplotlib.ticker import ScalarFormatter
 
-    from vdinv.losses import LOSS_AXIS_LABELS
+    from vdinv.losses import LOSSES
 
     values = np.asarray(loss, dtype=float)
     log = values.size > 0 and values.min() > 0 and values.max() > 10 * values.min()
-    ax.set(ylabel=LOSS_AXIS_LABELS.get(name, "loss" if name is None else f"loss ({name})"),
+    ax.set(ylabel="loss" if name is None else LOSSES[name].axis_label if name in LOSSES else f"loss ({name})",
            yscale="log" if log else "linear", **labels)
     if log:
         ax.yaxis.set_major_formatter(ScalarFormatter())

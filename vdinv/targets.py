@@ -10,7 +10,6 @@ import numpy as np
 
 from vdinv.errors import InputError, check_array, check_choice, check_number
 
-PATTERNS = ("stripes", "checker", "random", "gradient")
 FITS = ("stretch", "crop")  # how an image of another aspect ratio fills the view
 PATTERN_PARAMETERS = {"colors": ("stripes", "checker", "gradient"), "period_px": ("stripes", "checker"),
                       "angle_deg": ("stripes", "gradient"), "cells": ("random",), "cells_y": ("random",),
@@ -60,7 +59,7 @@ class TargetSpec:
         if self.hex is not None:
             _hex_to_srgb(self.hex)
         if self.pattern is not None:
-            check_choice("target.pattern", self.pattern, PATTERNS)
+            check_choice("target.pattern", self.pattern, tuple(PATTERNS))
         article = "an" if given[0] == "image" else "a"
         kind = f"the {self.pattern} pattern" if self.pattern else f"{article} {given[0]} target"
         for name, patterns in PATTERN_PARAMETERS.items():
@@ -99,29 +98,58 @@ def srgb_to_linear(encoded: np.ndarray) -> np.ndarray:
     return np.asarray(colour.cctf_decoding(np.asarray(encoded, dtype=np.float64), function="sRGB"))
 
 
+def _two_colours(spec: TargetSpec) -> tuple[np.ndarray, np.ndarray]:
+    return tuple(np.asarray(c, dtype=np.float64) for c in (spec.colors or ((0.0, 0.0, 0.0), (1.0, 1.0, 1.0))))
+
+
+def _position(spec: TargetSpec, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Pixel position (px) along ``angle_deg``, counter-clockwise as displayed (``y`` runs down)."""
+    theta = np.radians(spec.angle_deg or 0.0)
+    return x * np.cos(theta) - y * np.sin(theta)
+
+
+def _period(spec: TargetSpec, x: np.ndarray) -> float:
+    return spec.period_px or x.shape[1] / 8.0
+
+
+def _stripes(spec: TargetSpec, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    a, b = _two_colours(spec)
+    pick = (np.floor(_position(spec, x, y) / (_period(spec, x) / 2)) % 2).astype(bool)
+    return np.where(pick[..., None], b, a)
+
+
+def _checker(spec: TargetSpec, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    a, b = _two_colours(spec)
+    half = _period(spec, x) / 2
+    pick = ((np.floor(x / half) + np.floor(y / half)) % 2).astype(bool)
+    return np.where(pick[..., None], b, a)
+
+
+def _random(spec: TargetSpec, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    height, width = x.shape
+    cells = spec.cells or 8
+    cell_x = width / cells
+    rows = spec.cells_y or int(np.ceil(height / cell_x))
+    cell_y = height / rows if spec.cells_y else cell_x
+    colors = np.random.default_rng(spec.seed or 0).uniform(0.0, 1.0, (rows, cells, 3))
+    return colors[np.minimum((y // cell_y).astype(int), rows - 1), np.minimum((x // cell_x).astype(int), cells - 1)]
+
+
+def _gradient(spec: TargetSpec, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    a, b = _two_colours(spec)
+    along = _position(spec, x, y)
+    lo, hi = along.min(), along.max()
+    w = ((along - lo) / max(hi - lo, 1e-12))[..., None]
+    return (1 - w) * a + w * b
+
+
+# every named pattern: linear RGB (height, width, 3) of a spec at pixel centres x, y (px, row 0 at the top)
+PATTERNS = {"stripes": _stripes, "checker": _checker, "random": _random, "gradient": _gradient}
+
+
 def _pattern(spec: TargetSpec, width: int, height: int) -> np.ndarray:
     x, y = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
-    if spec.pattern == "random":
-        cells = spec.cells or 8
-        cell_x = width / cells
-        rows = spec.cells_y or int(np.ceil(height / cell_x))
-        cell_y = height / rows if spec.cells_y else cell_x
-        colors = np.random.default_rng(spec.seed or 0).uniform(0.0, 1.0, (rows, cells, 3))
-        return colors[np.minimum((y // cell_y).astype(int), rows - 1),
-                      np.minimum((x // cell_x).astype(int), cells - 1)]
-    a, b = (np.asarray(c, dtype=np.float64) for c in (spec.colors or ((0.0, 0.0, 0.0), (1.0, 1.0, 1.0))))
-    theta = np.radians(spec.angle_deg or 0.0)
-    along = x * np.cos(theta) - y * np.sin(theta)
-    if spec.pattern == "gradient":
-        lo, hi = along.min(), along.max()
-        w = ((along - lo) / max(hi - lo, 1e-12))[..., None]
-        return (1 - w) * a + w * b
-    period = spec.period_px or width / 8.0
-    if spec.pattern == "stripes":
-        pick = (np.floor(along / (period / 2)) % 2).astype(bool)
-    else:
-        pick = ((np.floor(x / (period / 2)) + np.floor(y / (period / 2))) % 2).astype(bool)
-    return np.where(pick[..., None], b, a)
+    return PATTERNS[spec.pattern](spec, x, y)
 
 
 def _read_image(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
