@@ -108,12 +108,13 @@ def test_the_run_key_holds_the_profile(tmp_path, monkeypatch):
     """... of a profile named relative to the scene file's folder, wherever the command runs."""
     (tmp_path / "profiles").mkdir()
     profile = tmp_path / "profiles" / "printer.toml"
-    text = files("vdinv").joinpath("printers", f"{PRINTER}.toml").read_text()
+    text = files("vdinv").joinpath("printers", f"{PRINTER}.toml").read_text().replace(f'name = "{PRINTER}"',
+                                                                                       'name = "mine"')
     profile.write_text(text)
     scene_file = write_scene(tmp_path / "tiny.toml", "bar", "profiles/printer.toml")
     monkeypatch.chdir(tmp_path / "profiles")
     scene = load_scene(scene_file)
-    assert scene.design.printer == str(profile.resolve()) and scene.design.printer_profile().name == PRINTER
+    assert scene.design.printer == str(profile.resolve()) and scene.design.printer_profile().name == "mine"
     key = run_key(scene, scene.design.settings())
     assert key != run_key(load_scene(write_scene(tmp_path / "rgb.toml", "bar")), scene.design.settings())
     profile.write_text(text.replace("white = [1.0, 1.0, 1.0]", "white = [0.9, 0.9, 0.9]"))

@@ -33,7 +33,7 @@ def test_printers_lists_one_name_per_line(capsys):
 
 
 def test_unknown_printer_and_bad_profiles(tmp_path):
-    with pytest.raises(InputError, match="--printer: unknown printer 'j950'; shipped: fdm-4color, ideal"):
+    with pytest.raises(InputError, match="--printer: unknown printer 'j950'; shipped: (.*, )?fdm-4color, (.*, )?ideal"):
         load_printer("j950")
     path = tmp_path / "mine.toml"
     text = (load_printer.__globals__["_shipped"]()["fdm-4color"]).read_text()
@@ -46,3 +46,22 @@ def test_unknown_printer_and_bad_profiles(tmp_path):
     path.write_text(text.replace('technology = "fdm"', 'technology = "fdm"\nnozzle = 0.4'))
     with pytest.raises(InputError, match="nozzle: unknown key"):
         load_printer(str(path))
+    path.write_text(text.replace("[sources]", "[sources]\nlayer_hieght_mm = \"a misspelt key\""))
+    with pytest.raises(InputError, match=r"^printer profile .*mine.toml: sources.layer_hieght_mm: names nothing in the "
+                                         r"profile; valid: xy_addressability_mm, layer_height_mm, "):
+        load_printer(str(path))
+    path.write_text(text.replace("lateral_bleed_mm = 0.0", "lateral_bleed_mm = 0.1"))  # still named fdm-4color
+    with pytest.raises(InputError, match=r"^printer profile .*mine.toml: name: 'fdm-4color' is a shipped profile's "
+                                         r"name, and this profile differs from it: give it a name of its own"):
+        load_printer(str(path))
+    path.write_text(text)  # the shipped profile under another path is the shipped profile
+    assert load_printer(str(path)) == load_printer("fdm-4color")
+
+
+def test_an_error_in_a_shipped_profile_names_its_file(tmp_path, monkeypatch):
+    broken = tmp_path / "broken.toml"
+    broken.write_text((load_printer.__globals__["_shipped"]()["ideal"]).read_text().replace(
+        'name = "ideal"', 'name = "broken"').replace('technology = "ideal"', 'technology = "binder-jetting"'))
+    monkeypatch.setitem(load_printer.__globals__, "_shipped", lambda: {"broken": broken})
+    with pytest.raises(InputError, match=r"^printer profile .*broken.toml: technology: unknown value 'binder-jetting'"):
+        load_printer("broken")

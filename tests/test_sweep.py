@@ -228,8 +228,14 @@ def test_globs_take_scene_files_and_printers_need_their_own_names(sweep_file, tm
                                  base_dir=str(tmp_path)))) == 1
     assert "base_thickness_mm = 1.008" in profile
     (tmp_path / "rough.toml").write_text(profile.replace("base_thickness_mm = 1.008", "base_thickness_mm = 2.002"))
-    with pytest.raises(InputError, match="^printers: polyjet-j850 and .*rough.toml are both named 'polyjet-j850' but"):
+    with pytest.raises(InputError, match="^printers: printer profile .*rough.toml: name: 'polyjet-j850' is a shipped "
+                                         "profile's name, and this profile differs from it"):
         resolve(SweepSpec(scenes=("scenes/*.toml",), printers=("polyjet-j850", "rough.toml"), base_dir=str(tmp_path)))
+    mine = profile.replace('name = "polyjet-j850"', 'name = "mine"')
+    (tmp_path / "mine-a.toml").write_text(mine)
+    (tmp_path / "mine-b.toml").write_text(mine.replace("base_thickness_mm = 1.008", "base_thickness_mm = 2.002"))
+    with pytest.raises(InputError, match="^printers: .*mine-a.toml and .*mine-b.toml are both named 'mine' but"):
+        resolve(SweepSpec(scenes=("scenes/*.toml",), printers=("mine-a.toml", "mine-b.toml"), base_dir=str(tmp_path)))
 
 
 def test_a_job_id_follows_the_bytes_of_its_target_images(tmp_path):
@@ -240,7 +246,8 @@ def test_a_job_id_follows_the_bytes_of_its_target_images(tmp_path):
     Image.fromarray(np.full((4, 4, 3), 255, np.uint8)).save(tmp_path / "target.png")  # edited in place
     assert resolve(spec)[0].id != first
     assert load_scene(path).identity()["images"]["target.png"] is not None
-    profile = (ROOT / "vdinv" / "printers" / "fdm-4color.toml").read_text()
+    profile = (ROOT / "vdinv" / "printers" / "fdm-4color.toml").read_text().replace('name = "fdm-4color"',
+                                                                                  'name = "mine"')
     (tmp_path / "mine.toml").write_text(profile)
     path.write_text(path.read_text().replace("[design]\n", '[design]\nprinter = "mine.toml"\n'))
     first = load_scene(path).identity()

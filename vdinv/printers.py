@@ -9,7 +9,7 @@ says where every number comes from (a spec sheet, a measurement, or an assumptio
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from importlib.resources import files
 from pathlib import Path
 from types import MappingProxyType
@@ -92,6 +92,9 @@ class Printer:
         object.__setattr__(self, "palette", MappingProxyType({k: tuple(map(float, v)) for k, v in self.palette.items()}))
         if not isinstance(self.sources, Mapping) or not all(isinstance(v, str) for v in self.sources.values()):
             raise InputError("sources", "a table of strings (where each value comes from) is required")
+        for key in self.sources:
+            if key not in SOURCE_KEYS:
+                raise InputError(f"sources.{key}", f"names nothing in the profile; valid: {', '.join(SOURCE_KEYS)}")
         object.__setattr__(self, "sources", MappingProxyType(dict(self.sources)))
 
     @property
@@ -104,6 +107,12 @@ class Printer:
     def primaries(self) -> np.ndarray:
         """The palette as an array (k, 3), linear RGB, in the file's order."""
         return np.asarray(list(self.palette.values()))
+
+
+# what a profile's [sources] may give the source of: its numbers, the surface's by their own names,
+# the palette, or "all" of them at once
+SOURCE_KEYS = tuple(f.name for f in fields(Printer) if f.name not in ("name", "technology", "surface", "sources")) + \
+    tuple(f.name for f in fields(Surface)) + ("all",)
 
 
 def _shipped() -> dict[str, Path]:
@@ -124,13 +133,23 @@ def load_printer(name_or_path: str) -> Printer:
     if not name_or_path:
         raise InputError("--printer", f"empty; shipped: {', '.join(sorted(shipped))} (or give the path of a profile .toml)")
     if name_or_path in shipped:
-        return load_toml(Printer, shipped[name_or_path])
+        return _load(shipped[name_or_path])
     if Path(name_or_path).suffix == ".toml" or Path(name_or_path).exists():
-        try:
-            return load_toml(Printer, name_or_path)
-        except InputError as err:  # name the profile: its keys are not the scene's
-            if err.field == str(name_or_path):
-                raise
-            raise err.within(f"printer profile {name_or_path}:") from None
+        printer = _load(name_or_path)
+        if printer.name in shipped and printer != _load(shipped[printer.name]):
+            raise InputError(f"printer profile {name_or_path}: name", f"{printer.name!r} is a shipped profile's name, "
+                                                                      "and this profile differs from it: give it a "
+                                                                      "name of its own (runs and reports record it)")
+        return printer
     raise InputError("--printer", f"unknown printer {name_or_path!r}; shipped: {', '.join(sorted(shipped))} "
                                   "(or give the path of a profile .toml)")
+
+
+def _load(path: str | Path) -> Printer:
+    """The profile in ``path``; an error in it names the file (its keys are not the scene's)."""
+    try:
+        return load_toml(Printer, path)
+    except InputError as err:
+        if err.field == str(path):
+            raise
+        raise err.within(f"printer profile {path}:") from None
