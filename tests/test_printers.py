@@ -1,6 +1,8 @@
 """Printer profiles: the shipped ones, their sources, the listing, and bad profiles."""
 
 import dataclasses
+import subprocess
+import sys
 
 import pytest
 
@@ -65,3 +67,8 @@ def test_an_error_in_a_shipped_profile_names_its_file(tmp_path, monkeypatch):
     monkeypatch.setitem(load_printer.__globals__, "_shipped", lambda: {"broken": broken})
     with pytest.raises(InputError, match=r"^printer profile .*broken.toml: technology: unknown value 'binder-jetting'"):
         load_printer("broken")
+
+
+def test_python_dash_m_vdinv_is_the_command():
+    out = subprocess.run([sys.executable, "-m", "vdinv", "printers"], check=True, capture_output=True, text=True)
+    assert out.stdout.split("\n")[:-1] == shipped_printers()

@@ -18,6 +18,8 @@ from vdinv.materials import DIFFERENTIABLE_TIER, TIERS
 from vdinv.mitsuba_env import MitsubaUnavailable
 from vdinv.printers import DEFAULT_PRINTER
 
+DESCRIPTION = ("Designs 3D-printable surfaces whose colour changes with the viewing direction, checks them in "
+               "Mitsuba and fine-tunes them. Bad input: one line on stderr and exit code 2, never a traceback.")
 DEFAULT_SCENE = "figure1-rgb.toml"
 RESUMED_BY_RERUN = ("run", "sweep", "suite", "ablation")  # they keep what they finished and skip it when rerun
 SCHEDULER_HELP = ("run on Dask instead of local processes: tcp://HOST:PORT, a running scheduler (its workers need "
@@ -382,7 +384,7 @@ def _after_interrupt(args: argparse.Namespace) -> str:
 
 
 def parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="vdinv", description=__doc__.splitlines()[0] if __doc__ else None)
+    p = _Parser(prog="vdinv", description=DESCRIPTION)
     p.add_argument("--version", action="version", version=f"vdinv {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     a = sub.add_parser("ablation", help="reproduce the seed's 2D ablation grid (5 target pairs x 2 inits x 7 configs)",
