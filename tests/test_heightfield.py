@@ -8,7 +8,7 @@ import pytest
 from raycast3d import cast
 
 from vdinv.cameras import View, rays
-from vdinv.heightfield import (Canvas, face_colors, render_view, render_view_grad, render_views_grad,
+from vdinv.heightfield import (Canvas, box_sampling, face_colors, render_view, render_view_grad, render_views_grad,
                                render_views_loss_grad)
 from vdinv.losses import mse, weighted_loss
 from vdinv.steps import Step
@@ -85,6 +85,19 @@ def test_box_mode_matches_supersampled_reference(projection, azimuth, elevation,
     v = view(projection, azimuth, elevation, resolution=(64, 48))
     image = render_view(heights, colors, v, canvas, Step(name="box"), lateral_samples=8)
     assert np.abs(image - reference(heights, colors, v, 8, 8, canvas=canvas)).mean() <= 2e-3
+
+
+def test_coarse_wide_angle_perspective_pixels_take_more_box_rows():
+    """16 x 12 pixels over a 120-degree field of view: a pixel spans 12.4 degrees at the image's
+    centre, and the first-order box over 4 sub-rows had a mean absolute error of 3.7e-3 against
+    8 x 128 samples per pixel (8 x 8 samples are too few to be the reference here: with 25 sub-rows
+    the image is 6e-4 from 8 x 128 and 2.6e-3 from 8 x 8)."""
+    heights, colors = design(21)
+    v = View(azimuth_deg=100.0, elevation_deg=75.0, projection="perspective", resolution=(16, 12), distance_mm=4.0,
+             fov_deg=120.0)
+    assert box_sampling(v, 8)[1] == 25  # 12.4 degrees in sub-rows of at most 0.5
+    image = render_view(heights, colors, v, WALLS, Step(name="box"), lateral_samples=8)
+    assert np.abs(image - reference(heights, colors, v, 8, 128, canvas=WALLS)).mean() <= 1e-3
 
 
 @pytest.mark.parametrize("projection", ["orthographic", "perspective"])

@@ -54,7 +54,8 @@ def test_an_edit_to_a_function_a_kernel_calls_from_another_module_recompiles_the
     package = Path(jit_cache.__file__).parent
     shutil.copytree(package, tmp_path / "vdinv", ignore=shutil.ignore_patterns("__pycache__"))
     script = ("import numpy as np; from vdinv.gamut import _delta_e_to; "
-              "print(_delta_e_to(np.array([[50.0, 10.0, 0.0]]), np.array([[60.0, 0.0, 10.0]]), np.zeros((1, 1), np.int64))[0, 0])")
+              "print(_delta_e_to(np.array([[50.0, 10.0, 0.0]]), np.array([[60.0, 0.0, 10.0]]), "
+              "np.zeros((1, 1), np.int64))[0, 0])")
 
     def run() -> float:
         env = {**os.environ, "PYTHONPATH": str(tmp_path)}

@@ -411,20 +411,27 @@ class _Prepared:
     tau: float
 
 
-PERSPECTIVE_BOX_ROWS = 4  # sub-pixel rows of a perspective box pixel, each box-averaged to first order
+PERSPECTIVE_BOX_ROWS = 4  # sub-pixel rows of a perspective box pixel, each box-averaged to first order, at least
+PERSPECTIVE_ROW_DEG = 0.5  # and as many more as keep each sub-row within this angle (coarse, wide-angle pixels)
 MASK_SAMPLES = 4  # sub-columns per pixel of the coverage masks (vdinv.predict_stage), whatever the scene renders with
 
 
 def box_sampling(view: View, lateral_samples: int) -> tuple[int, int, str]:
     """How the ``box`` step samples a pixel of ``view``: sub-samples across and down, and the step
     each traces. A box step integrates exactly along each orthographic pixel column, and to first
-    order along each of ``PERSPECTIVE_BOX_ROWS`` sub-rows of a perspective pixel; a straight-down
-    orthographic view has no vertical extent to integrate along, so there it averages square
-    sub-samples of the hard step."""
-    if view.projection == "orthographic" and view.elevation_deg > 90.0 - STRAIGHT_DOWN_DEG:
-        n = max(lateral_samples, 4)
-        return n, n, "hard"
-    return lateral_samples, PERSPECTIVE_BOX_ROWS if view.projection == "perspective" else 1, "box"
+    order along each sub-row of a perspective pixel: ``PERSPECTIVE_BOX_ROWS`` of them, or more
+    where a pixel spans over ``PERSPECTIVE_BOX_ROWS * PERSPECTIVE_ROW_DEG`` degrees at the image's
+    centre (the first order's error grows with the square of a sub-row's angle: 16 x 12 pixels at a
+    fov of 120 degrees, 4.7e-3 mean absolute error against 8 x 8 supersampling with 4 sub-rows). A
+    straight-down orthographic view has no vertical extent to integrate along, so there it averages
+    square sub-samples of the hard step."""
+    if view.projection == "orthographic":
+        if view.elevation_deg > 90.0 - STRAIGHT_DOWN_DEG:
+            n = max(lateral_samples, 4)
+            return n, n, "hard"
+        return lateral_samples, 1, "box"
+    pixel_deg = math.degrees(2.0 * math.atan(math.tan(math.radians(view.fov_deg) / 2.0) / view.width))
+    return lateral_samples, max(PERSPECTIVE_BOX_ROWS, math.ceil(pixel_deg / PERSPECTIVE_ROW_DEG)), "box"
 
 
 @lru_cache(maxsize=64)
