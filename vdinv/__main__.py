@@ -5,4 +5,5 @@ import sys
 
 from vdinv.cli import main
 
-sys.exit(main())
+if __name__ == "__main__":  # a spawned worker process imports this module as __mp_main__: not again
+    sys.exit(main())
