@@ -5,5 +5,5 @@ import sys
 
 from vdinv.cli import main
 
-if __name__ == "__main__":  # a spawned worker process imports this module as __mp_main__: not again
+if __name__ == "__main__":  # the command runs only as ``-m``, not when a tool imports this module
     sys.exit(main())
