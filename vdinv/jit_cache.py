@@ -50,11 +50,15 @@ def _stamped(locator: type) -> type:
 
 
 def _install_locators() -> None:
-    """Puts the stamped locators ahead of numba's own (once per process)."""
-    classes = caching.CacheImpl._locator_classes
+    """Puts the stamped locators ahead of numba's own (once per process). A numba whose caching
+    module has other names keeps its own stamps (tests/test_jit_cache.py then fails, not vdinv)."""
+    try:
+        classes = caching.CacheImpl._locator_classes
+        bases = (caching.UserProvidedCacheLocator, caching.InTreeCacheLocator, caching.UserWideCacheLocator)
+    except AttributeError:
+        return
     if not any(c.__name__.startswith("SourceStamped") for c in classes):
-        classes[:0] = [_stamped(c) for c in (caching.UserProvidedCacheLocator, caching.InTreeCacheLocator,
-                                             caching.UserWideCacheLocator)]
+        classes[:0] = [_stamped(c) for c in bases]
 
 
 _install_locators()  # before any kernel of vdinv is defined: each module that has kernels imports this one
