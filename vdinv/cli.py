@@ -11,7 +11,6 @@ import threading
 import tempfile
 from pathlib import Path
 
-
 from vdinv import __version__
 from vdinv.errors import InputError, check_number
 from vdinv.materials import DIFFERENTIABLE_TIER, TIERS

@@ -94,10 +94,10 @@ def check(design: Design, printer: Printer, *, border_mm: float = 0.0, gamut: bo
         voxels = p / printer.xy_addressability_mm
         whole = abs(voxels - round(voxels)) < 1e-6
         shift = 0.0 if whole else printer.xy_addressability_mm / 2
+        visible = shift > EDGE_SHIFT_WARN * p
         findings.append(Finding("addressability", f"a bar is {voxels:.2f} printer pixels wide"
                                 + ("" if whole else f"; edges move by up to {shift:.4f} mm"
-                                   + (f", {100 * shift / p:.0f}% of a bar" if shift > EDGE_SHIFT_WARN * p else "")),
-                                False, shift > EDGE_SHIFT_WARN * p))
+                                   + (f", {100 * shift / p:.0f}% of a bar" if visible else "")), False, visible))
     findings.append(Finding("layers", f"heights snap to {printer.layer_height_mm:g} mm layers, moving by up to "
                             f"{np.abs(snapped - design.heights).max():.4f} mm", False))
     if not gamut:

@@ -137,9 +137,9 @@ def load_printer(name_or_path: str) -> Printer:
     if Path(name_or_path).suffix == ".toml" or Path(name_or_path).exists():
         printer = _load(name_or_path)
         if printer.name in shipped and printer != _load(shipped[printer.name]):
-            raise InputError(f"printer profile {name_or_path}: name", f"{printer.name!r} is a shipped profile's name, "
-                                                                      "and this profile differs from it: give it a "
-                                                                      "name of its own (runs and reports record it)")
+            raise InputError("name", f"{printer.name!r} is a shipped profile's name, and this profile differs from "
+                                     "it: give it a name of its own (runs and reports record it)"
+                             ).within(f"printer profile {name_or_path}:")
         return printer
     raise InputError("--printer", f"unknown printer {name_or_path!r}; shipped: {', '.join(sorted(shipped))} "
                                   "(or give the path of a profile .toml)")

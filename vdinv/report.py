@@ -288,7 +288,8 @@ def gallery_blocks(run: Run) -> list:
     state = stage_state(run, "gallery")
     if state != "done":
         return [Heading("Oblique renders"), Text(f"None: the gallery stage is {state}.", "note")]
-    items = tuple(picture(run, f"gallery/oblique_{k}.png", f"oblique {k}, azimuth {a:g}°, elevation {GALLERY_ELEVATION:g}°")
+    items = tuple(picture(run, f"gallery/oblique_{k}.png",
+                          f"oblique {k}, azimuth {a:g}°, elevation {GALLERY_ELEVATION:g}°")
                   for k, a in enumerate(GALLERY_AZIMUTHS))
     return [Heading("Oblique renders"), Text("Mitsuba renders of the fine-tuned object from around it (sRGB)."),
             Pictures(items, "gallery")]
@@ -311,6 +312,7 @@ def convergence_blocks(run: Run) -> list:
 def printability_blocks(run: Run) -> list:
     """The printability findings, the gamut finding among them."""
     from vdinv.printability import Finding
+
     if run.printability is None:
         return [Heading("Printability and gamut"),
                 Text(f"No printability.json: the printability stage is {stage_state(run, 'printability')}.", "note")]
