@@ -94,6 +94,14 @@ def _run(args, capsys, code=2):
      "render.base_depth_mm: 1e+300 is outside the valid range [0, 10000]"),
     (("background = [0.0, 0.0, 0.0]", "background = [0.0, 0.0, 0.0]\ntau_mm = 1e300"),
      "render.tau_mm: 1e+300 is outside the valid range (0, 10000]"),
+    (("background = [0.0, 0.0, 0.0]", 'background = [0.0, 0.0, 0.0]\nshading = "sun"'),
+     "render.shading: unknown value 'sun'; valid: none, sky"),
+    (("background = [0.0, 0.0, 0.0]", 'background = [0.0, 0.0, 0.0]\nshading = "sky"\nshading_samples = 24'),
+     "render.shading_samples: 24: a power of two from 1 to 65536 is required"),
+    (("background = [0.0, 0.0, 0.0]", 'background = [0.0, 0.0, 0.0]\nshading = "sky"'
+                                      '\n[lighting]\nkind = "area"\nelevation_deg = 50.0'),
+     'render.shading: "sky" lights the faces as the uniform environment does, and this scene\'s lighting.kind is '
+     '"area"'),
     (("color = [0.0, 1.0, 0.0]", 'pattern = "stripes", period_px = 1e-310'),
      "views[0].target.period_px: 1e-310 is outside the valid range [1, 1e+06]"),
     (('name = "t"', 'name = "../escape"'), "name: '../escape': 1 to 100 letters, digits"),

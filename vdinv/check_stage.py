@@ -6,7 +6,9 @@ Writes, for each view ``i`` in scene order, into ``DIR/views/``:
 - ``view_{i}_render.exr`` (+ ``.png``): the Mitsuba render, linear RGB, divided by the white
   reference and over the scene's background;
 - ``view_{i}_analytic.exr`` (+ ``.png``): the analytic ``box`` model of the same printed object
-  (heights snapped to layers, colours mapped into the printer's gamut, the printer's base plate);
+  (heights snapped to layers, colours mapped into the printer's gamut, the printer's base plate;
+  with the scene's ``render.shading = "sky"`` and a tier other than ``albedo``, every face lit by
+  the sky, :mod:`vdinv.shading`);
 - ``view_{i}_target_gamut.exr`` (+ ``.png``): the target mapped into the printer's gamut;
 - ``view_{i}_delta_e.exr``: per-pixel CIEDE2000 of target vs render (one channel ``Y``), and
   ``view_{i}_delta_e_analytic.exr`` (analytic vs render);
@@ -42,6 +44,7 @@ from vdinv.io import read_json, withdraw, write_json
 from vdinv.predict_stage import check_fits, object_masks
 from vdinv.printers import Printer
 from vdinv.scenes import CheckSpec, Scene
+from vdinv.shading import SkyShading, radiosity, transport
 from vdinv.steps import Step
 
 CHECK_IMAGES = ("render", "analytic", "target_gamut", "delta_e", "delta_e_analytic", "mask")  # view_{i}_<kind>.*
@@ -106,12 +109,14 @@ def printed_canvas(scene: Scene, printer: Printer) -> Canvas:
                   background=tuple(scene.render.background))
 
 
-def analytic_images(scene: Scene, heights: np.ndarray, colors: np.ndarray,
-                    printer: Printer) -> tuple[list[np.ndarray], list[np.ndarray]]:
+def analytic_images(scene: Scene, heights: np.ndarray, colors: np.ndarray, printer: Printer,
+                    shading: SkyShading | None = None) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """The analytic ``box`` images of the printed object (snapped ``heights``, mm; ``colors`` per
-    face, linear RGB) on the printer's plate, and each view's object mask (pixels more than half
-    covered)."""
+    face, linear RGB; with ``shading``, albedos that the sky lights) on the printer's plate, and each
+    view's object mask (pixels more than half covered)."""
     canvas = printed_canvas(scene, printer)
+    if shading is not None:
+        colors = radiosity(transport(heights, scene.grid.pitch_mm, shading), colors)
     n = scene.render.lateral_samples
     images = [render_view(heights, colors, v.camera(), canvas, Step(name="box"), lateral_samples=n)
               for v in scene.views]
@@ -154,7 +159,8 @@ def check(scene: Scene, design: Design, printer: Printer, settings: CheckSpec, o
     white_scene = mi.load_dict(white_reference_dict(scene, settings.tier, reach(scene, float(obj.heights.max()),
                                                                                 printer.base_thickness_mm),
                                                     spp=settings.spp))
-    analytic, masks = analytic_images(scene, obj.heights, obj.faces, printer)
+    shading = scene.sky_shading(printer) if settings.tier != "albedo" else None  # the albedo tier is unlit
+    analytic, masks = analytic_images(scene, obj.heights, obj.faces, printer, shading)
     background = np.asarray(scene.render.background)
     with tqdm(total=2 * len(scene.views) * passes(settings.spp), desc=f"check {scene.name} ({settings.tier})",
               unit="pass", disable=not progress) as bar:

@@ -9,8 +9,9 @@ import numpy as np
 
 from vdinv.cameras import View
 from vdinv.errors import InputError, check_choice
-from vdinv.heightfield import Canvas, render_view, render_views_loss_grad
+from vdinv.heightfield import Canvas, face_colors, render_view, render_views_loss_grad
 from vdinv.losses import LOSSES, weighted_loss
+from vdinv.shading import SkyShading, radiosity, radiosity_grad, transport
 from vdinv.steps import Step
 
 
@@ -22,6 +23,8 @@ class HeightfieldProblem:
     optimiser works at (coarse to fine keeps the grid's size). ``canvas`` gives the base and
     background; its pitch is ignored. ``loss_name`` selects the loss of :data:`vdinv.losses.LOSSES`;
     ``view_weights`` (one per view, None: all 1) weigh the views in it (:func:`vdinv.losses.weighted_loss`).
+    With ``shading`` the colours are albedos and every face shows its radiosity under the uniform
+    sky (:mod:`vdinv.shading`); without it, its colour as it is.
     """
 
     views: tuple[View, ...]
@@ -32,6 +35,7 @@ class HeightfieldProblem:
     lateral_samples: int = 4
     loss_name: str = "mse"
     view_weights: tuple[float, ...] | None = None
+    shading: SkyShading | None = None
 
     def __post_init__(self) -> None:
         check_choice("loss", self.loss_name, tuple(LOSSES))
@@ -52,9 +56,17 @@ class HeightfieldProblem:
             raise InputError("grid", f"{nx} x {ny} bars over {self.size_mm} mm are not square")
         return replace(self.canvas, pitch_mm=pitch)
 
+    def shown(self, heights: np.ndarray, colors: np.ndarray) -> np.ndarray:
+        """The colours the views see (linear RGB): ``colors`` itself, or with ``shading`` each
+        face's radiosity (ny, nx, 5, C)."""
+        if self.shading is None:
+            return colors
+        light = transport(heights, self.canvas_for(heights).pitch_mm, self.shading)
+        return radiosity(light, face_colors(colors))
+
     def render(self, heights: np.ndarray, colors: np.ndarray, step: Step) -> list[np.ndarray]:
-        canvas = self.canvas_for(heights)
-        return [render_view(heights, colors, v, canvas, step, lateral_samples=self.lateral_samples) for v in self.views]
+        canvas, shown = self.canvas_for(heights), self.shown(heights, colors)
+        return [render_view(heights, shown, v, canvas, step, lateral_samples=self.lateral_samples) for v in self.views]
 
     def loss(self, heights: np.ndarray, colors: np.ndarray, step: Step) -> float:
         """The loss over all views' pixels, without gradients."""
@@ -63,8 +75,13 @@ class HeightfieldProblem:
 
     def loss_grad(self, heights: np.ndarray, colors: np.ndarray, step: Step) -> tuple[float, np.ndarray, np.ndarray]:
         """The loss and its gradients w.r.t. heights (mm) and colours, in one fused pass per view
-        (:func:`vdinv.heightfield.render_views_loss_grad`)."""
-        loss, _, gh, gc = render_views_loss_grad(heights, colors, self.views, self.canvas_for(heights), step,
-                                                 self.targets, self.loss_name, self.view_weights,
-                                                 lateral_samples=self.lateral_samples)
+        (:func:`vdinv.heightfield.render_views_loss_grad`). With ``shading`` the light is held at
+        the current heights: their gradient is what the views see of the lit faces."""
+        loss, _, gh, gc = render_views_loss_grad(heights, self.shown(heights, colors), self.views,
+                                                 self.canvas_for(heights), step, self.targets, self.loss_name,
+                                                 self.view_weights, lateral_samples=self.lateral_samples)
+        if self.shading is not None:
+            light = transport(heights, self.canvas_for(heights).pitch_mm, self.shading)
+            gc = radiosity_grad(light, face_colors(colors), gc)
+            gc = gc if colors.ndim == 4 else gc.sum(axis=2)
         return loss, gh, gc

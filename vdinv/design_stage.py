@@ -32,16 +32,17 @@ from vdinv.optimize import (Checkpoint, OptimizerSettings, coarse_shape, initial
 from vdinv.predict_stage import object_masks, predict
 from vdinv.printers import Printer
 from vdinv.scenes import Scene
+from vdinv.shading import SkyShading
 
 CHECKPOINT = "checkpoint.npz"  # in the output folder
 
 
-def run_key(scene: Scene, settings: OptimizerSettings) -> str:
+def run_key(scene: Scene, settings: OptimizerSettings, shading: SkyShading | None = None) -> str:
     """A hash of everything that determines the design run, the gamut mode's palette included (the
-    profile's contents, not only its name)."""
+    profile's contents, not only its name) and the light of a lit model (its printer's bleed)."""
     printer = scene.design.printer_profile()
     palette = None if printer is None else dict(printer.palette)
-    return digest(scene.identity(), settings, __version__, source_digest(), palette)
+    return digest(scene.identity(), settings, __version__, source_digest(), palette, shading)
 
 
 def _save_weights(path: Path, weights: np.ndarray, printer: Printer) -> None:
@@ -96,11 +97,13 @@ class Start:
     colors: np.ndarray
 
 
-def prepare(scene: Scene, steps: int | None = None, *, framing: bool = True) -> Start:
+def prepare(scene: Scene, steps: int | None = None, *, framing: bool = True,
+            printer: Printer | None = None) -> Start:
     """The :class:`Start` of ``scene`` (with ``steps`` instead of its own when given), or the
     :class:`InputError` its settings give, before anything is written: sweeps check every job with
     it. ``framing=False`` leaves out the check that every view sees the grid (it renders each view;
-    a sweep does it once per grid and views)."""
+    a sweep does it once per grid and views). ``printer``: the one a lit model (``render.shading
+    = "sky"``) takes its bleed from (None: the scene's, :meth:`vdinv.scenes.Scene.printer`)."""
     if framing:
         object_masks(scene, np.zeros((scene.grid.ny, scene.grid.nx)))  # every view must see the grid
     settings = scene.design.settings()
@@ -109,7 +112,7 @@ def prepare(scene: Scene, steps: int | None = None, *, framing: bool = True) -> 
             settings = replace(settings, steps=steps)
         except InputError as err:  # the command line's --steps stands for the scene's steps
             raise err.renamed("steps", "--steps") from None
-    problem = scene.problem()
+    problem = scene.problem(printer)
     printer = scene.design.printer_profile()
     color_model = RGB if printer is None else PaletteMix(printer.primaries)
     shape = (scene.grid.ny, scene.grid.nx)
@@ -131,14 +134,15 @@ def prepare(scene: Scene, steps: int | None = None, *, framing: bool = True) -> 
 
 
 def design(scene: Scene, out: Path, *, resume: bool = False, steps: int | None = None,
-           progress: bool = True) -> tuple[Design, dict]:
-    """Optimise the scene's design, save it, predict and score it; returns the design and metrics."""
+           progress: bool = True, printer: Printer | None = None) -> tuple[Design, dict]:
+    """Optimise the scene's design, save it, predict and score it; returns the design and metrics.
+    ``printer``: as in :func:`prepare`."""
     from tqdm import tqdm
 
-    begin = prepare(scene, steps)
+    begin = prepare(scene, steps, printer=printer)
     settings, problem, printer, refine = begin.settings, begin.problem, begin.printer, begin.refine
     h0, c0 = begin.heights, begin.colors
-    key = run_key(scene, settings)
+    key = run_key(scene, settings, problem.shading)
     ckpt_path = out / CHECKPOINT
     start = _load_checkpoint(ckpt_path, key, settings, (h0, c0), refine) if resume else None
     out.mkdir(parents=True, exist_ok=True)

@@ -81,12 +81,18 @@ def analytic_height_grad(scene: Scene, printer: Printer, heights: np.ndarray, co
                          image_grads: list[np.ndarray]) -> np.ndarray:
     """Height gradient (ny, nx) of a loss whose gradients w.r.t. the rendered images are
     ``image_grads``, through the analytic ``box`` model of the printed object (exact visibility,
-    no Monte Carlo noise; shading differences between the two models are ignored)."""
+    no Monte Carlo noise; with ``render.shading = "sky"`` the faces lit as the check's analytic
+    images light them, the light held at ``heights``; other shading differences between the two
+    models are ignored)."""
     from vdinv.check_stage import printed_canvas
     from vdinv.heightfield import render_views_grad
+    from vdinv.shading import radiosity, transport
     from vdinv.steps import Step
 
-    return render_views_grad(heights, face_colors(colors), [v.camera() for v in scene.views],
+    shading, faces = scene.sky_shading(printer), face_colors(colors)
+    if shading is not None:
+        faces = radiosity(transport(heights, scene.grid.pitch_mm, shading), faces)
+    return render_views_grad(heights, faces, [v.camera() for v in scene.views],
                              printed_canvas(scene, printer), Step(name="box"), image_grads,
                              lateral_samples=scene.render.lateral_samples)[0]
 

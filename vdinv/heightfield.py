@@ -32,7 +32,8 @@ Summed by parts, that is ``sum_k (S(b_{k-1}) - S(b_k)) L_k``, taking ``S = 1`` b
 and with per-bar colours a wall and the top above it are one level, so the breakpoint ``a_k``
 between them drops out. Forward and gradient are compiled per-ray loops (numba, parallel, one variant
 per pass and colour layout, the step mode an argument): each ray starts where it first comes within
-the step's window of the tallest bar and stops as soon as the step of its running max is exactly 0. The gradient pass
+the step's window of the tallest bar (a rising one ends where it leaves that window, but for the
+``box`` step) and stops as soon as the step of its running max is exactly 0. The gradient pass
 re-traces each ray and accumulates into per-thread buffers; the threads take chunks of pixels in turn.
 The fused pass of an optimiser's step (:func:`render_views_loss_grad`) traces each ray once: it
 records the crossings that carry a gradient on a small per-thread tape, evaluates the loss's
@@ -195,8 +196,8 @@ def _trace(origins, directions, r, up, persp, half_ds, h, levels, per_face, pitc
     if lo > t0:
         t0, ax_in = lo, 1
     t1 = min(t1, hi)
-    t_start = t0
-    if t1 > t0 and d2 < 0.0:
+    t_start, t_end = t0, inf
+    if t1 > t0 and d2 != 0.0:
         # window (mm) within which a breakpoint's step is neither 0 nor 1
         if mode == 1:
             window = LOGISTIC_WINDOW * tau
@@ -208,7 +209,12 @@ def _trace(origins, directions, r, up, persp, half_ds, h, levels, per_face, pitc
                 window = max(window, _half_width(t1, 1, d0, d1, d2, up, persp, half_ds))
         else:
             window = 0.0
-        t_start = max(t0, (zmax + window + 1e-9 - o2) / d2)
+        # a falling ray starts where it is that far above the tallest bar, and a rising one ends
+        # there (but for the box step, whose running step takes each crossing's own width)
+        if d2 < 0.0:
+            t_start = max(t0, (zmax + window + 1e-9 - o2) / d2)
+        elif mode != 2:
+            t_end = (zmax + window + 1e-9 - o2) / d2
     if not t1 > t_start:  # misses the footprint, or passes above everything on it
         _cross(background, background, 1.0, 0.0, 0.0, none, weight, levels, grad, nc, pixels, p, grad_h,
                grad_faces, record, tape)
@@ -266,12 +272,12 @@ def _trace(origins, directions, r, up, persp, half_ds, h, levels, per_face, pitc
             leaves = not 0 <= iy + step_y < ny
             face = 3 if step_y > 0 else 4
             nxt = (cell + step_y * nx) * nf + (face if per_face else 0)
-        if leaves:
-            nxt = background
+        if leaves or t_out > t_end:
+            leaves, nxt = True, background
         # how far the bar rises above the ray's lowest point over the cell: where it leaves the cell,
         # or for a rising ray where it enters it
         t_low, axis_low = (t_out, axis_out) if d2 <= 0.0 else (t_in, axis_in)
-        theta = hc - (o2 + t_low * d2) if t_out < inf else inf
+        theta = hc - (o2 + t_low * d2) if t_out < inf else (-inf if d2 > 0.0 else inf)  # straight up or down
         if theta > running or mode == 2 or near != running:
             if theta > running:
                 running, arg = theta, cell
@@ -500,6 +506,23 @@ def render_view(heights: np.ndarray, colors: np.ndarray, view: View, canvas: Can
     none = np.zeros((threads, 0))
     _kernel(False, colors.shape[-1], colors.ndim == 4)(mode, *args, image, none, none[:, :, None])
     return image.reshape(view.height, view.width, -1)
+
+
+def first_hits(heights: np.ndarray, origins: np.ndarray, directions: np.ndarray, pitch_mm: float) -> np.ndarray:
+    """The face each ray (``origins`` and ``directions`` (R, 3), mm, from anywhere, rising or
+    falling) meets first on the bars of ``heights`` (ny, nx, mm): its level code ``cell * 5 + face``
+    (:data:`FACES` order), or ``5 * heights.size`` where the ray leaves the footprint or passes above
+    everything. It is the ``hard`` pass of :func:`render_view` with every face's code as its colour,
+    so the rays cross the cells exactly as the views' do."""
+    codes = np.arange(len(FACES) * heights.size + 2, dtype=np.float64)[:, None]
+    codes[-1] = codes[-2]  # the background: the same "nothing" as the base, which no ray from above z = 0 reaches
+    image = np.empty((origins.shape[0], 1))
+    none = np.zeros((nb.get_num_threads(), 0))
+    _kernel(False, 1, True)(MODES["hard"], np.ascontiguousarray(origins, dtype=np.float64),
+                            np.ascontiguousarray(directions, dtype=np.float64), np.zeros(3), False, 0.0,
+                            np.ascontiguousarray(heights, dtype=np.float64), codes, pitch_mm, 1.0, 0.0, False,
+                            image, none, none[:, :, None])
+    return np.rint(image[:, 0]).astype(np.int64)
 
 
 def render_views_loss_grad(heights: np.ndarray, colors: np.ndarray, views: Sequence[View], canvas: Canvas,

@@ -217,7 +217,7 @@ def run(scene: Scene, printer: Printer, out: Path, *, command: str, stages: tupl
         check_choice("stages", s, STAGES)
     from vdinv.design_stage import prepare
 
-    prepare(scene)  # the design run's settings, targets and framing, checked before any folder
+    prepare(scene, printer=printer)  # the design run's settings, targets and framing, checked before any folder
     key = run_key(scene, printer)
     _refuse_another_scene(out, scene, _previous(out))  # before the lock file goes into that folder
     with folder_lock(out, "vdinv run"):  # two runs at once would interleave their stages
@@ -299,7 +299,7 @@ def _run_stage(stage: str, scene: Scene, printer: Printer, out: Path, folder: Pa
 
     t0 = time.perf_counter()
     if stage == "design":
-        design_stage(scene, folder, resume=resumes, progress=progress)
+        design_stage(scene, folder, resume=resumes, progress=progress, printer=printer)  # a lit model's bleed
     elif stage == "export":
         for fmt in ("3mf", "glb"):
             export(load(out / "design" / "design.npz"), printer, fmt, folder)

@@ -2,7 +2,8 @@
 
     name = "figure1-rgb"
     [grid]      nx, ny, pitch_mm, max_height_mm, colors = "bar" | "faces"
-    [render]    background, base_color, base_depth_mm, step, tau_mm, lateral_samples
+    [render]    background, base_color, base_depth_mm, step, tau_mm, lateral_samples, shading = "none" | "sky",
+                shading_samples
     [design]    config, init, ridge_period, ridge_along, ridge_width, ridge_view, ridge_azimuth_deg,
                 loss, seed, checkpoint_every, printer (gamut mode), [design.optimizer] ...
     [lighting]  kind = "environment" | "area", radiance, and for "area": azimuth_deg, elevation_deg,
@@ -32,16 +33,18 @@ from vdinv.config import INTERNAL, from_mapping, read_toml, to_mapping
 from vdinv.design3d import HeightfieldProblem
 from vdinv.designs import MAX_HEIGHT_MM, MAX_PITCH_MM
 from vdinv.errors import InputError, check_array, check_choice, check_number
-from vdinv.heightfield import MASK_SAMPLES, Canvas, box_sampling
+from vdinv.heightfield import FACES, MASK_SAMPLES, Canvas, box_sampling
 from vdinv.losses import LOSSES
 from vdinv.materials import TIERS
 from vdinv.optimize import (INITS, PATTERN_INITS, RIDGE_ALONG, OptimizerSettings, RidgeLines, parse_config,
                             ridge_direction, ridge_lines)
 from vdinv.printers import DEFAULT_PRINTER, Printer, load_printer, shipped_printers
+from vdinv.shading import SkyShading
 from vdinv.steps import STEP_NAMES, Step
 from vdinv.targets import TargetSpec, target_image
 
 COLOR_MODES = ("bar", "faces")
+SHADINGS = ("none", "sky")  # the analytic model's light: none (each face its albedo), or the uniform sky
 LIGHTS = ("environment", "area")
 SCENE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
 SEED_MAX = 2**32 - 1  # Mitsuba's sampler seeds are 32-bit
@@ -76,6 +79,8 @@ class RenderSpec:
     step: str = "box"
     tau_mm: float = 0.05
     lateral_samples: int = 4
+    shading: str = "none"
+    shading_samples: int = SkyShading.samples
 
     def __post_init__(self) -> None:
         check_array("render.background", self.background, ndim=1, lo=0.0, hi=1.0, shape={0: 3})
@@ -85,6 +90,8 @@ class RenderSpec:
         check_choice("render.step", self.step, STEP_NAMES)
         check_number("render.tau_mm", self.tau_mm, 0.0, MAX_HEIGHT_MM, lo_open=True)
         check_number("render.lateral_samples", self.lateral_samples, 1, 64, integer=True)
+        check_choice("render.shading", self.shading, SHADINGS)
+        SkyShading(samples=self.shading_samples)
 
     def canvas(self, pitch_mm: float) -> Canvas:
         base = self.background if self.base_color is None else self.base_color
@@ -331,6 +338,14 @@ class Scene:
                                                        "about 64 bytes per ray): lower it or the resolutions")
         for i, v in enumerate(self.views):
             self._check_eye(i, v.camera())
+        light_rays = len(FACES) * self.grid.nx * self.grid.ny * self.render.shading_samples
+        if self.render.shading == "sky" and light_rays > MAX_RAYS:
+            raise InputError("render.shading_samples", f"{self.render.shading_samples} gives the light {light_rays} "
+                                                       f"rays (5 faces per bar); at most {MAX_RAYS}: lower it")
+        if self.render.shading == "sky" and self.lighting.kind != "environment":
+            raise InputError("render.shading", '"sky" lights the faces as the uniform environment does, and this '
+                                               f'scene\'s lighting.kind is "{self.lighting.kind}": use "none", or '
+                                               'lighting.kind = "environment"')
         if self.lighting.kind == "area":
             distance = self.lighting.area("distance_mm")
             self._check_outside("lighting.distance_mm", distance, "the light",
@@ -404,11 +419,22 @@ class Scene:
                 raise err.within(f"views[{i}]") from None
         return tuple(out)
 
-    def problem(self) -> HeightfieldProblem:
+    def problem(self, printer: Printer | None = None) -> HeightfieldProblem:
+        """The design problem; with ``render.shading = "sky"`` lit with ``printer``'s bleed (None:
+        the scene's printer, :meth:`printer`)."""
         return HeightfieldProblem(tuple(v.camera() for v in self.views), self.targets(), self.size_mm,
                                   self.grid.max_height_mm, self.render.canvas(self.grid.pitch_mm),
                                   lateral_samples=self.render.lateral_samples, loss_name=self.design.loss,
-                                  view_weights=self.view_weights())
+                                  view_weights=self.view_weights(), shading=self.sky_shading(printer))
+
+    def sky_shading(self, printer: Printer | None = None) -> SkyShading | None:
+        """How the analytic model lights the faces with ``render.shading = "sky"`` (None: each face
+        shows its albedo), with the lateral bleed of ``printer`` (None: the scene's printer,
+        :meth:`printer`)."""
+        if self.render.shading == "none":
+            return None
+        printer = printer or load_printer(self.printer())
+        return SkyShading(samples=self.render.shading_samples, bleed_mm=printer.lateral_bleed_mm)
 
     def ridge_lines(self) -> RidgeLines | None:
         """The lines the ridge start follows (``design.ridge_along = "view"`` or ``"azimuth"``), else None."""

@@ -18,12 +18,15 @@ with the scene's ``[finetune]`` settings (``vdinv finetune``) and checks the res
   view 2 only, and its walls see more sky), and staircases along the grid's diagonal
   (``ridge_along = "azimuth"`` at 45 degrees: the analytic model's best worst view, but channels
   3.5 mm wide across instead of 4.5);
+- ``light``: the analytic model lit by the sky (``render.shading = "sky"``: view factors,
+  inter-reflections and the profile's lateral bleed, :mod:`vdinv.shading`), so that the design
+  stage sees how dark a wall in a channel prints;
 - ``one colour per view`` (``one_colour``): the shipped design with every face in one view's target
   colour, checked, that view's score.
 
 Scores are mean CIEDE2000 over the object's pixels, target against the Mitsuba render (linear RGB
 divided by a white diffuser's render under the same sky). ``channel_light`` adds what the shipped
-ridges' channels let in by view factors alone. Takes about 25 minutes on 2 cores.
+ridges' channels let in by view factors alone. Takes about 30 minutes on 2 cores.
 """
 
 from __future__ import annotations
@@ -80,6 +83,8 @@ def cases() -> dict[str, dict]:
                                  "scene": replace(scene, design=replace(ds, ridge_period=20))},
         "diagonal ridges": {"group": "geometry", "printer": printer,
                             "scene": replace(scene, design=replace(ds, ridge_along="azimuth", ridge_azimuth_deg=45.0))},
+        "designed in sky light": {"group": "light", "printer": printer,
+                                  "scene": replace(scene, render=replace(scene.render, shading="sky"))},
     }
 
 
@@ -113,7 +118,7 @@ def means(stats: list[dict], key: str) -> list[float]:
 def run_case(name: str, case: dict, work: Path, designs: dict) -> dict:
     """Design (shared between cases with the same design settings), fine-tune, and the scores."""
     scene, printer = case["scene"], case["printer"]
-    key = repr(scene.design)
+    key = repr((scene.design, scene.render))
     if key not in designs:
         designs[key] = design(scene, work / f"design-{len(designs)}", progress=False)
     result, metrics = designs[key]
@@ -131,7 +136,7 @@ def one_colour(work: Path, designs: dict) -> list[float]:
     """View i's mean CIEDE2000 when every face of the shipped design has view i's (solid) target
     colour, one check per view: what the geometry and the light allow each view alone."""
     scene, printer = load_scene(SCENE), load_printer(PRINTER)
-    result, _ = designs.get(repr(scene.design)) or design(scene, work / "design-one",
+    result, _ = designs.get(repr((scene.design, scene.render))) or design(scene, work / "design-one",
                                                                                       progress=False)
     settings = settings_for(scene, tier="surface")
     scores = []

@@ -1,0 +1,184 @@
+"""The analytic model's sky light (vdinv.shading): rays against the brute-force caster, view
+factors against the crossed-strings formula, the radiosity's gradient against central differences,
+and the lit analytic images against Mitsuba's diffuse path tracer."""
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import vdinv
+from raycast3d import cast
+from vdinv.check_stage import analytic_images, check, settings_for
+from vdinv.colorimetry import delta_e_2000
+from vdinv.design3d import HeightfieldProblem
+from vdinv.design_stage import prepare, run_key
+from vdinv.designs import Design
+from vdinv.errors import InputError
+from vdinv.heightfield import Canvas, first_hits
+from vdinv.imaging import read_exr
+from vdinv.printers import load_printer
+from vdinv.scenes import GridSpec, LightingSpec, RenderSpec, Scene, ViewSpec
+from vdinv.shading import BOUNCES, SkyShading, _faces, radiosity, radiosity_grad, transport
+from vdinv.steps import Step
+from vdinv.targets import TargetSpec
+
+PITCH = 0.5
+PRINTERS = Path(vdinv.__file__).parent / "printers"
+
+
+def _ridges(n: int = 12) -> np.ndarray:
+    h = np.zeros((n, n))
+    h[:, ::4] = 2.0
+    h[5, 6] = 1.5
+    return h
+
+
+def test_first_hits_are_the_brute_force_casters_faces():
+    """Rays from every exposed face into its hemisphere (the transport's rays) meet the face that
+    the reference caster finds, on random bars."""
+    rng = np.random.default_rng(0)
+    heights = rng.uniform(0.0, 2.0, (7, 9)) * (rng.random((7, 9)) < 0.7)
+    corner, e1, e2, normal, exposed = _faces(heights, PITCH)
+    live = np.flatnonzero(exposed)
+    u = rng.random((live.size, 2))
+    origins = corner[live] + u[:, :1] * e1[live] + u[:, 1:] * e2[live] + 1e-7 * normal[live]
+    directions = normal[live] + rng.normal(size=(live.size, 3))
+    directions[np.sum(directions * normal[live], axis=1) < 0] *= -1.0  # into the face's hemisphere
+    codes = first_hits(heights, origins, directions, PITCH)
+    nothing = 5 * heights.size
+    labels = np.arange(nothing, dtype=float).reshape(7, 9, 5, 1)
+    expected = cast(heights, labels, PITCH, origins, directions, [nothing], 0.0, [nothing])[:, 0]
+    assert np.mean(codes == expected) >= 0.999, np.mean(codes == expected)
+    assert 0.1 < np.mean(codes == nothing) < 0.9  # both kinds of ray are there
+    tops = corner[0::5] + 0.5 * (e1[0::5] + e2[0::5]) + [0.0, 0.0, 1e-7]  # straight up from every top, and down
+    up = first_hits(heights, tops, np.broadcast_to([0.0, 0.0, 1.0], tops.shape), PITCH)
+    down = first_hits(heights, tops + [0.0, 0.0, 1.0], np.broadcast_to([0.0, 0.0, -1.0], tops.shape), PITCH)
+    np.testing.assert_array_equal(up, nothing)
+    np.testing.assert_array_equal(down, np.arange(0, nothing, 5))
+
+
+def test_every_ray_is_counted_and_an_open_white_plate_stays_white():
+    """Per face, the sky's share and the faces' shares add up to 1; a flat plate sees only sky,
+    so white stays 1 and any albedo shows as itself."""
+    light = transport(_ridges(), PITCH, SkyShading(samples=64))
+    np.testing.assert_allclose(light.sky + np.asarray(light.hits.sum(axis=1)).ravel(), 1.0, atol=1e-12)
+    flat = transport(np.zeros((5, 6)), PITCH, SkyShading(samples=16))
+    albedo = np.random.default_rng(1).random((5, 6, 5, 3))
+    np.testing.assert_array_equal(radiosity(flat, albedo), albedo)
+
+
+def test_a_long_channels_floor_sees_the_crossed_strings_share_of_sky():
+    """Walls 2 mm tall, 2 mm apart and 40 mm long: away from the ends, the floor between them sees
+    the sky through the opening as a 2D channel does, (sqrt(w^2 + H^2) - H) / w, and each wall
+    half of what the floor does not (reciprocity in 2D)."""
+    ny, w, height = 80, 4, 2.0
+    heights = np.zeros((ny, w + 2))
+    heights[:, 0] = heights[:, -1] = height
+    light = transport(heights, PITCH, SkyShading(samples=256))
+    sky = light.sky.reshape(ny, w + 2, 5)[30:50]
+    width = w * PITCH
+    floor = (math.hypot(width, height) - height) / width
+    assert sky[:, 1:-1, 0].mean() == pytest.approx(floor, abs=0.01)
+    wall = (height + width - math.hypot(width, height)) / (2 * height)  # a wall to the opening
+    assert sky[:, 0, 2].mean() == pytest.approx(wall, abs=0.01)
+    assert sky[:, -1, 1].mean() == pytest.approx(wall, abs=0.01)
+
+
+@pytest.mark.parametrize("bleed_mm", [0.0, 0.3])
+def test_the_radiosity_gradient_matches_central_differences(bleed_mm):
+    """The reversed bounces (and bleed) against central differences of the radiosity (step 1e-6),
+    to 1e-7 relative: the radiosity is a polynomial in the albedos, so the differences are exact
+    but for rounding."""
+    rng = np.random.default_rng(2)
+    light = transport(_ridges(8), PITCH, SkyShading(samples=32, bleed_mm=bleed_mm))
+    albedo = rng.uniform(0.2, 0.9, (8, 8, 5, 3))
+    weights, direction = rng.normal(size=albedo.shape), rng.normal(size=albedo.shape)
+    grad = radiosity_grad(light, albedo, weights)
+    eps = 1e-6
+    central = (np.sum(radiosity(light, albedo + eps * direction) * weights)
+               - np.sum(radiosity(light, albedo - eps * direction) * weights)) / (2 * eps)
+    assert np.sum(grad * direction) == pytest.approx(central, rel=1e-7)
+    assert BOUNCES == 7
+
+
+@pytest.mark.parametrize("layout", ["bar", "faces"])
+def test_a_lit_design_steps_colour_gradient_matches_central_differences(layout):
+    """With the sky, the design loss's colour gradient runs through the radiosity (and, per bar,
+    through every face of the bar): against central differences of the loss (step 1e-6), 1e-5 relative."""
+    rng = np.random.default_rng(4)
+    heights = _ridges(8)
+    view = ViewSpec(azimuth_deg=30.0, elevation_deg=40.0, projection="perspective", distance_mm=30.0, fov_deg=12.0,
+                    resolution=(20, 20), target=TargetSpec(color=(0.1, 0.7, 0.2))).camera()
+    problem = HeightfieldProblem((view,), (np.full((20, 20, 3), (0.1, 0.7, 0.2)),), (4.0, 4.0), 2.0,
+                                 Canvas(pitch_mm=PITCH), loss_name="mse", shading=SkyShading(samples=16))
+    colors = rng.uniform(0.2, 0.9, (8, 8, 3) if layout == "bar" else (8, 8, 5, 3))
+    step = Step(name="box")
+    _, _, grad = problem.loss_grad(heights, colors, step)
+    direction = rng.normal(size=colors.shape)
+    eps = 1e-6
+    central = (problem.loss(heights, colors + eps * direction, step)
+               - problem.loss(heights, colors - eps * direction, step)) / (2 * eps)
+    assert np.sum(grad * direction) == pytest.approx(central, rel=1e-5)
+
+
+@pytest.mark.parametrize(("bleed_mm", "limit"), [(0.0, 3.0), (0.3, 6.0)])
+def test_the_lit_analytic_images_agree_with_mitsubas_diffuse_path_tracer(tmp_path, bleed_mm, limit):
+    """Ridges with random face colours on the surface tier of the ideal printer, as shipped and
+    with a lateral bleed of 0.3 mm (plain diffuse faces, paths of 8 segments, 256 spp): the
+    check's analytic images, lit by the sky, score a mean CIEDE2000 of at most ``limit`` per view
+    against the render (measured: 1.9-2.5 without bleed; 4.0-5.4 with it, where the faces' bleed
+    stands in for the mesh triangles' and lit images without bleed score 10.6-10.9), and less than
+    half of what the same images unlit score (measured: 5.2-7.1 and 12.5-14.2)."""
+    rng = np.random.default_rng(3)
+    heights = _ridges()
+    faces = rng.uniform(0.05, 1.0, heights.shape + (5, 3))
+    views = tuple(ViewSpec(azimuth_deg=a, elevation_deg=40.0, projection="perspective", distance_mm=40.0,
+                           fov_deg=12.0, resolution=(32, 32), target=TargetSpec(color=(0.5, 0.5, 0.5)))
+                  for a in (0.0, 90.0, 200.0))
+    scene = Scene(name="lit", grid=GridSpec(nx=12, ny=12, pitch_mm=PITCH, max_height_mm=2.0, colors="faces"),
+                  render=RenderSpec(shading="sky", shading_samples=64), views=views)
+    profile = tmp_path / "bleeding.toml"
+    profile.write_text((PRINTERS / "ideal.toml").read_text().replace('name = "ideal"', 'name = "bleeding"')
+                       .replace("lateral_bleed_mm = 0.0", f"lateral_bleed_mm = {bleed_mm}"))
+    printer = load_printer(profile)
+    record = check(scene, Design(heights, faces.mean(axis=2), PITCH, face_colors=faces), printer,
+                   settings_for(scene, tier="surface", spp=256), tmp_path / "check", progress=False)
+    unlit, masks = analytic_images(scene, heights, faces, printer)
+    for i, (view, image, mask) in enumerate(zip(record["views"], unlit, masks)):
+        render = read_exr(tmp_path / "check" / "views" / f"view_{i}_render.exr")
+        lit = view["analytic_vs_render"]["mean"]
+        assert lit <= limit, (i, lit)
+        assert lit < 0.5 * delta_e_2000(image, render)[mask].mean(), i
+
+
+def test_a_lit_design_takes_the_bleed_of_the_printer_it_is_for():
+    """The design stage lights with the run's printer, else the scene's (polyjet-j850's 0.3 mm
+    bleed), and its checkpoint key changes with that bleed."""
+    view = ViewSpec(azimuth_deg=0.0, elevation_deg=45.0, projection="orthographic", extent_mm=4.0,
+                    resolution=(8, 8), target=TargetSpec(color=(0.5, 0.5, 0.5)))
+    scene = Scene(name="s", grid=GridSpec(nx=4, ny=4, pitch_mm=PITCH, max_height_mm=1.0),
+                  render=RenderSpec(shading="sky"), views=(view,))
+    own, ideal = prepare(scene), prepare(scene, printer=load_printer("ideal"))
+    assert own.problem.shading.bleed_mm == load_printer("polyjet-j850").lateral_bleed_mm == 0.3
+    assert ideal.problem.shading.bleed_mm == 0.0
+    assert run_key(scene, own.settings, own.problem.shading) != run_key(scene, own.settings, ideal.problem.shading)
+    assert prepare(replace(scene, render=RenderSpec())).problem.shading is None
+
+
+def test_bad_shading_settings_are_refused_with_their_key():
+    view = ViewSpec(azimuth_deg=0.0, elevation_deg=45.0, projection="orthographic", extent_mm=4.0,
+                    resolution=(8, 8), target=TargetSpec(color=(0.5, 0.5, 0.5)))
+    grid = GridSpec(nx=4, ny=4, pitch_mm=PITCH, max_height_mm=1.0)
+    with pytest.raises(InputError, match="render.shading_samples.*power of two"):
+        RenderSpec(shading="sky", shading_samples=48)
+    with pytest.raises(InputError, match="render.shading: unknown value 'sun'; valid: none, sky"):
+        RenderSpec(shading="sun")
+    with pytest.raises(InputError, match="render.shading_samples: 65536 gives the light 655360000 rays"):
+        Scene(name="s", grid=replace(grid, nx=1000, ny=2), render=RenderSpec(shading="sky", shading_samples=65536),
+              views=(view,))
+    with pytest.raises(InputError, match='render.shading.*lighting.kind is "area"'):
+        Scene(name="s", grid=grid, render=RenderSpec(shading="sky"), views=(view,),
+              lighting=LightingSpec(kind="area", elevation_deg=50.0))

@@ -1,0 +1,191 @@
+"""Diffuse light of a uniform sky on a bar heightfield: what each face's colour looks like once lit.
+
+The physically based check lights the print with a uniform environment and divides every render by
+that of a white diffuser under the same light (:mod:`vdinv.mitsuba_render`). In those units a
+diffuse face ``f`` of albedo ``rho_f`` (linear RGB) and of radiosity ``B_f`` obeys
+
+    B_f = rho_f (V_f + sum_g F_fg B_g)
+
+where ``V_f`` is the share of its cosine-weighted hemisphere that sees the sky and ``F_fg`` the share
+that meets face ``g`` first: an open face of albedo 1 gives ``B = 1``, a green wall in a channel
+between a blue wall and a red floor far less. :func:`transport` estimates ``V`` and ``F`` per face
+(the mean over the face's exposed area) by tracing rays with the analytic renderer's grid traversal
+(:func:`vdinv.heightfield.first_hits`) from a scrambled Sobol set of points and cosine-weighted
+directions, the same set on every face. :func:`radiosity` sums ``B`` over as many reflections as
+the surface tier's paths allow (:data:`BOUNCES`), so that it estimates what that tier renders, and
+:func:`radiosity_grad` runs the sum in reverse for the gradient w.r.t. the albedos. Light that leaves
+the footprint reaches the sky, below the plate's top as well (nothing but the environment is there
+in the physically based scene). The albedos are first mixed by the printer's lateral bleed, the
+surface tier's blur (:func:`vdinv.materials.bleed_matrix`) over the exposed faces' centres instead
+of the mesh triangles'. The rendered colour of a face is ``B_f``: the model is that of the
+``surface`` tier without its gloss, with every face one radiosity (a wall's foot is darker than
+its top in the print). ``V``, ``F`` and the bleed depend on the heights; their gradient w.r.t. the
+heights is not taken (a design step moves the heights by what the views see, with the light held
+at the current heights).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numba as nb
+import numpy as np
+import scipy.sparse as sp
+from scipy.stats import qmc
+
+from vdinv.errors import InputError, check_number
+from vdinv.heightfield import FACES, first_hits
+from vdinv.jit_cache import compile_once
+from vdinv.materials import SURFACE_DEPTH, bleed_matrix
+
+SOBOL_SEED = 0  # the scrambling of the rays' Sobol set: fixed, so that the light is a function of the heights
+OFFSET_MM = 1e-7  # rays start this far in front of their face, so that they do not meet it again
+BOUNCES = SURFACE_DEPTH - 1  # reflections on a path: as many as the surface tier's paths of SURFACE_DEPTH segments
+
+
+@dataclass(frozen=True, kw_only=True)
+class SkyShading:
+    """How :func:`transport` samples each face: ``samples`` rays (a power of two, for the Sobol
+    set) from points spread over the face; and the lateral bleed of the printer, ``bleed_mm``
+    (:func:`vdinv.materials.bleed_matrix` over the exposed faces' centres, as the surface tier blurs
+    the mesh's triangles)."""
+
+    samples: int = 32
+    bleed_mm: float = 0.0
+
+    def __post_init__(self) -> None:
+        check_number("render.shading_samples", self.samples, 1, 2**16, integer=True)
+        if self.samples & (self.samples - 1):
+            raise InputError("render.shading_samples", f"{self.samples}: a power of two from 1 to {2**16} is "
+                                                       "required (the rays of a face are a Sobol set)")
+        check_number("lateral_bleed_mm", self.bleed_mm, 0.0)
+
+
+@dataclass(frozen=True)
+class Transport:
+    """Per face (``cell * 5 + face``, :data:`vdinv.heightfield.FACES` order) of a design: ``sky``
+    (N,) the share of the hemisphere that sees the sky (1 for a face with no exposed area, which
+    nothing sees), ``hits`` (N, N) the shares that meet each other face first, and ``bleed`` (N, N)
+    the lateral bleed that mixes the albedos of neighbouring faces (sparse, row-stochastic)."""
+
+    sky: np.ndarray
+    hits: sp.csr_matrix
+    bleed: sp.csr_matrix
+
+
+def _faces(heights: np.ndarray, pitch: float) -> tuple[np.ndarray, ...]:
+    """Every face's corner, its two edges (mm) and its outward normal, (N, 3) each, and whether
+    any of it is exposed (N,): a wall from the neighbour's height (the plate's top, 0, at the
+    grid's border) up to its bar's."""
+    ny, nx = heights.shape
+    iy, ix = np.meshgrid(np.arange(ny), np.arange(nx), indexing="ij")
+    x0, y0 = ix * pitch, iy * pitch
+    padded = np.pad(heights, 1)  # the plate's top around the grid
+    below = {"-x": padded[1:-1, :-2], "+x": padded[1:-1, 2:], "-y": padded[:-2, 1:-1], "+y": padded[2:, 1:-1]}
+    zero, one = np.zeros_like(heights), np.ones_like(heights)
+    corners, first, second, normals = [], [], [], []
+    for face in FACES:
+        if face == "top":
+            corners.append((x0, y0, heights))
+            first.append((pitch * one, zero, zero))
+            second.append((zero, pitch * one, zero))
+            normals.append((zero, zero, one))
+            continue
+        lo = np.minimum(below[face], heights)
+        rise = heights - lo
+        along_x = face[1] == "y"  # a +-y wall runs along x
+        shift = pitch * (face[0] == "+")
+        corners.append((x0 + (0 if along_x else shift), y0 + (shift if along_x else 0), lo))
+        first.append((pitch * one, zero, zero) if along_x else (zero, pitch * one, zero))
+        second.append((zero, zero, rise))
+        sign = 1.0 if face[0] == "+" else -1.0
+        normals.append((zero, sign * one, zero) if along_x else (sign * one, zero, zero))
+
+    def stack(parts):
+        return np.stack([np.stack(p, axis=-1) for p in parts], axis=2).reshape(-1, 3)
+
+    corner, e1, e2, normal = stack(corners), stack(first), stack(second), stack(normals)
+    exposed = np.linalg.norm(e2, axis=1) > 0.0
+    return corner, e1, e2, normal, exposed
+
+
+@nb.njit(parallel=True, cache=True)
+def _rays(corner, e1, e2, normal, u):
+    """Origins and directions (F * S, 3) of ``S`` rays per face (corners, edges and unit normals
+    (F, 3)) from the points and cosine-weighted directions of the unit samples ``u`` (S, 4)."""
+    faces, count = corner.shape[0], u.shape[0]
+    origins, directions = np.empty((faces * count, 3)), np.empty((faces * count, 3))
+    for f in nb.prange(faces):
+        t1 = e1[f] / np.sqrt(np.sum(e1[f] ** 2))
+        t2 = e2[f] / np.sqrt(np.sum(e2[f] ** 2))
+        for k in range(count):
+            r, phi, up = np.sqrt(u[k, 2]), 2.0 * np.pi * u[k, 3], np.sqrt(1.0 - u[k, 2])
+            a, b = r * np.cos(phi), r * np.sin(phi)
+            row = f * count + k
+            for c in range(3):
+                origins[row, c] = corner[f, c] + u[k, 0] * e1[f, c] + u[k, 1] * e2[f, c] + OFFSET_MM * normal[f, c]
+                directions[row, c] = a * t1[c] + b * t2[c] + up * normal[f, c]
+    return origins, directions
+
+
+def transport(heights: np.ndarray, pitch_mm: float, settings: SkyShading) -> Transport:
+    """:class:`Transport` of the bars ``heights`` (ny, nx, mm) of pitch ``pitch_mm``; a bar below
+    the plate's top (an optimiser's iterate without a clamp) is lit as if it were level with it."""
+    bars = np.maximum(np.asarray(heights, dtype=np.float64), 0.0)
+    return _transport(np.ascontiguousarray(bars).tobytes(), heights.shape, float(pitch_mm), settings)
+
+
+@lru_cache(maxsize=4)  # a design step and the render after it share the transport of one set of heights
+def _transport(key: bytes, shape: tuple[int, int], pitch: float, settings: SkyShading) -> Transport:
+    heights = np.frombuffer(key).reshape(shape)
+    corner, e1, e2, normal, exposed = _faces(heights, pitch)
+    n, count = corner.shape[0], settings.samples
+    live = np.flatnonzero(exposed)
+    u = qmc.Sobol(4, scramble=True, seed=SOBOL_SEED).random(count)
+    origins, directions = compile_once(_rays)(corner[live], e1[live], e2[live], normal[live], u)
+    hit = first_hits(heights, origins, directions, pitch).reshape(live.size, count)
+    found = hit < n
+    sky = np.ones(n)
+    sky[live] = 1.0 - found.mean(axis=1)
+    per_face = np.zeros(n + 1, np.int64)  # rows of the faces' hits, in face order (duplicates sum in products)
+    per_face[live + 1] = found.sum(axis=1)
+    hits = sp.csr_matrix((np.full(per_face.sum(), 1.0 / count), hit[found], np.cumsum(per_face)), shape=(n, n))
+    hits.sum_duplicates()
+    centres, areas = corner[live] + 0.5 * (e1[live] + e2[live]), np.linalg.norm(np.cross(e1[live], e2[live]), axis=1)
+    among = bleed_matrix(centres, areas, settings.bleed_mm).tocoo()  # over the exposed faces; the others keep theirs
+    hidden = np.flatnonzero(~exposed)
+    bleed = sp.csr_matrix((np.concatenate([among.data, np.ones(hidden.size)]),
+                           (np.concatenate([live[among.row], hidden]), np.concatenate([live[among.col], hidden]))),
+                          shape=(n, n))
+    return Transport(sky, hits, bleed)
+
+
+def radiosity(light: Transport, albedo: np.ndarray) -> np.ndarray:
+    """Each face's radiosity ``B`` (shaped like ``albedo``: (ny, nx, 5, C), linear RGB) relative to
+    a white diffuser under the same sky, for face albedos ``albedo`` in [0, 1], after
+    :data:`BOUNCES` reflections: ``B = sum_{k < BOUNCES} (R F)^k R V`` with ``R = diag(rho)``."""
+    return _bounces(light, light.bleed @ albedo.reshape(-1, albedo.shape[-1]))[-1].reshape(albedo.shape)
+
+
+def _bounces(light: Transport, rho: np.ndarray) -> list[np.ndarray]:
+    """The radiosity after 1, 2, ... :data:`BOUNCES` reflections, (N, C) each."""
+    out = [rho * light.sky[:, None]]
+    for _ in range(BOUNCES - 1):
+        out.append(rho * (light.sky[:, None] + light.hits @ out[-1]))
+    return out
+
+
+def radiosity_grad(light: Transport, albedo: np.ndarray, grad_b: np.ndarray) -> np.ndarray:
+    """The gradient w.r.t. ``albedo`` (shaped like it) of a scalar whose gradient w.r.t. the
+    radiosity of :func:`radiosity` is ``grad_b``: the bounces of :func:`radiosity` in reverse."""
+    nc = albedo.shape[-1]
+    rho, g = light.bleed @ albedo.reshape(-1, nc), grad_b.reshape(-1, nc)
+    b = _bounces(light, rho)
+    transposed = light.hits.T.tocsr()
+    out = np.zeros_like(rho)
+    for k in range(BOUNCES - 1, 0, -1):
+        out += g * (light.sky[:, None] + light.hits @ b[k - 1])
+        g = transposed @ (rho * g)
+    out += g * light.sky[:, None]
+    return (light.bleed.T @ out).reshape(albedo.shape)
