@@ -28,7 +28,8 @@ def test_analytic_bench_reports_both_sides_and_the_ratio():
 
 @pytest.mark.parametrize("args", [("strips.py", "--quick"), ("strips.py", "--quick", "--step", "logistic"),
                                   ("losses.py", "--quick"), ("mesh.py", "--sizes", "6", "--repeats", "1"),
-                                  ("wait_policy.py", "--quick", "--busy", "1")])
+                                  ("wait_policy.py", "--quick", "--busy", "1"),
+                                  ("shading.py", "--quick", "--repeats", "1")])
 def test_benches_run_and_check_their_baselines(args):
     found = rows(*args)  # strips.py and mesh.py assert their agreement with the baseline themselves
     assert found and all(r["ratio"] is not None and r["ratio"] > 0 for r in found)
