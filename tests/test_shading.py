@@ -2,6 +2,7 @@
 factors against the crossed-strings formula, the radiosity's gradient against central differences,
 and the lit analytic images against Mitsuba's diffuse path tracer."""
 
+import json
 import math
 from dataclasses import replace
 from pathlib import Path
@@ -11,16 +12,20 @@ import pytest
 
 import vdinv
 from raycast3d import cast
+from test_run import SCENE as RUN_SCENE
 from vdinv.check_stage import analytic_images, check, settings_for
+from vdinv.cli import main
 from vdinv.colorimetry import delta_e_2000
 from vdinv.design3d import HeightfieldProblem
 from vdinv.design_stage import prepare, run_key
-from vdinv.designs import Design
+from vdinv.designs import Design, load
 from vdinv.errors import InputError
 from vdinv.heightfield import Canvas, first_hits
 from vdinv.imaging import read_exr
+from vdinv.predict_stage import predict
 from vdinv.printers import load_printer
-from vdinv.scenes import GridSpec, LightingSpec, RenderSpec, Scene, ViewSpec
+from vdinv.run_stage import STAGES
+from vdinv.scenes import GridSpec, LightingSpec, RenderSpec, Scene, ViewSpec, load_scene
 from vdinv.shading import BOUNCES, SkyShading, _faces, radiosity, radiosity_grad, transport
 from vdinv.steps import Step
 from vdinv.targets import TargetSpec
@@ -166,6 +171,22 @@ def test_a_lit_design_takes_the_bleed_of_the_printer_it_is_for():
     assert ideal.problem.shading.bleed_mm == 0.0
     assert run_key(scene, own.settings, own.problem.shading) != run_key(scene, own.settings, ideal.problem.shading)
     assert prepare(replace(scene, render=RenderSpec())).problem.shading is None
+
+
+def test_a_lit_scene_runs_every_stage_lit_for_the_runs_printer(tmp_path):
+    """``vdinv run`` of a lit scene (coarse to fine, fine-tuning that moves heights) goes through
+    every stage, and its design is lit with the run's printer: its own prediction is that of the
+    ideal printer's light (no bleed), not of the scene's default printer (0.3 mm)."""
+    scene_file = tmp_path / "lit.toml"
+    scene_file.write_text(RUN_SCENE.replace('colors = "faces"\n', 'colors = "faces"\n[render]\nshading = "sky"\n'))
+    out = tmp_path / "run"
+    assert main(["run", str(scene_file), "--printer", "ideal", "--out", str(out)]) == 0
+    assert all((out / stage / "stage.json").is_file() for stage in STAGES[:-1])  # the report has none
+    scene, design = load_scene(scene_file), load(out / "design" / "design.npz")
+    own = json.loads((out / "design" / "metrics.json").read_text())["overall"]["mean_delta_e_2000"]
+    ideal = predict(scene, design, tmp_path / "ideal", problem=scene.problem(load_printer("ideal")))
+    default = predict(scene, design, tmp_path / "default")
+    assert own == ideal["overall"]["mean_delta_e_2000"] != default["overall"]["mean_delta_e_2000"]
 
 
 def test_bad_shading_settings_are_refused_with_their_key():
