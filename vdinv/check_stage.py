@@ -44,7 +44,7 @@ from vdinv.io import read_json, withdraw, write_json
 from vdinv.predict_stage import check_fits, object_masks
 from vdinv.printers import Printer
 from vdinv.scenes import CheckSpec, Scene
-from vdinv.shading import SkyShading, radiosity, transport
+from vdinv.shading import SkyShading, lit_faces
 from vdinv.steps import Step
 
 CHECK_IMAGES = ("render", "analytic", "target_gamut", "delta_e", "delta_e_analytic", "mask")  # view_{i}_<kind>.*
@@ -116,7 +116,7 @@ def analytic_images(scene: Scene, heights: np.ndarray, colors: np.ndarray, print
     view's object mask (pixels more than half covered)."""
     canvas = printed_canvas(scene, printer)
     if shading is not None:
-        colors = radiosity(transport(heights, scene.grid.pitch_mm, shading), colors)
+        colors = lit_faces(heights, scene.grid.pitch_mm, shading, colors)
     n = scene.render.lateral_samples
     images = [render_view(heights, colors, v.camera(), canvas, Step(name="box"), lateral_samples=n)
               for v in scene.views]

@@ -11,7 +11,7 @@ from vdinv.cameras import View
 from vdinv.errors import InputError, check_choice
 from vdinv.heightfield import Canvas, face_colors, render_view, render_views_loss_grad
 from vdinv.losses import LOSSES, weighted_loss
-from vdinv.shading import SkyShading, radiosity, radiosity_grad, transport
+from vdinv.shading import SkyShading, lit_faces, radiosity_grad, transport
 from vdinv.steps import Step
 
 
@@ -61,8 +61,7 @@ class HeightfieldProblem:
         face's radiosity (ny, nx, 5, C)."""
         if self.shading is None:
             return colors
-        light = transport(heights, self.canvas_for(heights).pitch_mm, self.shading)
-        return radiosity(light, face_colors(colors))
+        return lit_faces(heights, self.canvas_for(heights).pitch_mm, self.shading, colors)
 
     def render(self, heights: np.ndarray, colors: np.ndarray, step: Step) -> list[np.ndarray]:
         canvas, shown = self.canvas_for(heights), self.shown(heights, colors)
@@ -77,11 +76,11 @@ class HeightfieldProblem:
         """The loss and its gradients w.r.t. heights (mm) and colours, in one fused pass per view
         (:func:`vdinv.heightfield.render_views_loss_grad`). With ``shading`` the light is held at
         the current heights: their gradient is what the views see of the lit faces."""
-        loss, _, gh, gc = render_views_loss_grad(heights, self.shown(heights, colors), self.views,
-                                                 self.canvas_for(heights), step, self.targets, self.loss_name,
-                                                 self.view_weights, lateral_samples=self.lateral_samples)
-        if self.shading is not None:
-            light = transport(heights, self.canvas_for(heights).pitch_mm, self.shading)
-            gc = radiosity_grad(light, face_colors(colors), gc)
+        canvas = self.canvas_for(heights)
+        loss, _, gh, gc = render_views_loss_grad(heights, self.shown(heights, colors), self.views, canvas, step,
+                                                 self.targets, self.loss_name, self.view_weights,
+                                                 lateral_samples=self.lateral_samples)
+        if self.shading is not None:  # the light of shown(), from transport's cache
+            gc = radiosity_grad(transport(heights, canvas.pitch_mm, self.shading), face_colors(colors), gc)
             gc = gc if colors.ndim == 4 else gc.sum(axis=2)
         return loss, gh, gc

@@ -86,12 +86,11 @@ def analytic_height_grad(scene: Scene, printer: Printer, heights: np.ndarray, co
     models are ignored)."""
     from vdinv.check_stage import printed_canvas
     from vdinv.heightfield import render_views_grad
-    from vdinv.shading import radiosity, transport
+    from vdinv.shading import lit_faces
     from vdinv.steps import Step
 
-    shading, faces = scene.sky_shading(printer), face_colors(colors)
-    if shading is not None:
-        faces = radiosity(transport(heights, scene.grid.pitch_mm, shading), faces)
+    shading = scene.sky_shading(printer)
+    faces = face_colors(colors) if shading is None else lit_faces(heights, scene.grid.pitch_mm, shading, colors)
     return render_views_grad(heights, faces, [v.camera() for v in scene.views],
                              printed_canvas(scene, printer), Step(name="box"), image_grads,
                              lateral_samples=scene.render.lateral_samples)[0]

@@ -35,7 +35,7 @@ import scipy.sparse as sp
 from scipy.stats import qmc
 
 from vdinv.errors import InputError, check_number
-from vdinv.heightfield import FACES, first_hits
+from vdinv.heightfield import FACES, face_colors, first_hits
 from vdinv.jit_cache import compile_once
 from vdinv.materials import SURFACE_DEPTH, bleed_matrix
 
@@ -159,6 +159,13 @@ def _transport(key: bytes, shape: tuple[int, int], pitch: float, settings: SkySh
                            (np.concatenate([live[among.row], hidden]), np.concatenate([live[among.col], hidden]))),
                           shape=(n, n))
     return Transport(sky, hits, bleed)
+
+
+def lit_faces(heights: np.ndarray, pitch_mm: float, settings: SkyShading, colors: np.ndarray) -> np.ndarray:
+    """Each face's radiosity (ny, nx, 5, C) on the bars ``heights`` (mm) of pitch ``pitch_mm``, for
+    albedos ``colors`` per bar (ny, nx, C) or per face (ny, nx, 5, C), linear RGB: what a lit
+    analytic render shows."""
+    return radiosity(transport(heights, pitch_mm, settings), face_colors(colors))
 
 
 def radiosity(light: Transport, albedo: np.ndarray) -> np.ndarray:
