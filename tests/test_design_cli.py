@@ -216,6 +216,26 @@ def test_predict_rejects_a_design_of_another_grid(scene_file, tmp_path, capsys):
     assert f"{out / 'design.npz'}: has 8 x 8 bars, the scene's grid is 16 x 8" in capsys.readouterr().err
 
 
+def test_predict_rejects_a_design_whose_bar_holds_a_perspective_eye(tmp_path, capsys):
+    """The scene's eye stands above its max_height_mm, so the scene is valid; a taller design from
+    elsewhere puts a bar around that eye, and predict names the design's heights and the view."""
+    from vdinv.designs import Design, save
+
+    scene = tmp_path / "near.toml"
+    scene.write_text(SCENE.format(colors="bar", printer="").replace("distance_mm = 20.0",
+                                                                    "distance_mm = 3.0\ntarget_mm = [1.0, 2.2, 0.0]"))
+    heights = np.full((8, 8), 1.0)
+    heights[4, 5] = 3.0  # the eye: (1 + 3 cos 50, 2.2, 3 sin 50) = (2.93, 2.2, 2.30) mm, over bar (4, 5)
+    design = save(Design(heights, np.full((8, 8, 3), 0.5), 0.5), tmp_path / "tall.npz")
+    assert main(["predict", str(design), str(scene), "--out", str(tmp_path / "p")]) == 2
+    err = capsys.readouterr().err
+    assert f"{design}: heights: the eye at (2.928, 2.2, 2.298) mm is inside bar (iy, ix) = (4, 5)" in err, err
+    assert "(views[1])" in err and "Traceback" not in err
+    heights[4, 5] = 2.0
+    save(Design(heights, np.full((8, 8, 3), 0.5), 0.5), design)
+    assert main(["predict", str(design), str(scene), "--out", str(tmp_path / "p")]) == 0
+
+
 def test_default_scene_is_packaged():
     from vdinv.cli import _scene
 

@@ -74,6 +74,33 @@ def test_rising_rays_of_a_low_eye_meet_walls_or_nothing(projection):
     assert np.abs(box - reference(heights, colors, v, 8, 8, canvas=WALLS)).mean() <= 2e-3
 
 
+def test_an_eye_inside_a_bar_or_below_the_plate_is_refused():
+    """Every pass refuses a perspective eye that would look from inside a bar (each ray would show
+    that bar's top) or from below the plate; an eye over a lower bar next to it, or level with a
+    top, renders."""
+    heights, colors = design(3, zeros=False)
+    v = View(azimuth_deg=0.0, elevation_deg=30.0, projection="perspective", resolution=(8, 8), distance_mm=1.0,
+             fov_deg=40.0, target_mm=(3.3, 2.6, 0.2))
+    eye = rays(v, (NX * PITCH, NY * PITCH)).origins[0]
+    iy, ix = int(eye[1] // PITCH), int(eye[0] // PITCH)
+    grad = [np.zeros((8, 8, 3))]
+    for h, refused in ((eye[2] + 0.5, True), (eye[2], False), (eye[2] - 0.5, False)):
+        heights[iy, ix] = h
+        calls = (lambda: render_view(heights, colors, v, CANVAS, Step(name="hard")),
+                 lambda: render_views_grad(heights, colors, (v,), CANVAS, Step(name="box"), grad),
+                 lambda: render_views_loss_grad(heights, colors, (v,), CANVAS, Step(name="logistic", tau_mm=0.05),
+                                                grad, "mse"))
+        for call in calls:
+            if refused:
+                with pytest.raises(ValueError, match=rf"inside bar \(iy, ix\) = \({iy}, {ix}\)"):
+                    call()
+            else:
+                call()
+    low = replace(v, target_mm=(3.3, 2.6, -1.0))
+    with pytest.raises(ValueError, match="below the plate's top"):
+        render_view(heights, colors, low, CANVAS, Step(name="hard"))
+
+
 # the printed object's canvas by default; the plain base's sides too with -m slow (about 5 s a case)
 @pytest.mark.parametrize("canvas", [pytest.param(CANVAS, marks=pytest.mark.slow, id="base"),
                                     pytest.param(WALLS, id="walls")])

@@ -471,11 +471,30 @@ def _levels(colors: np.ndarray, canvas: Canvas) -> np.ndarray:
                            np.asarray(canvas.background, dtype=np.float64)[None, :nc]]).astype(np.float64)
 
 
+def eye_obstruction(heights: np.ndarray, eye: np.ndarray, pitch_mm: float) -> str | None:
+    """Why a perspective eye at ``eye`` (mm) cannot look at the bars ``heights`` (ny, nx, mm) of
+    pitch ``pitch_mm``, or None where it can: from inside a bar every ray would show that bar's top,
+    and from below the plate's top (``z < 0``) the plate's underside, which the model does not draw."""
+    x, y, z = (float(c) for c in eye)
+    where = f"the eye at ({x:.4g}, {y:.4g}, {z:.4g}) mm"
+    if z < 0.0:
+        return f"{where} is below the plate's top: a perspective view must look from z >= 0"
+    ix, iy = math.floor(x / pitch_mm), math.floor(y / pitch_mm)
+    ny, nx = heights.shape
+    if 0 <= ix < nx and 0 <= iy < ny and z < heights[iy, ix]:
+        return (f"{where} is inside bar (iy, ix) = ({iy}, {ix}) of height {heights[iy, ix]:.4g} mm: a perspective "
+                f"view must look from outside the bars")
+    return None
+
+
 def _arguments(heights, levels, view, canvas, step, lateral_samples):
     """The leading arguments of both kernels, and the step mode their variant takes."""
     ny, nx = heights.shape
     prep = _prepare(view, (nx * canvas.pitch_mm, ny * canvas.pitch_mm), step, lateral_samples)
     b = prep.bundle
+    reason = eye_obstruction(heights, b.origins[0], canvas.pitch_mm) if b.perspective else None
+    if reason is not None:  # (orthographic rays start far above the grid: vdinv.cameras.rays)
+        raise ValueError(reason)
     return (b.origins, b.directions, b.up, b.perspective, 0.5 * b.pixel_height,
             np.ascontiguousarray(heights, dtype=np.float64), levels, canvas.pitch_mm, prep.tau, canvas.base_depth_mm,
             canvas.plate_sides == "walls"), prep.mode

@@ -12,11 +12,12 @@ from pathlib import Path
 
 import numpy as np
 
+from vdinv.cameras import frame
 from vdinv.colorimetry import delta_e_2000, statistics
 from vdinv.design3d import HeightfieldProblem
 from vdinv.designs import Design
 from vdinv.errors import InputError
-from vdinv.heightfield import MASK_SAMPLES, Canvas, face_colors, render_view
+from vdinv.heightfield import MASK_SAMPLES, Canvas, eye_obstruction, face_colors, render_view
 from vdinv.imaging import write_view
 from vdinv.io import withdraw, write_json
 from vdinv.scenes import Scene
@@ -24,13 +25,21 @@ from vdinv.steps import Step
 
 
 def check_fits(design: Design, scene: Scene, name: str = "design") -> None:
-    """The design must have the scene's grid: bar counts and pitch. Errors name the design ``name``
-    (its file, where it came from one)."""
+    """The design must have the scene's grid (bar counts and pitch), and no perspective eye of the
+    scene may stand inside one of its bars (a design taller than the scene's ``grid.max_height_mm``
+    can reach an eye the scene placed above that height). Errors name the design ``name`` (its file,
+    where it came from one)."""
     ny, nx = design.heights.shape
     if (nx, ny) != (scene.grid.nx, scene.grid.ny):
         raise InputError(name, f"has {nx} x {ny} bars, the scene's grid is {scene.grid.nx} x {scene.grid.ny}")
     if not np.isclose(design.pitch_mm, scene.grid.pitch_mm):
         raise InputError(f"{name}: pitch_mm", f"{design.pitch_mm:g} mm, the scene's grid has {scene.grid.pitch_mm:g} mm")
+    for i, view in enumerate(v.camera() for v in scene.views):
+        if view.projection == "perspective":
+            reason = eye_obstruction(design.heights, frame(view, scene.size_mm).back(view.distance_mm), design.pitch_mm)
+            if reason is not None:
+                raise InputError(f"{name}: heights", f"{reason} (views[{i}]): move the eye out with "
+                                                     f"views[{i}].distance_mm or target_mm")
 
 
 def object_masks(scene: Scene, heights: np.ndarray, base_depth_mm: float | None = None) -> list[np.ndarray]:
