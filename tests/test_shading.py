@@ -203,3 +203,7 @@ def test_bad_shading_settings_are_refused_with_their_key():
     with pytest.raises(InputError, match='render.shading.*lighting.kind is "area"'):
         Scene(name="s", grid=grid, render=RenderSpec(shading="sky"), views=(view,),
               lighting=LightingSpec(kind="area", elevation_deg=50.0))
+    for heights in (np.full((4, 4), np.nan), np.zeros(4)):
+        with pytest.raises(ValueError, match=r"heights must be a finite \(ny, nx\) grid"):
+            transport(heights, PITCH, SkyShading())
+    assert transport([[0.0, 1.0]], PITCH, SkyShading()).sky.shape == (10,)  # nested lists are a grid too

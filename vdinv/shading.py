@@ -131,9 +131,14 @@ def _rays(corner, e1, e2, normal, u):
 
 def transport(heights: np.ndarray, pitch_mm: float, settings: SkyShading) -> Transport:
     """:class:`Transport` of the bars ``heights`` (ny, nx, mm) of pitch ``pitch_mm``; a bar below
-    the plate's top (an optimiser's iterate without a clamp) is lit as if it were level with it."""
-    bars = np.maximum(np.asarray(heights, dtype=np.float64), 0.0)
-    return _transport(np.ascontiguousarray(bars).tobytes(), heights.shape, float(pitch_mm), settings)
+    the plate's top (an optimiser's iterate without a clamp) is lit as if it were level with it.
+    Raises ``ValueError`` for heights that are not finite or not a 2D grid."""
+    bars = np.asarray(heights, dtype=np.float64)
+    if bars.ndim != 2 or not np.isfinite(bars).all():
+        raise ValueError(f"heights must be a finite (ny, nx) grid, got shape {bars.shape}"
+                         + ("" if bars.ndim != 2 else f" with {np.count_nonzero(~np.isfinite(bars))} non-finite"))
+    bars = np.maximum(bars, 0.0)
+    return _transport(np.ascontiguousarray(bars).tobytes(), bars.shape, float(pitch_mm), settings)
 
 
 @lru_cache(maxsize=4)  # a design step and the render after it share the transport of one set of heights
