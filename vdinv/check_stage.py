@@ -159,7 +159,9 @@ def check(scene: Scene, design: Design, printer: Printer, settings: CheckSpec, o
     white_scene = mi.load_dict(white_reference_dict(scene, settings.tier, reach(scene, float(obj.heights.max()),
                                                                                 printer.base_thickness_mm),
                                                     spp=settings.spp))
-    shading = scene.sky_shading(printer) if settings.tier != "albedo" else None  # the albedo tier is unlit
+    # the albedo tier is unlit; the volume tier takes the profile's lateral bleed too, standing in for
+    # its subsurface blur (its render has no bleed of its own)
+    shading = scene.sky_shading(printer) if settings.tier != "albedo" else None
     analytic, masks = analytic_images(scene, obj.heights, obj.faces, printer, shading)
     background = np.asarray(scene.render.background)
     with tqdm(total=2 * len(scene.views) * passes(settings.spp), desc=f"check {scene.name} ({settings.tier})",
