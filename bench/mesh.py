@@ -45,14 +45,15 @@ def union_of_boxes(heights: np.ndarray, colors: np.ndarray, pitch: float, plate:
     axis = np.argmax(np.abs(normal), axis=1)
     positive = normal[np.arange(len(tris)), axis] > 0
     face = np.where(axis == 2, np.where(positive, 0, 6), 1 + 2 * axis + positive)  # top, -x, +x, -y, +y, bottom
-    colours = np.ones((len(tris), 3))
+    colours, sources = np.ones((len(tris), 3)), np.full(len(tris), -1, np.int64)
     runs = np.asarray(out.run_index, dtype=np.int64) // 3
     for run, original in enumerate(np.asarray(out.run_original_id)):
         iy, ix = owner[int(original)]
         sl = slice(runs[run], runs[run + 1])
         walls = face[sl] < 6
         colours[sl][walls] = colors[iy, ix][face[sl][walls]]
-    return BarMesh(vertices, tris, colours, face)
+        sources[sl][walls] = (iy * colors.shape[1] + ix) * 5 + face[sl][walls]
+    return BarMesh(vertices, tris, colours, face, sources)
 
 
 def best_s(f, repeats: int) -> float:

@@ -5,9 +5,11 @@ against Mitsuba's check of the same design, measured in the same run.
 
 On the Figure 1 scene with ``shading = "sky"`` (PolyJet profile, surface tier), for a design (default:
 the scene's ridge start with random face colours), the lit analytic images of the printed object
-(the check's ``analytic_images``: light traced, radiosity, three views and their masks) are timed
-against ``vdinv check`` itself (Mitsuba scene load, white reference and the three renders), each the
-median of ``--repeats`` runs after a warm-up that compiles. Agreement: mean CIEDE2000 per view of the
+(the check's ``analytic_colors`` and ``analytic_images``: its bled triangles averaged per face, light
+traced, radiosity, three views and their masks) are timed against ``vdinv check`` itself (Mitsuba
+scene load, white reference and the three renders; its ``seconds``), each the median of
+``--repeats`` runs after a warm-up that compiles. Neither side counts the printed object (mesh,
+gamut mapping and bleed), which both start from. Agreement: mean CIEDE2000 per view of the
 lit model and of the unlit one against the render. ``--quick``: 32 x 32 px views and 8 spp.
 """
 
@@ -23,7 +25,7 @@ from pathlib import Path
 import numpy as np
 from _timing import timings
 
-from vdinv.check_stage import analytic_images, check, settings_for
+from vdinv.check_stage import analytic_colors, analytic_images, check, settings_for
 from vdinv.colorimetry import delta_e_2000
 from vdinv.design_stage import prepare
 from vdinv.designs import Design, load
@@ -60,12 +62,12 @@ def main() -> None:
             design = Design(heights, faces.mean(axis=2), scene.grid.pitch_mm, face_colors=faces)
     except InputError as err:
         sys.exit(f"bench/shading.py: {err}")
-    obj = printed_object(design, printer, "surface")
-    shading = scene.sky_shading(printer)
+    obj = printed_object(design, printer, "surface")  # what both sides start from
     settings = settings_for(scene, tier="surface", spp=spp)
 
     def lit(k: int):  # heights moved by k nm, so that the light is traced again every time
-        return analytic_images(scene, obj.heights + 1e-6 * k, obj.faces, printer, shading)
+        colors, shading = analytic_colors(obj, scene, printer)
+        return analytic_images(scene, obj.heights + 1e-6 * k, colors, printer, shading)
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)

@@ -84,6 +84,41 @@ def test_every_face_of_every_column_has_its_area_and_colour(seed, border, border
     np.testing.assert_allclose([got[k] for k in want], [want[k] for k in want], rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.parametrize("border", [0.0, 0.75])
+def test_every_triangle_names_the_design_face_it_carries(border):
+    """``face_sources``: each triangle of a bar's face carries that face's level code, lies in its
+    plane and inside its cell's side, and has its colour; the codes' areas are the faces' (a wall
+    as tall as its drop, a border wall down to the plate's bottom or to the frame's top); the bottom
+    and the frame carry -1."""
+    rng = np.random.default_rng(5)
+    h = rng.choice([0.0, 0.5, 1.25, 2.0, 3.0], size=(5, 6))
+    c = rng.uniform(0, 1, h.shape + (5, 3))
+    mesh = build_mesh(h, c, P, base_thickness_mm=T, base_color=BASE, border_mm=border)
+    tri = mesh.vertices[mesh.faces]
+    areas = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    source = mesh.face_sources
+    np.testing.assert_array_equal(source < 0, (mesh.face_kinds >= 5))
+    ny, nx = h.shape
+    cell, face = source[source >= 0] // 5, source[source >= 0] % 5
+    iy, ix = cell // nx, cell % nx
+    np.testing.assert_array_equal(face, mesh.face_kinds[source >= 0])
+    np.testing.assert_array_equal(mesh.face_colors[source >= 0], c[iy, ix, face])
+    lo = tri[source >= 0].min(axis=1)
+    hi = tri[source >= 0].max(axis=1)
+    x0, y0 = ix * P, iy * P
+    plane = np.select([face == 0, face == 1, face == 2, face == 3, face == 4],
+                      [np.abs(lo[:, 2] - h[iy, ix]), np.abs(hi[:, 0] - x0), np.abs(lo[:, 0] - x0 - P),
+                       np.abs(hi[:, 1] - y0), np.abs(lo[:, 1] - y0 - P)])
+    assert plane.max() < 1e-12 and np.all(lo[:, :2] >= np.stack([x0, y0], -1) - 1e-12)
+    assert np.all(hi[:, :2] <= np.stack([x0, y0], -1) + P + 1e-12) and np.all(hi[:, 2] <= h[iy, ix] + 1e-12)
+    got = np.bincount(source[source >= 0], areas[source >= 0], minlength=h.size * 5).reshape(ny, nx, 5)
+    # a border bar's outer wall runs down the plate's side, or up to the frame (as tall as the tallest bar)
+    below = np.pad(h, 1, constant_values=-T if border == 0 else h.max())
+    drops = [h - below[1:-1, :-2], h - below[1:-1, 2:], h - below[:-2, 1:-1], h - below[2:, 1:-1]]
+    want = np.stack([np.full(h.shape, P * P)] + [P * np.clip(d, 0, None) for d in drops], -1)
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
+
+
 def test_bars_touching_along_an_edge_each_keep_their_own_edge():
     """Two bars on a diagonal, taller than the other two at their corner: four walls meet along one
     vertical segment, and the mesh has two edges there, each with exactly two triangles."""

@@ -94,6 +94,28 @@ def test_bleed_matrix_is_a_local_average():
     np.testing.assert_array_equal((bleed_matrix(centroids, areas, 0.0) @ colours), colours)
 
 
+def test_face_means_average_each_faces_printed_triangles():
+    """Without bleed each face's mean is its own (gamut-mapped) colour; with it, the area-weighted
+    mean of its bled triangles, and a wall hidden by a neighbour as tall keeps its own colour."""
+    from vdinv.mitsuba_scene import printed_object
+
+    design = random_design()
+    design.heights[2, 3] = design.heights[2, 4] = 1.5  # (2, 3)'s +x wall and (2, 4)'s -x wall: no triangle
+    polyjet = load_printer("polyjet-j850")
+    flat = printed_object(design, polyjet, "albedo")
+    np.testing.assert_allclose(flat.face_means(), flat.faces, atol=1e-12)
+    bled = printed_object(design, polyjet, "surface")
+    means = bled.face_means()
+    for hidden in ((2, 3, 2), (2, 4, 1)):
+        assert means[hidden].tolist() == bled.faces[hidden].tolist()
+    mesh, code = bled.mesh, (1 * 8 + 5) * 5 + 0  # bar (1, 5)'s top
+    tri = mesh.vertices[mesh.faces[mesh.face_sources == code]]
+    areas = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    want = areas @ bled.colors[mesh.face_sources == code] / areas.sum()
+    np.testing.assert_allclose(means[1, 5, 0], want, rtol=1e-12)
+    assert np.abs(means - bled.faces).max() > 0.05  # the bleed moved them
+
+
 def test_the_colour_shell_follows_the_exposed_faces():
     heights = np.array([[1.0, 0.0], [0.5, 2.0]])  # (iy, ix)
     faces = np.broadcast_to((np.arange(5) / 5.0)[:, None], (2, 2, 5, 3)).copy()  # face k has grey k/5

@@ -129,14 +129,16 @@ def test_a_lit_design_steps_colour_gradient_matches_central_differences(layout):
     assert np.sum(grad * direction) == pytest.approx(central, rel=1e-5)
 
 
-@pytest.mark.parametrize(("bleed_mm", "limit"), [(0.0, 3.0), (0.3, 6.0)])
-def test_the_lit_analytic_images_agree_with_mitsubas_diffuse_path_tracer(tmp_path, bleed_mm, limit):
+@pytest.mark.parametrize("bleed_mm", [0.0, 0.3])
+def test_the_lit_analytic_images_agree_with_mitsubas_diffuse_path_tracer(tmp_path, bleed_mm):
     """Ridges with random face colours on the surface tier of the ideal printer, as shipped and
     with a lateral bleed of 0.3 mm (plain diffuse faces, paths of 8 segments, 256 spp): the
-    check's analytic images, lit by the sky, score a mean CIEDE2000 of at most ``limit`` per view
-    against the render (measured: 1.9-2.5 without bleed; 4.0-5.4 with it, where the faces' bleed
-    stands in for the mesh triangles' and lit images without bleed score 10.6-10.9), and less than
-    half of what the same images unlit score (measured: 5.2-7.1 and 12.5-14.2)."""
+    check's analytic images, lit by the sky in the colours of the printed triangles averaged per
+    face, score a mean CIEDE2000 of at most 3 per view against the render (measured: 1.9-2.5
+    without bleed, 2.3-2.5 with it; with the light's own bleed over the faces' centres instead,
+    4.0-5.4, and lit images without bleed 10.6-10.9), and less than half of what the same images
+    unlit score (measured: 5.2-7.1 and 12.5-14.2)."""
+    limit = 3.0
     rng = np.random.default_rng(3)
     heights = _ridges()
     faces = rng.uniform(0.05, 1.0, heights.shape + (5, 3))

@@ -8,7 +8,7 @@ Writes, for each view ``i`` in scene order, into ``DIR/views/``:
 - ``view_{i}_analytic.exr`` (+ ``.png``): the analytic ``box`` model of the same printed object
   (heights snapped to layers, colours mapped into the printer's gamut, the printer's base plate;
   with the scene's ``render.shading = "sky"`` and a tier other than ``albedo``, every face lit by
-  the sky, :mod:`vdinv.shading`);
+  the sky, :mod:`vdinv.shading`, in the colours of its printed triangles: :func:`analytic_colors`);
 - ``view_{i}_target_gamut.exr`` (+ ``.png``): the target mapped into the printer's gamut;
 - ``view_{i}_delta_e.exr``: per-pixel CIEDE2000 of target vs render (one channel ``Y``), and
   ``view_{i}_delta_e_analytic.exr`` (analytic vs render);
@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import replace
+from typing import TYPE_CHECKING
 from pathlib import Path
 
 import numpy as np
@@ -46,6 +47,9 @@ from vdinv.printers import Printer
 from vdinv.scenes import CheckSpec, Scene
 from vdinv.shading import SkyShading, lit_faces
 from vdinv.steps import Step
+
+if TYPE_CHECKING:
+    from vdinv.mitsuba_scene import PrintedObject
 
 CHECK_IMAGES = ("render", "analytic", "target_gamut", "delta_e", "delta_e_analytic", "mask")  # view_{i}_<kind>.*
 PAIRS = ("target_vs_render", "target_vs_analytic", "analytic_vs_render", "gamut_target_vs_render")
@@ -109,6 +113,20 @@ def printed_canvas(scene: Scene, printer: Printer) -> Canvas:
                   background=tuple(scene.render.background))
 
 
+def analytic_colors(obj: PrintedObject, scene: Scene, printer: Printer) -> tuple[np.ndarray, SkyShading | None]:
+    """The face colours (ny, nx, 5, 3), linear RGB, and the light with which the check's analytic
+    images show the printed object ``obj`` in its tier: its faces' own colours, unlit, in the
+    ``albedo`` tier or where the scene has no ``render.shading``. Else lit by the sky
+    (:func:`vdinv.shading.lit_faces`): in the ``surface`` tier with the colours of its bled
+    triangles averaged per face (:meth:`PrintedObject.face_means`), so that the light adds no bleed
+    of its own; in the ``volume`` tier, whose render has no bleed, with the profile's lateral bleed
+    over the faces' centres, standing in for its subsurface blur."""
+    shading = scene.sky_shading(printer) if obj.tier != "albedo" else None
+    if shading is not None and obj.tier == "surface":
+        return obj.face_means(), replace(shading, bleed_mm=0.0)
+    return obj.faces, shading
+
+
 def analytic_images(scene: Scene, heights: np.ndarray, colors: np.ndarray, printer: Printer,
                     shading: SkyShading | None = None) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """The analytic ``box`` images of the printed object (snapped ``heights``, mm; ``colors`` per
@@ -159,10 +177,8 @@ def check(scene: Scene, design: Design, printer: Printer, settings: CheckSpec, o
     white_scene = mi.load_dict(white_reference_dict(scene, settings.tier, reach(scene, float(obj.heights.max()),
                                                                                 printer.base_thickness_mm),
                                                     spp=settings.spp))
-    # the albedo tier is unlit; the volume tier takes the profile's lateral bleed too, standing in for
-    # its subsurface blur (its render has no bleed of its own)
-    shading = scene.sky_shading(printer) if settings.tier != "albedo" else None
-    analytic, masks = analytic_images(scene, obj.heights, obj.faces, printer, shading)
+    colors, shading = analytic_colors(obj, scene, printer)
+    analytic, masks = analytic_images(scene, obj.heights, colors, printer, shading)
     background = np.asarray(scene.render.background)
     with tqdm(total=2 * len(scene.views) * passes(settings.spp), desc=f"check {scene.name} ({settings.tier})",
               unit="pass", disable=not progress) as bar:

@@ -81,9 +81,9 @@ def analytic_height_grad(scene: Scene, printer: Printer, heights: np.ndarray, co
                          image_grads: list[np.ndarray]) -> np.ndarray:
     """Height gradient (ny, nx) of a loss whose gradients w.r.t. the rendered images are
     ``image_grads``, through the analytic ``box`` model of the printed object (exact visibility,
-    no Monte Carlo noise; with ``render.shading = "sky"`` the faces lit as the check's analytic
-    images light them, the light held at ``heights``; other shading differences between the two
-    models are ignored)."""
+    no Monte Carlo noise; with ``render.shading = "sky"`` the faces lit by the sky as the design
+    stage lights them, the bleed over the faces' centres and the light held at ``heights``; other
+    shading differences between the two models are ignored)."""
     from vdinv.check_stage import printed_canvas
     from vdinv.heightfield import render_views_grad
     from vdinv.shading import lit_faces

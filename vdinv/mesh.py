@@ -44,12 +44,16 @@ KINDS = ("top", "-x", "+x", "-y", "+y", "base", "bottom")
 @dataclass(frozen=True)
 class BarMesh:
     """``vertices`` (V, 3) mm; ``faces`` (F, 3) vertex indices, counter-clockwise seen from outside;
-    ``face_colors`` (F, 3) linear RGB; ``face_kinds`` (F,) indices into :data:`KINDS`."""
+    ``face_colors`` (F, 3) linear RGB; ``face_kinds`` (F,) indices into :data:`KINDS`;
+    ``face_sources`` (F,) the design face each triangle carries the colour of, as the analytic
+    renderer's level codes ``(iy * nx + ix) * 5 + face`` (:data:`vdinv.heightfield.FACES` order), or
+    -1 for the plate's bottom and the frame."""
 
     vertices: np.ndarray
     faces: np.ndarray
     face_colors: np.ndarray
     face_kinds: np.ndarray
+    face_sources: np.ndarray
 
     def trimesh(self):
         """As a ``trimesh.Trimesh`` with 8-bit sRGB-encoded face colours (for viewers and exports)."""
@@ -134,22 +138,25 @@ def build_mesh(heights: np.ndarray, colors: np.ndarray, pitch_mm: float, *, base
         key = (j, i, height, cell if pinched.get((j, i)) == height else None)
         return index.setdefault(key, len(index))
 
-    tris, colours, kinds = [], [], []
+    tris, colours, kinds, sources = [], [], [], []
+    inner = 1 if b > 0 else 0  # the frame's cells, where there is one, come before the grid's
 
-    def add(new: list[tuple], colour: np.ndarray, kind: int) -> None:
+    def add(new: list[tuple], colour: np.ndarray, kind: int, source: int) -> None:
         tris.extend(new)
         colours.extend([colour] * len(new))
         kinds.extend([kind] * len(new))
+        sources.extend([source] * len(new))
 
     for j in range(rows):
         for i in range(cols):
             cell, zc = (j, i), float(tops[j, i])
             own = np.broadcast_to(base, (5, 3)) if frame[j, i] else faces[j, i]  # each face's colour
+            code = -1 if frame[j, i] else ((j - inner) * nx + i - inner) * 5  # its top's level code
             sw, se, nw, ne = ((j + dy, i + dx) for dy, dx in ((0, 0), (0, 1), (1, 0), (1, 1)))
             up = [vertex(*c, zc, cell) for c in (sw, se, ne, nw)]
-            add([(up[0], up[1], up[2]), (up[0], up[2], up[3])], own[0], 5 if frame[j, i] else 0)
+            add([(up[0], up[1], up[2]), (up[0], up[2], up[3])], own[0], 5 if frame[j, i] else 0, code)
             down = [vertex(*c, -t, cell) for c in (sw, se, ne, nw)]
-            add([(down[0], down[2], down[1]), (down[0], down[3], down[2])], base, 6)
+            add([(down[0], down[2], down[1]), (down[0], down[3], down[2])], base, 6, -1)
             for kind, (dy, dx), sides in WALLS:
                 lo = float(z[j + 1 + dy, i + 1 + dx])
                 if lo >= zc:
@@ -158,11 +165,12 @@ def build_mesh(heights: np.ndarray, colors: np.ndarray, pitch_mm: float, *, base
                 for cy, cx in sides:
                     ladders.append([(v, vertex(j + cy, i + cx, v, cell))
                                     for v in ends[j + cy][i + cx] if lo <= v <= zc])
-                add(_ladder(*ladders), own[kind], 5 if frame[j, i] else kind)
+                add(_ladder(*ladders), own[kind], 5 if frame[j, i] else kind, -1 if frame[j, i] else code + kind)
     corners = np.array(list(index), dtype=object)
     vertices = np.column_stack([xs[corners[:, 1].astype(int)], ys[corners[:, 0].astype(int)],
                                 corners[:, 2].astype(float)])
-    return BarMesh(vertices, np.array(tris, np.int64), np.array(colours, np.float64), np.array(kinds, np.int64))
+    return BarMesh(vertices, np.array(tris, np.int64), np.array(colours, np.float64), np.array(kinds, np.int64),
+                   np.array(sources, np.int64))
 
 
 def check_closed(mesh: BarMesh) -> list[str]:

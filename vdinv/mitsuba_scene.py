@@ -44,6 +44,22 @@ class PrintedObject:
     base_color: np.ndarray
     tier: str
 
+    def face_means(self) -> np.ndarray:
+        """Per design face (ny, nx, 5, 3), linear RGB: the area-weighted mean of the rendered
+        colours of the mesh's triangles that carry it (after the surface tier's bleed, the plate's
+        side below a border bar included), or the face's own colour where no triangle does (a wall
+        hidden by a neighbour as tall)."""
+        tri = self.mesh.vertices[self.mesh.faces]
+        areas = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        source, n = self.mesh.face_sources, self.faces.size // 3
+        keep = source >= 0
+        weight = np.bincount(source[keep], areas[keep], minlength=n)
+        sums = np.stack([np.bincount(source[keep], areas[keep] * self.colors[keep, c], minlength=n)
+                         for c in range(self.colors.shape[1])], -1)
+        flat = self.faces.reshape(-1, 3)
+        means = np.where(weight[:, None] > 0, sums / np.maximum(weight, 1e-300)[:, None], flat)
+        return means.reshape(self.faces.shape)
+
 
 def printed_object(design: Design, printer: Printer, tier: str) -> PrintedObject:
     """The printable mesh of ``design`` on ``printer`` with the colours ``tier`` renders: the

@@ -17,9 +17,11 @@ the surface tier's paths allow (:data:`BOUNCES`), so that it estimates what that
 the footprint reaches the sky, below the plate's top as well (nothing but the environment is there
 in the physically based scene). The albedos are first mixed by the printer's lateral bleed, the
 surface tier's blur (:func:`vdinv.materials.bleed_matrix`) over the exposed faces' centres instead
-of the mesh triangles'. The rendered colour of a face is ``B_f``: the model is that of the
-``surface`` tier without its gloss, with every face one radiosity (a wall's foot is darker than
-its top in the print). ``V``, ``F`` and the bleed depend on the heights; their gradient w.r.t. the
+of the mesh triangles' (a tall wall's centre lies beyond the blur's reach of its top, where the
+mesh's upper triangle may not; the check, which has the printed triangles, lights their bled
+colours instead: :func:`vdinv.check_stage.analytic_colors`). The rendered colour of a face is
+``B_f``: the model is that of the ``surface`` tier without its gloss, with every face one
+radiosity (a wall's foot is darker than its top in the print). ``V``, ``F`` and the bleed depend on the heights; their gradient w.r.t. the
 heights is not taken (a design step moves the heights by what the views see, with the light held
 at the current heights).
 """
