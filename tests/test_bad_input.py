@@ -55,7 +55,7 @@ def _run(args, capsys, code=2):
     (('config = "clamp"', 'config = "clamp"\n[lighting]\nkind = "area"\nsize_mm = 1e-300'),
      "lighting.size_mm: 1e-300 is outside the valid range [0.01, 1e+06]"),
     (('config = "clamp"', 'config = "clamp"\n[design.optimizer]\nsteps = 1000000000'),
-     "design.optimizer.steps: 1000000000 is outside the valid range [1, 1e+06]"),
+     "design.optimizer.steps: 1000000000 is outside the valid range [1, 1000000]"),
     (('config = "clamp"', 'config = "clamp"\n[lighting]\nsize_mm = 5.0'),
      'lighting.size_mm: applies only to kind = "area", not to the environment'),
     (('config = "clamp"', 'config = "clamp"\n[lighting]\nkind = "environment"\nambient = 0.0'),
@@ -106,7 +106,7 @@ def _run(args, capsys, code=2):
      "views[0].target.period_px: 1e-310 is outside the valid range [1, 1e+06]"),
     (('name = "t"', 'name = "../escape"'), "name: '../escape': 1 to 100 letters, digits"),
     (('config = "clamp"', 'config = "clamp"\n[check]\nseed = 50000000000000000000'),
-     "check.seed: 50000000000000000000 is outside the valid range [0, 4.29497e+09]"),
+     "check.seed: 50000000000000000000 is outside the valid range [0, 4294967295]"),
 ])
 def test_bad_scene_values(files, capsys, edit, message):
     tmp, design = files
@@ -383,7 +383,12 @@ def test_an_npz_whose_members_are_not_arrays(files, capsys):
     (("color_shell_mm = 0.5", "color_shell_mm = 1e308"), "color_shell_mm: 1e+308 is outside the valid range [0.0001, 1e+06]"),
     (("build_volume_mm = [490.0, 390.0, 200.0]", "build_volume_mm = [true, 390.0, 200.0]"),
      "build_volume_mm: expected an array of real numbers"),  # not a 1 mm tray
-    (("white = [1.0, 1.0, 1.0]", '"" = [1.0, 1.0, 1.0]'), "palette: a colour needs a name that is not empty"),
+    (("white = [1.0, 1.0, 1.0]", '"" = [1.0, 1.0, 1.0]'),
+     "palette: '': a colour needs a name of one line of printable characters"),
+    (("white = [1.0, 1.0, 1.0]", '"bl\\nue" = [1.0, 1.0, 1.0]'),
+     "palette: 'bl\\nue': a colour needs a name of one line of printable characters"),
+    (('name = "polyjet-j850"', 'name = "my\\nShape { }"'),
+     "name: 'my\\nShape { }': one line of printable characters is required"),
 ])
 def test_impossible_printer_profiles_name_the_profile_and_the_key(files, capsys, edit, message):
     from vdinv.printers import _shipped

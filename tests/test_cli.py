@@ -123,7 +123,7 @@ def test_a_file_where_a_folder_belongs_and_a_step_count_past_the_cap_are_one_lin
     scene = tmp_path / "s.toml"
     scene.write_text("name = 'x'\n")
     for args, message in ((["design", "scenes/figure1-rgb.toml", "--out", str(tmp_path / "o"), "--steps", "1000000000"],
-                           "vdinv design: error: --steps: 1000000000 is outside the valid range [1, 1e+06]"),
+                           "vdinv design: error: --steps: 1000000000 is outside the valid range [1, 1000000]"),
                           (["report", str(scene)], f"vdinv report: error: {scene}: a file, not a run folder"),
                           (["suite", str(scene), "--out", str(tmp_path / "o")],
                            f"vdinv suite: error: {scene}: a file, not a folder of scenes")):

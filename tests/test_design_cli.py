@@ -120,6 +120,17 @@ def test_interrupted_design_resumes_to_the_same_result(colors, printer, tmp_path
             np.testing.assert_array_equal(wa["weights"], wb["weights"])
 
 
+def test_a_design_stopped_before_any_checkpoint_says_to_start_again(tmp_path, monkeypatch, capsys):
+    def stop(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(design_stage, "optimize", stop)
+    out = tmp_path / "out"
+    assert main(["design", str(write_scene(tmp_path / "a.toml", "bar")), "--out", str(out)]) == 130
+    assert capsys.readouterr().err.strip().endswith("interrupted; it stopped before its first checkpoint: rerun the "
+                                                    "same command to start again")
+
+
 def test_a_design_stopped_before_its_first_checkpoint_leaves_no_earlier_design(tmp_path, monkeypatch, capsys):
     """A second design into the same folder, of another scene, stopped at once: the first run's
     design, history and metrics are gone, so no command reads them as this scene's."""
@@ -141,8 +152,9 @@ def test_resume_refuses_another_scenes_checkpoint(scene_file, tmp_path, capsys, 
 
 def test_resume_names_a_checkpoint_of_this_run_that_lacks_what_it_needs(tmp_path, capsys, monkeypatch):
     """A checkpoint with this run's key but a missing array, an array of the wrong shape for its
-    step (the grid is subdivided at step 12), a step outside the run or a broken generator state
-    is a one-line error naming the file, exit 2, not an internal error."""
+    step (the grid is subdivided at step 12), a step outside the run, a broken generator state, NaN
+    parameters or a negative second moment is a one-line error naming the file, exit 2, before any
+    step runs, not an internal error."""
     scene_file = write_scene(tmp_path / "tiny.toml", "faces")
     out = tmp_path / "out"
     design_interrupted(monkeypatch, [scene_file, "--out", out], step=15)
@@ -155,7 +167,9 @@ def test_resume_names_a_checkpoint_of_this_run_that_lacks_what_it_needs(tmp_path
              ({**good, "h": good["h"][::2, ::2]}, "h: expected a float array of shape (8, 8)"),
              ({**good, "meta": json.dumps({**meta, "step": 24})}, "step: 24, outside [1, 23]"),
              ({**good, "meta": json.dumps({**meta, "rng": {"state": 1}})}, "rng: not a generator state"),
-             ({**good, "meta": json.dumps({**meta, "accepted": "x"})}, "accepted: missing or of the wrong type")]
+             ({**good, "meta": json.dumps({**meta, "accepted": "x"})}, "accepted: missing or of the wrong type"),
+             ({**good, "h": np.full_like(good["h"], np.nan)}, "h: contains NaN or infinite values"),
+             ({**good, "vc": -np.ones_like(good["vc"])}, "vc: negative values in a second moment")]
     capsys.readouterr()
     for arrays, message in cases:
         np.savez(ckpt, **arrays)

@@ -1,5 +1,6 @@
 """Design files: round trip and validation."""
 
+import io
 import zipfile
 
 import numpy as np
@@ -51,6 +52,14 @@ def test_missing_and_corrupt_files(tmp_path):
         z.writestr("heights.npy", b"\x93NUMPY\x01\x00")
     with pytest.raises(InputError, match="not a readable .npz design file"):
         load(tmp_path / "cut.npz")
+    # a header that claims 10^10 values over 64 bytes: refused before numpy allocates 75 GB
+    member = io.BytesIO()
+    np.lib.format.write_array_header_1_0(member, {"descr": "<f8", "fortran_order": False, "shape": (100000, 100000)})
+    with zipfile.ZipFile(tmp_path / "huge.npz", "w") as z:
+        z.writestr("heights.npy", member.getvalue() + bytes(64))
+    with pytest.raises(InputError, match=r"not a readable .npz design file \(ValueError: member heights.npy claims "
+                                         r"\(100000, 100000\) of float64 \(80000000000 bytes\) and holds 64 bytes"):
+        load(tmp_path / "huge.npz")
 
 
 def test_a_design_saved_under_any_name_is_that_file_alone(tmp_path):

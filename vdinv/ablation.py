@@ -35,7 +35,7 @@ from vdinv.config import digest, from_mapping, read_toml, source_digest, to_mapp
 from vdinv.design2d import StripProblem
 from vdinv.designs import MAX_HEIGHT_MM, MAX_PITCH_MM
 from vdinv.errors import InputError, check_array, check_number
-from vdinv.io import write_npz
+from vdinv.io import read_npz, write_npz
 from vdinv.optimize import INITS, OptimizerSettings, coarse_shape, initial_design, optimize, parse_config, project
 from vdinv.steps import Step
 from vdinv.strips import Camera2D, StripScene
@@ -224,8 +224,8 @@ def run_cell_cached(cell: Cell, setup: AblationSetup, cache: Path | None) -> Cel
     path = cache / f"{cell.row[0]}-{cell.row[1]}_{cell.init}_{cell.config}_{cell_key(cell, setup)}.npz"
     if path.is_file():
         try:
-            with np.load(path) as data:
-                return CellResult(json.loads(str(data["record"])), data["heights"], data["colors"])
+            data = read_npz(path)
+            return CellResult(json.loads(str(data["record"])), data["heights"], data["colors"])
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
             pass  # a damaged cache entry (the file is replaced atomically): run the cell again
     result = run_cell(cell, setup)

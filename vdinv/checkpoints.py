@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from vdinv.errors import InputError
-from vdinv.io import write_npz
+from vdinv.io import read_npz, write_npz
 
 
 def save_checkpoint(path: Path, key: str, meta: dict, arrays: dict[str, np.ndarray]) -> None:
@@ -34,10 +34,9 @@ def load_checkpoint(path: Path, key: str, shapes: dict[str, tuple[int, ...]] | N
     if not path.is_file():
         return None
     try:
-        with np.load(path, allow_pickle=False) as data:
-            meta = json.loads(str(data["meta"]))
-            found = meta.pop("key")
-            arrays = {k: data[k] for k in data.files if k != "meta"}
+        arrays = read_npz(path)
+        meta = json.loads(str(arrays.pop("meta")))
+        found = meta.pop("key")
     except (OSError, ValueError, KeyError, EOFError, TypeError, AttributeError, zipfile.BadZipFile) as err:
         raise InputError(str(path), f"not a readable checkpoint ({type(err).__name__}: {err}); "
                                     "remove it to start afresh") from None
@@ -52,7 +51,12 @@ def load_checkpoint(path: Path, key: str, shapes: dict[str, tuple[int, ...]] | N
 
 
 def check_arrays(path: Path, arrays: dict[str, np.ndarray], shapes: dict[str, tuple[int, ...]]) -> None:
-    """Raise the :func:`damaged` error of ``path`` unless ``arrays`` holds the float arrays of ``shapes``."""
+    """Raise the :func:`damaged` error of ``path`` unless ``arrays`` holds the finite float arrays
+    of ``shapes``; those named ``v*`` (Adam's second moments) must also be at least 0."""
     for name, shape in shapes.items():
         if name not in arrays or arrays[name].shape != shape or arrays[name].dtype.kind != "f":
             raise damaged(path, f"{name}: expected a float array of shape {shape}")
+        if not np.isfinite(arrays[name]).all():
+            raise damaged(path, f"{name}: contains NaN or infinite values")
+        if name.startswith("v") and arrays[name].min(initial=0.0) < 0.0:
+            raise damaged(path, f"{name}: negative values in a second moment, which is at least 0")

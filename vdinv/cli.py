@@ -110,7 +110,9 @@ def _print_metrics(metrics: dict, out: Path) -> None:
 
 
 def _no_checkpoint(args: argparse.Namespace, name: str) -> None:
-    """Say so when ``--resume`` finds no checkpoint ``name`` in ``--out``: the run starts afresh."""
+    """Say so when ``--resume`` finds no checkpoint ``name`` in ``--out``: the run starts afresh.
+    Records ``name`` for :func:`_after_interrupt`."""
+    args.checkpoint = Path(args.out) / name
     if args.resume and not (Path(args.out) / name).is_file():
         print(f"--resume: no {name} in {args.out}; starting from the beginning")
 
@@ -376,6 +378,8 @@ def _after_interrupt(args: argparse.Namespace) -> str:
     if getattr(args, "chosen_out", None) is not None:
         return f"rerun it with --out {shlex.quote(str(args.chosen_out))} to resume"
     if hasattr(args, "resume"):
+        if getattr(args, "checkpoint", None) is not None and not args.checkpoint.is_file():
+            return "it stopped before its first checkpoint: rerun the same command to start again"
         return "rerun it with --resume to continue from its last checkpoint"
     if args.command in RESUMED_BY_RERUN:
         return "rerun the same command to resume"

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from vdinv.errors import InputError, check_array, check_number
-from vdinv.io import write_npz
+from vdinv.io import read_npz, write_npz
 
 KEYS = ("heights", "colors", "pitch_mm", "face_colors")
 MAX_PITCH_MM = 100.0  # bars 10 cm wide are a typo, not a design (and the printers' pixel counts overflow)
@@ -63,8 +63,7 @@ def load(path: str | Path) -> Design:
     if not zipfile.is_zipfile(p):
         raise InputError(str(path), "not an .npz design file (a zip archive of .npy arrays)")
     try:
-        with np.load(p, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
+        arrays = read_npz(p)
     except (OSError, ValueError, EOFError, TypeError, AttributeError, zipfile.BadZipFile) as err:
         raise InputError(str(path), f"not a readable .npz design file ({type(err).__name__}: {err})") from None
     damaged = [k for k, v in arrays.items() if not isinstance(v, np.ndarray)]  # members that are not .npy arrays

@@ -51,10 +51,16 @@ def check_number(field: str, value: object, lo: float = -math.inf, hi: float = m
     bad_lo = v <= lo if lo_open else v < lo
     bad_hi = v >= hi if hi_open else v > hi
     if not math.isfinite(v) or bad_lo or bad_hi:
-        left = "(" if lo_open else "["
-        right = ")" if hi_open else "]"
-        raise InputError(field, f"{value!r} is outside the valid range {left}{lo:g}, {hi:g}{right}")
+        left = "(" if lo_open or math.isinf(lo) else "["  # infinities are never valid values
+        right = ")" if hi_open or math.isinf(hi) else "]"
+        raise InputError(field, f"{value!r} is outside the valid range {left}{_bound(lo, integer)}, "
+                                f"{_bound(hi, integer)}{right}")
     return v
+
+
+def _bound(limit: float, integer: bool) -> str:
+    """An interval's end as a message shows it: whole, for integer fields, else in ``:g`` form."""
+    return str(int(limit)) if integer and math.isfinite(limit) and float(limit).is_integer() else f"{limit:g}"
 
 
 def _short(value: object, limit: int = 60) -> str:

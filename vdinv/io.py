@@ -7,6 +7,7 @@ from __future__ import annotations
 import errno
 import glob
 import json
+import math
 import os
 import socket
 import tempfile
@@ -108,6 +109,35 @@ def write_npz(path: str | Path, **arrays: Any) -> Path:
             np.savez(f, **arrays)
 
     return atomic_write(path, write)
+
+
+def read_npz(path: str | Path) -> dict[str, Any]:
+    """The arrays of the ``.npz`` file at ``path`` by name (pickles refused), after checking that
+    every ``.npy`` member holds as many bytes as its header's shape and dtype claim, so that a
+    damaged header cannot make numpy allocate what the file does not hold. Raises ``ValueError``
+    (a damaged member), ``OSError``, ``EOFError`` or ``zipfile.BadZipFile`` for a file that is not
+    a readable ``.npz``; a member that is not ``.npy`` comes back as numpy reads it."""
+    import zipfile
+
+    import numpy as np
+
+    with zipfile.ZipFile(path) as archive:
+        for info in archive.infolist():
+            if not info.filename.endswith(".npy"):
+                continue
+            with archive.open(info) as member:
+                version = np.lib.format.read_magic(member)
+                read = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}
+                if version not in read:
+                    raise ValueError(f"member {info.filename}: .npy format {version} is not read here")
+                shape, _, dtype = read[version](member)
+                held = info.file_size - member.tell()
+            claimed = math.prod(shape) * dtype.itemsize
+            if dtype.hasobject or claimed != held:
+                raise ValueError(f"member {info.filename} claims {shape} of {dtype} ({claimed} bytes) and holds "
+                                 f"{held} bytes")
+    with np.load(path, allow_pickle=False) as data:
+        return {k: data[k] for k in data.files}
 
 
 def write_json(path: str | Path, obj: Any) -> Path:

@@ -59,8 +59,9 @@ class Printer:
     sources: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if not isinstance(self.name, str) or not self.name:
-            raise InputError("name", "a non-empty string is required")
+        if not isinstance(self.name, str) or not self.name.strip() or not self.name.isprintable():
+            raise InputError("name", f"{self.name!r}: one line of printable characters is required (exports and "
+                                     "reports write it into their headers)")
         check_choice("technology", self.technology, TECHNOLOGIES)
         for key in ("xy_addressability_mm", "layer_height_mm", "lateral_bleed_mm"):  # 0: no limit, no bleed
             value = check_number(key, getattr(self, key), 0.0, MAX_FEATURE_MM)
@@ -86,8 +87,9 @@ class Printer:
         if not isinstance(self.palette, Mapping) or not self.palette:
             raise InputError("palette", "a table of at least one named linear-RGB colour is required")
         for name, rgb in self.palette.items():
-            if not name.strip():
-                raise InputError("palette", "a colour needs a name that is not empty (materials and reports use it)")
+            if not name.strip() or not name.isprintable():
+                raise InputError("palette", f"{name!r}: a colour needs a name of one line of printable characters "
+                                            "(materials and reports use it)")
             check_array(f"palette.{name}", rgb, ndim=1, lo=0.0, hi=1.0, shape={0: 3})
         object.__setattr__(self, "palette", MappingProxyType({k: tuple(map(float, v)) for k, v in self.palette.items()}))
         if not isinstance(self.sources, Mapping) or not all(isinstance(v, str) for v in self.sources.values()):
