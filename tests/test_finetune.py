@@ -293,8 +293,8 @@ def test_resume_refuses_a_damaged_checkpoint_or_before_check_of_this_run(tmp_pat
     out.mkdir()
     logits = initial_logits(design.render_colors, printer.primaries)
     history = {"loss": [], "seconds": [], "logged": [], "delta_e": [], "loss_name": "mse"}
-    good = {"heights": design.heights, "mh": design.heights, "vh": design.heights, "logits": logits, "mc": logits,
-            "vc": logits}
+    good = {"heights": design.heights, "mh": design.heights, "vh": design.heights ** 2, "logits": logits, "mc": logits,
+            "vc": logits ** 2}  # second moments are at least 0
 
     def resume_with(meta, arrays):
         save_checkpoint(out / "finetune_checkpoint.npz", _key(sc, design, printer, 64), meta, arrays)
@@ -307,6 +307,8 @@ def test_resume_refuses_a_damaged_checkpoint_or_before_check_of_this_run(tmp_pat
     assert "a damaged checkpoint (heights: expected a float array of shape" in resume_with(meta, {**good, "heights": np.ones((3, 3))})
     assert "a damaged checkpoint (it: missing or of the wrong type)" in resume_with({**meta, "it": "2"}, good)
     assert "a damaged checkpoint (it: -1 iterations done)" in resume_with({**meta, "it": -1}, good)
+    assert "a damaged checkpoint (logits: contains NaN or infinite values)" in resume_with(
+        meta, {**good, "logits": np.full_like(logits, np.nan)})
     assert ("finetune_checkpoint.npz: 7 iterations are done, more than the 6 asked for: ask for at least 7 "
             "(--iterations)") in resume_with({**meta, "it": 7, "color_iterations": 7}, good)
     assert ("its 5 iterations moved colours alone for the first 4, and this run does for the first 6: resume it "

@@ -34,6 +34,18 @@ def test_printers_lists_one_name_per_line(capsys):
     assert capsys.readouterr().out.split("\n")[:-1] == shipped_printers()
 
 
+def test_printers_details_is_a_table_of_every_loaded_profile(capsys):
+    assert main(["printers", "--details"]) == 0
+    rows = [line.strip("|").split(" | ") for line in capsys.readouterr().out.splitlines()[2:]]
+    assert [r[0].strip() for r in rows] == shipped_printers()
+    for row in rows:
+        p = load_printer(row[0].strip())
+        assert [float(v) for v in row[2:10]] == pytest.approx(
+            [p.xy_addressability_mm, p.layer_height_mm, p.min_feature_mm, p.max_height_mm, p.base_thickness_mm,
+             p.lateral_bleed_mm, p.surface.roughness, p.surface.ior], rel=1e-5)
+        assert row[1] == p.technology and row[10].strip() == ", ".join(p.palette)
+
+
 def test_unknown_printer_and_bad_profiles(tmp_path):
     with pytest.raises(InputError, match="--printer: unknown printer 'j950'; shipped: (.*, )?fdm-4color, (.*, )?ideal"):
         load_printer("j950")

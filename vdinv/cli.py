@@ -273,9 +273,17 @@ def _doctor(args: argparse.Namespace) -> int:
 
 
 def _printers(args: argparse.Namespace) -> int:
-    from vdinv.printers import shipped_printers
+    from vdinv.printers import load_printer, shipped_printers
 
-    print("\n".join(shipped_printers()))
+    if not args.details:
+        print("\n".join(shipped_printers()))
+        return 0
+    print("| name | technology | xy mm | layer mm | min feature mm | max height mm | base mm | bleed mm | "
+          "roughness | ior | palette |\n|---|---|---|---|---|---|---|---|---|---|---|")
+    for p in map(load_printer, shipped_printers()):  # loading checks each profile
+        print(f"| {p.name} | {p.technology} | {p.xy_addressability_mm:g} | {p.layer_height_mm:g} | "
+              f"{p.min_feature_mm:g} | {p.max_height_mm:g} | {p.base_thickness_mm:g} | {p.lateral_bleed_mm:g} | "
+              f"{p.surface.roughness:g} | {p.surface.ior:g} | {', '.join(p.palette)} |")
     return 0
 
 
@@ -527,7 +535,11 @@ def parser() -> argparse.ArgumentParser:
     o.set_defaults(run=_doctor)
 
     q = sub.add_parser("printers", help="list the shipped printer profiles, one per line",
-                       description="List the printer profiles shipped with vdinv by name, one per line.")
+                       description="List the printer profiles shipped with vdinv by name, one per line; with "
+                                   "--details, a table of each profile's limits and material (lengths in mm).")
+    q.add_argument("--details", action="store_true",
+                   help="a table: technology, addressability, layer, smallest feature, tallest bar, base plate, "
+                        "lateral bleed, surface GGX roughness (alpha) and ior, palette")
     q.set_defaults(run=_printers)
 
     b = sub.add_parser("printability", help="check a design against a printer profile",

@@ -116,7 +116,8 @@ def read_npz(path: str | Path) -> dict[str, Any]:
     every ``.npy`` member holds as many bytes as its header's shape and dtype claim, so that a
     damaged header cannot make numpy allocate what the file does not hold. Raises ``ValueError``
     (a damaged member), ``OSError``, ``EOFError`` or ``zipfile.BadZipFile`` for a file that is not
-    a readable ``.npz``; a member that is not ``.npy`` comes back as numpy reads it."""
+    a readable ``.npz``; a member that is not ``.npy`` inside (no magic string) comes back as numpy
+    reads it, not as an array."""
     import zipfile
 
     import numpy as np
@@ -126,7 +127,10 @@ def read_npz(path: str | Path) -> dict[str, Any]:
             if not info.filename.endswith(".npy"):
                 continue
             with archive.open(info) as member:
-                version = np.lib.format.read_magic(member)
+                try:
+                    version = np.lib.format.read_magic(member)
+                except ValueError:
+                    continue  # not .npy inside: numpy reads it as the bytes it is, which callers refuse
                 read = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}
                 if version not in read:
                     raise ValueError(f"member {info.filename}: .npy format {version} is not read here")
