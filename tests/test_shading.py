@@ -13,7 +13,7 @@ import pytest
 import vdinv
 from raycast3d import cast
 from test_run import SCENE as RUN_SCENE
-from vdinv.check_stage import analytic_images, check, settings_for
+from vdinv.check_stage import analytic_colors, analytic_images, check, settings_for
 from vdinv.cli import main
 from vdinv.colorimetry import delta_e_2000
 from vdinv.design3d import HeightfieldProblem
@@ -22,11 +22,12 @@ from vdinv.designs import Design, load
 from vdinv.errors import InputError
 from vdinv.heightfield import Canvas, first_hits
 from vdinv.imaging import read_exr
+from vdinv.mitsuba_scene import printed_object
 from vdinv.predict_stage import predict
 from vdinv.printers import load_printer
 from vdinv.run_stage import STAGES
 from vdinv.scenes import GridSpec, LightingSpec, RenderSpec, Scene, ViewSpec, load_scene
-from vdinv.shading import BOUNCES, SkyShading, _faces, radiosity, radiosity_grad, transport
+from vdinv.shading import BOUNCES, SkyShading, face_geometry, radiosity, radiosity_grad, transport
 from vdinv.steps import Step
 from vdinv.targets import TargetSpec
 
@@ -46,7 +47,7 @@ def test_first_hits_are_the_brute_force_casters_faces():
     the reference caster finds, on random bars."""
     rng = np.random.default_rng(0)
     heights = rng.uniform(0.0, 2.0, (7, 9)) * (rng.random((7, 9)) < 0.7)
-    corner, e1, e2, normal, exposed = _faces(heights, PITCH)
+    corner, e1, e2, normal, exposed = face_geometry(heights, PITCH)
     live = np.flatnonzero(exposed)
     u = rng.random((live.size, 2))
     origins = corner[live] + u[:, :1] * e1[live] + u[:, 1:] * e2[live] + 1e-7 * normal[live]
@@ -129,16 +130,17 @@ def test_a_lit_design_steps_colour_gradient_matches_central_differences(layout):
     assert np.sum(grad * direction) == pytest.approx(central, rel=1e-5)
 
 
-@pytest.mark.parametrize("bleed_mm", [0.0, 0.3])
-def test_the_lit_analytic_images_agree_with_mitsubas_diffuse_path_tracer(tmp_path, bleed_mm):
-    """Ridges with random face colours on the surface tier of the ideal printer, as shipped and
-    with a lateral bleed of 0.3 mm (plain diffuse faces, paths of 8 segments, 256 spp): the
-    check's analytic images, lit by the sky in the colours of the printed triangles averaged per
-    face, score a mean CIEDE2000 of at most 3 per view against the render (measured: 1.9-2.5
-    without bleed, 2.3-2.5 with it; with the light's own bleed over the faces' centres instead,
-    4.0-5.4, and lit images without bleed 10.6-10.9), and less than half of what the same images
-    unlit score (measured: 5.2-7.1 and 12.5-14.2)."""
-    limit = 3.0
+@pytest.mark.parametrize(("bleed_mm", "gloss"), [(0.0, False), (0.3, False), (0.3, True)])
+def test_the_lit_analytic_images_agree_with_mitsubas_path_tracer(tmp_path, bleed_mm, gloss):
+    """Ridges with random face colours on the surface tier (paths of 8 segments, 256 spp): the
+    ideal printer's diffuse faces, as shipped and with a lateral bleed of 0.3 mm, and a glossy
+    resin with that bleed (GGX alpha 0.08, ior 1.5, as PolyJet's). The check's analytic images,
+    lit by the sky in the colours of the printed triangles averaged per face, and with the resin's
+    gloss, score a mean CIEDE2000 of at most 3 per view against the render (measured: 1.9-2.5
+    without bleed, 2.3-2.5 with it, 2.6-2.9 glossy; with the light's own bleed over the faces'
+    centres instead, 4.0-5.4), less than half of what the same images unlit score (measured:
+    5.2-7.1, 12.5-14.2 and 12.5-13.2), and glossy at most 0.8 times the same light without the
+    gloss (3.7-4.5)."""
     rng = np.random.default_rng(3)
     heights = _ridges()
     faces = rng.uniform(0.05, 1.0, heights.shape + (5, 3))
@@ -148,17 +150,26 @@ def test_the_lit_analytic_images_agree_with_mitsubas_diffuse_path_tracer(tmp_pat
     scene = Scene(name="lit", grid=GridSpec(nx=12, ny=12, pitch_mm=PITCH, max_height_mm=2.0, colors="faces"),
                   render=RenderSpec(shading="sky", shading_samples=64), views=views)
     profile = tmp_path / "bleeding.toml"
-    profile.write_text((PRINTERS / "ideal.toml").read_text().replace('name = "ideal"', 'name = "bleeding"')
-                       .replace("lateral_bleed_mm = 0.0", f"lateral_bleed_mm = {bleed_mm}"))
+    text = (PRINTERS / "ideal.toml").read_text().replace('name = "ideal"', 'name = "bleeding"')
+    text = text.replace("lateral_bleed_mm = 0.0", f"lateral_bleed_mm = {bleed_mm}")
+    profile.write_text(text.replace("roughness = 0.0", "roughness = 0.08").replace("ior = 1.0", "ior = 1.5")
+                       if gloss else text)
     printer = load_printer(profile)
-    record = check(scene, Design(heights, faces.mean(axis=2), PITCH, face_colors=faces), printer,
-                   settings_for(scene, tier="surface", spp=256), tmp_path / "check", progress=False)
+    design = Design(heights, faces.mean(axis=2), PITCH, face_colors=faces)
+    record = check(scene, design, printer, settings_for(scene, tier="surface", spp=256), tmp_path / "check",
+                   progress=False)
+    obj = printed_object(design, printer, "surface")
+    colors, shading, table = analytic_colors(obj, scene, printer)
+    assert (table is not None) == gloss
     unlit, masks = analytic_images(scene, heights, faces, printer)
-    for i, (view, image, mask) in enumerate(zip(record["views"], unlit, masks)):
+    matte, _ = analytic_images(scene, obj.heights, colors, printer, shading)
+    for i, (view, mask) in enumerate(zip(record["views"], masks)):
         render = read_exr(tmp_path / "check" / "views" / f"view_{i}_render.exr")
         lit = view["analytic_vs_render"]["mean"]
-        assert lit <= limit, (i, lit)
-        assert lit < 0.5 * delta_e_2000(image, render)[mask].mean(), i
+        assert lit <= 3.0, (i, lit)
+        assert lit < 0.5 * delta_e_2000(unlit[i], render)[mask].mean(), i
+        if gloss:
+            assert lit <= 0.8 * delta_e_2000(matte[i], render)[mask].mean(), i
 
 
 def test_a_lit_design_takes_the_bleed_of_the_printer_it_is_for():

@@ -8,7 +8,8 @@ Writes, for each view ``i`` in scene order, into ``DIR/views/``:
 - ``view_{i}_analytic.exr`` (+ ``.png``): the analytic ``box`` model of the same printed object
   (heights snapped to layers, colours mapped into the printer's gamut, the printer's base plate;
   with the scene's ``render.shading = "sky"`` and a tier other than ``albedo``, every face lit by
-  the sky, :mod:`vdinv.shading`, in the colours of its printed triangles: :func:`analytic_colors`);
+  the sky, :mod:`vdinv.shading`; in the ``surface`` tier in the colours of its printed triangles
+  and with the tier's gloss, :mod:`vdinv.gloss`: :func:`analytic_colors`);
 - ``view_{i}_target_gamut.exr`` (+ ``.png``): the target mapped into the printer's gamut;
 - ``view_{i}_delta_e.exr``: per-pixel CIEDE2000 of target vs render (one channel ``Y``), and
   ``view_{i}_delta_e_analytic.exr`` (analytic vs render);
@@ -37,6 +38,7 @@ import numpy as np
 
 from vdinv.colorimetry import STAT_KEYS, delta_e_2000, statistics
 from vdinv.designs import Design
+from vdinv.gloss import Lobes, glossy_faces, lobes
 from vdinv.gamut import gamut_map
 from vdinv.heightfield import Canvas, render_view
 from vdinv.imaging import write_exr, write_png, write_view
@@ -113,31 +115,38 @@ def printed_canvas(scene: Scene, printer: Printer) -> Canvas:
                   background=tuple(scene.render.background))
 
 
-def analytic_colors(obj: PrintedObject, scene: Scene, printer: Printer) -> tuple[np.ndarray, SkyShading | None]:
-    """The face colours (ny, nx, 5, 3), linear RGB, and the light with which the check's analytic
-    images show the printed object ``obj`` in its tier: its faces' own colours, unlit, in the
-    ``albedo`` tier or where the scene has no ``render.shading``. Else lit by the sky
+def analytic_colors(obj: PrintedObject, scene: Scene, printer: Printer
+                    ) -> tuple[np.ndarray, SkyShading | None, Lobes | None]:
+    """The face colours (ny, nx, 5, 3), linear RGB, the light and the gloss with which the check's
+    analytic images show the printed object ``obj`` in its tier: its faces' own colours, unlit and
+    matte, in the ``albedo`` tier or where the scene has no ``render.shading``. Else lit by the sky
     (:func:`vdinv.shading.lit_faces`): in the ``surface`` tier with the colours of its bled
     triangles averaged per face (:meth:`PrintedObject.face_means`), so that the light adds no bleed
-    of its own; in the ``volume`` tier, whose render has no bleed, with the profile's lateral bleed
-    over the faces' centres, standing in for its subsurface blur."""
+    of its own, and with the tier's gloss (:func:`vdinv.gloss.lobes`; none on a profile of ior 1);
+    in the ``volume`` tier, whose render has no bleed, with the profile's lateral bleed over the
+    faces' centres, standing in for its subsurface blur, and no gloss."""
     shading = scene.sky_shading(printer) if obj.tier != "albedo" else None
     if shading is not None and obj.tier == "surface":
-        return obj.face_means(), replace(shading, bleed_mm=0.0)
-    return obj.faces, shading
+        gloss = lobes(printer.surface.roughness, printer.surface.ior) if printer.surface.ior != 1.0 else None
+        return obj.face_means(), replace(shading, bleed_mm=0.0), gloss
+    return obj.faces, shading, None
 
 
 def analytic_images(scene: Scene, heights: np.ndarray, colors: np.ndarray, printer: Printer,
-                    shading: SkyShading | None = None) -> tuple[list[np.ndarray], list[np.ndarray]]:
+                    shading: SkyShading | None = None, gloss: Lobes | None = None
+                    ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """The analytic ``box`` images of the printed object (snapped ``heights``, mm; ``colors`` per
-    face, linear RGB; with ``shading``, albedos that the sky lights) on the printer's plate, and each
-    view's object mask (pixels more than half covered)."""
+    face, linear RGB; with ``shading``, albedos that the sky lights, and with ``gloss`` as well,
+    each view's faces as :func:`vdinv.gloss.glossy_faces` shows them) on the printer's plate, and
+    each view's object mask (pixels more than half covered)."""
     canvas = printed_canvas(scene, printer)
     if shading is not None:
         colors = lit_faces(heights, scene.grid.pitch_mm, shading, colors)
     n = scene.render.lateral_samples
-    images = [render_view(heights, colors, v.camera(), canvas, Step(name="box"), lateral_samples=n)
-              for v in scene.views]
+    images = []
+    for v in scene.views:
+        shown = colors if gloss is None else glossy_faces(heights, scene.grid.pitch_mm, colors, v.camera(), gloss)
+        images.append(render_view(heights, shown, v.camera(), canvas, Step(name="box"), lateral_samples=n))
     return images, object_masks(scene, heights, printer.base_thickness_mm)
 
 
@@ -177,8 +186,8 @@ def check(scene: Scene, design: Design, printer: Printer, settings: CheckSpec, o
     white_scene = mi.load_dict(white_reference_dict(scene, settings.tier, reach(scene, float(obj.heights.max()),
                                                                                 printer.base_thickness_mm),
                                                     spp=settings.spp))
-    colors, shading = analytic_colors(obj, scene, printer)
-    analytic, masks = analytic_images(scene, obj.heights, colors, printer, shading)
+    colors, shading, gloss = analytic_colors(obj, scene, printer)
+    analytic, masks = analytic_images(scene, obj.heights, colors, printer, shading, gloss)
     background = np.asarray(scene.render.background)
     with tqdm(total=2 * len(scene.views) * passes(settings.spp), desc=f"check {scene.name} ({settings.tier})",
               unit="pass", disable=not progress) as bar:

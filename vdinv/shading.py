@@ -20,8 +20,9 @@ surface tier's blur (:func:`vdinv.materials.bleed_matrix`) over the exposed face
 of the mesh triangles' (a tall wall's centre lies beyond the blur's reach of its top, where the
 mesh's upper triangle may not; the check, which has the printed triangles, lights their bled
 colours instead: :func:`vdinv.check_stage.analytic_colors`). The rendered colour of a face is
-``B_f``: the model is that of the ``surface`` tier without its gloss, with every face one
-radiosity (a wall's foot is darker than its top in the print). ``V``, ``F`` and the bleed depend on the heights; their gradient w.r.t. the
+``B_f``: the model is that of the ``surface`` tier without its gloss (which the check's analytic
+images add per view, :mod:`vdinv.gloss`), with every face one radiosity (a wall's foot is darker
+than its top in the print). ``V``, ``F`` and the bleed depend on the heights; their gradient w.r.t. the
 heights is not taken (a design step moves the heights by what the views see, with the light held
 at the current heights).
 """
@@ -76,7 +77,7 @@ class Transport:
     bleed: sp.csr_matrix
 
 
-def _faces(heights: np.ndarray, pitch: float) -> tuple[np.ndarray, ...]:
+def face_geometry(heights: np.ndarray, pitch: float) -> tuple[np.ndarray, ...]:
     """Every face's corner, its two edges (mm) and its outward normal, (N, 3) each, and whether
     any of it is exposed (N,): a wall from the neighbour's height (the plate's top, 0, at the
     grid's border) up to its bar's."""
@@ -146,7 +147,7 @@ def transport(heights: np.ndarray, pitch_mm: float, settings: SkyShading) -> Tra
 @lru_cache(maxsize=4)  # a design step and the render after it share the transport of one set of heights
 def _transport(key: bytes, shape: tuple[int, int], pitch: float, settings: SkyShading) -> Transport:
     heights = np.frombuffer(key).reshape(shape)
-    corner, e1, e2, normal, exposed = _faces(heights, pitch)
+    corner, e1, e2, normal, exposed = face_geometry(heights, pitch)
     n, count = corner.shape[0], settings.samples
     live = np.flatnonzero(exposed)
     u = qmc.Sobol(4, scramble=True, seed=SOBOL_SEED).random(count)

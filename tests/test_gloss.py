@@ -1,0 +1,83 @@
+"""The surface tier's gloss in the lit analytic model (vdinv.gloss): the lobes against Fresnel and
+against a plain diffuser, open faces, and mirror rays against the brute-force caster."""
+
+import numpy as np
+import pytest
+from raycast3d import cast
+from scipy.stats import qmc
+
+from vdinv.cameras import View, frame
+from vdinv.gloss import MIRROR_SAMPLES, glossy_faces, lobes
+from vdinv.shading import SOBOL_SEED, face_geometry
+
+PITCH = 0.5
+
+
+def test_the_lobes_of_a_glossy_resin_and_of_a_plain_diffuser():
+    """PolyJet's resin (GGX alpha 0.08, ior 1.5): head-on the specular lobe reflects Fresnel's
+    ((n - 1) / (n + 1))^2 = 0.04 within 3%, more towards grazing, and the diffuse lobe stays near
+    1; ior 1 is Mitsuba's plain diffuse: exactly 1 and 0."""
+    resin = lobes(0.08, 1.5)
+    diffuse, specular = resin.at(np.array([1.0, 0.5, 0.17]))
+    assert specular[0] == pytest.approx(0.04, rel=0.03)
+    assert specular[0] < specular[1] < specular[2] < 0.5
+    assert np.all(np.abs(diffuse - 1.0) < 0.1)
+    plain = lobes(0.3, 1.0)
+    np.testing.assert_array_equal(plain.diffuse, 1.0)
+    np.testing.assert_array_equal(plain.specular, 0.0)
+
+
+def _view(azimuth, elevation, projection="orthographic"):
+    return View(azimuth_deg=azimuth, elevation_deg=elevation, projection=projection, resolution=(16, 16),
+                extent_mm=4.0, distance_mm=30.0, fov_deg=20.0)
+
+
+def test_an_open_plate_shows_the_lobes_at_its_angle():
+    """A flat plate's tops see only the sky along their mirror direction: each shows ``D B + S``
+    at the view's angle, in orthographic and perspective views (there, each top its own angle)."""
+    heights = np.zeros((4, 5))
+    b = np.random.default_rng(0).uniform(0.1, 0.9, heights.shape + (5, 3))
+    table = lobes(0.08, 1.5)
+    for view in (_view(30.0, 35.0), _view(200.0, 60.0, "perspective")):
+        shown = glossy_faces(heights, PITCH, b, view, table)
+        corner, e1, e2, normal, _ = face_geometry(heights, PITCH)
+        centre = (corner + 0.5 * (e1 + e2))[0::5]
+        f = frame(view, (5 * PITCH, 4 * PITCH))
+        d = centre - f.back(view.distance_mm) if view.projection == "perspective" else f.forward + 0 * centre
+        cos = -d[:, 2] / np.linalg.norm(d, axis=1)
+        diffuse, specular = table.at(cos)
+        tops = b[:, :, 0].reshape(-1, 3)
+        np.testing.assert_allclose(shown[:, :, 0].reshape(-1, 3), diffuse[:, None] * tops + specular[:, None],
+                                   rtol=1e-12)
+        np.testing.assert_array_equal(shown[:, :, 1:], b[:, :, 1:])  # the plate has no walls to show
+
+
+def test_a_walls_mirror_rays_meet_the_faces_the_brute_force_caster_finds():
+    """Between two tall bars, the wall that a view from -x sees reflects, downwards, the facing wall
+    and the floor, and the floor reflects that wall: every face shows ``D B + S M`` with ``M`` the
+    mean radiosity of what its mirror rays meet according to the reference caster (the sky's 1
+    where they meet nothing)."""
+    heights = np.array([[3.0, 0.0, 0.0, 2.5, 0.5]])
+    b = np.random.default_rng(1).uniform(0.1, 0.9, heights.shape + (5, 3))
+    view = _view(0.0, 30.0)
+    table = lobes(0.08, 1.5)
+    shown = glossy_faces(heights, PITCH, b, view, table)
+    corner, e1, e2, normal, exposed = face_geometry(heights, PITCH)
+    forward = frame(view, (5 * PITCH, PITCH)).forward
+    u = qmc.Sobol(2, scramble=True, seed=SOBOL_SEED).random(MIRROR_SAMPLES)
+    nothing = 5 * heights.size
+    labels = np.arange(nothing, dtype=float).reshape(1, 5, 5, 1)
+    checked = 0
+    for face in np.flatnonzero(exposed):
+        n = normal[face]
+        cos = -forward @ n
+        mirror = forward + 2.0 * cos * n
+        origins = corner[face] + u[:, :1] * e1[face] + u[:, 1:] * e2[face] + 1e-7 * n
+        met = cast(heights, labels, PITCH, origins, np.tile(mirror, (MIRROR_SAMPLES, 1)), [nothing], 0.0,
+                   [nothing])[:, 0].astype(int)
+        radiance = np.where((met < nothing)[:, None], b.reshape(-1, 3)[np.minimum(met, nothing - 1)], 1.0).mean(0)
+        diffuse, specular = table.at(np.array([cos]))
+        np.testing.assert_allclose(shown.reshape(-1, 3)[face], diffuse * b.reshape(-1, 3)[face] + specular * radiance,
+                                   rtol=1e-12)
+        checked += np.any(met < nothing)
+    assert checked >= 3  # bar 3's -x wall and the two floor cells in front of it reflect other faces

@@ -1,0 +1,110 @@
+"""The surface tier's gloss in the lit analytic model: what a lit face shows from one view.
+
+The surface tier's ``principled`` BSDF (:func:`vdinv.materials.surface_bsdf`) reflects light in
+two lobes: a diffuse one, scaled by the face's albedo, and a white specular one (GGX, Fresnel of
+the profile's ior). Under the check's uniform sky, relative to a white diffuser under the same
+light, an open flat face of albedo ``rho`` seen at ``theta`` from its normal renders as
+``D(theta) rho + S(theta)``: :func:`lobes` tabulates ``D`` and ``S`` over ``cos(theta)`` by
+sampling Mitsuba's own BSDF (on PolyJet, ``S`` is 0.040 head-on, 0.087 at 60 degrees and 0.28 at
+80; ``D`` stays within 8% of 1).
+
+In a heightfield the lobes see other light. :func:`glossy_faces` shows each exposed face of
+radiosity ``B`` (:func:`vdinv.shading.radiosity`) from a view as ``D B + S M``, where ``M`` is the
+radiance along the face's mirror direction of that view: 1 where it reaches the sky, else the
+radiosity of the face it meets, averaged over :data:`MIRROR_SAMPLES` points of the face. Left out:
+the specular lobe's width (mirror rays only), the gloss of the faces those rays meet, and the
+diffuse lobe's dependence on where its light comes from (``D`` is its response to the whole sky).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from scipy.stats import qmc
+
+from vdinv.cameras import View, frame
+from vdinv.heightfield import first_hits
+from vdinv.materials import surface_bsdf
+from vdinv.shading import OFFSET_MM, SOBOL_SEED, face_geometry
+
+COSINES = 65  # the tables' nodes over cos(theta) in [0, 1]
+LOBE_SAMPLES = 1 << 14  # BSDF samples per node
+MIRROR_SAMPLES = 8  # points per face whose mirror rays are traced (a power of two: a Sobol set)
+
+
+@dataclass(frozen=True)
+class Lobes:
+    """The directional albedos under a uniform sky, relative to a white diffuser: ``diffuse``
+    (``D``, per unit albedo) and ``specular`` (``S``), at ``cosines`` of the angle between the
+    view and the normal (K,) each."""
+
+    cosines: np.ndarray
+    diffuse: np.ndarray
+    specular: np.ndarray
+
+    def at(self, cos_theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``D`` and ``S`` at ``cos_theta`` (clipped to [0, 1]), linearly interpolated."""
+        c = np.clip(cos_theta, 0.0, 1.0)
+        return np.interp(c, self.cosines, self.diffuse), np.interp(c, self.cosines, self.specular)
+
+
+@lru_cache(maxsize=8)
+def lobes(roughness_alpha: float, ior: float) -> Lobes:
+    """:class:`Lobes` of the surface tier's BSDF for a profile's GGX ``roughness_alpha`` and
+    ``ior``: the mean sample weight of Mitsuba's ``principled`` with base colour 1 and 0 (the same
+    stratified samples at every node; ``ior = 1`` is plain diffuse, ``D = 1`` and ``S = 0``)."""
+    cosines = np.linspace(0.0, 1.0, COSINES)
+    if ior == 1.0:
+        return Lobes(cosines, np.ones(COSINES), np.zeros(COSINES))
+    import drjit as dr
+
+    from vdinv.mitsuba_env import mitsuba
+
+    mi = mitsuba()
+    nodes = np.maximum(cosines, 1e-4)  # grazing: the last node just above the surface
+    cos_v = np.repeat(nodes, LOBE_SAMPLES)
+    u = qmc.Sobol(3, scramble=True, seed=SOBOL_SEED).random(LOBE_SAMPLES)
+    u = np.tile(u, (COSINES, 1))
+    si = dr.zeros(mi.SurfaceInteraction3f, cos_v.size)
+    si.wi = mi.Vector3f(np.sqrt(1.0 - cos_v ** 2), np.zeros_like(cos_v), cos_v)  # towards the viewer, local frame
+    albedo = []
+    for base in (0.0, 1.0):
+        bsdf = mi.load_dict({**surface_bsdf("surface", roughness_alpha, ior),
+                             "base_color": {"type": "rgb", "value": [base] * 3}})
+        _, weight = bsdf.sample(mi.BSDFContext(), si, mi.Float(u[:, 0]), mi.Point2f(u[:, 1], u[:, 2]))
+        albedo.append(np.asarray(weight.x).reshape(COSINES, LOBE_SAMPLES).mean(axis=1))
+    return Lobes(cosines, albedo[1] - albedo[0], albedo[0])
+
+
+def glossy_faces(heights: np.ndarray, pitch_mm: float, radiosity: np.ndarray, view: View, table: Lobes
+                 ) -> np.ndarray:
+    """What each face of the bars ``heights`` (ny, nx, mm) of pitch ``pitch_mm`` shows from ``view``
+    (ny, nx, 5, C, linear RGB relative to the white diffuser): ``D B + S M`` of the module
+    docstring for the faces' radiosity ``radiosity`` (ny, nx, 5, C); a face with no exposed area
+    keeps its radiosity. The view's direction at each face is that through the face's centre."""
+    corner, e1, e2, normal, exposed = face_geometry(heights, pitch_mm)
+    live = np.flatnonzero(exposed)
+    centre = corner[live] + 0.5 * (e1[live] + e2[live])
+    ny, nx = heights.shape
+    f = frame(view, (nx * pitch_mm, ny * pitch_mm))
+    if view.projection == "perspective":
+        d = centre - f.back(view.distance_mm)
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+    else:
+        d = np.broadcast_to(f.forward, centre.shape)
+    n = normal[live]
+    cos = -np.sum(d * n, axis=1)
+    mirror = d + 2.0 * cos[:, None] * n
+    u = qmc.Sobol(2, scramble=True, seed=SOBOL_SEED).random(MIRROR_SAMPLES)
+    origins = (corner[live, None] + u[None, :, :1] * e1[live, None] + u[None, :, 1:] * e2[live, None]
+               + OFFSET_MM * n[:, None])
+    hit = first_hits(heights, origins.reshape(-1, 3), np.repeat(mirror, MIRROR_SAMPLES, axis=0), pitch_mm)
+    b = radiosity.reshape(-1, radiosity.shape[-1])
+    met = np.where((hit < b.shape[0])[:, None], b[np.minimum(hit, b.shape[0] - 1)], 1.0)  # the sky: 1
+    seen = met.reshape(live.size, MIRROR_SAMPLES, -1).mean(axis=1)
+    diffuse, specular = table.at(cos)
+    out = b.copy()
+    out[live] = diffuse[:, None] * b[live] + specular[:, None] * seen
+    return out.reshape(radiosity.shape)
