@@ -66,8 +66,8 @@ def main() -> None:
     settings = settings_for(scene, tier="surface", spp=spp)
 
     def lit(k: int):  # heights moved by k nm, so that the light is traced again every time
-        colors, shading, gloss = analytic_colors(obj, scene, printer)
-        return analytic_images(scene, obj.heights + 1e-6 * k, colors, printer, shading, gloss)
+        colors, shading = analytic_colors(obj, scene, printer)
+        return analytic_images(scene, obj.heights + 1e-6 * k, colors, printer, shading)
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)

@@ -8,7 +8,7 @@ from scipy.stats import qmc
 
 from vdinv.cameras import View, frame
 from vdinv.gloss import MIRROR_SAMPLES, glossy_faces, lobes
-from vdinv.shading import SOBOL_SEED, face_geometry
+from vdinv.shading import SOBOL_SEED, SkyShading, face_geometry
 
 PITCH = 0.5
 
@@ -37,9 +37,9 @@ def test_an_open_plate_shows_the_lobes_at_its_angle():
     at the view's angle, in orthographic and perspective views (there, each top its own angle)."""
     heights = np.zeros((4, 5))
     b = np.random.default_rng(0).uniform(0.1, 0.9, heights.shape + (5, 3))
-    table = lobes(0.08, 1.5)
+    table, resin = lobes(0.08, 1.5), SkyShading(roughness_alpha=0.08, ior=1.5)
     for view in (_view(30.0, 35.0), _view(200.0, 60.0, "perspective")):
-        shown = glossy_faces(heights, PITCH, b, view, table)
+        shown = glossy_faces(heights, PITCH, b, view, resin)
         corner, e1, e2, normal, _ = face_geometry(heights, PITCH)
         centre = (corner + 0.5 * (e1 + e2))[0::5]
         f = frame(view, (5 * PITCH, 4 * PITCH))
@@ -61,7 +61,7 @@ def test_a_walls_mirror_rays_meet_the_faces_the_brute_force_caster_finds():
     b = np.random.default_rng(1).uniform(0.1, 0.9, heights.shape + (5, 3))
     view = _view(0.0, 30.0)
     table = lobes(0.08, 1.5)
-    shown = glossy_faces(heights, PITCH, b, view, table)
+    shown = glossy_faces(heights, PITCH, b, view, SkyShading(roughness_alpha=0.08, ior=1.5))
     corner, e1, e2, normal, exposed = face_geometry(heights, PITCH)
     forward = frame(view, (5 * PITCH, PITCH)).forward
     u = qmc.Sobol(2, scramble=True, seed=SOBOL_SEED).random(MIRROR_SAMPLES)

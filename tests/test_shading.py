@@ -110,19 +110,26 @@ def test_the_radiosity_gradient_matches_central_differences(bleed_mm):
     assert BOUNCES == 7
 
 
+@pytest.mark.parametrize("gloss", [False, True])
 @pytest.mark.parametrize("layout", ["bar", "faces"])
-def test_a_lit_design_steps_colour_gradient_matches_central_differences(layout):
-    """With the sky, the design loss's colour gradient runs through the radiosity (and, per bar,
-    through every face of the bar): against central differences of the loss (step 1e-6), 1e-5 relative."""
+def test_a_lit_design_steps_colour_gradient_matches_central_differences(layout, gloss):
+    """With the sky, and with a glossy resin's gloss per view, the design loss's colour gradient
+    runs through the gloss and the radiosity (and, per bar, through every face of the bar), over
+    two views of different sizes and weights: the loss is that of the renders, and the gradient
+    matches central differences of it (step 1e-6) to 1e-5 relative."""
     rng = np.random.default_rng(4)
     heights = _ridges(8)
-    view = ViewSpec(azimuth_deg=30.0, elevation_deg=40.0, projection="perspective", distance_mm=30.0, fov_deg=12.0,
-                    resolution=(20, 20), target=TargetSpec(color=(0.1, 0.7, 0.2))).camera()
-    problem = HeightfieldProblem((view,), (np.full((20, 20, 3), (0.1, 0.7, 0.2)),), (4.0, 4.0), 2.0,
-                                 Canvas(pitch_mm=PITCH), loss_name="mse", shading=SkyShading(samples=16))
+    views = tuple(ViewSpec(azimuth_deg=a, elevation_deg=40.0, projection="perspective", distance_mm=30.0,
+                           fov_deg=12.0, resolution=r, target=TargetSpec(color=(0.1, 0.7, 0.2))).camera()
+                  for a, r in ((30.0, (20, 20)), (200.0, (16, 12))))
+    targets = tuple(np.full((v.height, v.width, 3), (0.1, 0.7, 0.2)) for v in views)
+    light = SkyShading(samples=16, roughness_alpha=0.08, ior=1.5) if gloss else SkyShading(samples=16)
+    problem = HeightfieldProblem(views, targets, (4.0, 4.0), 2.0, Canvas(pitch_mm=PITCH), loss_name="mse",
+                                 view_weights=(1.0, 2.5), shading=light)
     colors = rng.uniform(0.2, 0.9, (8, 8, 3) if layout == "bar" else (8, 8, 5, 3))
     step = Step(name="box")
-    _, _, grad = problem.loss_grad(heights, colors, step)
+    loss, _, grad = problem.loss_grad(heights, colors, step)
+    assert loss == pytest.approx(problem.loss(heights, colors, step), rel=1e-12)
     direction = rng.normal(size=colors.shape)
     eps = 1e-6
     central = (problem.loss(heights, colors + eps * direction, step)
@@ -159,10 +166,10 @@ def test_the_lit_analytic_images_agree_with_mitsubas_path_tracer(tmp_path, bleed
     record = check(scene, design, printer, settings_for(scene, tier="surface", spp=256), tmp_path / "check",
                    progress=False)
     obj = printed_object(design, printer, "surface")
-    colors, shading, table = analytic_colors(obj, scene, printer)
-    assert (table is not None) == gloss
+    colors, shading = analytic_colors(obj, scene, printer)
+    assert (shading.ior != 1.0) == gloss and shading.bleed_mm == 0.0  # the bleed is the printed triangles'
     unlit, masks = analytic_images(scene, heights, faces, printer)
-    matte, _ = analytic_images(scene, obj.heights, colors, printer, shading)
+    matte, _ = analytic_images(scene, obj.heights, colors, printer, replace(shading, ior=1.0))
     for i, (view, mask) in enumerate(zip(record["views"], masks)):
         render = read_exr(tmp_path / "check" / "views" / f"view_{i}_render.exr")
         lit = view["analytic_vs_render"]["mean"]

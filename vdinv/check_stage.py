@@ -38,7 +38,7 @@ import numpy as np
 
 from vdinv.colorimetry import STAT_KEYS, delta_e_2000, statistics
 from vdinv.designs import Design
-from vdinv.gloss import Lobes, glossy_faces, lobes
+from vdinv.gloss import glossy_faces
 from vdinv.gamut import gamut_map
 from vdinv.heightfield import Canvas, render_view
 from vdinv.imaging import write_exr, write_png, write_view
@@ -115,37 +115,35 @@ def printed_canvas(scene: Scene, printer: Printer) -> Canvas:
                   background=tuple(scene.render.background))
 
 
-def analytic_colors(obj: PrintedObject, scene: Scene, printer: Printer
-                    ) -> tuple[np.ndarray, SkyShading | None, Lobes | None]:
-    """The face colours (ny, nx, 5, 3), linear RGB, the light and the gloss with which the check's
-    analytic images show the printed object ``obj`` in its tier: its faces' own colours, unlit and
-    matte, in the ``albedo`` tier or where the scene has no ``render.shading``. Else lit by the sky
+def analytic_colors(obj: PrintedObject, scene: Scene, printer: Printer) -> tuple[np.ndarray, SkyShading | None]:
+    """The face colours (ny, nx, 5, 3), linear RGB, and the light with which the check's analytic
+    images show the printed object ``obj`` in its tier: its faces' own colours, unlit and matte, in
+    the ``albedo`` tier or where the scene has no ``render.shading``. Else lit by the sky
     (:func:`vdinv.shading.lit_faces`): in the ``surface`` tier with the colours of its bled
     triangles averaged per face (:meth:`PrintedObject.face_means`), so that the light adds no bleed
-    of its own, and with the tier's gloss (:func:`vdinv.gloss.lobes`; none on a profile of ior 1);
-    in the ``volume`` tier, whose render has no bleed, with the profile's lateral bleed over the
-    faces' centres, standing in for its subsurface blur, and no gloss."""
+    of its own, and with the tier's gloss (:mod:`vdinv.gloss`); in the ``volume`` tier, whose render
+    has no bleed, with the profile's lateral bleed over the faces' centres, standing in for its
+    subsurface blur, and matte (its dielectric boundary's reflection is not modelled)."""
     shading = scene.sky_shading(printer) if obj.tier != "albedo" else None
-    if shading is not None and obj.tier == "surface":
-        gloss = lobes(printer.surface.roughness, printer.surface.ior) if printer.surface.ior != 1.0 else None
-        return obj.face_means(), replace(shading, bleed_mm=0.0), gloss
-    return obj.faces, shading, None
+    if shading is None:
+        return obj.faces, None
+    if obj.tier == "surface":
+        return obj.face_means(), replace(shading, bleed_mm=0.0)
+    return obj.faces, replace(shading, ior=1.0)
 
 
 def analytic_images(scene: Scene, heights: np.ndarray, colors: np.ndarray, printer: Printer,
-                    shading: SkyShading | None = None, gloss: Lobes | None = None
-                    ) -> tuple[list[np.ndarray], list[np.ndarray]]:
+                    shading: SkyShading | None = None) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """The analytic ``box`` images of the printed object (snapped ``heights``, mm; ``colors`` per
-    face, linear RGB; with ``shading``, albedos that the sky lights, and with ``gloss`` as well,
-    each view's faces as :func:`vdinv.gloss.glossy_faces` shows them) on the printer's plate, and
-    each view's object mask (pixels more than half covered)."""
+    face, linear RGB; with ``shading``, albedos that the sky lights, each view's faces with the
+    gloss of :func:`vdinv.gloss.glossy_faces`) on the printer's plate, and each view's object mask
+    (pixels more than half covered)."""
     canvas = printed_canvas(scene, printer)
-    if shading is not None:
-        colors = lit_faces(heights, scene.grid.pitch_mm, shading, colors)
-    n = scene.render.lateral_samples
+    pitch, n = scene.grid.pitch_mm, scene.render.lateral_samples
+    lit = colors if shading is None else lit_faces(heights, pitch, shading, colors)
     images = []
     for v in scene.views:
-        shown = colors if gloss is None else glossy_faces(heights, scene.grid.pitch_mm, colors, v.camera(), gloss)
+        shown = lit if shading is None else glossy_faces(heights, pitch, lit, v.camera(), shading)
         images.append(render_view(heights, shown, v.camera(), canvas, Step(name="box"), lateral_samples=n))
     return images, object_masks(scene, heights, printer.base_thickness_mm)
 
@@ -186,8 +184,8 @@ def check(scene: Scene, design: Design, printer: Printer, settings: CheckSpec, o
     white_scene = mi.load_dict(white_reference_dict(scene, settings.tier, reach(scene, float(obj.heights.max()),
                                                                                 printer.base_thickness_mm),
                                                     spp=settings.spp))
-    colors, shading, gloss = analytic_colors(obj, scene, printer)
-    analytic, masks = analytic_images(scene, obj.heights, colors, printer, shading, gloss)
+    colors, shading = analytic_colors(obj, scene, printer)
+    analytic, masks = analytic_images(scene, obj.heights, colors, printer, shading)
     background = np.asarray(scene.render.background)
     with tqdm(total=2 * len(scene.views) * passes(settings.spp), desc=f"check {scene.name} ({settings.tier})",
               unit="pass", disable=not progress) as bar:

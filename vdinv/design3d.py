@@ -11,6 +11,7 @@ from vdinv.cameras import View
 from vdinv.errors import InputError, check_choice
 from vdinv.heightfield import Canvas, face_colors, render_view, render_views_loss_grad
 from vdinv.losses import LOSSES, weighted_loss
+from vdinv.gloss import glossy_faces, mirror
 from vdinv.shading import SkyShading, lit_faces, radiosity_grad, transport
 from vdinv.steps import Step
 
@@ -24,7 +25,8 @@ class HeightfieldProblem:
     background; its pitch is ignored. ``loss_name`` selects the loss of :data:`vdinv.losses.LOSSES`;
     ``view_weights`` (one per view, None: all 1) weigh the views in it (:func:`vdinv.losses.weighted_loss`).
     With ``shading`` the colours are albedos and every face shows its radiosity under the uniform
-    sky (:mod:`vdinv.shading`); without it, its colour as it is.
+    sky (:mod:`vdinv.shading`), with the gloss each view sees of it (:mod:`vdinv.gloss`, where
+    the shading's ior is above 1); without it, its colour as it is.
     """
 
     views: tuple[View, ...]
@@ -56,16 +58,19 @@ class HeightfieldProblem:
             raise InputError("grid", f"{nx} x {ny} bars over {self.size_mm} mm are not square")
         return replace(self.canvas, pitch_mm=pitch)
 
-    def shown(self, heights: np.ndarray, colors: np.ndarray) -> np.ndarray:
-        """The colours the views see (linear RGB): ``colors`` itself, or with ``shading`` each
-        face's radiosity (ny, nx, 5, C)."""
+    def shown(self, heights: np.ndarray, colors: np.ndarray) -> list[np.ndarray]:
+        """Per view, the colours it sees (linear RGB): ``colors`` itself, or with ``shading`` each
+        face's radiosity (ny, nx, 5, C) with the gloss that view sees (:mod:`vdinv.gloss`)."""
         if self.shading is None:
-            return colors
-        return lit_faces(heights, self.canvas_for(heights).pitch_mm, self.shading, colors)
+            return [colors] * len(self.views)
+        pitch = self.canvas_for(heights).pitch_mm
+        lit = lit_faces(heights, pitch, self.shading, colors)
+        return [glossy_faces(heights, pitch, lit, v, self.shading) for v in self.views]
 
     def render(self, heights: np.ndarray, colors: np.ndarray, step: Step) -> list[np.ndarray]:
-        canvas, shown = self.canvas_for(heights), self.shown(heights, colors)
-        return [render_view(heights, shown, v, canvas, step, lateral_samples=self.lateral_samples) for v in self.views]
+        canvas = self.canvas_for(heights)
+        return [render_view(heights, shown, v, canvas, step, lateral_samples=self.lateral_samples)
+                for v, shown in zip(self.views, self.shown(heights, colors))]
 
     def loss(self, heights: np.ndarray, colors: np.ndarray, step: Step) -> float:
         """The loss over all views' pixels, without gradients."""
@@ -74,13 +79,36 @@ class HeightfieldProblem:
 
     def loss_grad(self, heights: np.ndarray, colors: np.ndarray, step: Step) -> tuple[float, np.ndarray, np.ndarray]:
         """The loss and its gradients w.r.t. heights (mm) and colours, in one fused pass per view
-        (:func:`vdinv.heightfield.render_views_loss_grad`). With ``shading`` the light is held at
-        the current heights: their gradient is what the views see of the lit faces."""
+        (:func:`vdinv.heightfield.render_views_loss_grad`). With ``shading`` the light and the
+        gloss are held at the current heights: their gradient is what the views see of the lit
+        faces, and the colours' runs back through the gloss and the radiosity."""
         canvas = self.canvas_for(heights)
-        loss, _, gh, gc = render_views_loss_grad(heights, self.shown(heights, colors), self.views, canvas, step,
-                                                 self.targets, self.loss_name, self.view_weights,
-                                                 lateral_samples=self.lateral_samples)
+        shown = self.shown(heights, colors)
+        if self.shading is None or self.shading.ior == 1.0:  # one colour table for every view: one call
+            loss, _, gh, gc = render_views_loss_grad(heights, shown[0], self.views, canvas, step, self.targets,
+                                                     self.loss_name, self.view_weights,
+                                                     lateral_samples=self.lateral_samples)
+        else:
+            loss, gh, gc = self._glossy_loss_grad(heights, shown, canvas, step)
         if self.shading is not None:  # the light of shown(), from transport's cache
             gc = radiosity_grad(transport(heights, canvas.pitch_mm, self.shading), face_colors(colors), gc)
             gc = gc if colors.ndim == 4 else gc.sum(axis=2)
         return loss, gh, gc
+
+    def _glossy_loss_grad(self, heights: np.ndarray, shown: list[np.ndarray], canvas: Canvas, step: Step
+                          ) -> tuple[float, np.ndarray, np.ndarray]:
+        """:meth:`loss_grad` where every view sees its own colours ``shown``: a fused pass per view,
+        its loss weighted by its share of the views' weighted pixels (as
+        :func:`vdinv.losses.view_scales` counts them), and the colour gradient taken back through
+        each view's :class:`vdinv.gloss.Mirror` to the radiosity (ny, nx, 5, C)."""
+        weights = self.view_weights or (1.0,) * len(self.views)
+        pixels = [v.width * v.height for v in self.views]
+        total = sum(w * n for w, n in zip(weights, pixels))
+        loss, gh, gb = 0.0, np.zeros(heights.shape), np.zeros(shown[0].shape)
+        for view, target, colors, w, n in zip(self.views, self.targets, shown, weights, pixels):
+            part, _, h, c = render_views_loss_grad(heights, colors, (view,), canvas, step, (target,), self.loss_name,
+                                                   lateral_samples=self.lateral_samples)
+            share = w * n / total
+            back = mirror(heights, canvas.pitch_mm, view, self.shading).grad(c.reshape(-1, c.shape[-1]))
+            loss, gh, gb = loss + share * part, gh + share * h, gb + share * back.reshape(gb.shape)
+        return loss, gh, gb

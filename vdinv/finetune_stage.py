@@ -81,19 +81,23 @@ def analytic_height_grad(scene: Scene, printer: Printer, heights: np.ndarray, co
                          image_grads: list[np.ndarray]) -> np.ndarray:
     """Height gradient (ny, nx) of a loss whose gradients w.r.t. the rendered images are
     ``image_grads``, through the analytic ``box`` model of the printed object (exact visibility,
-    no Monte Carlo noise; with ``render.shading = "sky"`` the faces lit by the sky as the design
-    stage lights them, the bleed over the faces' centres and the light held at ``heights``; other
-    shading differences between the two models are ignored)."""
+    no Monte Carlo noise; with ``render.shading = "sky"`` the faces lit by the sky and glossy as
+    the design stage shows them, the bleed over the faces' centres and the light held at
+    ``heights``; other shading differences between the two models are ignored)."""
     from vdinv.check_stage import printed_canvas
+    from vdinv.gloss import glossy_faces
     from vdinv.heightfield import render_views_grad
     from vdinv.shading import lit_faces
     from vdinv.steps import Step
 
-    shading = scene.sky_shading(printer)
-    faces = face_colors(colors) if shading is None else lit_faces(heights, scene.grid.pitch_mm, shading, colors)
-    return render_views_grad(heights, faces, [v.camera() for v in scene.views],
-                             printed_canvas(scene, printer), Step(name="box"), image_grads,
-                             lateral_samples=scene.render.lateral_samples)[0]
+    shading, pitch = scene.sky_shading(printer), scene.grid.pitch_mm
+    faces = face_colors(colors) if shading is None else lit_faces(heights, pitch, shading, colors)
+    grad = np.zeros(heights.shape)
+    for v, image_grad in zip((v.camera() for v in scene.views), image_grads):  # each view its own gloss
+        shown = faces if shading is None else glossy_faces(heights, pitch, faces, v, shading)
+        grad += render_views_grad(heights, shown, (v,), printed_canvas(scene, printer), Step(name="box"),
+                                  (image_grad,), lateral_samples=scene.render.lateral_samples)[0]
+    return grad
 
 
 def _key(scene: Scene, design: Design, printer: Printer, check_spp: int) -> str:

@@ -11,7 +11,8 @@ sampling Mitsuba's own BSDF (on PolyJet, ``S`` is 0.040 head-on, 0.087 at 60 deg
 In a heightfield the lobes see other light. :func:`glossy_faces` shows each exposed face of
 radiosity ``B`` (:func:`vdinv.shading.radiosity`) from a view as ``D B + S M``, where ``M`` is the
 radiance along the face's mirror direction of that view: 1 where it reaches the sky, else the
-radiosity of the face it meets, averaged over :data:`MIRROR_SAMPLES` points of the face. Left out:
+radiosity of the face it meets, averaged over :data:`MIRROR_SAMPLES` points of the face. That is
+linear in ``B`` (:class:`Mirror`), so the design's colour gradient runs back through it. Left out:
 the specular lobe's width (mirror rays only), the gloss of the faces those rays meet, and the
 diffuse lobe's dependence on where its light comes from (``D`` is its response to the whole sky).
 """
@@ -22,12 +23,13 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.stats import qmc
 
 from vdinv.cameras import View, frame
 from vdinv.heightfield import first_hits
 from vdinv.materials import surface_bsdf
-from vdinv.shading import OFFSET_MM, SOBOL_SEED, face_geometry
+from vdinv.shading import OFFSET_MM, SOBOL_SEED, SkyShading, face_geometry
 
 COSINES = 65  # the tables' nodes over cos(theta) in [0, 1]
 LOBE_SAMPLES = 1 << 14  # BSDF samples per node
@@ -78,17 +80,48 @@ def lobes(roughness_alpha: float, ior: float) -> Lobes:
     return Lobes(cosines, albedo[1] - albedo[0], albedo[0])
 
 
-def glossy_faces(heights: np.ndarray, pitch_mm: float, radiosity: np.ndarray, view: View, table: Lobes
-                 ) -> np.ndarray:
-    """What each face of the bars ``heights`` (ny, nx, mm) of pitch ``pitch_mm`` shows from ``view``
-    (ny, nx, 5, C, linear RGB relative to the white diffuser): ``D B + S M`` of the module
-    docstring for the faces' radiosity ``radiosity`` (ny, nx, 5, C); a face with no exposed area
-    keeps its radiosity. The view's direction at each face is that through the face's centre."""
-    corner, e1, e2, normal, exposed = face_geometry(heights, pitch_mm)
-    live = np.flatnonzero(exposed)
+@dataclass(frozen=True, eq=False)
+class Mirror:
+    """How one view sees the lit faces (N of them, ``cell * 5 + face``): ``diffuse`` and
+    ``specular`` (N,), the lobes at each face's viewing angle, ``hits`` (N, N) the shares of its
+    mirror rays that meet each face and ``sky`` (N,) the share that meets the sky (a face with no
+    exposed area: ``D = 1``, ``S = 0``, so that it keeps its radiosity)."""
+
+    diffuse: np.ndarray
+    specular: np.ndarray
+    hits: sp.csr_matrix
+    sky: np.ndarray
+
+    def apply(self, radiosity: np.ndarray) -> np.ndarray:
+        """What the view sees of faces of radiosity ``radiosity`` (N, C): ``D B + S M``."""
+        met = self.hits @ radiosity + self.sky[:, None]
+        return self.diffuse[:, None] * radiosity + self.specular[:, None] * met
+
+    def grad(self, grad_shown: np.ndarray) -> np.ndarray:
+        """The gradient w.r.t. the radiosity (N, C) of a scalar whose gradient w.r.t. what
+        :meth:`apply` shows is ``grad_shown`` (N, C)."""
+        return self.diffuse[:, None] * grad_shown + self.hits.T @ (self.specular[:, None] * grad_shown)
+
+
+def mirror(heights: np.ndarray, pitch_mm: float, view: View, settings: SkyShading) -> Mirror:
+    """:class:`Mirror` of ``view`` over the bars ``heights`` (ny, nx, mm) of pitch ``pitch_mm``,
+    with the gloss of ``settings`` (:func:`lobes` of its roughness and ior). The view's direction
+    at each face is that through the face's centre; each face's mirror rays start from
+    :data:`MIRROR_SAMPLES` points of a scrambled Sobol set over it."""
+    bars = np.maximum(np.asarray(heights, dtype=np.float64), 0.0)
+    return _mirror(np.ascontiguousarray(bars).tobytes(), bars.shape, float(pitch_mm), view, settings.roughness_alpha,
+                   settings.ior)
+
+
+@lru_cache(maxsize=16)  # a design step's views and the render after it share the mirrors of one set of heights
+def _mirror(key: bytes, shape: tuple[int, int], pitch: float, view: View, roughness_alpha: float, ior: float
+            ) -> Mirror:
+    heights = np.frombuffer(key).reshape(shape)
+    corner, e1, e2, normal, exposed = face_geometry(heights, pitch)
+    n_faces, live = corner.shape[0], np.flatnonzero(exposed)
     centre = corner[live] + 0.5 * (e1[live] + e2[live])
-    ny, nx = heights.shape
-    f = frame(view, (nx * pitch_mm, ny * pitch_mm))
+    ny, nx = shape
+    f = frame(view, (nx * pitch, ny * pitch))
     if view.projection == "perspective":
         d = centre - f.back(view.distance_mm)
         d /= np.linalg.norm(d, axis=1, keepdims=True)
@@ -96,15 +129,28 @@ def glossy_faces(heights: np.ndarray, pitch_mm: float, radiosity: np.ndarray, vi
         d = np.broadcast_to(f.forward, centre.shape)
     n = normal[live]
     cos = -np.sum(d * n, axis=1)
-    mirror = d + 2.0 * cos[:, None] * n
     u = qmc.Sobol(2, scramble=True, seed=SOBOL_SEED).random(MIRROR_SAMPLES)
     origins = (corner[live, None] + u[None, :, :1] * e1[live, None] + u[None, :, 1:] * e2[live, None]
                + OFFSET_MM * n[:, None])
-    hit = first_hits(heights, origins.reshape(-1, 3), np.repeat(mirror, MIRROR_SAMPLES, axis=0), pitch_mm)
+    directions = np.repeat(d + 2.0 * cos[:, None] * n, MIRROR_SAMPLES, axis=0)
+    hit = first_hits(heights, origins.reshape(-1, 3), directions, pitch).reshape(live.size, MIRROR_SAMPLES)
+    found = hit < n_faces
+    rows = np.repeat(live, MIRROR_SAMPLES).reshape(hit.shape)[found]
+    hits = sp.csr_matrix((np.full(rows.size, 1.0 / MIRROR_SAMPLES), (rows, hit[found])), shape=(n_faces, n_faces))
+    sky = np.zeros(n_faces)
+    sky[live] = 1.0 - found.mean(axis=1)
+    diffuse, specular = np.ones(n_faces), np.zeros(n_faces)
+    diffuse[live], specular[live] = lobes(roughness_alpha, ior).at(cos)
+    return Mirror(diffuse, specular, hits, sky)
+
+
+def glossy_faces(heights: np.ndarray, pitch_mm: float, radiosity: np.ndarray, view: View, settings: SkyShading
+                 ) -> np.ndarray:
+    """What each face of the bars ``heights`` (ny, nx, mm) of pitch ``pitch_mm`` shows from ``view``
+    (ny, nx, 5, C, linear RGB relative to the white diffuser): ``D B + S M`` of the module
+    docstring for the faces' radiosity ``radiosity`` (ny, nx, 5, C), with the gloss of ``settings``
+    (none where its ior is 1: the radiosity itself)."""
+    if settings.ior == 1.0:
+        return radiosity
     b = radiosity.reshape(-1, radiosity.shape[-1])
-    met = np.where((hit < b.shape[0])[:, None], b[np.minimum(hit, b.shape[0] - 1)], 1.0)  # the sky: 1
-    seen = met.reshape(live.size, MIRROR_SAMPLES, -1).mean(axis=1)
-    diffuse, specular = table.at(cos)
-    out = b.copy()
-    out[live] = diffuse[:, None] * b[live] + specular[:, None] * seen
-    return out.reshape(radiosity.shape)
+    return mirror(heights, pitch_mm, view, settings).apply(b).reshape(radiosity.shape)

@@ -429,12 +429,13 @@ class Scene:
 
     def sky_shading(self, printer: Printer | None = None) -> SkyShading | None:
         """How the analytic model lights the faces with ``render.shading = "sky"`` (None: each face
-        shows its albedo), with the lateral bleed of ``printer`` (None: the scene's printer,
-        :meth:`printer`)."""
+        shows its albedo), with the lateral bleed and the surface's gloss of ``printer`` (None: the
+        scene's printer, :meth:`printer`)."""
         if self.render.shading == "none":
             return None
         printer = printer or load_printer(self.printer())
-        return SkyShading(samples=self.render.shading_samples, bleed_mm=printer.lateral_bleed_mm)
+        return SkyShading(samples=self.render.shading_samples, bleed_mm=printer.lateral_bleed_mm,
+                          roughness_alpha=printer.surface.roughness, ior=printer.surface.ior)
 
     def ridge_lines(self) -> RidgeLines | None:
         """The lines the ridge start follows (``design.ridge_along = "view"`` or ``"azimuth"``), else None."""

@@ -50,12 +50,15 @@ BOUNCES = SURFACE_DEPTH - 1  # reflections on a path: as many as the surface tie
 @dataclass(frozen=True, kw_only=True)
 class SkyShading:
     """How :func:`transport` samples each face: ``samples`` rays (a power of two, for the Sobol
-    set) from points spread over the face; and the lateral bleed of the printer, ``bleed_mm``
+    set) from points spread over the face; the lateral bleed of the printer, ``bleed_mm``
     (:func:`vdinv.materials.bleed_matrix` over the exposed faces' centres, as the surface tier blurs
-    the mesh's triangles)."""
+    the mesh's triangles); and its surface, a GGX ``roughness_alpha`` and ``ior``, whose gloss
+    :mod:`vdinv.gloss` adds per view (``ior = 1``: none, plain diffuse faces)."""
 
     samples: int = 32
     bleed_mm: float = 0.0
+    roughness_alpha: float = 0.0
+    ior: float = 1.0
 
     def __post_init__(self) -> None:
         check_number("render.shading_samples", self.samples, 1, 2**16, integer=True)
@@ -63,6 +66,8 @@ class SkyShading:
             raise InputError("render.shading_samples", f"{self.samples}: a power of two from 1 to {2**16} is "
                                                        "required (the rays of a face are a Sobol set)")
         check_number("lateral_bleed_mm", self.bleed_mm, 0.0)
+        check_number("surface.roughness", self.roughness_alpha, 0.0, 1.0)
+        check_number("surface.ior", self.ior, 1.0, 3.0)
 
 
 @dataclass(frozen=True)
