@@ -1,4 +1,5 @@
-"""The surface tier's gloss in the lit analytic model: what a lit face shows from one view.
+"""The surface tier's gloss in the lit analytic model: what a lit face shows from one view (in
+design and predict, :class:`vdinv.design3d.HeightfieldProblem`, and in the check's analytic images).
 
 The surface tier's ``principled`` BSDF (:func:`vdinv.materials.surface_bsdf`) reflects light in
 two lobes: a diffuse one, scaled by the face's albedo, and a white specular one (GGX, Fresnel of

@@ -20,8 +20,8 @@ surface tier's blur (:func:`vdinv.materials.bleed_matrix`) over the exposed face
 of the mesh triangles' (a tall wall's centre lies beyond the blur's reach of its top, where the
 mesh's upper triangle may not; the check, which has the printed triangles, lights their bled
 colours instead: :func:`vdinv.check_stage.analytic_colors`). The rendered colour of a face is
-``B_f``: the model is that of the ``surface`` tier without its gloss (which the check's analytic
-images add per view, :mod:`vdinv.gloss`), with every face one radiosity (a wall's foot is darker
+``B_f``: the model is that of the ``surface`` tier without its gloss (which each view adds,
+:mod:`vdinv.gloss`), with every face one radiosity (a wall's foot is darker
 than its top in the print). ``V``, ``F`` and the bleed depend on the heights; their gradient w.r.t. the
 heights is not taken (a design step moves the heights by what the views see, with the light held
 at the current heights).
