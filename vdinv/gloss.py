@@ -66,7 +66,7 @@ def lobes(roughness_alpha: float, ior: float) -> Lobes:
     from vdinv.mitsuba_env import mitsuba
 
     mi = mitsuba()
-    nodes = np.maximum(cosines, 1e-4)  # grazing: the last node just above the surface
+    nodes = np.maximum(cosines, 1e-4)  # grazing (the first node): just above the surface
     cos_v = np.repeat(nodes, LOBE_SAMPLES)
     u = qmc.Sobol(3, scramble=True, seed=SOBOL_SEED).random(LOBE_SAMPLES)
     u = np.tile(u, (COSINES, 1))
