@@ -38,7 +38,8 @@ def test_an_open_plate_shows_the_lobes_at_its_angle():
     heights = np.zeros((4, 5))
     b = np.random.default_rng(0).uniform(0.1, 0.9, heights.shape + (5, 3))
     table, resin = lobes(0.08, 1.5), SkyShading(roughness_alpha=0.08, ior=1.5)
-    for view in (_view(30.0, 35.0), _view(200.0, 60.0, "perspective")):
+    for view, facing in ((_view(30.0, 35.0), (slice(None), 0, 1)), (_view(200.0, 60.0, "perspective"),
+                                                                    (slice(None), -1, 2))):
         shown = glossy_faces(heights, PITCH, b, view, resin)
         corner, e1, e2, normal, _ = face_geometry(heights, PITCH)
         centre = (corner + 0.5 * (e1 + e2))[0::5]
@@ -49,7 +50,11 @@ def test_an_open_plate_shows_the_lobes_at_its_angle():
         tops = b[:, :, 0].reshape(-1, 3)
         np.testing.assert_allclose(shown[:, :, 0].reshape(-1, 3), diffuse[:, None] * tops + specular[:, None],
                                    rtol=1e-12)
-        np.testing.assert_array_equal(shown[:, :, 1:], b[:, :, 1:])  # the plate has no walls to show
+        inner = np.ones(heights.shape + (5,), bool)
+        inner[:, :, 0] = inner[:, 0, 1] = inner[:, -1, 2] = inner[0, :, 3] = inner[-1, :, 4] = False
+        np.testing.assert_array_equal(shown[inner], b[inner])  # no walls inside a flat plate
+        assert np.all(shown[facing] > b[facing])  # the plate's side facing the view: its gloss on top
+
 
 
 def test_a_walls_mirror_rays_meet_the_faces_the_brute_force_caster_finds():
@@ -81,3 +86,18 @@ def test_a_walls_mirror_rays_meet_the_faces_the_brute_force_caster_finds():
                                    rtol=1e-12)
         checked += np.any(met < nothing)
     assert checked >= 3  # bar 3's -x wall and the two floor cells in front of it reflect other faces
+
+
+def test_the_plate_side_under_a_border_bar_of_no_height_is_glossy_too():
+    """The plate's side continues a border bar's outer wall: with the bar at height 0 that wall
+    has no area of its own, yet it shows the lobes and the sky as it does at 1e-4 mm."""
+    heights = np.full((3, 4), 1.0)
+    heights[:, 0] = 0.0
+    b = np.full(heights.shape + (5, 3), 0.3)
+    resin = SkyShading(roughness_alpha=0.08, ior=1.5)
+    for view in (_view(0.0, 30.0), _view(20.0, 30.0, "perspective")):
+        flat = glossy_faces(heights, PITCH, b, view, resin)[:, 0, 1]
+        raised = heights.copy()
+        raised[:, 0] = 1e-4
+        np.testing.assert_allclose(flat, glossy_faces(raised, PITCH, b, view, resin)[:, 0, 1], atol=1e-4)
+        assert np.all(flat > 0.3 + 0.03)  # the specular lobe's sky on top of the diffuse albedo

@@ -93,7 +93,7 @@ def analytic_height_grad(scene: Scene, printer: Printer, heights: np.ndarray, co
     shading, pitch = scene.sky_shading(printer), scene.grid.pitch_mm
     faces = face_colors(colors) if shading is None else lit_faces(heights, pitch, shading, colors)
     grad = np.zeros(heights.shape)
-    for v, image_grad in zip((v.camera() for v in scene.views), image_grads):  # each view its own gloss
+    for v, image_grad in zip([v.camera() for v in scene.views], image_grads, strict=True):  # each view its own gloss
         shown = faces if shading is None else glossy_faces(heights, pitch, faces, v, shading)
         grad += render_views_grad(heights, shown, (v,), printed_canvas(scene, printer), Step(name="box"),
                                   (image_grad,), lateral_samples=scene.render.lateral_samples)[0]

@@ -6,8 +6,8 @@ two lobes: a diffuse one, scaled by the face's albedo, and a white specular one 
 the profile's ior). Under the check's uniform sky, relative to a white diffuser under the same
 light, an open flat face of albedo ``rho`` seen at ``theta`` from its normal renders as
 ``D(theta) rho + S(theta)``: :func:`lobes` tabulates ``D`` and ``S`` over ``cos(theta)`` by
-sampling Mitsuba's own BSDF (on PolyJet, ``S`` is 0.040 head-on, 0.087 at 60 degrees and 0.28 at
-80; ``D`` stays within 8% of 1).
+sampling Mitsuba's own BSDF (on PolyJet, ``S`` is 0.040 head-on, 0.087 at 60 degrees and 0.29 at
+80; ``D`` is 0.99 head-on, 0.92 at 80 degrees and 0.78 at grazing).
 
 In a heightfield the lobes see other light. :func:`glossy_faces` shows each exposed face of
 radiosity ``B`` (:func:`vdinv.shading.radiosity`) from a view as ``D B + S M``, where ``M`` is the
@@ -86,7 +86,8 @@ class Mirror:
     """How one view sees the lit faces (N of them, ``cell * 5 + face``): ``diffuse`` and
     ``specular`` (N,), the lobes at each face's viewing angle, ``hits`` (N, N) the shares of its
     mirror rays that meet each face and ``sky`` (N,) the share that meets the sky (a face with no
-    exposed area: ``D = 1``, ``S = 0``, so that it keeps its radiosity)."""
+    exposed area: ``D = 1``, ``S = 0``, so that it keeps its radiosity, but for a border bar's
+    outer wall, which the plate's side continues: the lobes, and the sky)."""
 
     diffuse: np.ndarray
     specular: np.ndarray
@@ -114,7 +115,7 @@ def mirror(heights: np.ndarray, pitch_mm: float, view: View, settings: SkyShadin
                    settings.ior)
 
 
-@lru_cache(maxsize=16)  # a design step's views and the render after it share the mirrors of one set of heights
+@lru_cache(maxsize=32)  # a design step's views and the render after it share the mirrors of one set of heights
 def _mirror(key: bytes, shape: tuple[int, int], pitch: float, view: View, roughness_alpha: float, ior: float
             ) -> Mirror:
     heights = np.frombuffer(key).reshape(shape)
@@ -141,8 +142,26 @@ def _mirror(key: bytes, shape: tuple[int, int], pitch: float, view: View, roughn
     sky = np.zeros(n_faces)
     sky[live] = 1.0 - found.mean(axis=1)
     diffuse, specular = np.ones(n_faces), np.zeros(n_faces)
-    diffuse[live], specular[live] = lobes(roughness_alpha, ior).at(cos)
+    table = lobes(roughness_alpha, ior)
+    diffuse[live], specular[live] = table.at(cos)
+    # a border bar's outer wall of no height is still seen where the plate's side continues it
+    # (vdinv.heightfield.Canvas.plate_sides = "walls"): facing out, its mirror rays reach the sky
+    side = np.flatnonzero(_outer_walls(shape) & ~exposed)
+    towards = (corner[side] + 0.5 * e1[side] - f.back(view.distance_mm) if view.projection == "perspective"
+               else np.broadcast_to(f.forward, (side.size, 3)))
+    cos_side = -np.sum(towards * normal[side], axis=1) / np.linalg.norm(towards, axis=1)
+    diffuse[side], specular[side] = table.at(cos_side)
+    sky[side] = 1.0
     return Mirror(diffuse, specular, hits, sky)
+
+
+def _outer_walls(shape: tuple[int, int]) -> np.ndarray:
+    """Which faces (``cell * 5 + face``, flat) are the grid's outer walls: -x of the first column,
+    +x of the last, -y of the first row and +y of the last."""
+    ny, nx = shape
+    outer = np.zeros((ny, nx, 5), bool)
+    outer[:, 0, 1] = outer[:, -1, 2] = outer[0, :, 3] = outer[-1, :, 4] = True
+    return outer.ravel()
 
 
 def glossy_faces(heights: np.ndarray, pitch_mm: float, radiosity: np.ndarray, view: View, settings: SkyShading
