@@ -137,8 +137,8 @@ def test_a_ridge_period_wider_than_the_grid_names_its_key(files, capsys):
     tmp, _ = files
     scene = tmp / "scene.toml"
     scene.write_text(SCENE.replace('config = "clamp"', 'config = "clamp"\ninit = "ridges"\nridge_period = 100'))
-    assert "design.ridge_period: 100 is outside the valid range [2, 4]" in _run(["design", scene, "--out", tmp / "out"],
-                                                                                capsys)
+    assert f"{scene}: design.ridge_period: 100 is outside the valid range [2, 4]" in _run(
+        ["design", scene, "--out", tmp / "out"], capsys)  # at the scene's load, naming its file
     assert not (tmp / "out").exists()
 
 

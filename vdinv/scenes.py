@@ -37,7 +37,7 @@ from vdinv.heightfield import FACES, MASK_SAMPLES, Canvas, box_sampling
 from vdinv.losses import LOSSES
 from vdinv.materials import TIERS
 from vdinv.optimize import (INITS, PATTERN_INITS, RIDGE_ALONG, OptimizerSettings, RidgeLines, parse_config,
-                            ridge_direction, ridge_lines)
+                            ridge_direction, ridge_lines, ridges)
 from vdinv.printers import DEFAULT_PRINTER, Printer, load_printer, shipped_printers
 from vdinv.shading import SkyShading
 from vdinv.steps import STEP_NAMES, Step
@@ -325,7 +325,13 @@ class Scene:
         if not self.views:
             raise InputError("views", "at least one [[views]] table is required")
         check_number("design.ridge_view", self.design.ridge_view, 0, len(self.views) - 1, integer=True)
-        self.ridge_lines()
+        lines = self.ridge_lines()
+        if self.design.init == "ridges":  # a ridge period wider than the grid, named with the scene's file
+            try:
+                ridges((self.grid.ny, self.grid.nx), self.grid.max_height_mm, self.design.ridge_period,
+                       self.design.ridge_along, self.design.ridge_width, lines=lines, pitch_mm=self.grid.pitch_mm)
+            except InputError as err:
+                raise err.within("design") from None
         pixels = sum(v.camera().width * v.camera().height for v in self.views)
         if pixels > MAX_PIXELS:
             raise InputError("views", f"{pixels} pixels in all; at most {MAX_PIXELS}: lower the resolutions")
