@@ -31,15 +31,15 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import replace
-from typing import TYPE_CHECKING
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from vdinv.colorimetry import STAT_KEYS, delta_e_2000, statistics
 from vdinv.designs import Design
-from vdinv.gloss import glossy_faces
 from vdinv.gamut import gamut_map
+from vdinv.gloss import glossy_faces
 from vdinv.heightfield import Canvas, render_view
 from vdinv.imaging import write_exr, write_png, write_view
 from vdinv.errors import InputError

@@ -9,9 +9,9 @@ import numpy as np
 
 from vdinv.cameras import View
 from vdinv.errors import InputError, check_choice
+from vdinv.gloss import glossy_faces, mirror
 from vdinv.heightfield import Canvas, face_colors, render_view, render_views_loss_grad
 from vdinv.losses import LOSSES, weighted_loss
-from vdinv.gloss import glossy_faces, mirror
 from vdinv.shading import SkyShading, lit_faces, radiosity_grad, transport
 from vdinv.steps import Step
 
