@@ -142,9 +142,9 @@ def analytic_images(scene: Scene, heights: np.ndarray, colors: np.ndarray, print
     pitch, n = scene.grid.pitch_mm, scene.render.lateral_samples
     lit = colors if shading is None else lit_faces(heights, pitch, shading, colors)
     images = []
-    for v in scene.views:
-        shown = lit if shading is None else glossy_faces(heights, pitch, lit, v.camera(), shading)
-        images.append(render_view(heights, shown, v.camera(), canvas, Step(name="box"), lateral_samples=n))
+    for v in (spec.camera() for spec in scene.views):
+        shown = lit if shading is None else glossy_faces(heights, pitch, lit, v, shading)
+        images.append(render_view(heights, shown, v, canvas, Step(name="box"), lateral_samples=n))
     return images, object_masks(scene, heights, printer.base_thickness_mm)
 
 

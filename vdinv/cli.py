@@ -113,7 +113,7 @@ def _no_checkpoint(args: argparse.Namespace, name: str) -> None:
     """Say so when ``--resume`` finds no checkpoint ``name`` in ``--out``: the run starts afresh.
     Records ``name`` for :func:`_after_interrupt`."""
     args.checkpoint = Path(args.out) / name
-    if args.resume and not (Path(args.out) / name).is_file():
+    if args.resume and not args.checkpoint.is_file():
         print(f"--resume: no {name} in {args.out}; starting from the beginning")
 
 

@@ -11,7 +11,7 @@ from vdinv.cameras import View
 from vdinv.errors import InputError, check_choice
 from vdinv.gloss import glossy_faces, mirror
 from vdinv.heightfield import Canvas, face_colors, render_view, render_views_loss_grad
-from vdinv.losses import LOSSES, weighted_loss
+from vdinv.losses import LOSSES, view_scales, weighted_loss
 from vdinv.shading import SkyShading, lit_faces, radiosity_grad, transport
 from vdinv.steps import Step
 
@@ -101,14 +101,12 @@ class HeightfieldProblem:
         its loss weighted by its share of the views' weighted pixels (as
         :func:`vdinv.losses.view_scales` counts them), and the colour gradient taken back through
         each view's :class:`vdinv.gloss.Mirror` to the radiosity (ny, nx, 5, C)."""
-        weights = self.view_weights or (1.0,) * len(self.views)
-        pixels = [v.width * v.height for v in self.views]
-        total = sum(w * n for w, n in zip(weights, pixels))
+        scales = view_scales(self.loss_name, list(self.targets), self.view_weights)
         loss, gh, gb = 0.0, np.zeros(heights.shape), np.zeros(shown[0].shape)
-        for view, target, colors, w, n in zip(self.views, self.targets, shown, weights, pixels):
+        for view, target, colors, scale in zip(self.views, self.targets, shown, scales):
             part, _, h, c = render_views_loss_grad(heights, colors, (view,), canvas, step, (target,), self.loss_name,
                                                    lateral_samples=self.lateral_samples)
-            share = w * n / total
+            share = scale / view_scales(self.loss_name, [target])[0]  # the view's scale among all, over its own
             back = mirror(heights, canvas.pitch_mm, view, self.shading).grad(c.reshape(-1, c.shape[-1]))
             loss, gh, gb = loss + share * part, gh + share * h, gb + share * back.reshape(gb.shape)
         return loss, gh, gb

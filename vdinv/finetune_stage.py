@@ -90,13 +90,13 @@ def analytic_height_grad(scene: Scene, printer: Printer, heights: np.ndarray, co
     from vdinv.shading import lit_faces
     from vdinv.steps import Step
 
-    shading, pitch = scene.sky_shading(printer), scene.grid.pitch_mm
+    shading, pitch, canvas = scene.sky_shading(printer), scene.grid.pitch_mm, printed_canvas(scene, printer)
     faces = face_colors(colors) if shading is None else lit_faces(heights, pitch, shading, colors)
     grad = np.zeros(heights.shape)
     for v, image_grad in zip([v.camera() for v in scene.views], image_grads, strict=True):  # each view its own gloss
         shown = faces if shading is None else glossy_faces(heights, pitch, faces, v, shading)
-        grad += render_views_grad(heights, shown, (v,), printed_canvas(scene, printer), Step(name="box"),
-                                  (image_grad,), lateral_samples=scene.render.lateral_samples)[0]
+        grad += render_views_grad(heights, shown, (v,), canvas, Step(name="box"), (image_grad,),
+                                  lateral_samples=scene.render.lateral_samples)[0]
     return grad
 
 

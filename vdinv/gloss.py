@@ -30,7 +30,7 @@ from scipy.stats import qmc
 from vdinv.cameras import View, frame
 from vdinv.heightfield import first_hits
 from vdinv.materials import surface_bsdf
-from vdinv.shading import OFFSET_MM, SOBOL_SEED, SkyShading, face_geometry
+from vdinv.shading import OFFSET_MM, SOBOL_SEED, SkyShading, face_geometry, heights_key
 
 COSINES = 65  # the tables' nodes over cos(theta) in [0, 1]
 LOBE_SAMPLES = 1 << 14  # BSDF samples per node
@@ -109,10 +109,19 @@ def mirror(heights: np.ndarray, pitch_mm: float, view: View, settings: SkyShadin
     """:class:`Mirror` of ``view`` over the bars ``heights`` (ny, nx, mm) of pitch ``pitch_mm``,
     with the gloss of ``settings`` (:func:`lobes` of its roughness and ior). The view's direction
     at each face is that through the face's centre; each face's mirror rays start from
-    :data:`MIRROR_SAMPLES` points of a scrambled Sobol set over it."""
-    bars = np.maximum(np.asarray(heights, dtype=np.float64), 0.0)
-    return _mirror(np.ascontiguousarray(bars).tobytes(), bars.shape, float(pitch_mm), view, settings.roughness_alpha,
-                   settings.ior)
+    :data:`MIRROR_SAMPLES` points of a scrambled Sobol set over it; the heights as
+    :func:`vdinv.shading.heights_key` takes them."""
+    return _mirror(*heights_key(heights), float(pitch_mm), view, settings.roughness_alpha, settings.ior)
+
+
+def _directions(view: View, grid_mm: tuple[float, float], points: np.ndarray) -> np.ndarray:
+    """Unit directions (P, 3) of ``view``'s rays through ``points`` (P, 3, mm): from the eye of a
+    perspective view, its forward direction for an orthographic one."""
+    f = frame(view, grid_mm)
+    if view.projection == "orthographic":
+        return np.broadcast_to(f.forward, points.shape)
+    d = points - f.back(view.distance_mm)
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
 @lru_cache(maxsize=32)  # a design step's views and the render after it share the mirrors of one set of heights
@@ -121,14 +130,8 @@ def _mirror(key: bytes, shape: tuple[int, int], pitch: float, view: View, roughn
     heights = np.frombuffer(key).reshape(shape)
     corner, e1, e2, normal, exposed = face_geometry(heights, pitch)
     n_faces, live = corner.shape[0], np.flatnonzero(exposed)
-    centre = corner[live] + 0.5 * (e1[live] + e2[live])
-    ny, nx = shape
-    f = frame(view, (nx * pitch, ny * pitch))
-    if view.projection == "perspective":
-        d = centre - f.back(view.distance_mm)
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
-    else:
-        d = np.broadcast_to(f.forward, centre.shape)
+    grid_mm = (shape[1] * pitch, shape[0] * pitch)
+    d = _directions(view, grid_mm, corner[live] + 0.5 * (e1[live] + e2[live]))
     n = normal[live]
     cos = -np.sum(d * n, axis=1)
     u = qmc.Sobol(2, scramble=True, seed=SOBOL_SEED).random(MIRROR_SAMPLES)
@@ -147,10 +150,8 @@ def _mirror(key: bytes, shape: tuple[int, int], pitch: float, view: View, roughn
     # a border bar's outer wall of no height is still seen where the plate's side continues it
     # (vdinv.heightfield.Canvas.plate_sides = "walls"): facing out, its mirror rays reach the sky
     side = np.flatnonzero(_outer_walls(shape) & ~exposed)
-    towards = (corner[side] + 0.5 * e1[side] - f.back(view.distance_mm) if view.projection == "perspective"
-               else np.broadcast_to(f.forward, (side.size, 3)))
-    cos_side = -np.sum(towards * normal[side], axis=1) / np.linalg.norm(towards, axis=1)
-    diffuse[side], specular[side] = table.at(cos_side)
+    towards = _directions(view, grid_mm, corner[side] + 0.5 * e1[side])
+    diffuse[side], specular[side] = table.at(-np.sum(towards * normal[side], axis=1))
     sky[side] = 1.0
     return Mirror(diffuse, specular, hits, sky)
 

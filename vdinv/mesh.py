@@ -55,6 +55,11 @@ class BarMesh:
     face_kinds: np.ndarray
     face_sources: np.ndarray
 
+    def triangle_areas(self) -> np.ndarray:
+        """Each triangle's area (F,), mm^2."""
+        tri = self.vertices[self.faces]
+        return 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+
     def trimesh(self):
         """As a ``trimesh.Trimesh`` with 8-bit sRGB-encoded face colours (for viewers and exports)."""
         import trimesh

@@ -49,9 +49,7 @@ class PrintedObject:
         colours of the mesh's triangles that carry it (after the surface tier's bleed, the plate's
         side below a border bar included), or the face's own colour where no triangle does (a wall
         hidden by a neighbour as tall)."""
-        tri = self.mesh.vertices[self.mesh.faces]
-        areas = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-        source, n = self.mesh.face_sources, self.faces.size // 3
+        areas, source, n = self.mesh.triangle_areas(), self.mesh.face_sources, self.faces.size // 3
         keep = source >= 0
         weight = np.bincount(source[keep], areas[keep], minlength=n)
         sums = np.stack([np.bincount(source[keep], areas[keep] * self.colors[keep, c], minlength=n)
@@ -73,9 +71,8 @@ def printed_object(design: Design, printer: Printer, tier: str) -> PrintedObject
     mapped = gamut_map(np.concatenate([faces.reshape(-1, 3), mesh.face_colors]), printer.primaries)
     colors = mapped[faces.size // 3:]
     if tier == "surface":
-        tri = mesh.vertices[mesh.faces]
-        areas = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-        colors = bleed_matrix(tri.mean(axis=1), areas, printer.lateral_bleed_mm) @ colors
+        centroids = mesh.vertices[mesh.faces].mean(axis=1)
+        colors = bleed_matrix(centroids, mesh.triangle_areas(), printer.lateral_bleed_mm) @ colors
     return PrintedObject(mesh, colors, printed_heights(design.heights, printer),
                          mapped[:faces.size // 3].reshape(faces.shape), printer.base_color, tier)
 

@@ -137,16 +137,21 @@ def _rays(corner, e1, e2, normal, u):
     return origins, directions
 
 
-def transport(heights: np.ndarray, pitch_mm: float, settings: SkyShading) -> Transport:
-    """:class:`Transport` of the bars ``heights`` (ny, nx, mm) of pitch ``pitch_mm``; a bar below
-    the plate's top (an optimiser's iterate without a clamp) is lit as if it were level with it.
+def heights_key(heights: np.ndarray) -> tuple[bytes, tuple[int, int]]:
+    """The bars ``heights`` (ny, nx, mm) as the light's caches key them: their float64 bytes and
+    shape, a bar below the plate's top (an optimiser's iterate without a clamp) level with it.
     Raises ``ValueError`` for heights that are not finite or not a 2D grid."""
     bars = np.asarray(heights, dtype=np.float64)
     if bars.ndim != 2 or not np.isfinite(bars).all():
         raise ValueError(f"heights must be a finite (ny, nx) grid, got shape {bars.shape}"
                          + ("" if bars.ndim != 2 else f" with {np.count_nonzero(~np.isfinite(bars))} non-finite"))
-    bars = np.maximum(bars, 0.0)
-    return _transport(np.ascontiguousarray(bars).tobytes(), bars.shape, float(pitch_mm), settings)
+    return np.ascontiguousarray(np.maximum(bars, 0.0)).tobytes(), bars.shape
+
+
+def transport(heights: np.ndarray, pitch_mm: float, settings: SkyShading) -> Transport:
+    """:class:`Transport` of the bars ``heights`` (ny, nx, mm) of pitch ``pitch_mm``, as
+    :func:`heights_key` takes them."""
+    return _transport(*heights_key(heights), float(pitch_mm), settings)
 
 
 @lru_cache(maxsize=4)  # a design step and the render after it share the transport of one set of heights
