@@ -112,7 +112,7 @@ def test_bad_scene_values(files, capsys, edit, message):
     tmp, design = files
     scene = tmp / "scene.toml"
     scene.write_text(SCENE.replace(*edit))
-    assert message in _run(["predict", design, scene, "--out", tmp / "out"], capsys)
+    assert f"{scene}: {message}" in _run(["predict", design, scene, "--out", tmp / "out"], capsys)  # names the file
     assert not (tmp / "out").exists()
 
 
@@ -146,7 +146,7 @@ def test_a_view_that_misses_the_grid_stops_the_design_before_it_starts(files, ca
     tmp, _ = files
     scene = tmp / "scene.toml"
     scene.write_text(SCENE.replace("extent_mm = 4.0", "extent_mm = 4.0\ntarget_mm = [100.0, 0.0, 0.0]"))
-    assert "views[0]: no pixel" in _run(["design", scene, "--out", tmp / "out"], capsys)
+    assert f"{scene}: views[0]: no pixel" in _run(["design", scene, "--out", tmp / "out"], capsys)
     assert not (tmp / "out" / "design.npz").exists()
 
 
@@ -162,8 +162,8 @@ def test_a_run_whose_scene_the_design_stage_refuses_makes_no_folder(files, capsy
     scene = tmp / "scene.toml"
     scene.write_text(SCENE.replace(*edit))
     monkeypatch.chdir(tmp)
-    assert message in _run(["run", scene], capsys)
-    assert message in _run(["run", scene, "--out", tmp / "out"], capsys)
+    assert f"{scene}: {message}" in _run(["run", scene], capsys)
+    assert f"{scene}: {message}" in _run(["run", scene, "--out", tmp / "out"], capsys)
     assert not (tmp / "runs").exists() and not (tmp / "out").exists()
 
 
@@ -202,7 +202,7 @@ def test_an_exr_target_must_hold_finite_values_in_range(files, capsys):
     write_exr(tmp / "target.exr", image)
     scene = tmp / "scene.toml"
     scene.write_text(SCENE.replace("color = [0.0, 1.0, 0.0]", 'image = "target.exr"'))
-    assert "views[0].target.image (" in _run(["predict", design, scene, "--out", tmp / "out"], capsys)
+    assert f"{scene}: views[0].target.image (" in _run(["predict", design, scene, "--out", tmp / "out"], capsys)
 
 
 @pytest.mark.parametrize("content, message", [

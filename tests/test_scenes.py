@@ -61,6 +61,9 @@ target = { color = [0.0, 1.0, 0.0] }
      r"views\[0\].target.seed: applies only to the random pattern, not to a color target"),
     (("name = \"t\"", "name = \"t\"\nbase_dirs = 1"), r"base_dirs: unknown key; valid keys: check, description, "
                                                      r"design, finetune, grid, lighting, name, render, views$"),
+    (("name = \"t\"", "name = \"t\"\nsource = \"elsewhere.toml\""),
+     "source: is set from the scene file and its folder; leave it out"),
+    (("name = \"t\"", "name = \"t\"\nbase_dir = \"/\""), "base_dir: is set from the scene file and its folder"),
     (("name = \"t\"", "name = \"t\"\n[design]\nconfig = \"clamp+warp\""), "design.config: unknown value 'warp'"),
     (("name = \"t\"", "name = \"t\"\n[design]\ninit = \"ridges\""), "design.init: 'ridges' starts at full resolution"),
     (("name = \"t\"", "name = \"t\"\n[design]\nconfig = \"clamp\"\ninit = \"ridges\"\nridge_along = \"z\""),

@@ -103,7 +103,16 @@ def prepare(scene: Scene, steps: int | None = None, *, framing: bool = True,
     :class:`InputError` its settings give, before anything is written: sweeps check every job with
     it. ``framing=False`` leaves out the check that every view sees the grid (it renders each view;
     a sweep does it once per grid and views). ``printer``: the one a lit model (``render.shading
-    = "sky"``) takes its bleed from (None: the scene's, :meth:`vdinv.scenes.Scene.printer`)."""
+    = "sky"``) takes its bleed from (None: the scene's, :meth:`vdinv.scenes.Scene.printer`). Errors
+    about the scene's keys name its file; those about ``--steps`` name the flag."""
+    try:
+        return _start(scene, steps, framing, printer)
+    except InputError as err:
+        raise (err if err.field.startswith("--") else scene.named(err)) from None
+
+
+def _start(scene: Scene, steps: int | None, framing: bool, printer: Printer | None) -> Start:
+    """:func:`prepare`'s checks and start, its errors named by key."""
     if framing:
         object_masks(scene, np.zeros((scene.grid.ny, scene.grid.nx)))  # every view must see the grid
     settings = scene.design.settings()

@@ -54,9 +54,9 @@ def object_masks(scene: Scene, heights: np.ndarray, base_depth_mm: float | None 
              for v in scene.views]
     for i, mask in enumerate(masks):
         if not mask.any():
-            raise InputError(f"views[{i}]", "no pixel of this view sees the grid: frame it with target_mm, extent_mm "
-                                            "(orthographic) or distance_mm and fov_deg (perspective), or a larger "
-                                            "resolution")
+            raise scene.named(InputError(f"views[{i}]", "no pixel of this view sees the grid: frame it with "
+                                                        "target_mm, extent_mm (orthographic) or distance_mm and "
+                                                        "fov_deg (perspective), or a larger resolution"))
     return masks
 
 

@@ -317,6 +317,7 @@ class Scene:
     finetune: FinetuneSpec = field(default_factory=FinetuneSpec)
     views: tuple[ViewSpec, ...]
     base_dir: str = field(default=".", metadata={INTERNAL: True})  # the scene file's folder
+    source: str = field(default="", metadata={INTERNAL: True})  # the scene file, which later errors name
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not SCENE_NAME.fullmatch(self.name):
@@ -411,7 +412,7 @@ class Scene:
                 path = Path(self.base_dir) / v.target.image
                 images[v.target.image] = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
         printer = self.design.printer_profile()
-        return {"scene": to_mapping(replace(self, base_dir=".")), "images": images,
+        return {"scene": to_mapping(replace(self, base_dir=".", source="")), "images": images,
                 "design_printer": None if printer is None else to_mapping(printer)}
 
     def targets(self) -> tuple[np.ndarray, ...]:
@@ -422,8 +423,14 @@ class Scene:
                 out.append(target_image(v.target, v.camera().width, v.camera().height, Path(self.base_dir),
                                         background=self.render.background))
             except InputError as err:
-                raise err.within(f"views[{i}]") from None
+                raise self.named(err.within(f"views[{i}]")) from None
         return tuple(out)
+
+    def named(self, err: InputError) -> InputError:
+        """``err``, about this scene's keys but found after loading (a target image, a view that sees
+        nothing of the grid), with the scene's file prefixed where it came from one."""
+        prefix = f"{self.source}:"
+        return err.within(prefix) if self.source and not err.field.startswith(prefix) else err
 
     def problem(self, printer: Printer | None = None) -> HeightfieldProblem:
         """The design problem; with ``render.shading = "sky"`` lit with ``printer``'s bleed (None:
@@ -488,9 +495,10 @@ def load_scene(path: str | Path) -> Scene:
     if isinstance(design, dict) and isinstance(design.get("printer"), str) and design["printer"].endswith(".toml"):
         design["printer"] = str(folder / design["printer"])  # an absolute path stays as it is
     try:  # the error names the file: check and finetune take a design file too
+        given = [f.name for f in fields(Scene) if f.metadata.get(INTERNAL) and f.name in data]
+        if given:
+            raise InputError(given[0], "is set from the scene file and its folder; leave it out")
         scene = from_mapping(Scene, data)
-        if scene.base_dir != ".":
-            raise InputError("base_dir", "is set from the scene file's folder; leave it out")
     except InputError as err:
         raise err.within(f"{path}:") from None
-    return replace(scene, base_dir=str(folder))
+    return replace(scene, base_dir=str(folder), source=str(path))

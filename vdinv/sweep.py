@@ -352,7 +352,7 @@ def resolve(spec: SweepSpec) -> list[Job]:
             scene = override(base, tuple(zip(keys, values)))
             try:
                 framing = digest(scene.grid, scene.views, scene.render)
-                prepare(scene, framing=framing not in framed)
+                prepare(replace(scene, source=""), framing=framing not in framed)  # named below, with the settings
                 framed.add(framing)
             except InputError as err:
                 settings = ", ".join(f"{k} = {v!r}" for k, v in zip(keys, values))
