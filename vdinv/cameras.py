@@ -91,14 +91,19 @@ class Frame:
         return self.target - distance_mm * self.forward
 
 
+def grid_centre(grid_size_mm: tuple[float, float]) -> np.ndarray:
+    """The centre (mm) of the plate's top over a grid of ``grid_size_mm = (nx p, ny p)``: where a
+    view without ``target_mm`` looks."""
+    return np.array([grid_size_mm[0] / 2, grid_size_mm[1] / 2, 0.0])
+
+
 def frame(view: View, grid_size_mm: tuple[float, float]) -> Frame:
     """Frame of ``view`` over a grid of ``grid_size_mm = (nx p, ny p)``."""
     phi, el = math.radians(view.azimuth_deg), math.radians(view.elevation_deg)
     forward = np.array([math.cos(phi) * math.cos(el), math.sin(phi) * math.cos(el), -math.sin(el)])
     right = np.array([math.sin(phi), -math.cos(phi), 0.0])
     up = np.cross(right, forward)
-    target = (np.array([grid_size_mm[0] / 2, grid_size_mm[1] / 2, 0.0]) if view.target_mm is None
-              else np.asarray(view.target_mm, dtype=np.float64))
+    target = grid_centre(grid_size_mm) if view.target_mm is None else np.asarray(view.target_mm, dtype=np.float64)
     return Frame(forward, right, up, target)
 
 

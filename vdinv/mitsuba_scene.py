@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vdinv.cameras import View, frame
+from vdinv.cameras import View, frame, grid_centre
 from vdinv.designs import Design
 from vdinv.exports import printable_mesh
 from vdinv.gamut import gamut_map
@@ -92,7 +92,7 @@ def sensor(view: View, grid_size_mm: tuple[float, float], reach_mm: float, *, sp
     mi = mitsuba()
 
     f = frame(view, grid_size_mm)
-    reach_mm += float(np.linalg.norm(f.target - np.array([grid_size_mm[0] / 2, grid_size_mm[1] / 2, 0.0])))
+    reach_mm += float(np.linalg.norm(f.target - grid_centre(grid_size_mm)))
     film = {"type": "hdrfilm", "width": view.width, "height": view.height, "pixel_format": "rgba",
             "rfilter": {"type": "box"}, "sample_border": sample_border}
     sampler = ({"type": "stratified", "sample_count": 1, "jitter": False} if centred
