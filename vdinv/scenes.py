@@ -138,7 +138,9 @@ class DesignSpec:
     (its index in scene order, default 0; :func:`vdinv.optimize.ridge_lines`), or "azimuth", along
     the ground direction ``ridge_azimuth_deg`` (degrees in [0, 180), 0 along +x, 90 along +y;
     :func:`vdinv.optimize.ridge_direction`)), which starts at full resolution and so excludes
-    ``subdivide``. The ridge keys matter only for ``init = "ridges"``.
+    ``subdivide``. The ridge keys matter only for ``init = "ridges"``, and the ``optimizer`` keys
+    of a technique only where ``config`` names it: they are accepted and unused otherwise, so that
+    one table serves every configuration of an ablation or of a sweep over ``config``.
     """
 
     config: str = "subdivide+clamp+smooth"
