@@ -3,7 +3,11 @@
 import dataclasses
 import io
 import json
+import os
 import re
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,6 +22,8 @@ from vdinv.exports import FORMATS, export, palette_indices, printable_mesh
 from vdinv.imaging import to_srgb8
 from vdinv.mesh import check_closed
 from vdinv.printers import load_printer
+
+PRINTERS = Path(__file__).parent.parent / "vdinv" / "printers"
 
 
 @pytest.fixture
@@ -248,8 +254,26 @@ def test_border_frames_the_grid_in_the_base_colour(design, printer, tmp_path):
     np.testing.assert_array_equal(framed.face_colors[outside], np.tile(printer.palette["white"], (outside.sum(), 1)))
     back = trimesh.load(export(design, printer, "ply", tmp_path, border_mm=1.0)[0], process=False)
     assert back.is_watertight and back.body_count == 1
-    with pytest.raises(InputError, match="border_mm: -1"):
-        printable_mesh(design, printer, border_mm=-1.0)
+    for bad in (-1.0, float("nan"), "1"):  # checked before the printability checks use it
+        with pytest.raises(InputError, match="^border_mm: "):
+            printable_mesh(design, printer, border_mm=bad)
+
+
+@pytest.mark.parametrize("fmt, file, name", [("obj", "design.obj", "café 日本"), ("obj", "design-palette.mtl", "blancé"),
+                                             ("wrl", "design.wrl", "café 日本")])
+def test_text_formats_are_utf8_whatever_the_locale(design, tmp_path, fmt, file, name):
+    """The printer's and the palette's names go into the OBJ, MTL and VRML headers as UTF-8 (VRML
+    declares it), also where the locale's encoding is ASCII."""
+    profile = tmp_path / "named.toml"
+    text = (PRINTERS / "fdm-4color.toml").read_text(encoding="utf-8")
+    profile.write_text(text.replace('name = "fdm-4color"', 'name = "café 日本"').replace("\nwhite =", '\n"blancé" =', 1),
+                       encoding="utf-8")
+    path = tmp_path / "d.npz"
+    save(design, path)
+    env = {**os.environ, "LC_ALL": "C", "LANG": "C", "PYTHONUTF8": "0", "PYTHONCOERCECLOCALE": "0"}
+    subprocess.run([sys.executable, "-m", "vdinv", "export", str(path), "--printer", str(profile), "--format", fmt,
+                    "--out", str(tmp_path / "out")], env=env, check=True, capture_output=True)
+    assert name in (tmp_path / "out" / file).read_bytes().decode("utf-8")  # a palette's material, a header's printer
 
 
 def test_unknown_format(design, printer, tmp_path):

@@ -1,8 +1,10 @@
 """Atomic output: files appear whole or not at all, and a killed writer's temporary file goes."""
 
+import errno
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -18,6 +20,30 @@ def test_a_set_of_files_appears_together_or_not_at_all(tmp_path):
         stage(tmp_path / "a.txt", lambda p: p.write_text("a"))
         stage(tmp_path / "b.txt", lambda p: p.write_text("b"))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt", "b.txt"]
+
+
+def test_a_rename_that_fails_puts_back_the_files_the_set_replaced(tmp_path, monkeypatch):
+    """A set written over a previous one whose second file the user may not replace: the first
+    file is the previous one again, a file new to the set is gone, and nothing else is left."""
+    with file_set() as stage:
+        stage(tmp_path / "a.txt", lambda p: p.write_text("old a"))
+        stage(tmp_path / "b.txt", lambda p: p.write_text("old b"))
+    rename = os.replace
+
+    def refuse_b(src, dst):
+        if Path(dst).name == "b.txt" and Path(src).name.startswith(".b.txt."):
+            raise OSError(errno.EPERM, os.strerror(errno.EPERM))
+        return rename(src, dst)
+
+    monkeypatch.setattr(os, "replace", refuse_b)
+    with pytest.raises(PermissionError, match="b.txt"), file_set() as stage:
+        for name in ("a.txt", "new.txt", "b.txt", "c.txt"):
+            stage(tmp_path / name, lambda p, name=name: p.write_text(f"new {name}"))
+    assert {p.name: p.read_text() for p in tmp_path.iterdir()} == {"a.txt": "old a", "b.txt": "old b"}
+    monkeypatch.setattr(os, "replace", rename)
+    with file_set() as stage:
+        stage(tmp_path / "a.txt", lambda p: p.write_text("new a"))
+    assert {p.name: p.read_text() for p in tmp_path.iterdir()} == {"a.txt": "new a", "b.txt": "old b"}
 
 
 def test_a_killed_writers_temporary_file_goes_with_the_next_write_of_that_file(tmp_path):

@@ -129,6 +129,6 @@ def compare(run_a: Path, run_b: Path, out: Path) -> dict:
     fig = figure(a, b, renders)
     with file_set() as stage:  # the figure, the page that shows it, then the summary
         stage(out / "compare.png", png_writer(fig))
-        stage(out / "compare.md", lambda tmp: tmp.write_text(markdown(result)))
-        stage(out / "compare.json", lambda tmp: tmp.write_text(json.dumps(result, indent=2) + "\n"))
+        stage(out / "compare.md", lambda tmp: tmp.write_text(markdown(result), encoding="utf-8"))
+        stage(out / "compare.json", lambda tmp: tmp.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8"))
     return result

@@ -111,7 +111,7 @@ def _bytes(stage, path: Path, data: bytes) -> Path:
 
 def _text(stage, path: Path, text: str) -> Path:
     """Stage ``text`` for ``path`` (:func:`vdinv.io.file_set`)."""
-    return stage(path, lambda tmp: tmp.write_text(text))
+    return stage(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 
 def _png(image: np.ndarray) -> bytes:

@@ -9,6 +9,7 @@ import glob
 import json
 import math
 import os
+import shutil
 import socket
 import tempfile
 from collections.abc import Callable, Iterator
@@ -30,18 +31,19 @@ def file_set() -> Iterator[Callable[[str | Path, Callable[[Path], None]], Path]]
     """Files that appear together: ``stage(path, write)`` calls ``write(tmp)`` on a temporary file
     beside ``path``; when the block ends, every staged file is renamed onto its path, in the order
     staged (files that others reference first). An error in the block leaves no file of the set
-    and no temporary one; a path that is a folder is refused before any file moves, and an error
-    while renaming names the file it was renaming onto."""
+    and no temporary one; a path that is a folder is refused before any file moves. A rename that
+    fails (a file the user may not replace) puts back the files the set had already replaced, so
+    that the set's paths hold all new files or all previous ones, and its error names the file it
+    was renaming onto. Each rename is atomic: a reader sees a previous file or a new one."""
     staged: list[tuple[Path, Path]] = []
 
     def stage(path: str | Path, write: Callable[[Path], None]) -> Path:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         _remove_orphans(path)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.{_writer()}.", suffix=path.suffix)
-        os.close(fd)
-        staged.append((Path(tmp), path))
-        write(Path(tmp))
+        tmp = _temporary(path)
+        staged.append((tmp, path))
+        write(tmp)
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file ordinary permissions
         return path
 
@@ -50,16 +52,61 @@ def file_set() -> Iterator[Callable[[str | Path, Callable[[Path], None]], Path]]
         for _, path in staged:  # the one refusal a rename meets in practice: before any file moves
             if path.is_dir():
                 raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(path))
-        while staged:
-            tmp, path = staged[0]
-            try:
-                os.replace(tmp, path)
-            except OSError as err:
-                raise OSError(err.errno, err.strerror, str(path)) from None
-            staged.pop(0)
+        _replace_all(staged)
     finally:
         for tmp, _ in staged:
             tmp.unlink(missing_ok=True)
+
+
+def _temporary(path: Path) -> Path:
+    """A new empty file beside ``path``, named as :func:`_remove_orphans` recognises."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.{_writer()}.", suffix=path.suffix)
+    os.close(fd)
+    return Path(tmp)
+
+
+def _replace_all(staged: list[tuple[Path, Path]]) -> None:
+    """Renames each ``(tmp, path)`` of ``staged`` onto its path, keeping a second name (a hard
+    link, else a copy) of every previous file until all are in place, and putting those back if
+    a rename fails."""
+    done: list[tuple[Path, Path | None]] = []  # each replaced path and its previous file's second name
+    try:
+        for tmp, path in staged:
+            previous = None
+            try:
+                previous = _second_name(path)
+                os.replace(tmp, path)
+            except OSError as err:
+                if previous is not None:
+                    previous.unlink(missing_ok=True)
+                raise OSError(err.errno, err.strerror, str(path)) from None
+            done.append((path, previous))
+    except BaseException:
+        for path, previous in reversed(done):  # best effort: the error that stopped the set is the one raised
+            try:
+                if previous is None:
+                    path.unlink(missing_ok=True)
+                else:
+                    os.replace(previous, path)
+            except OSError:
+                pass
+        raise
+    for _, previous in done:
+        if previous is not None:
+            previous.unlink(missing_ok=True)
+
+
+def _second_name(path: Path) -> Path | None:
+    """A temporary second name beside ``path`` for the file there now (None: there is none)."""
+    if not path.is_file():
+        return None
+    spare = _temporary(path)
+    spare.unlink()
+    try:
+        os.link(path, spare)
+    except OSError:  # a file system without hard links
+        shutil.copy2(path, spare)
+    return spare
 
 
 def _writer() -> str:
@@ -96,7 +143,7 @@ def _umask() -> int:
 
 
 def write_text(path: str | Path, text: str) -> Path:
-    return atomic_write(path, lambda p: p.write_text(text))
+    return atomic_write(path, lambda p: p.write_text(text, encoding="utf-8"))
 
 
 def write_npz(path: str | Path, **arrays: Any) -> Path:
@@ -195,7 +242,7 @@ def read_json(path: Path) -> dict | None:
     if not path.is_file():
         return None
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(path.read_text(encoding="utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise InputError(str(path), f"not valid JSON ({err})") from None
     if not isinstance(data, dict):

@@ -12,6 +12,7 @@ import numpy as np
 
 from vdinv.colorimetry import statistics
 from vdinv.designs import Design
+from vdinv.errors import check_number
 from vdinv.gamut import distance_to_gamut
 from vdinv.printers import Printer
 
@@ -67,6 +68,7 @@ def check(design: Design, printer: Printer, *, border_mm: float = 0.0, gamut: bo
     """Every check, in a fixed order; ``border_mm`` is the width of a frame around the grid (mm).
     ``gamut=False`` leaves out the gamut finding, which is never fatal and the slowest (the export's
     refusal needs only the fatal ones)."""
+    border_mm = check_number("border_mm", border_mm, 0.0)
     ny, nx = design.heights.shape
     p = design.pitch_mm
     snapped = printed_heights(design.heights, printer)  # what the printer makes, and the mesh holds

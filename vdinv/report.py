@@ -86,7 +86,7 @@ def last_log_messages(log: Path) -> dict[str, str]:
     """Each stage's last message in ``run.log`` (lines ``TIMESTAMP  stage: message``; bytes that
     are not UTF-8 are replaced) since the folder's stages were last removed for a run with another key."""
     messages = {}
-    for line in log.read_text(errors="replace").splitlines() if log.is_file() else ():
+    for line in log.read_text(encoding="utf-8", errors="replace").splitlines() if log.is_file() else ():
         text = line.split("  ", 1)[-1]
         if text.startswith(REMOVED):
             messages = {}
@@ -454,6 +454,6 @@ def write_report(run_dir: Path) -> None:
         raise damaged(run_dir, err) from None
     title = f"vdinv run: {summary['scene']} on {summary['printer']}"
     with file_set() as stage:
-        stage(run.dir / "report.md", lambda tmp: tmp.write_text(to_markdown(title, blocks)))
-        stage(run.dir / "index.html", lambda tmp: tmp.write_text(to_html(title, blocks)))
-        stage(run.dir / "metrics.json", lambda tmp: tmp.write_text(json.dumps(summary, indent=2) + "\n"))
+        stage(run.dir / "report.md", lambda tmp: tmp.write_text(to_markdown(title, blocks), encoding="utf-8"))
+        stage(run.dir / "index.html", lambda tmp: tmp.write_text(to_html(title, blocks), encoding="utf-8"))
+        stage(run.dir / "metrics.json", lambda tmp: tmp.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8"))

@@ -77,7 +77,7 @@ class _Log:
     def __call__(self, message: str) -> None:
         line = f"{time.strftime('%Y-%m-%d %H:%M:%S')}  {message}\n"
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        with self.path.open("a") as f:
+        with self.path.open("a", encoding="utf-8") as f:
             f.write(line)
 
 
@@ -85,7 +85,7 @@ def _previous(out: Path) -> tuple[str, str] | None:
     """The scene name and key of the run whose ``config.json`` is in ``out``; ``None`` when there is
     none, or it is unreadable (the stages' own markers then decide)."""
     try:
-        previous = json.loads((out / "config.json").read_text())
+        previous = json.loads((out / "config.json").read_text(encoding="utf-8"))
         return previous["scene"]["name"], previous["key"]
     except (OSError, ValueError, KeyError, TypeError):
         return None
@@ -167,7 +167,7 @@ def stage_done(folder: Path, key: str, stage: str, views: int) -> bool:
     JSON summaries readable and complete); an unreadable marker means it did not."""
     marker = folder / "stage.json"
     try:
-        record = json.loads(marker.read_text()) if marker.is_file() else None
+        record = json.loads(marker.read_text(encoding="utf-8")) if marker.is_file() else None
     except (json.JSONDecodeError, UnicodeDecodeError):
         return False
     if not (isinstance(record, dict) and record.get("key") == key):

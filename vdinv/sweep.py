@@ -464,7 +464,7 @@ def _started(job: Job, out: Path) -> bool:
 
 
 def _read(path: Path) -> dict | None:
-    return json.loads(path.read_text()) if path.is_file() else None
+    return json.loads(path.read_text(encoding="utf-8")) if path.is_file() else None
 
 
 def job_metrics(folder: Path) -> dict:
