@@ -335,5 +335,5 @@ def test_cli_export_lists_every_file_and_checks_the_border(design, tmp_path, cap
     assert main(["export", str(path), "--printer", "fdm-4color", "--format", "ply", "--border-mm", "1000",
                  "--out", str(tmp_path / "wide")]) == 2  # a frame wider than the bed
     err = capsys.readouterr().err
-    assert "--border-mm: 2003.0 x 2002.5" in err and f"does not fit; a frame fits up to {widest:.2f} mm wide" in err
+    assert "--border-mm: 2003.000 x 2002.500" in err and f"does not fit; a frame fits up to {widest:.2f} mm wide" in err
     assert not (tmp_path / "thin").exists() and not (tmp_path / "wide").exists()

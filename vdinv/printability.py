@@ -78,7 +78,7 @@ def check(design: Design, printer: Printer, *, border_mm: float = 0.0, gamut: bo
     widest = widest_border_mm(design, printer)
     frame = ("" if border_mm == 0 or fits or widest < 0 or size[2] > volume[2]
              else f"; a frame fits up to {widest:.2f} mm wide")
-    findings = [Finding("build volume", f"{size[0]:.1f} x {size[1]:.1f} x {size[2]:.2f} mm in "
+    findings = [Finding("build volume", f"{size[0]:.3f} x {size[1]:.3f} x {size[2]:.3f} mm in "  # to the micron
                         f"{volume[0]:g} x {volume[1]:g} x {volume[2]:g} mm: {'fits' if fits else 'does not fit'}"
                         + frame, not fits)]
     too_tall = design.heights.max() > printer.max_height_mm
