@@ -131,6 +131,25 @@ def test_a_design_stopped_before_any_checkpoint_says_to_start_again(tmp_path, mo
                                                     "same command to start again")
 
 
+def test_a_design_stopped_before_its_first_checkpoint_beside_another_runs_says_to_start_again(tmp_path, monkeypatch,
+                                                                                              capsys):
+    """The folder holds another scene's checkpoint, which --resume would refuse: the hint of a run
+    stopped before it saved one of its own is to start again."""
+    out = tmp_path / "out"
+    design_interrupted(monkeypatch, [write_scene(tmp_path / "a.toml", "bar"), "--out", out])
+    assert capsys.readouterr().err.strip().endswith("rerun it with --resume to continue from its last checkpoint")
+
+    def stop(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(design_stage, "optimize", stop)
+    assert main(["design", str(write_scene(tmp_path / "b.toml", "faces")), "--out", str(out)]) == 130
+    assert capsys.readouterr().err.strip().endswith("interrupted; it stopped before its first checkpoint: rerun the "
+                                                    "same command to start again")
+    assert main(["design", str(tmp_path / "a.toml"), "--out", str(out), "--resume"]) == 130  # its own: resume it
+    assert capsys.readouterr().err.strip().endswith("rerun it with --resume to continue from its last checkpoint")
+
+
 def test_a_design_stopped_before_its_first_checkpoint_leaves_no_earlier_design(tmp_path, monkeypatch, capsys):
     """A second design into the same folder, of another scene, stopped at once: the first run's
     design, history and metrics are gone, so no command reads them as this scene's."""

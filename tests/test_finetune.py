@@ -256,7 +256,8 @@ def test_a_finetune_interrupted_after_its_iterations_resumes_without_repeating_t
     result = finetune(sc, design, printer, out, resume=True, progress=False)
     assert steps == [] and len(json.loads((out / "history.json").read_text())["loss"]) == 6
     assert result["views"][0]["after"]["mean"] < result["views"][0]["before"]["mean"]
-    with pytest.raises(InputError, match="at 64 samples per pixel; fine-tuning checks the surface tier at 16"):
+    with pytest.raises(InputError, match="not a check of this design, scene and printer in the surface tier at 16 "
+                                         "samples per pixel"):
         finetune(sc, design, printer, tmp_path / "other", check_spp=16, before=out / "before", progress=False)
 
 
@@ -313,9 +314,62 @@ def test_resume_refuses_a_damaged_checkpoint_or_before_check_of_this_run(tmp_pat
             "(--iterations)") in resume_with({**meta, "it": 7, "color_iterations": 7}, good)
     assert ("its 5 iterations moved colours alone for the first 4, and this run does for the first 6: resume it "
             "with the same finetune.color_iterations") in resume_with({**meta, "it": 5, "color_iterations": 4}, good)
-    (out / "before").mkdir()
+    finished = tmp_path / "finished"  # a refusal leaves a finished run's results as they are
+    assert main(["finetune", str(design_path), str(scene_file), "--iterations", "3", "--out", str(finished)]) == 0
+    capsys.readouterr()
+    assert main(["finetune", str(design_path), str(scene_file), "--iterations", "2", "--resume", "--out",
+                 str(finished)]) == 2
+    assert "3 iterations are done, more than the 2 asked for" in capsys.readouterr().err
+    assert (finished / "finetune.json").is_file() and (finished / "after" / "check.json").is_file()
+
+
+def test_resume_redoes_a_before_check_that_is_not_its_own(tmp_path, monkeypatch):
+    """A fresh run of another design into the folder, stopped right after its before check, leaves
+    that design's check beside this run's checkpoint; resuming this run checks its own design again
+    (the check is seeded, so the before scores and the white levels are those of an uninterrupted
+    run). A damaged before check is redone likewise."""
+    from vdinv.scenes import load_scene
+
+    scene_file, design_path = _gloss(tmp_path, iterations=4)
+    sc, design, printer = load_scene(scene_file), load(design_path), load_printer("polyjet-j850")
+    whole = finetune(sc, design, printer, tmp_path / "whole", progress=False)
+    out = tmp_path / "out"
+    calls = {"n": 0}
+    step = DifferentiableScene.step
+
+    def stop_at(n):
+        def failing(self, *args, **kwargs):
+            calls["n"] += 1
+            if calls["n"] == n:
+                raise KeyboardInterrupt
+            return step(self, *args, **kwargs)
+        return failing
+
+    monkeypatch.setattr(DifferentiableScene, "step", stop_at(4))  # after its checkpoint of iteration 3
+    with pytest.raises(KeyboardInterrupt):
+        finetune(sc, design, printer, out, progress=False)
+    other = Design(np.full((4, 4), 0.5), np.full((4, 4, 3), 0.8), 1.0)
+    calls["n"] = 0
+    monkeypatch.setattr(DifferentiableScene, "step", stop_at(1))
+    with pytest.raises(KeyboardInterrupt):
+        finetune(sc, other, printer, out, progress=False)  # rewrites before/ with the other design's check
+    monkeypatch.setattr(DifferentiableScene, "step", step)
+    resumed = finetune(sc, design, printer, out, resume=True, progress=False)
+    assert resumed["views"][0]["before"] == whole["views"][0]["before"]
+    np.testing.assert_allclose(load(out / "design.npz").colors, load(tmp_path / "whole" / "design.npz").colors,
+                               atol=1e-5)
     (out / "before" / "check.json").write_text('{"pass": false, "views": [{}]}')
-    assert "check.json: not a complete vdinv check.json: views[0] lacks its index 0" in resume_with(meta, good)
+    again = finetune(sc, design, printer, out, resume=True, progress=False)
+    assert again["views"][0]["before"] == whole["views"][0]["before"]
+
+
+def test_finetune_refuses_to_write_over_its_own_design(tmp_path, capsys):
+    scene_file, design_path = _gloss(tmp_path, iterations=2)
+    folder = tmp_path / "designed"
+    folder.mkdir()
+    save(load(design_path), folder / "design.npz")
+    assert main(["finetune", str(folder), str(scene_file), "--out", str(folder)]) == 2
+    assert "--out: " in capsys.readouterr().err and (folder / "design.npz").is_file()
 
 
 def test_bad_input_exits_2(tmp_path, capsys):
@@ -357,9 +411,11 @@ def test_a_fine_tuning_stopped_at_its_start_leaves_no_earlier_result(tmp_path, m
 
     scene_file, design = _gloss(tmp_path, iterations=2)
     out = tmp_path / "ft"
-    (out / "after").mkdir(parents=True)
-    (out / "after" / "check.json").write_text('{"views": []}')
-    (out / "finetune.json").write_text('{"views": []}')
+    earlier = ("after/check.json", "finetune.json", "design.npz", "history.json", "convergence.png",
+               "mesh/design.3mf", "mesh/design-texture.3mf")  # commands would take its design.npz for this run's
+    for name in earlier:
+        (out / name).parent.mkdir(parents=True, exist_ok=True)
+        (out / name).write_text("an earlier run's")
 
     def stopped(*args, **kwargs):
         raise KeyboardInterrupt
@@ -369,4 +425,4 @@ def test_a_fine_tuning_stopped_at_its_start_leaves_no_earlier_result(tmp_path, m
 
     with pytest.raises(KeyboardInterrupt):
         finetune(load_scene(scene_file), load(design), load_printer("polyjet-j850"), out, progress=False)
-    assert not (out / "after" / "check.json").exists() and not (out / "finetune.json").exists()
+    assert not any((out / name).exists() for name in earlier)

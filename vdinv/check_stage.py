@@ -20,9 +20,10 @@ and ``DIR/check.json``::
     {"views": [{"index": i, "pass": bool, "target_vs_render": S, "target_vs_analytic": S,
                 "analytic_vs_render": S, "gamut_target_vs_render": S, "seconds": t}],
      "pass": bool, "tier": ..., "spp": n, "seed": k, "printer": ..., "variant": ...,
-     "thresholds": {"max_mean_delta_e": ..., "max_p95_delta_e": ...}, "seconds": t}
+     "thresholds": {"max_mean_delta_e": ..., "max_p95_delta_e": ...}, "seconds": t, "key": k}
 
-with ``S = {"mean", "median", "p95", "max", "frac_over_3"}`` of CIEDE2000 over the object's pixels.
+with ``S = {"mean", "median", "p95", "max", "frac_over_3"}`` of CIEDE2000 over the object's pixels
+and ``key`` the hash of what the check rendered (:func:`check_key`).
 A view passes when its target-vs-render mean and 95th percentile are within the thresholds.
 """
 
@@ -36,7 +37,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from vdinv import __version__
 from vdinv.colorimetry import STAT_KEYS, delta_e_2000, statistics
+from vdinv.config import digest, source_digest
 from vdinv.designs import Design
 from vdinv.gamut import gamut_map
 from vdinv.gloss import glossy_faces
@@ -99,6 +102,12 @@ def read_check(path: Path, *, white_levels: bool = False) -> dict | None:
     if problem is not None:
         raise InputError(str(path), f"not a complete vdinv check.json: {problem}")
     return data
+
+
+def check_key(scene: Scene, design: Design, printer: Printer, settings: CheckSpec) -> str:
+    """A hash of everything that determines a check's results: the scene, the design, the printer,
+    the check's settings and the code (a fine-tuning reuses a before check only of its own key)."""
+    return digest(scene.identity(), design.digest(), printer, settings, __version__, source_digest())
 
 
 def settings_for(scene: Scene, *, tier: str | None = None, spp: int | None = None) -> CheckSpec:
@@ -210,6 +219,6 @@ def check(scene: Scene, design: Design, printer: Printer, settings: CheckSpec, o
               "seed": settings.seed, "printer": printer.name, "variant": mi.variant(),
               "thresholds": {"max_mean_delta_e": settings.max_mean_delta_e,
                              "max_p95_delta_e": settings.max_p95_delta_e},
-              "seconds": time.perf_counter() - started}
+              "seconds": time.perf_counter() - started, "key": check_key(scene, design, printer, settings)}
     write_json(out / "check.json", result)
     return result

@@ -113,8 +113,19 @@ def _no_checkpoint(args: argparse.Namespace, name: str) -> None:
     """Say so when ``--resume`` finds no checkpoint ``name`` in ``--out``: the run starts afresh.
     Records ``name`` for :func:`_after_interrupt`."""
     args.checkpoint = Path(args.out) / name
+    args.checkpoint_stamp = _stamp(args.checkpoint)
     if args.resume and not args.checkpoint.is_file():
         print(f"--resume: no {name} in {args.out}; starting from the beginning")
+
+
+def _stamp(path: Path) -> tuple[int, int, int] | None:
+    """Which file ``path`` is now (inode, modification time, size), None where there is none: a
+    checkpoint that a run saved (atomically, so as a new file) has another stamp."""
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return st.st_ino, st.st_mtime_ns, st.st_size
 
 
 def _design(args: argparse.Namespace) -> int:
@@ -220,6 +231,9 @@ def _finetune(args: argparse.Namespace) -> int:
     spp = None if args.check_spp is None else int(check_number("--check-spp", args.check_spp, 1, 65536, integer=True))
     out = Path(args.out)
     design = _design_for(args.design, scene)
+    if out.resolve() == _design_path(args.design).resolve().parent:
+        raise InputError("--out", f"{out} holds the design being fine-tuned, and fine-tuning writes its refined "
+                                  "design.npz there: give another folder")
     _no_checkpoint(args, CHECKPOINT)
     try:
         result = finetune(scene, design, _printer_of(args, scene), out, check_spp=spp, resume=args.resume)
@@ -386,9 +400,12 @@ def _after_interrupt(args: argparse.Namespace) -> str:
     if getattr(args, "chosen_out", None) is not None:
         return f"rerun it with --out {shlex.quote(str(args.chosen_out))} to resume"
     if hasattr(args, "resume"):
-        if getattr(args, "checkpoint", None) is not None and not args.checkpoint.is_file():
-            return "it stopped before its first checkpoint: rerun the same command to start again"
-        return "rerun it with --resume to continue from its last checkpoint"
+        checkpoint = getattr(args, "checkpoint", None)
+        # a checkpoint this run saved, or the one it resumed from; not another run's left in --out
+        if checkpoint is not None and _stamp(checkpoint) is not None and \
+                (args.resume or _stamp(checkpoint) != args.checkpoint_stamp):
+            return "rerun it with --resume to continue from its last checkpoint"
+        return "it stopped before its first checkpoint: rerun the same command to start again"
     if args.command in RESUMED_BY_RERUN:
         return "rerun the same command to resume"
     return "rerun the same command"

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,6 +46,14 @@ class Design:
     def render_colors(self) -> np.ndarray:
         """What the renderer takes: per-face colours if present, else per-bar colours."""
         return self.colors if self.face_colors is None else self.face_colors
+
+    def digest(self) -> str:
+        """A hash of the design's pitch, heights and rendered colours: what ties a run or a check to
+        the design it started from."""
+        h = hashlib.sha256(np.float64(self.pitch_mm).tobytes())
+        for array in (self.heights, self.render_colors):
+            h.update(np.ascontiguousarray(array, dtype=np.float64).tobytes())
+        return h.hexdigest()[:16]
 
 
 def save(design: Design, path: str | Path) -> Path:

@@ -23,7 +23,6 @@ run's key, only the schedule that the iterations already done followed (``color_
 
 from __future__ import annotations
 
-import hashlib
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -105,9 +104,8 @@ def _key(scene: Scene, design: Design, printer: Printer, check_spp: int) -> str:
     runs, and when heights join, which :func:`_load` checks against the iterations done), printer,
     starting design, the checks' samples per pixel (their white levels normalise the fine-tuning's
     renders), code."""
-    arrays = hashlib.sha256(design.heights.tobytes() + design.render_colors.tobytes()).hexdigest()
     schedule_free = replace(scene.finetune, iterations=1, color_iterations=0)
-    return digest(replace(scene, finetune=schedule_free).identity(), printer, arrays, check_spp, __version__,
+    return digest(replace(scene, finetune=schedule_free).identity(), printer, design.digest(), check_spp, __version__,
                   source_digest())
 
 
@@ -139,7 +137,7 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
     its white levels normalise the fine-tuning renders too."""
     from tqdm import tqdm
 
-    from vdinv.check_stage import check, read_check, settings_for
+    from vdinv.check_stage import check, check_key, settings_for
     from vdinv.exports import export
     from vdinv.finetune import DifferentiableScene
     from vdinv.predict_stage import check_fits, object_masks
@@ -149,7 +147,6 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
         raise InputError("design", f"bars up to {design.heights.max():.4g} mm, and fine-tuning keeps heights within "
                                    f"the scene's grid.max_height_mm ({scene.grid.max_height_mm:g} mm): design it for "
                                    "this scene")
-    withdraw(out / "finetune.json", "after/check.json")  # an earlier run's check of its refined design too
     spec = scene.finetune
     started = time.perf_counter()
     settings = settings_for(scene, tier=DIFFERENTIABLE_TIER, spp=check_spp)
@@ -158,17 +155,17 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
     logits = initial_logits(design.render_colors, printer.primaries)
     state = _load(ckpt_path, key, design.heights.shape, logits.shape, spec) if resume else None
     before_dir = before or out / "before"
-    if before is None and state is None:
+    before_key = check_key(scene, design, printer, settings)
+    before_result = None if before is None and state is None else _own_check(before_dir / "check.json", before_key)
+    if before is not None and before_result is None:
+        raise InputError(str(before_dir / "check.json"), f"missing, or not a check of this design, scene and printer "
+                                                          f"in the {DIFFERENTIABLE_TIER} tier at {settings.spp} "
+                                                          "samples per pixel, which fine-tuning starts from")
+    # every input checked: an earlier run's outputs go (its refined design and check, its mesh and curves)
+    withdraw(out / "finetune.json", "after/check.json", "design.npz", "history.json", "convergence.png",
+             "mesh/design*.3mf")
+    if before_result is None:  # a fresh run, or a resumed one whose before check is another run's or was cut short
         before_result = check(scene, design, printer, settings, before_dir, progress=progress)
-    else:
-        before_result = read_check(before_dir / "check.json", white_levels=True)
-        if before_result is None or len(before_result["views"]) != len(scene.views):
-            raise InputError(str(before_dir / "check.json"), f"missing, or not a check of the scene's "
-                                                              f"{len(scene.views)} views")
-        if (before_result.get("tier"), before_result.get("spp")) != (DIFFERENTIABLE_TIER, settings.spp):
-            raise InputError(str(before_dir / "check.json"),
-                             f"a check of the {before_result.get('tier')} tier at {before_result.get('spp')} "
-                             f"samples per pixel; fine-tuning checks the {DIFFERENTIABLE_TIER} tier at {settings.spp}")
     masks = object_masks(scene, printed_heights(design.heights, printer), printer.base_thickness_mm)
     white = [np.asarray(v["white_level"]) for v in before_result["views"]]
     model = PaletteMix(printer.primaries)
@@ -232,6 +229,18 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
               "after_check": str((out / "after").resolve())}
     write_json(out / "finetune.json", result)
     return result
+
+
+def _own_check(path: Path, key: str) -> dict | None:
+    """The finished check ``path`` (with its white levels) if it is the check of ``key``
+    (:func:`vdinv.check_stage.check_key`), else None: missing, damaged, or another run's."""
+    from vdinv.check_stage import read_check
+
+    try:
+        result = read_check(path, white_levels=True)
+    except InputError:
+        return None
+    return result if result is not None and result.get("key") == key else None
 
 
 def _new_history(loss_name: str) -> dict:
