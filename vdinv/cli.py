@@ -478,7 +478,7 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--step", choices=["hard", "logistic", "box"], help="step function (default: the scene's)")
     r.set_defaults(run=_predict)
 
-    u = sub.add_parser("run", help="run a scene end to end: design, export, printability, check, finetune, report",
+    u = sub.add_parser("run", help="run a scene end to end: design, printability, export, check, finetune, report",
                        description="Run SCENE (default: the built-in Figure 1 scene) end to end: design with the "
                                    "analytic model, export, printability, the Mitsuba fidelity check, fine-tuning "
                                    "(with its check), oblique renders and the report (DIR/index.html, report.md, "
