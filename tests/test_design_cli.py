@@ -150,6 +150,16 @@ def test_a_design_stopped_before_its_first_checkpoint_beside_another_runs_says_t
     assert capsys.readouterr().err.strip().endswith("rerun it with --resume to continue from its last checkpoint")
 
 
+def test_a_design_into_a_folder_another_design_writes_is_refused(tmp_path, capsys):
+    from vdinv.io import folder_lock
+
+    out = tmp_path / "out"
+    with folder_lock(out, "vdinv design"):  # as a design in another process holds it
+        assert main(["design", str(write_scene(tmp_path / "a.toml", "bar")), "--out", str(out)]) == 2
+    assert f"{out}: another vdinv design is writing into this folder now" in capsys.readouterr().err
+    assert not (out / "design.npz").exists() and not (out / "scene.json").exists()
+
+
 def test_a_design_stopped_before_its_first_checkpoint_leaves_no_earlier_design(tmp_path, monkeypatch, capsys):
     """A second design into the same folder, of another scene, stopped at once: the first run's
     design, history and metrics are gone, so no command reads them as this scene's."""

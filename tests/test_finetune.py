@@ -363,6 +363,17 @@ def test_resume_redoes_a_before_check_that_is_not_its_own(tmp_path, monkeypatch)
     assert again["views"][0]["before"] == whole["views"][0]["before"]
 
 
+def test_finetune_into_a_folder_another_finetune_writes_is_refused(tmp_path, capsys):
+    from vdinv.io import folder_lock
+
+    scene_file, design_path = _gloss(tmp_path, iterations=2)
+    out = tmp_path / "out"
+    with folder_lock(out, "vdinv finetune"):  # as a fine-tuning in another process holds it
+        assert main(["finetune", str(design_path), str(scene_file), "--out", str(out)]) == 2
+    assert f"{out}: another vdinv finetune is writing into this folder now" in capsys.readouterr().err
+    assert not (out / "before").exists()
+
+
 def test_finetune_refuses_to_write_over_its_own_design(tmp_path, capsys):
     scene_file, design_path = _gloss(tmp_path, iterations=2)
     folder = tmp_path / "designed"

@@ -3,9 +3,11 @@ the last finished stage."""
 
 import json
 
+import numpy as np
 import pytest
 
 from vdinv.cli import EXIT_INTERNAL, main
+from vdinv.designs import Design, save
 from vdinv.run_stage import STAGES
 
 SCENE = """
@@ -208,6 +210,8 @@ def test_a_stage_counts_as_done_only_while_its_outputs_are_there_and_readable(tm
     (folder / "metrics.json").write_text("{bad")
     assert not _done(folder, "k", "design", 1)
     (folder / "metrics.json").write_text("{}")
+    assert not _done(folder, "k", "design", 1)  # its design.npz is damaged (later stages load it)
+    save(Design(np.ones((2, 2)), np.full((2, 2, 3), 0.5), 0.5), folder / "design.npz")
     assert _done(folder, "k", "design", 1) and not _done(folder, "another key", "design", 1)
     for text, done in (("{bad", False), ("[]", False), ('{"printable": "yes"}', False), ('{"printable": true}', True)):
         (folder / "printability.json").write_text(text)

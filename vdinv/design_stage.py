@@ -26,7 +26,7 @@ from vdinv.config import digest, source_digest, to_mapping
 from vdinv.design3d import HeightfieldProblem
 from vdinv.designs import Design, save
 from vdinv.errors import InputError
-from vdinv.io import withdraw, write_json, write_npz
+from vdinv.io import folder_lock, withdraw, write_json, write_npz
 from vdinv.optimize import (Checkpoint, OptimizerSettings, coarse_shape, initial_design, make_schedule, optimize,
                             project, split_axes, split_cells)
 from vdinv.predict_stage import object_masks, predict
@@ -154,24 +154,25 @@ def design(scene: Scene, out: Path, *, resume: bool = False, steps: int | None =
     key = run_key(scene, settings, problem.shading)
     ckpt_path = out / CHECKPOINT
     start = _load_checkpoint(ckpt_path, key, settings, (h0, c0), refine) if resume else None
-    out.mkdir(parents=True, exist_ok=True)
-    withdraw(out / "metrics.json", "design.npz", "history.json", "palette_weights.npz")  # an earlier run's design
-    write_json(out / "scene.json", to_mapping(scene))
-    with tqdm(total=settings.steps, initial=start.step if start else 0, desc=f"design {scene.name}", unit="step",
-              disable=not progress) as bar:
-        result = optimize(problem, h0, c0, settings, rng=np.random.default_rng([scene.design.seed, 1]),
-                          progress=lambda t, loss: (bar.update(1), bar.set_postfix(loss=f"{loss:.4g}", refresh=False)),
-                          resume=start, checkpoint_every=scene.design.checkpoint_every,
-                          on_checkpoint=lambda ckpt: _save_checkpoint(ckpt_path, ckpt, key), refine=refine,
-                          color_model=begin.color_model)
-    heights, colors = project(result.heights, result.colors, scene.grid.max_height_mm)
-    faces = colors if colors.ndim == 4 else None
-    result_design = Design(heights, colors[:, :, 0] if faces is not None else colors, scene.grid.pitch_mm, faces)
-    save(result_design, out / "design.npz")
-    if printer is not None:  # (a former gamut-mode run's weights went with its design, above)
-        _save_weights(out / "palette_weights.npz", mix_weights(result.color_vars), printer)
-    write_json(out / "history.json", {"loss": result.loss_history.tolist(), "loss_name": scene.design.loss,
-                                      "accepted_perturbations": result.accepted_perturbations})
-    metrics = predict(scene, result_design, out, problem=problem)
-    ckpt_path.unlink(missing_ok=True)
-    return result_design, metrics
+    with folder_lock(out, "vdinv design"):  # (it makes the folder) two designs at once would mix their files
+        withdraw(out / "metrics.json", "design.npz", "history.json", "palette_weights.npz")  # an earlier run's design
+        write_json(out / "scene.json", to_mapping(scene))
+        with tqdm(total=settings.steps, initial=start.step if start else 0, desc=f"design {scene.name}",
+                  unit="step", disable=not progress) as bar:
+            result = optimize(problem, h0, c0, settings, rng=np.random.default_rng([scene.design.seed, 1]),
+                              progress=lambda t, loss: (bar.update(1),
+                                                        bar.set_postfix(loss=f"{loss:.4g}", refresh=False)),
+                              resume=start, checkpoint_every=scene.design.checkpoint_every,
+                              on_checkpoint=lambda ckpt: _save_checkpoint(ckpt_path, ckpt, key), refine=refine,
+                              color_model=begin.color_model)
+        heights, colors = project(result.heights, result.colors, scene.grid.max_height_mm)
+        faces = colors if colors.ndim == 4 else None
+        result_design = Design(heights, colors[:, :, 0] if faces is not None else colors, scene.grid.pitch_mm, faces)
+        save(result_design, out / "design.npz")
+        if printer is not None:  # (a former gamut-mode run's weights went with its design, above)
+            _save_weights(out / "palette_weights.npz", mix_weights(result.color_vars), printer)
+        write_json(out / "history.json", {"loss": result.loss_history.tolist(), "loss_name": scene.design.loss,
+                                          "accepted_perturbations": result.accepted_perturbations})
+        metrics = predict(scene, result_design, out, problem=problem)
+        ckpt_path.unlink(missing_ok=True)
+        return result_design, metrics

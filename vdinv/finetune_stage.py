@@ -38,7 +38,7 @@ from vdinv.designs import Design, save
 from vdinv.errors import InputError
 from vdinv.gamut import gamut_map, nearest_weights
 from vdinv.heightfield import face_colors
-from vdinv.io import withdraw, write_json
+from vdinv.io import folder_lock, withdraw, write_json
 from vdinv.materials import DIFFERENTIABLE_TIER
 from vdinv.optimize import adam_direction
 from vdinv.printability import printed_heights
@@ -161,74 +161,76 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
         raise InputError(str(before_dir / "check.json"), f"missing, or not a check of this design, scene and printer "
                                                           f"in the {DIFFERENTIABLE_TIER} tier at {settings.spp} "
                                                           "samples per pixel, which fine-tuning starts from")
-    # every input checked: an earlier run's outputs go (its refined design and check, its mesh and curves)
-    withdraw(out / "finetune.json", "after/check.json", "design.npz", "history.json", "convergence.png",
-             "mesh/design*.3mf")
-    if before_result is None:  # a fresh run, or a resumed one whose before check is another run's or was cut short
-        before_result = check(scene, design, printer, settings, before_dir, progress=progress)
-    masks = object_masks(scene, printed_heights(design.heights, printer), printer.base_thickness_mm)
-    white = [np.asarray(v["white_level"]) for v in before_result["views"]]
-    model = PaletteMix(printer.primaries)
-    per_face = design.face_colors is not None
-    top = min(scene.grid.max_height_mm, printer.max_height_mm)
-    if state is None:
-        state = {"it": 0, "heights": np.clip(design.heights, 0.0, top), "logits": logits,
-                 "history": _new_history(spec.loss),
-                 "elapsed": 0.0}
-        for name in ("mh", "vh"):
-            state[name] = np.zeros_like(state["heights"])
-        for name in ("mc", "vc"):
-            state[name] = np.zeros_like(state["logits"])
-    diff = DifferentiableScene(scene, printer, spp=spec.spp, white=white, loss=spec.loss)
-    precondition = laplacian_solver(design.heights.shape, spec.laplacian)
-    with tqdm(total=spec.iterations, initial=state["it"], desc=f"finetune {scene.name}", unit="it",
-              disable=not progress) as bar:
-        t0 = time.perf_counter() - state["elapsed"]
-        hist = state["history"]
-        for it in range(state["it"], spec.iterations):
-            with_heights = it >= spec.color_iterations and spec.lr_height_mm > 0
-            colors = model.colors(state["logits"])
-            step = diff.step(state["heights"], colors, (spec.seed * 1_000_003 + it) % (SEED_MAX + 1),
-                             with_heights=with_heights and spec.height_gradient == "projective")
-            grad_heights = (analytic_height_grad(scene, printer, state["heights"], colors, step.image_grads)
-                            if with_heights and spec.height_gradient == "analytic" else step.grad_heights)
-            grad_colors = step.grad_faces if per_face else step.grad_faces.sum(axis=2)
-            dc, state["mc"], state["vc"] = adam_direction(model.grad(state["logits"], grad_colors), state["mc"],
-                                                          state["vc"], it + 1)
-            state["logits"] = state["logits"] - spec.lr_color * dc
-            if with_heights:
-                dh, state["mh"], state["vh"] = adam_direction(precondition(grad_heights), state["mh"], state["vh"],
-                                                              it + 1 - spec.color_iterations)
-                state["heights"] = np.clip(state["heights"] - spec.lr_height_mm * dh, 0.0, top)
-            hist["loss"].append(step.loss)
-            hist["seconds"].append(time.perf_counter() - t0)
-            if it % spec.log_every == 0 or it == spec.iterations - 1:
-                hist["logged"].append(it)
-                hist["delta_e"].append([float(delta_e_2000(t, img)[m].mean()) for t, img, m in
-                                        zip(diff.targets, step.images, masks)])
-            bar.update(1)
-            bar.set_postfix(loss=f"{step.loss:.4g}", refresh=False)
-            state["it"] = it + 1
-            state["elapsed"] = time.perf_counter() - t0
-            if state["it"] % spec.checkpoint_every == 0 or state["it"] == spec.iterations:
-                # the last too: export and the after check can be interrupted
-                _save(ckpt_path, state, key, spec.color_iterations)
-    colors = np.clip(model.colors(state["logits"]), 0.0, 1.0)  # convex mixes: in [0, 1] but for rounding
-    heights = printed_heights(state["heights"], printer, max_mm=top)
-    refined = Design(heights, colors[:, :, 0] if per_face else colors, design.pitch_mm, colors if per_face else None)
-    save(refined, out / "design.npz")
-    export(refined, printer, "3mf", out / "mesh")
-    write_json(out / "history.json", hist)
-    _plot(hist, out / "convergence.png")
-    after = check(scene, refined, printer, settings, out / "after", progress=progress)
-    result = {"views": [{"index": b["index"], "before": b["target_vs_render"], "after": a["target_vs_render"]}
-                        for b, a in zip(before_result["views"], after["views"])],
-              "pass": after["pass"], "seconds": state["elapsed"], "seconds_total": time.perf_counter() - started,
-              "iterations": spec.iterations, "printer": printer.name, "tier": DIFFERENTIABLE_TIER, "spp": spec.spp,
-              "check_spp": settings.spp, "loss": spec.loss, "before_check": str(before_dir.resolve()),
-              "after_check": str((out / "after").resolve())}
-    write_json(out / "finetune.json", result)
-    return result
+    with folder_lock(out, "vdinv finetune"):  # two fine-tunings at once would mix their files
+        # every input checked: an earlier run's outputs go (its refined design and check, its mesh and curves)
+        withdraw(out / "finetune.json", "after/check.json", "design.npz", "history.json", "convergence.png",
+                 "mesh/design*.3mf")
+        if before_result is None:  # a fresh run, or a resumed one whose before check is another run's or was cut short
+            before_result = check(scene, design, printer, settings, before_dir, progress=progress)
+        masks = object_masks(scene, printed_heights(design.heights, printer), printer.base_thickness_mm)
+        white = [np.asarray(v["white_level"]) for v in before_result["views"]]
+        model = PaletteMix(printer.primaries)
+        per_face = design.face_colors is not None
+        top = min(scene.grid.max_height_mm, printer.max_height_mm)
+        if state is None:
+            state = {"it": 0, "heights": np.clip(design.heights, 0.0, top), "logits": logits,
+                     "history": _new_history(spec.loss),
+                     "elapsed": 0.0}
+            for name in ("mh", "vh"):
+                state[name] = np.zeros_like(state["heights"])
+            for name in ("mc", "vc"):
+                state[name] = np.zeros_like(state["logits"])
+        diff = DifferentiableScene(scene, printer, spp=spec.spp, white=white, loss=spec.loss)
+        precondition = laplacian_solver(design.heights.shape, spec.laplacian)
+        with tqdm(total=spec.iterations, initial=state["it"], desc=f"finetune {scene.name}", unit="it",
+                  disable=not progress) as bar:
+            t0 = time.perf_counter() - state["elapsed"]
+            hist = state["history"]
+            for it in range(state["it"], spec.iterations):
+                with_heights = it >= spec.color_iterations and spec.lr_height_mm > 0
+                colors = model.colors(state["logits"])
+                step = diff.step(state["heights"], colors, (spec.seed * 1_000_003 + it) % (SEED_MAX + 1),
+                                 with_heights=with_heights and spec.height_gradient == "projective")
+                grad_heights = (analytic_height_grad(scene, printer, state["heights"], colors, step.image_grads)
+                                if with_heights and spec.height_gradient == "analytic" else step.grad_heights)
+                grad_colors = step.grad_faces if per_face else step.grad_faces.sum(axis=2)
+                dc, state["mc"], state["vc"] = adam_direction(model.grad(state["logits"], grad_colors), state["mc"],
+                                                              state["vc"], it + 1)
+                state["logits"] = state["logits"] - spec.lr_color * dc
+                if with_heights:
+                    dh, state["mh"], state["vh"] = adam_direction(precondition(grad_heights), state["mh"], state["vh"],
+                                                                  it + 1 - spec.color_iterations)
+                    state["heights"] = np.clip(state["heights"] - spec.lr_height_mm * dh, 0.0, top)
+                hist["loss"].append(step.loss)
+                hist["seconds"].append(time.perf_counter() - t0)
+                if it % spec.log_every == 0 or it == spec.iterations - 1:
+                    hist["logged"].append(it)
+                    hist["delta_e"].append([float(delta_e_2000(t, img)[m].mean()) for t, img, m in
+                                            zip(diff.targets, step.images, masks)])
+                bar.update(1)
+                bar.set_postfix(loss=f"{step.loss:.4g}", refresh=False)
+                state["it"] = it + 1
+                state["elapsed"] = time.perf_counter() - t0
+                if state["it"] % spec.checkpoint_every == 0 or state["it"] == spec.iterations:
+                    # the last too: export and the after check can be interrupted
+                    _save(ckpt_path, state, key, spec.color_iterations)
+        colors = np.clip(model.colors(state["logits"]), 0.0, 1.0)  # convex mixes: in [0, 1] but for rounding
+        heights = printed_heights(state["heights"], printer, max_mm=top)
+        refined = Design(heights, colors[:, :, 0] if per_face else colors, design.pitch_mm,
+                         colors if per_face else None)
+        save(refined, out / "design.npz")
+        export(refined, printer, "3mf", out / "mesh")
+        write_json(out / "history.json", hist)
+        _plot(hist, out / "convergence.png")
+        after = check(scene, refined, printer, settings, out / "after", progress=progress)
+        result = {"views": [{"index": b["index"], "before": b["target_vs_render"], "after": a["target_vs_render"]}
+                            for b, a in zip(before_result["views"], after["views"])],
+                  "pass": after["pass"], "seconds": state["elapsed"], "seconds_total": time.perf_counter() - started,
+                  "iterations": spec.iterations, "printer": printer.name, "tier": DIFFERENTIABLE_TIER, "spp": spec.spp,
+                  "check_spp": settings.spp, "loss": spec.loss, "before_check": str(before_dir.resolve()),
+                  "after_check": str((out / "after").resolve())}
+        write_json(out / "finetune.json", result)
+        return result
 
 
 def _own_check(path: Path, key: str) -> dict | None:

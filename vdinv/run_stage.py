@@ -151,7 +151,14 @@ def _check_verdict(path: Path) -> bool | None:
 
 
 def _readable(path: Path) -> bool:
-    """Whether a JSON summary that the run or the report reads back is there and complete."""
+    """Whether a JSON summary that the run or the report reads back, or a design that later stages
+    load, is there and complete."""
+    if path.name == "design.npz":
+        try:
+            load(path)
+        except InputError:
+            return False
+        return True
     if path.name == "check.json":
         return _check_verdict(path) is not None
     if path.name == "printability.json":
@@ -164,7 +171,7 @@ def _readable(path: Path) -> bool:
 
 def stage_done(folder: Path, key: str, stage: str, views: int) -> bool:
     """Whether ``stage`` in ``folder`` finished for this run and its outputs are still there (its
-    JSON summaries readable and complete); an unreadable marker means it did not."""
+    JSON summaries and its design readable and complete); an unreadable marker means it did not."""
     marker = folder / "stage.json"
     try:
         record = json.loads(marker.read_text(encoding="utf-8")) if marker.is_file() else None
@@ -173,7 +180,7 @@ def stage_done(folder: Path, key: str, stage: str, views: int) -> bool:
     if not (isinstance(record, dict) and record.get("key") == key):
         return False
     paths = [folder / name for name in stage_outputs(stage, views)]
-    return all(p.is_file() for p in paths) and all(_readable(p) for p in paths if p.suffix == ".json")
+    return all(p.is_file() for p in paths) and all(_readable(p) for p in paths if p.suffix in (".json", ".npz"))
 
 
 def gallery(scene: Scene, design, printer: Printer, out: Path, *, spp: int) -> list[Path]:
