@@ -272,6 +272,7 @@ def test_resume_with_more_iterations_extends_a_finished_run(tmp_path, monkeypatc
     finetune(longer, design, printer, tmp_path / "whole", progress=False)
     out = tmp_path / "extended"
     first = finetune(sc, design, printer, out, progress=False)
+    before_written = (out / "before" / "check.json").stat().st_mtime_ns
     steps = []
     step = DifferentiableScene.step
     monkeypatch.setattr(DifferentiableScene, "step", lambda self, *a, **k: steps.append(1) or step(self, *a, **k))
@@ -280,7 +281,8 @@ def test_resume_with_more_iterations_extends_a_finished_run(tmp_path, monkeypatc
     assert len(json.loads((out / "history.json").read_text())["loss"]) == 7
     np.testing.assert_allclose(load(out / "design.npz").colors, load(tmp_path / "whole" / "design.npz").colors,
                                atol=1e-5)  # LLVM renders repeat to about 1e-7
-    assert result["views"][0]["before"] == first["views"][0]["before"]  # the before check is reused
+    assert result["views"][0]["before"] == first["views"][0]["before"]
+    assert (out / "before" / "check.json").stat().st_mtime_ns == before_written  # the before check is reused
 
 
 def test_resume_refuses_a_damaged_checkpoint_or_before_check_of_this_run(tmp_path, capsys):

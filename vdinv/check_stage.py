@@ -49,7 +49,7 @@ from vdinv.errors import InputError
 from vdinv.io import read_json, withdraw, write_json
 from vdinv.predict_stage import check_fits, object_masks
 from vdinv.printers import Printer
-from vdinv.scenes import CheckSpec, Scene
+from vdinv.scenes import CheckSpec, DesignSpec, FinetuneSpec, Scene
 from vdinv.shading import SkyShading, lit_faces
 from vdinv.steps import Step
 
@@ -105,9 +105,11 @@ def read_check(path: Path, *, white_levels: bool = False) -> dict | None:
 
 
 def check_key(scene: Scene, design: Design, printer: Printer, settings: CheckSpec) -> str:
-    """A hash of everything that determines a check's results: the scene, the design, the printer,
-    the check's settings and the code (a fine-tuning reuses a before check only of its own key)."""
-    return digest(scene.identity(), design.digest(), printer, settings, __version__, source_digest())
+    """A hash of everything that determines a check's results: the scene but for how its design is
+    made and fine-tuned (its ``[design]`` and ``[finetune]`` tables), the design, the printer, the
+    check's settings and the code (a fine-tuning reuses a before check only of its own key)."""
+    rendered = replace(scene, design=DesignSpec(), finetune=FinetuneSpec())
+    return digest(rendered.identity(), design.digest(), printer, settings, __version__, source_digest())
 
 
 def settings_for(scene: Scene, *, tier: str | None = None, spp: int | None = None) -> CheckSpec:
