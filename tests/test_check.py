@@ -120,3 +120,13 @@ def test_white_normalisation_makes_a_white_diffuser_one(tmp_path, lighting):
         check(scene, design, load_printer("ideal"), settings, out, progress=False)
         render = read_exr(out / "views" / "view_0_render.exr")
         np.testing.assert_allclose(render.mean(axis=(0, 1)), value, rtol=0.02)
+
+
+def test_a_check_into_a_folder_another_check_writes_is_refused(tmp_path, flat, capsys):
+    from vdinv.io import folder_lock
+
+    out = tmp_path / "out"
+    with folder_lock(out, "vdinv check"):  # as a check in another process holds it
+        assert main(["check", str(flat), str(_scene(tmp_path, GREY)), "--printer", "ideal", "--out", str(out)]) == 2
+    assert f"{out}: another vdinv check is writing into this folder now" in capsys.readouterr().err
+    assert not (out / "check.json").exists() and not (out / "views").exists()

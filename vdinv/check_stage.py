@@ -46,7 +46,7 @@ from vdinv.gloss import glossy_faces
 from vdinv.heightfield import Canvas, render_view
 from vdinv.imaging import write_exr, write_png, write_view
 from vdinv.errors import InputError
-from vdinv.io import read_json, withdraw, write_json
+from vdinv.io import folder_lock, read_json, withdraw, write_json
 from vdinv.predict_stage import check_fits, object_masks
 from vdinv.printers import Printer
 from vdinv.scenes import CheckSpec, DesignSpec, FinetuneSpec, Scene
@@ -188,39 +188,43 @@ def check(scene: Scene, design: Design, printer: Printer, settings: CheckSpec, o
     check_fits(design, scene)
     targets = scene.targets()
     obj = printed_object(design, printer, settings.tier)  # refuses unprintable designs before any output
-    withdraw(out / "check.json", *(f"views/view_*_{kind}.*" for kind in CHECK_IMAGES))
     started = time.perf_counter()
-    mi = mitsuba()
-    mi_scene = mi.load_dict(object_dict(obj, scene, printer, spp=settings.spp))
-    white_scene = mi.load_dict(white_reference_dict(scene, settings.tier, reach(scene, float(obj.heights.max()),
-                                                                                printer.base_thickness_mm),
-                                                    spp=settings.spp))
     colors, shading = analytic_colors(obj, scene, printer)
-    analytic, masks = analytic_images(scene, obj.heights, colors, printer, shading)
-    background = np.asarray(scene.render.background)
-    with tqdm(total=2 * len(scene.views) * passes(settings.spp), desc=f"check {scene.name} ({settings.tier})",
-              unit="pass", disable=not progress) as bar:
-        views = []
-        for i, (target, mask) in enumerate(zip(targets, masks)):
-            t0 = time.perf_counter()
-            white = white_level(mitsuba_view(white_scene, i, settings.spp, settings.seed, on_pass=lambda: bar.update(1)),
-                                mask, f"views[{i}]")
-            render = normalised(mitsuba_view(mi_scene, i, settings.spp, settings.seed, on_pass=lambda: bar.update(1)),
-                                white, background, f"views[{i}]")
-            meta = {"scene": scene.name, "view": i, "spp": settings.spp, "variant": mi.variant(), "seed": settings.seed,
-                    "tier": settings.tier, "printer": printer.name}
-            gamut_target = gamut_map(target, printer.primaries)
-            write_view(out / "views" / f"view_{i}_render", render, meta)
-            write_view(out / "views" / f"view_{i}_analytic", analytic[i], meta)
-            write_view(out / "views" / f"view_{i}_target_gamut", gamut_target, meta)
-            record = _view_record(i, target, gamut_target, analytic[i], render, mask, settings, out, meta)
-            record["white_level"] = [float(v) for v in white]
-            record["seconds"] = time.perf_counter() - t0
-            views.append(record)
-    result = {"views": views, "pass": all(v["pass"] for v in views), "tier": settings.tier, "spp": settings.spp,
-              "seed": settings.seed, "printer": printer.name, "variant": mi.variant(),
-              "thresholds": {"max_mean_delta_e": settings.max_mean_delta_e,
-                             "max_p95_delta_e": settings.max_p95_delta_e},
-              "seconds": time.perf_counter() - started, "key": check_key(scene, design, printer, settings)}
-    write_json(out / "check.json", result)
-    return result
+    analytic, masks = analytic_images(scene, obj.heights, colors, printer, shading)  # (a view that sees nothing)
+    with folder_lock(out, "vdinv check"):  # two checks at once would mix their files
+        withdraw(out / "check.json", *(f"views/view_*_{kind}.*" for kind in CHECK_IMAGES))
+        mi = mitsuba()
+        mi_scene = mi.load_dict(object_dict(obj, scene, printer, spp=settings.spp))
+        white_scene = mi.load_dict(white_reference_dict(scene, settings.tier, reach(scene, float(obj.heights.max()),
+                                                                                    printer.base_thickness_mm),
+                                                        spp=settings.spp))
+        background = np.asarray(scene.render.background)
+        with tqdm(total=2 * len(scene.views) * passes(settings.spp), desc=f"check {scene.name} ({settings.tier})",
+                  unit="pass", disable=not progress) as bar:
+            def tick() -> None:
+                bar.update(1)
+
+            views = []
+            for i, (target, mask) in enumerate(zip(targets, masks)):
+                t0 = time.perf_counter()
+                white = white_level(mitsuba_view(white_scene, i, settings.spp, settings.seed, on_pass=tick), mask,
+                                    f"views[{i}]")
+                render = normalised(mitsuba_view(mi_scene, i, settings.spp, settings.seed, on_pass=tick), white,
+                                    background, f"views[{i}]")
+                meta = {"scene": scene.name, "view": i, "spp": settings.spp, "variant": mi.variant(),
+                        "seed": settings.seed, "tier": settings.tier, "printer": printer.name}
+                gamut_target = gamut_map(target, printer.primaries)
+                write_view(out / "views" / f"view_{i}_render", render, meta)
+                write_view(out / "views" / f"view_{i}_analytic", analytic[i], meta)
+                write_view(out / "views" / f"view_{i}_target_gamut", gamut_target, meta)
+                record = _view_record(i, target, gamut_target, analytic[i], render, mask, settings, out, meta)
+                record["white_level"] = [float(v) for v in white]
+                record["seconds"] = time.perf_counter() - t0
+                views.append(record)
+        result = {"views": views, "pass": all(v["pass"] for v in views), "tier": settings.tier, "spp": settings.spp,
+                  "seed": settings.seed, "printer": printer.name, "variant": mi.variant(),
+                  "thresholds": {"max_mean_delta_e": settings.max_mean_delta_e,
+                                 "max_p95_delta_e": settings.max_p95_delta_e},
+                  "seconds": time.perf_counter() - started, "key": check_key(scene, design, printer, settings)}
+        write_json(out / "check.json", result)
+        return result
