@@ -158,6 +158,21 @@ def test_the_box_half_width_is_the_pixels_spread_where_its_rays_cross_a_wall(pro
     assert checked > 100
 
 
+@pytest.mark.parametrize("along_mm", [-1500.0, 1200.0, 5e4])
+def test_an_orthographic_image_does_not_depend_on_where_its_target_lies_along_the_line_of_sight(along_mm):
+    """target_mm moved along the view's forward direction, even far beyond the grid (the rays
+    used to start past it and see only the background), gives the same image."""
+    from vdinv.cameras import frame
+
+    heights, colors = design(2)
+    v = view("orthographic", 30, 45)
+    moved = replace(v, target_mm=tuple(np.asarray(TARGET) + along_mm * frame(v, (NX * PITCH, NY * PITCH)).forward))
+    for step in (Step(name="hard"), Step(name="box")):
+        image = render_view(heights, colors, v, CANVAS, step)
+        np.testing.assert_allclose(render_view(heights, colors, moved, CANVAS, step), image, atol=1e-9)
+    assert np.abs(image - np.asarray(CANVAS.background)).max(-1).mean() > 0.1  # the bars are in view
+
+
 def test_rays_off_the_grid_see_the_background_and_the_base_side_is_seen():
     heights, colors = design(1)
     v = View(azimuth_deg=0, elevation_deg=10, projection="orthographic", resolution=(64, 64), extent_mm=30.0)

@@ -146,9 +146,11 @@ def rays(view: View, grid_size_mm: tuple[float, float], *, lateral_samples: int 
     if view.projection == "orthographic":
         # far enough back that the origins stand above every breakpoint a box step reaches: a pixel's
         # height, measured as a height on a wall, is its size over cos(el), and grows without bound
-        # towards 90 degrees (straight down, within STRAIGHT_DOWN_DEG, has no box step)
+        # towards 90 degrees (straight down, within STRAIGHT_DOWN_DEG, has no box step); and by as much
+        # again as the look-at point lies from the grid (a target_mm along the line of sight moves nothing)
         steep = max(math.cos(math.radians(view.elevation_deg)), math.cos(math.radians(90.0 - STRAIGHT_DOWN_DEG)))
-        back = 4.0 * (view.extent_mm * max(1.0, h / w) + sum(grid_size_mm)) + 1e3 + 4.0 * size / steep
+        back = (4.0 * (view.extent_mm * max(1.0, h / w) + sum(grid_size_mm)) + 1e3 + 4.0 * size / steep
+                + float(np.linalg.norm(f.target - grid_centre(grid_size_mm))))
         origins = f.target + sx[:, None] * f.right + sy[:, None] * f.up - back * f.forward
         directions = np.broadcast_to(f.forward, origins.shape).copy()
     else:
