@@ -114,6 +114,28 @@ def test_box_mode_matches_supersampled_reference(projection, azimuth, elevation,
     assert np.abs(image - reference(heights, colors, v, 8, 8, canvas=canvas)).mean() <= 2e-3
 
 
+@pytest.mark.parametrize("eye_z", [1.0 + 1e-6, 1.001, 1.01])
+def test_box_mode_near_an_eye_takes_each_breakpoint_at_its_own_width(eye_z):
+    """An eye just above the top of the bar in front of it: a pixel's rays spread little there and
+    much further on, so the share of them that clears a breakpoint must be taken with the spread
+    where that breakpoint lies (the running step used to be re-evaluated with each later crossing's
+    spread: half of every sky pixel showed a wall of no height, a mean absolute error of 0.12)."""
+    rng = np.random.default_rng(1)
+    heights = rng.uniform(0.0, 0.6, (6, 8))
+    heights[:, 0] = 1.0
+    colors = rng.uniform(0, 1, (6, 8, 5, 3))
+    colors[:, :, 1] = (1.0, 0.0, 0.0)  # every -x wall red, those of no height too
+    el = 10.0
+    v = View(azimuth_deg=0.0, elevation_deg=el, projection="perspective", resolution=(16, 16), distance_mm=1.0,
+             fov_deg=90.0, target_mm=(0.2 + np.cos(np.radians(el)), 1.5, eye_z - np.sin(np.radians(el))))
+    grid = (8 * PITCH, 6 * PITCH)
+    b = rays(v, grid, lateral_samples=8, vertical_samples=64)
+    ref = cast(heights, colors, PITCH, b.origins, b.directions, WALLS.base_color, WALLS.base_depth_mm,
+               WALLS.background, WALLS.plate_sides).reshape(16, 16, 512, 3).mean(axis=2)
+    image = render_view(heights, colors, v, WALLS, Step(name="box"), lateral_samples=8)
+    assert np.abs(image - ref).mean() <= 1e-3
+
+
 def test_coarse_wide_angle_perspective_pixels_take_more_box_rows():
     """16 x 12 pixels over a 120-degree field of view: a pixel spans 12.4 degrees at the image's
     centre, and the first-order box over 4 sub-rows had a mean absolute error of 3.7e-3 against

@@ -25,7 +25,10 @@ enters, as the printed mesh does. ``S`` is the step of
   passes above ``b``, where ``w`` is half that extent measured as a height at the breakpoint.
   Orthographic rays of one image column share their cells and differ by a pure height offset, so
   this is exact along the column; for perspective rays ``w`` is the first-order spread of the
-  pixel's rays where they cross the cell wall. Lateral sub-samples average across each pixel's width.
+  pixel's rays where they cross the cell wall, which grows along the ray, so the share of them that
+  clears every breakpoint so far is ``S`` of the largest ``b / w``, each breakpoint with the ``w``
+  where it lies, and the running breakpoint is the one of that largest ratio (entry margins ``nu``
+  included, with per-bar colours too). Lateral sub-samples average across each pixel's width.
 
 Summed by parts, that is ``sum_k (S(b_{k-1}) - S(b_k)) L_k``, taking ``S = 1`` below ``L_0`` and
 ``S = 0`` above the last level: a level counts only where the steps on either side of it differ,
@@ -100,6 +103,18 @@ def _half_width(t, axis, d0, d1, d2, up, persp, half_ds):
     if axis < 0:
         return half_ds * scale * abs(up[2])
     return half_ds * scale * abs(up[2] - up[axis] * d2 / (d0 if axis == 0 else d1))
+
+
+@nb.njit(cache=True, inline="always")
+def _beyond(b, w, running, w_run):
+    """For the ``box`` step: whether breakpoint ``b`` (mm), crossed where the pixel's rays spread by
+    the half-width ``w`` (mm), lies beyond the running breakpoint ``running`` (half-width
+    ``w_run``). To first order the ray at offset ``delta`` in [-1, 1] of the pixel passes above
+    ``b`` iff ``delta w > b``, so the share of the pixel's rays that clear every breakpoint so far is
+    ``S`` of the largest ``b / w``, each breakpoint taken with the width where it lies."""
+    if running == -np.inf:
+        return b > running
+    return b * w_run > running * w
 
 
 @nb.njit(cache=True)
@@ -227,9 +242,10 @@ def _trace(origins, directions, r, up, persp, half_ds, h, levels, per_face, pitc
     tmax_x = ((ix + (1 if d0 > 0.0 else 0)) * pitch - o0) * inv0 if d0 != 0.0 else inf
     tmax_y = ((iy + (1 if d1 > 0.0 else 0)) * pitch - o1) * inv1 if d1 != 0.0 else inf
     tdx, tdy = pitch * abs(inv0), pitch * abs(inv1)
+    box = mode == 2
     if mid:
         # every breakpoint so far is cleared: the ray is over the top of its first cell
-        running, arg = -inf, none
+        running, arg, w_run = -inf, none, 1.0
         s, ds, s_prev = 1.0, 0.0, 1.0
         prev = (iy * nx + ix) * nf
     else:
@@ -246,6 +262,7 @@ def _trace(origins, directions, r, up, persp, half_ds, h, levels, per_face, pitc
         if s == 0.0 and ds == 0.0:
             return
         s, ds = _step(running, half, mode, tau)
+        w_run = half
         s_prev = _cross(side, prev, s_prev, s, ds, none, weight, levels, grad, nc, pixels, p, grad_h,
                         grad_faces, record, tape)
     t_in, axis_in = t_start, ax_in
@@ -253,14 +270,22 @@ def _trace(origins, directions, r, up, persp, half_ds, h, levels, per_face, pitc
     while True:
         cell = iy * nx + ix
         hc = h[iy, ix]
-        if per_face and not mid:
+        if (per_face or box) and not mid:
             nu = hc - (o2 + t_in * d2)
-            near, src = (nu, cell) if nu >= running else (running, arg)
-            if near != running or mode == 2:  # a hidden near corner repeats the running max's step
-                s, ds = _step(near, _half_width(t_in, axis_in, d0, d1, d2, up, persp, half_ds), mode, tau)
-            s_prev = _cross(prev, cell * nf, s_prev, s, ds, src, weight, levels, grad, nc, pixels, p,
-                            grad_h, grad_faces, record, tape)
-            prev = cell * nf
+            if box:  # the near corner joins the running breakpoint where it is beyond it (see _beyond)
+                w_nu = _half_width(t_in, axis_in, d0, d1, d2, up, persp, half_ds)
+                if _beyond(nu, w_nu, running, w_run):
+                    running, arg, w_run = nu, cell, w_nu
+                    s, ds = _step(running, w_run, mode, tau)
+                near, src = running, arg
+            else:  # (the hard and logistic steps take no half-width)
+                near, src = (nu, cell) if nu >= running else (running, arg)
+                if near != running:  # a hidden near corner repeats the running max's step
+                    s, ds = _step(near, 1.0, mode, tau)
+            if per_face:
+                s_prev = _cross(prev, cell * nf, s_prev, s, ds, src, weight, levels, grad, nc, pixels, p,
+                                grad_h, grad_faces, record, tape)
+                prev = cell * nf
         mid = False
         if tmax_x < tmax_y:
             t_out, axis_out = tmax_x, 0
@@ -278,11 +303,15 @@ def _trace(origins, directions, r, up, persp, half_ds, h, levels, per_face, pitc
         # or for a rising ray where it enters it
         t_low, axis_low = (t_out, axis_out) if d2 <= 0.0 else (t_in, axis_in)
         theta = hc - (o2 + t_low * d2) if t_out < inf else (-inf if d2 > 0.0 else inf)  # straight up or down
-        if theta > running or mode == 2 or near != running:
+        if box:
+            w_theta = _half_width(t_low, axis_low, d0, d1, d2, up, persp, half_ds) if t_out < inf else 1.0
+            if _beyond(theta, w_theta, running, w_run):
+                running, arg, w_run = theta, cell, w_theta
+                s, ds = _step(running, w_run, mode, tau)
+        elif theta > running or near != running:
             if theta > running:
                 running, arg = theta, cell
-            half = _half_width(t_low, axis_low, d0, d1, d2, up, persp, half_ds) if t_out < inf else 1.0
-            s, ds = _step(running, half, mode, tau)
+            s, ds = _step(running, 1.0, mode, tau)
         near = running
         s_prev = _cross(prev, nxt, s_prev, s, ds, arg, weight, levels, grad, nc, pixels, p, grad_h,
                         grad_faces, record, tape)
