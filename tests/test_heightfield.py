@@ -195,6 +195,15 @@ def test_an_orthographic_image_does_not_depend_on_where_its_target_lies_along_th
     assert np.abs(image - np.asarray(CANVAS.background)).max(-1).mean() > 0.1  # the bars are in view
 
 
+def test_a_box_step_without_lateral_samples_is_refused():
+    from vdinv.errors import InputError
+
+    heights, colors = design(2)
+    for bad in (0, -1, 2.5):
+        with pytest.raises(InputError, match="^lateral_samples: "):
+            render_view(heights, colors, view("orthographic", 30, 45), CANVAS, Step(name="box"), lateral_samples=bad)
+
+
 def test_rays_off_the_grid_see_the_background_and_the_base_side_is_seen():
     heights, colors = design(1)
     v = View(azimuth_deg=0, elevation_deg=10, projection="orthographic", resolution=(64, 64), extent_mm=30.0)

@@ -60,7 +60,7 @@ import numpy as np
 
 from vdinv.allocator import retain_freed_memory
 from vdinv.cameras import STRAIGHT_DOWN_DEG, RayBundle, View, rays
-from vdinv.errors import check_choice
+from vdinv.errors import check_choice, check_number
 from vdinv.jit_cache import compile_once
 from vdinv.losses import LOSSES, loss_matrix, pixel_loss, view_scales
 from vdinv.steps import LOGISTIC_WINDOW, Step
@@ -519,6 +519,7 @@ def eye_obstruction(heights: np.ndarray, eye: np.ndarray, pitch_mm: float) -> st
 def _arguments(heights, levels, view, canvas, step, lateral_samples):
     """The leading arguments of both kernels, and the step mode their variant takes."""
     ny, nx = heights.shape
+    check_number("lateral_samples", lateral_samples, 1, integer=True)  # none would render nothing, silently
     prep = _prepare(view, (nx * canvas.pitch_mm, ny * canvas.pitch_mm), step, lateral_samples)
     b = prep.bundle
     reason = eye_obstruction(heights, b.origins[0], canvas.pitch_mm) if b.perspective else None
