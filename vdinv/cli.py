@@ -401,9 +401,9 @@ def _after_interrupt(args: argparse.Namespace) -> str:
         return f"rerun it with --out {shlex.quote(str(args.chosen_out))} to resume"
     if hasattr(args, "resume"):
         checkpoint = getattr(args, "checkpoint", None)
+        now = None if checkpoint is None else _stamp(checkpoint)
         # a checkpoint this run saved, or the one it resumed from; not another run's left in --out
-        if checkpoint is not None and _stamp(checkpoint) is not None and \
-                (args.resume or _stamp(checkpoint) != args.checkpoint_stamp):
+        if now is not None and (args.resume or now != args.checkpoint_stamp):
             return "rerun it with --resume to continue from its last checkpoint"
         return "it stopped before its first checkpoint: rerun the same command to start again"
     if args.command in RESUMED_BY_RERUN:
