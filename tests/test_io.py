@@ -46,6 +46,32 @@ def test_a_rename_that_fails_puts_back_the_files_the_set_replaced(tmp_path, monk
     assert {p.name: p.read_text() for p in tmp_path.iterdir()} == {"a.txt": "new a", "b.txt": "old b"}
 
 
+def test_each_file_reaches_the_disk_before_its_rename_and_the_folder_after_the_set(tmp_path, monkeypatch):
+    """The order of ``fsync`` and ``os.replace`` calls: each temporary file is synced while it is
+    still temporary (it holds the written data then), and the folder once the set is renamed."""
+    events = []
+    sync, rename = os.fsync, os.replace
+
+    def recorded_sync(fd):
+        target = Path(os.readlink(f"/proc/self/fd/{fd}"))
+        events.append(("sync", target.name if target != tmp_path else "<folder>", target.is_file() and target.read_text()))
+        return sync(fd)
+
+    def recorded_rename(src, dst):
+        events.append(("rename", Path(dst).name, None))
+        return rename(src, dst)
+
+    monkeypatch.setattr(os, "fsync", recorded_sync)
+    monkeypatch.setattr(os, "replace", recorded_rename)
+    with file_set() as stage:
+        stage(tmp_path / "a.txt", lambda p: p.write_text("a"))
+        stage(tmp_path / "b.txt", lambda p: p.write_text("b"))
+    kinds = [(kind, name if kind == "rename" or name == "<folder>" else name.split(".")[1], data)
+             for kind, name, data in events]
+    assert kinds == [("sync", "a", "a"), ("sync", "b", "b"), ("rename", "a.txt", None), ("rename", "b.txt", None),
+                     ("sync", "<folder>", False)]
+
+
 def test_a_killed_writers_temporary_file_goes_with_the_next_write_of_that_file(tmp_path):
     """A writer killed mid-write (SIGKILL: no cleanup runs) leaves ``.name.<host>-<pid>.*``; the
     next write of the file removes it once that process is gone. A live writer's file, another

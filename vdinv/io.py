@@ -1,6 +1,9 @@
 """Atomic file output: every file appears whole or not at all, and a folder's summary file (its
 ``metrics.json``, ``check.json``, ``finetune.json``) is removed before the folder's other files are
-rewritten and written last, so that a folder with a summary holds the files of one run only."""
+rewritten and written last, so that a folder with a summary holds the files of one run only.
+Each file's data reaches the disk before its rename, and the rename before the set returns
+(``fsync`` of the file, then of its folder), so that a power cut leaves the previous file or the
+new one, never an empty one under the new name."""
 
 from __future__ import annotations
 
@@ -45,6 +48,7 @@ def file_set() -> Iterator[Callable[[str | Path, Callable[[Path], None]], Path]]
         staged.append((tmp, path))
         write(tmp)
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file ordinary permissions
+        _sync(tmp)
         return path
 
     try:
@@ -53,9 +57,27 @@ def file_set() -> Iterator[Callable[[str | Path, Callable[[Path], None]], Path]]
             if path.is_dir():
                 raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(path))
         _replace_all(staged)
+        for folder in dict.fromkeys(path.parent for _, path in staged):
+            _sync(folder)
     finally:
         for tmp, _ in staged:
             tmp.unlink(missing_ok=True)
+
+
+def _sync(path: Path) -> None:
+    """Flush a file's data, or a folder's entries, to the disk (``fsync``). File systems and
+    platforms that cannot sync a folder (Windows opens none) skip it."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0) * path.is_dir())
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError as err:
+        if err.errno not in (errno.EINVAL, errno.ENOTSUP, errno.EBADF):  # cannot be synced here: nothing lost
+            raise
+    finally:
+        os.close(fd)
 
 
 def _temporary(path: Path) -> Path:
