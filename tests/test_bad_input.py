@@ -369,7 +369,9 @@ def test_an_npz_whose_members_are_not_arrays(files, capsys):
 
 
 @pytest.mark.parametrize("edit, message", [
-    (("max_height_mm = 200.0", "max_height_mm = 1000.0"), "max_height_mm: 1000.0 is outside the valid range [0.014, 200]"),
+    (("max_height_mm = 198.992", "max_height_mm = 199.0"),
+     "max_height_mm: 199 mm is outside the valid range [0.014, 198.992] mm: from one layer to the build volume's "
+     "height less the base plate (200 - 1.008 mm), which the bars stand on"),
     (("min_feature_mm = 0.1", "min_feature_mm = 0.001"), "min_feature_mm: 0.001 is outside the valid range [0.0423, "),
     (("base_thickness_mm = 1.008", "base_thickness_mm = 500.0"), "base_thickness_mm: 500.0 is outside the valid range (0, "),
     (("base_thickness_mm = 1.008", "base_thickness_mm = 1.0"),

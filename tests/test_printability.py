@@ -5,6 +5,7 @@ import pytest
 
 from vdinv.cli import main
 from vdinv.designs import Design, save
+from vdinv.errors import InputError
 from vdinv.printability import check, printed_heights, snap_heights
 from vdinv.printers import load_printer
 
@@ -34,10 +35,10 @@ def test_snapped_bars_stay_within_the_printer_height_and_the_volume_counts_them_
     mesh = printable_mesh(tall, printer)
     assert np.ptp(mesh.vertices[:, 2]) == pytest.approx(9.9 + 0.9)
     np.testing.assert_allclose(snap_heights(np.array([10.1, 10.2, 9.0]), 0.3, 10.1), [9.9, 10.2, 9.0])
-    taller = replace(printer, build_volume_mm=(490.0, 390.0, 10.5))  # 9.9 mm of bars on the 0.9 mm plate: too tall
-    assert [f.check for f in check(tall, taller) if f.fatal] == ["build volume"]
-    barely = replace(printer, build_volume_mm=(490.0, 390.0, 10.796))  # 4 microns short: the message shows them
-    assert check(tall, barely)[0].message == "2.000 x 2.000 x 10.800 mm in 490 x 390 x 10.796 mm: does not fit"
+    with pytest.raises(InputError, match=r"max_height_mm: 10.1 mm is outside the valid range \[0.3, 9.6\] mm"):
+        replace(printer, build_volume_mm=(490.0, 390.0, 10.5))  # 10.1 mm of bars on the 0.9 mm plate: too tall
+    barely = replace(printer, build_volume_mm=(1.996, 390.0, 11.1))  # 4 microns short: the message shows them
+    assert check(tall, barely)[0].message == "2.000 x 2.000 x 10.800 mm in 1.996 x 390 x 11.1 mm: does not fit"
     # a lower limit of the caller's (fine-tuning keeps the scene's) holds too: 2 mm bars round to 2.1, print at 1.8
     np.testing.assert_allclose(printed_heights(np.array([2.0, 1.0]), printer, max_mm=2.0), [1.8, 0.9])
 

@@ -4,9 +4,12 @@ import dataclasses
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
+from vdinv import printability
 from vdinv.cli import main
+from vdinv.designs import MAX_HEIGHT_MM, Design
 from vdinv.errors import InputError
 from vdinv.printers import Printer, load_printer, shipped_printers
 
@@ -70,6 +73,21 @@ def test_unknown_printer_and_bad_profiles(tmp_path):
         load_printer(str(path))
     path.write_text(text)  # the shipped profile under another path is the shipped profile
     assert load_printer(str(path)) == load_printer("fdm-4color")
+
+
+@pytest.mark.parametrize("name", shipped_printers())
+def test_a_bar_of_the_profiles_maximum_height_fits_the_build_volume_on_its_plate(name):
+    """The bars stand on the base plate, so a profile's height limit leaves the plate its room: a
+    design of the tallest bars passes both the height and the build-volume checks, and a profile
+    whose limit is the whole build height is refused, naming the key and the range."""
+    printer = load_printer(name)
+    tallest = min(printer.max_height_mm, MAX_HEIGHT_MM)  # (the ideal printer's limit is beyond any design's)
+    design = Design(np.full((2, 2), tallest), np.full((2, 2, 3), 0.5), max(printer.min_feature_mm, 1.0))
+    findings = {f.check: f for f in printability.check(design, printer, gamut=False)}
+    assert not findings["height"].fatal and not findings["build volume"].fatal, findings
+    with pytest.raises(InputError, match=r"^max_height_mm: .* is outside the valid range \[.*\] mm: from one layer "
+                                         r"to the build volume's height less the base plate"):
+        dataclasses.replace(printer, max_height_mm=float(printer.build_volume_mm[2]))
 
 
 def test_an_error_in_a_shipped_profile_names_its_file(tmp_path, monkeypatch):

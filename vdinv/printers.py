@@ -75,8 +75,12 @@ class Printer:
         if min(self.build_volume_mm[:2]) < self.min_feature_mm:
             raise InputError("build_volume_mm", f"{self.build_volume_mm[0]:g} x {self.build_volume_mm[1]:g} mm across "
                                                 f"is less than min_feature_mm ({self.min_feature_mm:g} mm): no bar fits")
-        check_number("max_height_mm", self.max_height_mm, self.layer_height_mm, build_z)  # one layer to the volume
         check_number("base_thickness_mm", self.base_thickness_mm, 0.0, build_z - self.layer_height_mm, lo_open=True)
+        if not self.layer_height_mm <= self.max_height_mm <= build_z - self.base_thickness_mm:  # (a number: above)
+            raise InputError("max_height_mm", f"{self.max_height_mm:g} mm is outside the valid range "
+                                              f"[{self.layer_height_mm:g}, {build_z - self.base_thickness_mm:g}] mm: "
+                                              "from one layer to the build volume's height less the base plate "
+                                              f"({build_z:g} - {self.base_thickness_mm:g} mm), which the bars stand on")
         layers = self.base_thickness_mm / self.layer_height_mm if self.layer_height_mm > 0 else 0.0
         if abs(layers - round(layers)) > 1e-6 * max(layers, 1.0):  # heights snap to layers from the plate's top
             below, above = (max(math.floor(layers), 1) * self.layer_height_mm, math.ceil(layers) * self.layer_height_mm)
