@@ -17,6 +17,7 @@ import pytest
 from PIL import Image
 
 import vdinv.sweep as sweep_module
+from vdinv.design_stage import run_key
 from vdinv.errors import InputError
 from vdinv.imaging import read_exr
 from vdinv.printers import load_printer
@@ -253,6 +254,18 @@ def test_a_job_id_follows_the_bytes_of_its_target_images(tmp_path):
     first = load_scene(path).identity()
     (tmp_path / "mine.toml").write_text(profile.replace("black = [0.0, 0.0, 0.0]", "black = [0.02, 0.02, 0.02]"))
     assert load_scene(path).identity() != first  # the gamut mode's palette edited in place
+
+
+def test_what_changes_no_result_keeps_a_runs_key(tmp_path):
+    """The description and the checkpoints' spacing are not in a scene's identity (so a design
+    run's or a sweep job's key keeps its checkpoints); a setting that changes a result is."""
+    path = write_scene(tmp_path, "keyed", "color = [0.2, 0.5, 0.9]")
+    scene = load_scene(path)
+    same = replace(scene, description="another description", design=replace(scene.design, checkpoint_every=7),
+                   finetune=replace(scene.finetune, checkpoint_every=3))
+    assert same.identity() == scene.identity()
+    assert run_key(same, same.design.settings()) == run_key(scene, scene.design.settings())
+    assert replace(scene, design=replace(scene.design, seed=scene.design.seed + 1)).identity() != scene.identity()
 
 
 def test_scheduler_and_workers_options():

@@ -407,14 +407,18 @@ class Scene:
         """What a run's key hashes of the scene: its settings, wherever its file is (``base_dir``
         left out), the bytes of every target image it reads (by SHA-256; a missing image as
         ``None``) and the contents of the gamut mode's printer profile, so that a file edited in
-        place makes a new scene."""
+        place makes a new scene. What changes no result is left out too: the ``description`` and
+        how often the design and fine-tuning save checkpoints (a resume ends as an uninterrupted
+        run does), so that editing them keeps a run's checkpoints and finished stages."""
         images = {}
         for v in self.views:
             if v.target.image is not None:
                 path = Path(self.base_dir) / v.target.image
                 images[v.target.image] = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
         printer = self.design.printer_profile()
-        return {"scene": to_mapping(replace(self, base_dir=".", source="")), "images": images,
+        results = replace(self, base_dir=".", source="", description="",
+                          design=replace(self.design, checkpoint_every=1), finetune=replace(self.finetune, checkpoint_every=1))
+        return {"scene": to_mapping(results), "images": images,
                 "design_printer": None if printer is None else to_mapping(printer)}
 
     def targets(self) -> tuple[np.ndarray, ...]:
