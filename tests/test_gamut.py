@@ -5,6 +5,7 @@ import itertools
 import math
 
 import numpy as np
+import pytest
 
 from vdinv.colorimetry import delta_e_2000, linear_rgb_to_lab
 from vdinv.gamut import MAX_SAMPLES, distance_to_gamut, gamut_map, gamut_samples, lattice_weights, nearest_printable
@@ -66,6 +67,34 @@ def test_printable_colours_are_kept_and_others_mapped_close_in_hue():
     assert gap.max() <= 10.0
     # no worse in CIEDE2000 than the nearest mix in linear RGB
     assert np.all(delta_e_2000(outside, mapped) <= delta_e_2000(outside, nearest_printable(outside, CMYKW)) + 1e-6)
+
+
+def test_the_hue_preserving_map_takes_the_least_ciede2000_of_every_mix_within_the_window():
+    """Against every sample by brute force, on the filament palette (few mixes near a saturated
+    hue) and the inks: a colour with samples within 10 degrees of its hue goes to their least
+    CIEDE2000 mix, one without (or a near-grey) to the least of any hue. The review's colours
+    mapped 5.9 and 6.8 above the least when the search took only the 64 mixes nearest in CIELAB."""
+    rng = np.random.default_rng(11)
+    for palette in (load_printer("fdm-4color").primaries, CMYKW):
+        colours = np.concatenate([rng.uniform(0, 1, (40, 3)) ** 2, [[0.9, 0.1, 0.9], [0.623, 0.498, 0.037],
+                                                                    [0.4, 0.42, 0.41]]])
+        samples = gamut_samples(palette)
+        lab_c, lab_s = linear_rgb_to_lab(colours), linear_rgb_to_lab(samples)
+        hue_s = np.degrees(np.arctan2(lab_s[:, 2], lab_s[:, 1]))
+        mapped = gamut_map(colours, palette)
+        inside = np.linalg.norm(nearest_printable(colours, palette) - colours, axis=1) < 1e-4
+        windows = 0
+        for c, lab, got, kept in zip(colours, lab_c, mapped, inside, strict=True):
+            if kept:
+                np.testing.assert_array_equal(got, c)
+                continue
+            gap = np.abs((hue_s - np.degrees(np.arctan2(lab[2], lab[1])) + 180) % 360 - 180)
+            window = (gap <= 10.0) if np.hypot(lab[1], lab[2]) >= 5.0 else np.zeros(len(samples), bool)
+            among = samples[window] if window.any() else samples
+            least = delta_e_2000(np.broadcast_to(c, among.shape), among).min()
+            assert delta_e_2000(c, got) == pytest.approx(least, rel=1e-9, abs=1e-9)
+            windows += bool(window.any())
+        assert 5 <= windows < len(colours)  # both kinds of colour were mapped
 
 
 def test_images_keep_their_shape():

@@ -1,7 +1,7 @@
 """A printer's colour gamut: the convex mixes of its palette (linear RGB), and mapping colours into it.
 
 Mixing is modelled as linear in reflectance (a halftone of primaries), so the gamut is the convex
-hull of the palette in linear RGB. Two mappings:
+hull of the palette in linear RGB. Two mappings and a distance:
 
 - :func:`nearest_printable`: the nearest mix in linear RGB (non-negative least squares);
 - :func:`gamut_map`: hue-preserving minimum-CIEDE2000 clipping in CIELAB: colours inside the gamut
@@ -9,16 +9,16 @@ hull of the palette in linear RGB. Two mappings:
   :data:`HUE_TOLERANCE_DEG` of their hue (any hue for near-greys or when none is that close);
 - :func:`distance_to_gamut`: the CIEDE2000 to the nearest printable colour, whatever its hue.
 
-Both search the mixes of :func:`gamut_samples` (weights in steps of ``1 / m``). ``gamut_map`` takes
-the least CIEDE2000 among the :data:`CANDIDATES` samples nearest in CIELAB within the hue window
-(within about 0.1 of the window's least on average, measured against every sample);
-``distance_to_gamut`` searches coarse to fine over every hue, since CIEDE2000 discounts chroma and
-its nearest mix can lie far from the nearest in CIELAB.
+The last two search the mixes of :func:`gamut_samples` (weights in steps of ``1 / m``).
+``gamut_map`` takes the least CIEDE2000 among every sample within the hue window;
+``distance_to_gamut`` (and ``gamut_map`` where no hue is kept) searches coarse to fine over every
+hue, since CIEDE2000 discounts chroma and its nearest mix can lie far from the nearest in CIELAB.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
@@ -98,33 +98,47 @@ def _outside(colors: np.ndarray, primaries: np.ndarray) -> tuple[np.ndarray, np.
 
 def gamut_map(colors: np.ndarray, primaries: np.ndarray) -> np.ndarray:
     """``colors`` (..., 3) linear RGB mapped into the gamut of ``primaries`` (k, 3) (see the module
-    docstring); printable colours are returned unchanged."""
-    import colour
-    from scipy.spatial import cKDTree
-
+    docstring); printable colours are returned unchanged. A colour of chroma at least
+    :data:`CHROMA_FOR_HUE` goes to the mix of least CIEDE2000 among every sample of
+    :func:`gamut_samples` within :data:`HUE_TOLERANCE_DEG` of its hue; a near-grey, or a colour
+    with no sample that close in hue, to the mix of least CIEDE2000 of any hue (the search of
+    :func:`distance_to_gamut`)."""
     unique, inverse, todo = _outside(colors, primaries)
     out = unique.copy()
     if not todo.size:
         return out[inverse].reshape(np.shape(colors))
-    samples = gamut_samples(primaries)
-    lab_s = linear_rgb_to_lab(samples)
+    lattices = _lattices(primaries)
     lab_t = linear_rgb_to_lab(unique[todo])
-    # samples sorted by hue, repeated a turn below and above, so a hue window is one slice
-    order = np.argsort(_hue(lab_s))
-    hues = np.concatenate([_hue(lab_s)[order] + turn for turn in (-360.0, 0.0, 360.0)])
+    # the samples sorted by hue, repeated a turn below and above, so that a hue window is one slice
+    hue_s = _hue(lattices.fine_lab)
+    order = np.argsort(hue_s)
+    hues = np.concatenate([hue_s[order] + turn for turn in (-360.0, 0.0, 360.0)])
     ring = np.tile(order, 3)
-    tree = cKDTree(lab_s)
-    for j, (lab, hue, chroma) in enumerate(zip(lab_t, _hue(lab_t), np.hypot(lab_t[:, 1], lab_t[:, 2]))):
-        lo, hi = np.searchsorted(hues, [hue - HUE_TOLERANCE_DEG, hue + HUE_TOLERANCE_DEG])
-        window = ring[lo:hi]
-        if chroma >= CHROMA_FOR_HUE and window.size:
-            near = np.linalg.norm(lab_s[window] - lab, axis=1)
-            cand = window[np.argsort(near)[:CANDIDATES]]
-        else:
-            cand = np.atleast_1d(tree.query(lab, k=min(CANDIDATES, len(samples)))[1])
-        de = colour.delta_E(np.broadcast_to(lab, (len(cand), 3)), lab_s[cand], method="CIE 2000")
-        out[todo[j]] = samples[cand[np.argmin(de)]]
+    hue_t = _hue(lab_t)
+    lo = np.searchsorted(hues, hue_t - HUE_TOLERANCE_DEG)
+    hi = np.searchsorted(hues, hue_t + HUE_TOLERANCE_DEG)
+    in_window = (np.hypot(lab_t[:, 1], lab_t[:, 2]) >= CHROMA_FOR_HUE) & (hi > lo)
+    out[todo[in_window]] = lattices.fine_rgb[_least_in_windows(lab_t[in_window], lattices.fine_lab, ring,
+                                                               lo[in_window], hi[in_window])]
+    out[todo[~in_window]] = _nearest_any_hue(lab_t[~in_window], lattices)[1]
     return out[inverse].reshape(np.shape(colors))
+
+
+@nb.njit(parallel=True, cache=True)
+def _least_in_windows(refs: np.ndarray, labs: np.ndarray, ring: np.ndarray, lo: np.ndarray,
+                      hi: np.ndarray) -> np.ndarray:
+    """For each CIELAB reference ``refs[j]`` (t, 3), the index into ``labs`` (n, 3) of the colour of
+    least CIEDE2000 among ``labs[ring[lo[j]:hi[j]]]`` (every window non-empty)."""
+    best = np.empty(refs.shape[0], np.int64)
+    for j in nb.prange(refs.shape[0]):
+        least, arg = np.inf, ring[lo[j]]
+        for q in range(lo[j], hi[j]):
+            i = ring[q]
+            d = ciede2000(refs[j, 0], refs[j, 1], refs[j, 2], labs[i, 0], labs[i, 1], labs[i, 2])
+            if d < least:
+                least, arg = d, i
+        best[j] = arg
+    return best
 
 
 @nb.njit(parallel=True, cache=True)
@@ -139,42 +153,71 @@ def _delta_e_to(refs: np.ndarray, labs: np.ndarray, among: np.ndarray) -> np.nda
     return out
 
 
-def distance_to_gamut(colors: np.ndarray, primaries: np.ndarray) -> np.ndarray:
-    """CIEDE2000 (...) from each of ``colors`` (..., 3, linear RGB, the reference) to the nearest
-    printable mix of ``primaries`` (k, 3), of any hue; 0 for printable colours.
+@dataclass(frozen=True)
+class _Lattices:
+    """The mixes that the searches take, linear RGB and CIELAB: the fine lattice of
+    :func:`gamut_samples` (with a k-d tree of its CIELAB colours) and a coarse one of at most
+    :data:`COARSE_SAMPLES` mixes, whose step divides the fine one's (its mixes are among the
+    fine ones)."""
 
-    Coarse to fine: every mix of a lattice of at most :data:`COARSE_SAMPLES` (weights in steps of
-    a divisor of :func:`gamut_samples`' step); then from each of its :data:`STARTS` best, up to
-    :data:`DESCENT_ROUNDS` moves to the best of the :data:`CANDIDATES` mixes of the fine lattice
-    nearest in CIELAB to the best so far."""
+    coarse_rgb: np.ndarray
+    coarse_lab: np.ndarray
+    fine_rgb: np.ndarray
+    fine_lab: np.ndarray
+    tree: object
+
+
+def _lattices(primaries: np.ndarray) -> _Lattices:
     from scipy.spatial import cKDTree
 
-    unique, inverse, todo = _outside(colors, primaries)
-    out = np.zeros(len(unique))
-    if not todo.size:
-        return out[inverse].reshape(np.shape(colors)[:-1])
     k = len(primaries)
-    fine_m = _lattice_step(k, MAX_SAMPLES)  # gamut_samples' step: the coarse lattice's points are among its
+    fine_m = _lattice_step(k, MAX_SAMPLES)  # gamut_samples' step
     coarse_m = max(d for d in range(1, fine_m + 1)
                    if fine_m % d == 0 and math.comb(d + k - 1, k - 1) <= COARSE_SAMPLES)
-    coarse = linear_rgb_to_lab(lattice_weights(k, coarse_m) @ primaries)
-    fine = linear_rgb_to_lab(gamut_samples(primaries))
-    tree = cKDTree(fine)
+    coarse = lattice_weights(k, coarse_m) @ primaries
+    fine = gamut_samples(primaries)
+    fine_lab = linear_rgb_to_lab(fine)
+    return _Lattices(coarse, linear_rgb_to_lab(coarse), fine, fine_lab, cKDTree(fine_lab))
+
+
+def _nearest_any_hue(refs: np.ndarray, lattices: _Lattices) -> tuple[np.ndarray, np.ndarray]:
+    """The least CIEDE2000 (t,) from each CIELAB reference of ``refs`` (t, 3) to a mix of any hue,
+    and that mix (t, 3, linear RGB). Coarse to fine: every mix of the coarse lattice; then from
+    each of its :data:`STARTS` best, up to :data:`DESCENT_ROUNDS` moves to the best of the
+    :data:`CANDIDATES` mixes of the fine lattice nearest in CIELAB to the best so far."""
+    least, best = np.empty(len(refs)), np.empty((len(refs), 3))
+    if not len(refs):
+        return least, best
+    coarse, fine, tree = lattices.coarse_lab, lattices.fine_lab, lattices.tree
     starts = min(STARTS, len(coarse))
-    for block in np.array_split(todo, -(-todo.size // QUERY_BLOCK)):
-        refs = linear_rgb_to_lab(unique[block])
-        de = _delta_e_to(refs, coarse, np.broadcast_to(np.arange(len(coarse)), (len(refs), len(coarse))))
-        least = de.min(axis=1)
+    for block in np.array_split(np.arange(len(refs)), -(-len(refs) // QUERY_BLOCK)):
+        ref = refs[block]
+        de = _delta_e_to(ref, coarse, np.broadcast_to(np.arange(len(coarse)), (len(ref), len(coarse))))
+        low, mix = de.min(axis=1), lattices.coarse_rgb[de.argmin(axis=1)]
         for start in np.argpartition(de, starts - 1, axis=1)[:, :starts].T:
-            centre, active = coarse[start], np.arange(len(refs))
+            centre, active = coarse[start], np.arange(len(ref))
             for _ in range(DESCENT_ROUNDS):  # move to the best of the fine mixes around the best so far
-                near = tree.query(centre, k=min(CANDIDATES, len(fine)))[1].reshape(len(active), -1)
-                d = _delta_e_to(refs[active], fine, near)
-                least[active] = np.minimum(least[active], d.min(axis=1))
-                moved = fine[near[np.arange(len(active)), np.argmin(d, axis=1)]]
+                near = tree.query(centre, k=min(CANDIDATES, len(fine)), workers=-1)[1].reshape(len(active), -1)
+                d = _delta_e_to(ref[active], fine, near)
+                arg = near[np.arange(len(active)), np.argmin(d, axis=1)]
+                better = d.min(axis=1) < low[active]
+                low[active[better]] = d.min(axis=1)[better]
+                mix[active[better]] = lattices.fine_rgb[arg[better]]
+                moved = fine[arg]
                 going = np.any(moved != centre, axis=1)
                 centre, active = moved[going], active[going]
                 if not active.size:
                     break
-        out[block] = least
+        least[block], best[block] = low, mix
+    return least, best
+
+
+def distance_to_gamut(colors: np.ndarray, primaries: np.ndarray) -> np.ndarray:
+    """CIEDE2000 (...) from each of ``colors`` (..., 3, linear RGB, the reference) to the nearest
+    printable mix of ``primaries`` (k, 3), of any hue (the search of :func:`_nearest_any_hue`); 0
+    for printable colours."""
+    unique, inverse, todo = _outside(colors, primaries)
+    out = np.zeros(len(unique))
+    if todo.size:
+        out[todo] = _nearest_any_hue(linear_rgb_to_lab(unique[todo]), _lattices(primaries))[0]
     return out[inverse].reshape(np.shape(colors)[:-1])

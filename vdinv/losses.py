@@ -4,7 +4,8 @@
 - ``lab``: mean squared CIE76 colour difference (Delta E*ab) over every pixel, divided by 100**2;
   CIELAB from linear RGB (sRGB primaries, D65 white) through colour-science's matrix, the
   conversion :mod:`vdinv.colorimetry` takes from colour-science (tested against it).
-- ``de2000``: mean CIEDE2000 over every pixel, divided by 100: the score of every report. Its
+- ``de2000``: mean CIEDE2000 over every pixel, divided by 100: the colour difference every report
+  scores with (the reports take its mean over the object's pixels only, the loss over all). Its
   gradient w.r.t. each pixel's CIELAB is closed-form in L* (only the lightness term depends on it)
   and taken by central differences of :data:`DE2000_STEP` in a* and b* (one-sided across the
   formula's jump at opposite hues; the formula is a closed form of the three values per pixel),

@@ -62,7 +62,9 @@ def object_masks(scene: Scene, heights: np.ndarray, base_depth_mm: float | None 
 
 def score(scene: Scene, images: list[np.ndarray], targets: tuple[np.ndarray, ...],
           masks: list[np.ndarray]) -> dict:
-    """``metrics.json``: per view the MSE and CIEDE2000 statistics, then the mean and worst view."""
+    """``metrics.json``: per view the MSE (linear RGB, over all the view's pixels, as the design loss
+    counts them) and the CIEDE2000 statistics over the object's pixels (``masks``), then the mean
+    and worst view."""
     views = []
     for i, (img, tgt, mask) in enumerate(zip(images, targets, masks)):
         de = delta_e_2000(tgt, img)
