@@ -89,6 +89,10 @@ def test_an_unfaithful_design_fails_with_exit_code_1(tmp_path, flat):
                  "--out", str(out)]) == 1
     result = json.loads((out / "check.json").read_text())
     assert result["pass"] is False and all(v["target_vs_render"]["mean"] > 3 for v in result["views"])
+    for pair in ("target_vs_render", "target_vs_analytic", "analytic_vs_render", "gamut_target_vs_render"):
+        means = [v[pair]["mean"] for v in result["views"]]  # the summary over views that color.md asks for
+        assert result["overall"][pair] == {"mean_delta_e_2000": pytest.approx(np.mean(means)),
+                                           "worst_view_mean_delta_e_2000": max(means)}
 
 
 @pytest.mark.parametrize("args, message", [

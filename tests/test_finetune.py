@@ -188,6 +188,8 @@ def test_finetuning_compensates_gloss(tmp_path, capsys):
     (view,) = result["views"]
     assert view["before"]["mean"] > 2.0
     assert view["after"]["mean"] <= 0.7 * view["before"]["mean"]
+    assert result["overall"] == {when: {"mean_delta_e_2000": view[when]["mean"],
+                                        "worst_view_mean_delta_e_2000": view[when]["mean"]} for when in ("before", "after")}
     for name in ("design.npz", "mesh/design.3mf", "before/check.json", "after/check.json", "history.json",
                  "convergence.png", "finetune_checkpoint.npz"):  # the checkpoint stays: --resume can extend the run
         assert (out / name).is_file(), name

@@ -19,11 +19,13 @@ and ``DIR/check.json``::
 
     {"views": [{"index": i, "pass": bool, "target_vs_render": S, "target_vs_analytic": S,
                 "analytic_vs_render": S, "gamut_target_vs_render": S, "seconds": t}],
-     "pass": bool, "tier": ..., "spp": n, "seed": k, "printer": ..., "variant": ...,
+     "overall": {"target_vs_render": O, ...}, "pass": bool, "tier": ..., "spp": n, "seed": k, "printer": ..., "variant": ...,
      "thresholds": {"max_mean_delta_e": ..., "max_p95_delta_e": ...}, "seconds": t, "key": k}
 
-with ``S = {"mean", "median", "p95", "max", "frac_over_3"}`` of CIEDE2000 over the object's pixels
-and ``key`` the hash of what the check rendered (:func:`check_key`).
+with ``S = {"mean", "median", "p95", "max", "frac_over_3"}`` of CIEDE2000 over the object's pixels,
+``O = {"mean_delta_e_2000", "worst_view_mean_delta_e_2000"}`` the mean and the largest of the
+views' means for each of the four comparisons, and ``key`` the hash of what the check rendered
+(:func:`check_key`).
 A view passes when its target-vs-render mean and 95th percentile are within the thresholds.
 """
 
@@ -38,7 +40,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from vdinv import __version__
-from vdinv.colorimetry import STAT_KEYS, delta_e_2000, statistics
+from vdinv.colorimetry import STAT_KEYS, delta_e_2000, overall, statistics
 from vdinv.config import digest, source_digest
 from vdinv.designs import Design
 from vdinv.gamut import gamut_map
@@ -221,7 +223,8 @@ def check(scene: Scene, design: Design, printer: Printer, settings: CheckSpec, o
                 record["white_level"] = [float(v) for v in white]
                 record["seconds"] = time.perf_counter() - t0
                 views.append(record)
-        result = {"views": views, "pass": all(v["pass"] for v in views), "tier": settings.tier, "spp": settings.spp,
+        result = {"views": views, "overall": {k: overall([v[k]["mean"] for v in views]) for k in PAIRS},
+                  "pass": all(v["pass"] for v in views), "tier": settings.tier, "spp": settings.spp,
                   "seed": settings.seed, "printer": printer.name, "variant": mi.variant(),
                   "thresholds": {"max_mean_delta_e": settings.max_mean_delta_e,
                                  "max_p95_delta_e": settings.max_p95_delta_e},

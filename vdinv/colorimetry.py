@@ -27,6 +27,11 @@ def delta_e_2000(reference_rgb: np.ndarray, test_rgb: np.ndarray) -> np.ndarray:
     return colour.delta_E(linear_rgb_to_lab(reference_rgb), linear_rgb_to_lab(test_rgb), method="CIE 2000")
 
 
+def overall(view_means: list[float]) -> dict[str, float]:
+    """The summary over views of their mean CIEDE2000s: their mean and the worst (largest)."""
+    return {"mean_delta_e_2000": float(np.mean(view_means)), "worst_view_mean_delta_e_2000": float(np.max(view_means))}
+
+
 def statistics(delta_e: np.ndarray, mask: np.ndarray | None = None) -> dict[str, float]:
     """Mean, median, 95th percentile, max and share above 3 of a CIEDE2000 map over ``mask``."""
     values = delta_e[mask] if mask is not None else delta_e.ravel()

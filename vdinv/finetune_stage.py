@@ -10,8 +10,9 @@ colours (``[finetune]`` of the scene). It writes into ``DIR``:
   the export stage;
 - ``before/`` and ``after/``: the fidelity check (:mod:`vdinv.check_stage`) of the starting and the
   refined design, renders and CIEDE2000 maps included;
-- ``finetune.json``: ``{"views": [{"index": i, "before": S, "after": S}], "seconds": t, ...}``
-  with ``S`` the target-vs-render statistics of ``check.json`` and ``pass`` the verdict of ``after/``;
+- ``finetune.json``: ``{"views": [{"index": i, "before": S, "after": S}], "overall": {"before": O,
+  "after": O}, "seconds": t, ...}`` with ``S`` the target-vs-render statistics of ``check.json``,
+  ``O`` their ``overall`` (the mean and worst of the views' means) and ``pass`` the verdict of ``after/``;
 - ``history.json`` and ``convergence.png``: loss and mean CIEDE2000 (of the iteration's own
   low-spp renders, over the object's pixels) against iteration and against seconds.
 
@@ -32,7 +33,7 @@ import numpy as np
 from vdinv import __version__
 from vdinv.checkpoints import damaged, load_checkpoint, save_checkpoint
 from vdinv.colour_params import PaletteMix
-from vdinv.colorimetry import delta_e_2000
+from vdinv.colorimetry import delta_e_2000, overall
 from vdinv.config import digest, source_digest
 from vdinv.designs import Design, save
 from vdinv.errors import InputError
@@ -225,6 +226,8 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
         after = check(scene, refined, printer, settings, out / "after", progress=progress)
         result = {"views": [{"index": b["index"], "before": b["target_vs_render"], "after": a["target_vs_render"]}
                             for b, a in zip(before_result["views"], after["views"])],
+                  "overall": {when: overall([v["target_vs_render"]["mean"] for v in r["views"]])
+                              for when, r in (("before", before_result), ("after", after))},
                   "pass": after["pass"], "seconds": state["elapsed"], "seconds_total": time.perf_counter() - started,
                   "iterations": spec.iterations, "printer": printer.name, "tier": DIFFERENTIABLE_TIER, "spp": spec.spp,
                   "check_spp": settings.spp, "loss": spec.loss, "before_check": str(before_dir.resolve()),

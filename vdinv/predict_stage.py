@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from vdinv.cameras import frame
-from vdinv.colorimetry import delta_e_2000, statistics
+from vdinv.colorimetry import delta_e_2000, overall, statistics
 from vdinv.design3d import HeightfieldProblem
 from vdinv.designs import Design
 from vdinv.errors import InputError
@@ -70,9 +70,7 @@ def score(scene: Scene, images: list[np.ndarray], targets: tuple[np.ndarray, ...
         de = delta_e_2000(tgt, img)
         views.append({"index": i, "mse": float(np.mean((img - tgt) ** 2)), "delta_e_2000": statistics(de, mask),
                       "object_pixels": int(mask.sum())})
-    means = [v["delta_e_2000"]["mean"] for v in views]
-    return {"views": views, "overall": {"mean_delta_e_2000": float(np.mean(means)),
-                                        "worst_view_mean_delta_e_2000": float(np.max(means))}}
+    return {"views": views, "overall": overall([v["delta_e_2000"]["mean"] for v in views])}
 
 
 def predict(scene: Scene, design: Design, out: Path, step: Step | None = None, *,
