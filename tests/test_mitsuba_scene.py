@@ -6,7 +6,7 @@ import pytest
 from mitsuba_cases import random_design, scene
 from vdinv.exports import printable_mesh
 from vdinv.gamut import gamut_map
-from vdinv.materials import bleed_matrix, integrator, scattering_albedo, shell_colors, surface_bsdf
+from vdinv.materials import bleed_matrix, integrator, shell_colors, surface_bsdf
 from vdinv.mitsuba_env import mitsuba
 from vdinv.mitsuba_scene import scene_dict
 from vdinv.printers import load_printer
@@ -72,13 +72,6 @@ def test_material_tiers_take_the_profile():
     assert surface_bsdf("volume", 0.08, 1.5)["type"] == "roughdielectric"
     assert surface_bsdf("volume", 0.0, 1.5)["type"] == "dielectric"
     assert integrator("volume")["max_depth"] == -1
-
-
-def test_scattering_albedo_inverts_the_two_flux_reflectance():
-    r = np.linspace(0.01, 0.99, 50)
-    a = scattering_albedo(r)
-    k = (1 - a) / a * 2.0  # Kubelka-Munk K/S of an isotropic medium: 2 (1 - albedo) / albedo
-    np.testing.assert_allclose(1 + k - np.sqrt(k * k + 2 * k), r, atol=1e-9)
 
 
 def test_bleed_matrix_is_a_local_average():

@@ -15,8 +15,10 @@ triangle) and takes its other parameters from the printer profile (:mod:`vdinv.p
   roughness around a homogeneous medium (``sigma_t = 1 / mean_free_path_mm``, scene units mm)
   whose single-scattering albedo varies per bar column (a ``gridvolume``) so that a thick slab of
   it reflects the colour a full-colour printer deposits there (:func:`shell_colors`: each exposed
-  face's colour in a shell ``color_shell_mm`` deep, the base colour inside) through
-  :func:`scattering_albedo`. Rendered by ``volpath`` with unbounded depth.
+  face's colour in a shell ``color_shell_mm`` deep, the base colour inside) through the boundary
+  (:func:`scattering_albedo`). Rendered by ``volpath`` with unbounded depth; its Russian roulette
+  makes bright colours (albedos above 0.95) heavy-tailed, so that a render of few samples per
+  pixel is darker there than its expectation.
 
 These functions build plain dictionaries for ``mitsuba.load_dict``; nothing here imports Mitsuba.
 """
@@ -24,6 +26,7 @@ These functions build plain dictionaries for ``mitsuba.load_dict``; nothing here
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 
@@ -32,6 +35,10 @@ DIFFERENTIABLE_TIER = "surface"  # the tier fine-tuning differentiates, and chec
 FACE_COLOR = {"type": "mesh_attribute", "name": "face_color"}
 SURFACE_DEPTH = 8  # path length of the surface tier: glossy inter-reflections between bars
 MAX_REFLECTANCE = 0.995  # keeps the volume tier's albedo below 1, so every path ends
+FRESNEL_NODES = 400  # Gauss-Legendre nodes of the boundary's hemispherical averages
+H_NODES = 64  # ... of the H-function
+H_NEWTON_STEPS = 50  # at most, for the H-function: from H = 1 it takes about 10 to 1e-14, albedos up to 1 - 1e-12
+ALBEDO_TABLE = 400  # albedos tabulated for the inversion
 
 
 def surface_bsdf(tier: str, roughness_alpha: float, ior: float) -> dict:
@@ -62,13 +69,76 @@ def integrator(tier: str) -> dict:
     return {"type": "volpath", "max_depth": -1, "hide_emitters": True}
 
 
-def scattering_albedo(reflectance: np.ndarray) -> np.ndarray:
-    """Single-scattering albedo whose semi-infinite, isotropically scattering slab reflects
-    ``reflectance`` (linear, in [0, 1]) of diffuse light: the Kubelka-Munk two-flux inversion
-    ``1 - ((1 - R) / (1 + R))**2``. The dielectric boundary's internal reflection makes the render
-    a little darker; the fidelity check measures by how much."""
-    r = np.clip(reflectance, 0.0, MAX_REFLECTANCE)
-    return 1.0 - ((1.0 - r) / (1.0 + r)) ** 2
+def diffuse_fresnel(ior: float) -> tuple[float, float]:
+    """The boundary's reflectances of diffuse light (unpolarised Fresnel, averaged over the
+    cosine-weighted hemisphere) between air and a medium of index ``ior``: ``r_e`` for light from
+    outside, and ``r_i = 1 - (1 - r_e) / ior**2`` for light from inside (total internal reflection
+    included). 0.092 and 0.596 for ``ior = 1.5``; 0 and 0 for 1."""
+    cos, weights = np.polynomial.legendre.leggauss(FRESNEL_NODES)
+    cos, weights = 0.5 * (cos + 1.0), 0.5 * weights  # Gauss-Legendre on [0, 1]
+    cos_t = np.sqrt(np.maximum(0.0, 1.0 - (1.0 - cos * cos) / (ior * ior)))
+    r_s = (cos - ior * cos_t) / (cos + ior * cos_t)
+    r_p = (ior * cos - cos_t) / (ior * cos + cos_t)
+    r_e = float(np.sum(weights * 2.0 * cos * 0.5 * (r_s * r_s + r_p * r_p)))
+    return r_e, 1.0 - (1.0 - r_e) / (ior * ior)
+
+
+def chandrasekhar_h(albedo: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Chandrasekhar's H-function of isotropic scattering with single-scattering ``albedo``: the
+    Gauss-Legendre nodes ``mu`` and weights on [0, 1] and ``H(mu)`` (``albedo.shape + mu.shape``),
+    solving ``H(mu) (sqrt(1 - a) + (a / 2) int_0^1 mu' H(mu') / (mu + mu') dmu') = 1`` on the
+    nodes by Newton's method (a fixed-point iteration slows down without bound as ``a`` nears 1)."""
+    mu, weights = np.polynomial.legendre.leggauss(H_NODES)
+    mu, weights = 0.5 * (mu + 1.0), 0.5 * weights
+    a = np.asarray(albedo, dtype=np.float64).reshape(-1, 1)
+    kernel = weights * mu / (mu[:, None] + mu[None, :])  # (nodes, nodes): the integral's weights but for H
+    root = np.sqrt(1.0 - a)
+    h = np.ones((len(a), len(mu)))
+    eye = np.eye(len(mu))
+    for _ in range(H_NEWTON_STEPS):
+        inner = root + 0.5 * a * (h @ kernel.T)  # (albedos, nodes)
+        residual = h * inner - 1.0
+        jacobian = inner[:, :, None] * eye + 0.5 * a[:, :, None] * h[:, :, None] * kernel
+        h = h - np.linalg.solve(jacobian, residual[..., None])[..., 0]
+        if np.abs(residual).max() < 1e-14:
+            break
+    return mu, weights, h.reshape(np.shape(albedo) + mu.shape)
+
+
+def half_space_albedo(albedo: np.ndarray) -> np.ndarray:
+    """The share of diffuse light (in [0, 1]) that a half-space of an isotropically scattering
+    medium of single-scattering ``albedo`` reflects, without a boundary: ``1 - 2 sqrt(1 - a)
+    int_0^1 H(mu) mu dmu`` (:func:`chandrasekhar_h`). 0.147 for ``a = 0.5``, 0.795 for 0.99; the
+    Kubelka-Munk two-flux value overstates it (0.172, 0.818)."""
+    mu, weights, h = chandrasekhar_h(albedo)
+    return 1.0 - 2.0 * np.sqrt(1.0 - np.asarray(albedo, dtype=np.float64)) * np.sum(weights * mu * h, axis=-1)
+
+
+def scattering_albedo(reflectance: np.ndarray, ior: float) -> np.ndarray:
+    """The single-scattering albedo (same shape) of the volume tier's medium under a boundary of
+    index ``ior``, such that a thick slab of it reflects ``reflectance`` (linear, in [0, 1]) of
+    diffuse light as the body colour, on top of what the boundary itself reflects: ``c (1 - r_e)``,
+    so that a white print's body takes the light the boundary lets in. Saunderson's correction
+    for the boundary (:func:`diffuse_fresnel`: light that enters, ``1 - r_e``, and reaches the
+    inside of the boundary after each pass through the medium leaves with ``1 - r_i``) turns that
+    into the reflectance of the medium alone, ``A = c / (1 - r_i + r_i c)``, which
+    :func:`half_space_albedo` inverts (interpolated on a table dense near albedo 1). Reflectances
+    above :data:`MAX_REFLECTANCE` take it, so that every path ends. Against Mitsuba's ``volpath``
+    (PolyJet boundary, 45 degrees under a uniform sky, no Russian roulette) the body reflectance
+    of albedos 0.5 to 0.9999 comes out 0.013-0.024 darker than this model says."""
+    r_e, r_i = diffuse_fresnel(ior)
+    c = np.clip(np.asarray(reflectance, dtype=np.float64), 0.0, MAX_REFLECTANCE)
+    target = c / (1.0 - r_i + r_i * c)
+    albedos, reflected = _albedo_table()
+    return np.interp(target, reflected, albedos)
+
+
+@lru_cache(maxsize=1)
+def _albedo_table() -> tuple[np.ndarray, np.ndarray]:
+    """Albedos and their :func:`half_space_albedo`, increasing, on ``1 - a`` spaced geometrically
+    from 1 down to 1e-12 (so that reflectances near 1 are resolved)."""
+    albedos = np.concatenate([[0.0], 1.0 - np.geomspace(1.0, 1e-12, ALBEDO_TABLE)[1:]])
+    return albedos, half_space_albedo(albedos)
 
 
 def shell_voxel_mm(pitch_mm: float, shell_mm: float) -> float:

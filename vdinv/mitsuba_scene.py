@@ -153,7 +153,7 @@ def _medium(obj: PrintedObject, printer: Printer, grid_size_mm: tuple[float, flo
     pitch = grid_size_mm[0] / obj.heights.shape[1]
     voxel = shell_voxel_mm(pitch, printer.color_shell_mm)
     albedo = scattering_albedo(shell_colors(obj.heights, obj.faces, pitch, printer.base_thickness_mm, obj.base_color,
-                                            printer.color_shell_mm, voxel))
+                                            printer.color_shell_mm, voxel), printer.surface.ior)
     box = mi.ScalarTransform4f().translate([0.0, 0.0, -printer.base_thickness_mm]).scale(
         [grid_size_mm[0], grid_size_mm[1], voxel * albedo.shape[0]])
     return {"type": "homogeneous", "sigma_t": 1.0 / printer.mean_free_path_mm, "scale": 1.0,
