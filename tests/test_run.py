@@ -223,6 +223,22 @@ def test_a_stage_counts_as_done_only_while_its_outputs_are_there_and_readable(tm
     assert not _done(folder, "k", "check", 2)  # a check.json without its views
 
 
+def test_fine_tuning_without_the_check_stage_checks_its_start_itself(scene_file, tmp_path):
+    """A run of the design and finetune stages only: fine-tuning has no check stage to start from,
+    so it checks the design itself (its ``before/``); it used to fail, asking for ``check/``."""
+    from vdinv.printers import load_printer
+    from vdinv.run_stage import run
+    from vdinv.scenes import load_scene
+
+    out = tmp_path / "run"
+    result = run(load_scene(scene_file), load_printer("polyjet-j850"), out, command="test",
+                 stages=("design", "finetune"), progress=False)
+    assert result["stages"]["check"] == "skipped" and result["stages"]["finetune"] == "done"
+    assert (out / "finetune" / "before" / "check.json").is_file() and not (out / "check").exists()
+    assert json.loads((out / "finetune" / "finetune.json").read_text())["before_check"] == str(
+        (out / "finetune" / "before").resolve())
+
+
 def test_a_second_run_into_a_folder_in_use_is_refused(scene_file, tmp_path, capsys):
     """While one process holds a run folder (its lock), a second run into it is refused before it
     writes anything; the lock goes with the first run."""

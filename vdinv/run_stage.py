@@ -277,7 +277,8 @@ def _run_stages(scene: Scene, printer: Printer, out: Path, key: str, *, command:
         resumes = resume and checkpoint is not None and (folder / checkpoint).is_file()
         log(f"{stage}: started" + (" (resumes from its checkpoint)" if resumes else ""))
         try:
-            seconds = _run_stage(stage, scene, printer, out, folder, settings, summary, resumes, progress)
+            checked = status.get("check") in ("done", "reused")  # (a check this run has not done is no before check)
+            seconds = _run_stage(stage, scene, printer, out, folder, settings, summary, resumes, progress, checked)
         except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the rerun resumes here
             log(f"{stage}: interrupted")
             raise
@@ -294,9 +295,11 @@ def _run_stages(scene: Scene, printer: Printer, out: Path, key: str, *, command:
 
 
 def _run_stage(stage: str, scene: Scene, printer: Printer, out: Path, folder: Path, settings, summary: dict,
-               resumes: bool, progress: bool) -> float:
+               resumes: bool, progress: bool, checked: bool) -> float:
     """Run one stage of :func:`_run_stages` into ``folder`` (``summary["printable"]`` set by the
-    printability stage); ``resumes``: from its checkpoint, which is this run's. Returns its seconds."""
+    printability stage); ``resumes``: from its checkpoint, which is this run's; ``checked``: the
+    check stage is done (fine-tuning in its tier starts from it, else from a check of its own).
+    Returns its seconds."""
     from vdinv.check_stage import check
     from vdinv.design_stage import design as design_stage
     from vdinv.exports import export
@@ -318,7 +321,7 @@ def _run_stage(stage: str, scene: Scene, printer: Printer, out: Path, folder: Pa
     elif stage == "check":
         check(scene, load(out / "design" / "design.npz"), printer, settings, folder, progress=progress)
     elif stage == "finetune":
-        reuse = out / "check" if settings.tier == DIFFERENTIABLE_TIER else None  # it is finetune's before check
+        reuse = out / "check" if checked and settings.tier == DIFFERENTIABLE_TIER else None  # finetune's before check
         finetune(scene, load(out / "design" / "design.npz"), printer, folder, before=reuse, resume=resumes,
                  progress=progress)
     elif stage == "gallery":
