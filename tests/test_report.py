@@ -247,6 +247,8 @@ def test_compare_writes_figure_and_tables(tmp_path):
     # one run's two checks: what fine-tuning changed
     within = compare(a / "check", a / "finetune" / "after", tmp_path / "within")
     assert within["overall"]["difference"] == pytest.approx(-1.5)
+    odd = make_run(tmp_path / "m $\\q$ x", before=2.5, seed=3)  # a folder name that is no matplotlib maths
+    assert compare(odd, b, tmp_path / "odd")["a"]["check"] == str(odd / "finetune/after")
 
 
 def test_compare_rejects_runs_of_other_views_or_without_a_check(tmp_path):
@@ -297,6 +299,35 @@ def test_stages_without_their_marker_are_not_reported(tmp_path):
     assert m["stages"]["check"] == "started" and m["stages"]["finetune"] == "removed (its stage.json is gone)"
     assert m["views"][0]["before_mean_delta_e"] is None and m["views"][0]["after_mean_delta_e"] is None
     assert not (run / "figures" / "view_0_delta_e.png").exists()
+    shown = {im["src"] for im in _sources(run).images}  # their images, still on disk, are not shown either
+    assert shown and not any(src.startswith(("check/", "finetune/", "gallery/")) for src in shown), shown
+    assert (run / "finetune" / "convergence.png").is_file() and (run / "check" / "views").is_dir()
+
+
+def test_the_gallery_says_which_design_it_shows(tmp_path):
+    fine_tuned = make_run(tmp_path / "all")
+    write_report(fine_tuned)
+    assert "Mitsuba renders of the fine-tuned object" in (fine_tuned / "report.md").read_text()
+    analytic = make_run(tmp_path / "some", stages=("design", "printability", "export", "check", "gallery"))
+    write_report(analytic)
+    assert "Mitsuba renders of the analytic design" in (analytic / "report.md").read_text()
+
+
+def test_a_report_of_damaged_results_leaves_none_of_the_earlier_report(tmp_path):
+    """Results that do not fit the run (a check of fewer views) are refused before anything of the
+    earlier report goes: its pages and figures stay as they were, whole."""
+    run = make_run(tmp_path / "run", views=3)
+    write_report(run)
+    before = {p.relative_to(run): p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    check = json.loads((run / "check" / "check.json").read_text())
+    check["views"] = check["views"][:2]
+    (run / "check" / "check.json").write_text(json.dumps(check))
+    with pytest.raises(InputError, match="damaged or incomplete"):
+        write_report(run)
+    after = {p.relative_to(run): p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    assert after.keys() == before.keys()
+    assert all(after[k] == before[k] for k in before if k.parts[0] in ("figures",) or k.name in
+               ("index.html", "report.md", "metrics.json"))
 
 
 def test_a_run_log_restarts_where_an_earlier_run_was_removed(tmp_path):

@@ -89,7 +89,7 @@ def figure(a: Side, b: Side, renders: list[tuple[np.ndarray, np.ndarray]]):
                                  f"{name}: CIEDE2000 vs target, view {i}\nmean {s.mean(i):.2f} over the object",
                                  read_mask(s.folder / "views", i), top)
     colour_bar(fig, image, axes[:, 2:])
-    fig.suptitle(f"A: {a.folder}\nB: {b.folder}", fontsize=8)
+    fig.suptitle(f"A: {a.folder}\nB: {b.folder}", fontsize=8, parse_math=False)  # paths: a $ is a $
     return fig
 
 

@@ -260,8 +260,11 @@ def _passed(x: bool | None) -> str:
 
 
 def picture(run: Run, src: str, caption: str) -> Picture:
-    """The image ``src`` (relative to the run folder), present or not."""
-    return Picture(src, caption, (run.dir / src).is_file())
+    """The image ``src`` (relative to the run folder), shown where the file is there and, for a
+    stage's file, that stage is done in this run (an earlier run's, or one being redone, is not)."""
+    stage = src.split("/", 1)[0]
+    done = stage not in RUN_STAGES or _of_this_run(run.stages[stage], run.config)
+    return Picture(src, caption, done and (run.dir / src).is_file())
 
 
 def _view_title(i: int, view: dict) -> str:
@@ -291,7 +294,8 @@ def gallery_blocks(run: Run) -> list:
     items = tuple(picture(run, f"gallery/oblique_{k}.png",
                           f"oblique {k}, azimuth {a:g}°, elevation {GALLERY_ELEVATION:g}°")
                   for k, a in enumerate(GALLERY_AZIMUTHS))
-    return [Heading("Oblique renders"), Text("Mitsuba renders of the fine-tuned object from around it (sRGB)."),
+    what = "fine-tuned object" if run.finetune is not None else "analytic design"  # (what the gallery stage renders)
+    return [Heading("Oblique renders"), Text(f"Mitsuba renders of the {what} from around it (sRGB)."),
             Pictures(items, "gallery")]
 
 
@@ -445,10 +449,10 @@ def write_report(run_dir: Path) -> None:
     ``run_dir``, from its saved results; :class:`InputError` naming the path when it is not a run
     folder."""
     run = load_run(run_dir)
-    withdraw(run.dir / "metrics.json")  # the summary goes last, with the pages
     try:
+        summary = summarise(run)  # the saved results read and checked before anything of the report goes
+        withdraw(run.dir / "metrics.json", "index.html", "report.md")  # the summary and pages go last, together
         draw_figures(run)
-        summary = summarise(run)
         blocks = document(run, summary)
     except (KeyError, TypeError, IndexError, ValueError) as err:
         raise damaged(run_dir, err) from None

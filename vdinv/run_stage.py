@@ -277,8 +277,8 @@ def _run_stages(scene: Scene, printer: Printer, out: Path, key: str, *, command:
         resumes = resume and checkpoint is not None and (folder / checkpoint).is_file()
         log(f"{stage}: started" + (" (resumes from its checkpoint)" if resumes else ""))
         try:
-            checked = status.get("check") in ("done", "reused")  # (a check this run has not done is no before check)
-            seconds = _run_stage(stage, scene, printer, out, folder, settings, summary, resumes, progress, checked)
+            finished = {s for s, state in status.items() if state in ("done", "reused")}
+            seconds = _run_stage(stage, scene, printer, out, folder, settings, summary, resumes, progress, finished)
         except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the rerun resumes here
             log(f"{stage}: interrupted")
             raise
@@ -295,11 +295,12 @@ def _run_stages(scene: Scene, printer: Printer, out: Path, key: str, *, command:
 
 
 def _run_stage(stage: str, scene: Scene, printer: Printer, out: Path, folder: Path, settings, summary: dict,
-               resumes: bool, progress: bool, checked: bool) -> float:
+               resumes: bool, progress: bool, finished: set[str]) -> float:
     """Run one stage of :func:`_run_stages` into ``folder`` (``summary["printable"]`` set by the
-    printability stage); ``resumes``: from its checkpoint, which is this run's; ``checked``: the
-    check stage is done (fine-tuning in its tier starts from it, else from a check of its own).
-    Returns its seconds."""
+    printability stage); ``resumes``: from its checkpoint, which is this run's; ``finished``: the
+    stages this run has done or reused (fine-tuning in the check's tier starts from the check
+    stage's when it is done, else checks its start itself; the gallery renders the fine-tuned
+    design when fine-tuning is done, else the analytic one). Returns its seconds."""
     from vdinv.check_stage import check
     from vdinv.design_stage import design as design_stage
     from vdinv.exports import export
@@ -321,13 +322,12 @@ def _run_stage(stage: str, scene: Scene, printer: Printer, out: Path, folder: Pa
     elif stage == "check":
         check(scene, load(out / "design" / "design.npz"), printer, settings, folder, progress=progress)
     elif stage == "finetune":
-        reuse = out / "check" if checked and settings.tier == DIFFERENTIABLE_TIER else None  # finetune's before check
+        reuse = out / "check" if "check" in finished and settings.tier == DIFFERENTIABLE_TIER else None
         finetune(scene, load(out / "design" / "design.npz"), printer, folder, before=reuse, resume=resumes,
                  progress=progress)
     elif stage == "gallery":
-        final = out / "finetune" / "design.npz"
-        gallery(scene, load(final if final.is_file() else out / "design" / "design.npz"), printer, folder,
-                spp=settings.spp)
+        final = "finetune" if "finetune" in finished else "design"
+        gallery(scene, load(out / final / "design.npz"), printer, folder, spp=settings.spp)
     else:
         write_report(out)
     return time.perf_counter() - t0

@@ -85,9 +85,9 @@ def heat_map(path: Path, title: str, rows: list[str], cols: list[str], values: n
         if np.isfinite(v):
             ax.text(j, i, f"{v:.3g}", ha="center", va="center", fontsize=8,
                     color="white" if v < lo + 0.6 * (hi - lo) else "black")
-    ax.set_xticks(range(len(cols)), cols, rotation=30, ha="right", fontsize=8)
-    ax.set_yticks(range(len(rows)), rows, fontsize=8)
-    ax.set_title(title, fontsize=9)
+    ax.set_xticks(range(len(cols)), cols, rotation=30, ha="right", fontsize=8, parse_math=False)  # values as written
+    ax.set_yticks(range(len(rows)), rows, fontsize=8, parse_math=False)
+    ax.set_title(title, fontsize=9, parse_math=False)
     fig.colorbar(image, ax=ax, shrink=0.9)
     save_figure(fig, path)
 
