@@ -256,6 +256,20 @@ def test_a_job_id_follows_the_bytes_of_its_target_images(tmp_path):
     assert load_scene(path).identity() != first  # the gamut mode's palette edited in place
 
 
+def test_a_failed_jobs_damaged_files_give_no_metrics_instead_of_stopping_the_summary(tmp_path):
+    folder = tmp_path / "job"
+    for name, text in (("design/metrics.json", '{"overall": {"mean_delta_e_2000": 2.0}}'), ("check/check.json", "{")):
+        (folder / name).parent.mkdir(parents=True, exist_ok=True)
+        (folder / name).write_text(text)
+    metrics = sweep_module.job_metrics(folder)
+    assert metrics["analytic_mean_delta_e"] == 2.0 and metrics["render_mean_delta_e"] is None
+    assert metrics["render_source"] is None
+    (folder / "check" / "check.json").write_text('{"views": [{"target_vs_render": {"mean": 4.0}}, {}]}')
+    assert sweep_module.job_metrics(folder)["render_mean_delta_e"] is None  # a view without its scores
+    (folder / "design" / "metrics.json").write_text("[1, 2]")
+    assert sweep_module.job_metrics(folder)["analytic_mean_delta_e"] is None
+
+
 def test_what_changes_no_result_keeps_a_runs_key(tmp_path):
     """The description and the checkpoints' spacing are not in a scene's identity (so a design
     run's or a sweep job's key keeps its checkpoints); a setting that changes a result is."""

@@ -471,10 +471,18 @@ def job_metrics(folder: Path) -> dict:
     """CIEDE2000 (means over each view's object pixels) of a run folder: target vs analytic, the
     mean and worst view of ``design/metrics.json``; target vs Mitsuba render, the mean and worst
     view of the last check (``finetune/after/check.json``, else ``check/check.json``; its path in
-    ``render_source``). None where the run lacks them."""
-    design = (_read(folder / "design" / "metrics.json") or {}).get("overall", {})
+    ``render_source``). None where the run lacks them, or its files are damaged (a failed job's)."""
+    def readable(path: Path, take: Callable[[dict], Any]) -> Any:
+        try:
+            return take(_read(path))
+        except (OSError, ValueError, KeyError, TypeError, IndexError, AttributeError):  # absent or damaged
+            return None
+
+    design = readable(folder / "design" / "metrics.json", lambda m: dict(m["overall"])) or {}
     source = next((name for name in RENDER_CHECKS if (folder / name).is_file()), None)
-    render = None if source is None else [v["target_vs_render"]["mean"] for v in _read(folder / source)["views"]]
+    render = None if source is None else readable(folder / source, lambda c: [float(v["target_vs_render"]["mean"])
+                                                                            for v in c["views"]] or None)
+    source = None if render is None else source
     return {"analytic_mean_delta_e": design.get("mean_delta_e_2000"),
             "analytic_worst_view_delta_e": design.get("worst_view_mean_delta_e_2000"),
             "render_mean_delta_e": None if render is None else sum(render) / len(render),
