@@ -256,6 +256,24 @@ def test_a_job_id_follows_the_bytes_of_its_target_images(tmp_path):
     assert load_scene(path).identity() != first  # the gamut mode's palette edited in place
 
 
+def test_stopping_a_dask_executor_shuts_it_down_without_cancel_futures():
+    """Dask's ``ClientExecutor.shutdown`` takes only ``wait``: stopping one used to raise a
+    TypeError inside the interrupt's handler."""
+    from distributed.cfexecutor import ClientExecutor
+
+    calls = []
+
+    class Stand(ClientExecutor):  # the executor's own shutdown signature, without a cluster
+        def __init__(self):
+            pass
+
+        def shutdown(self, wait=True):
+            calls.append(wait)
+
+    sweep_module.stop_workers(Stand())
+    assert calls == [False]
+
+
 def test_a_failed_jobs_damaged_files_give_no_metrics_instead_of_stopping_the_summary(tmp_path):
     folder = tmp_path / "job"
     for name, text in (("design/metrics.json", '{"overall": {"mean_delta_e_2000": 2.0}}'), ("check/check.json", "{")):

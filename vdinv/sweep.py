@@ -399,7 +399,10 @@ def stop_workers(pool: Executor) -> None:
     already queued to them, while the interpreter, exiting, waits for them (minutes; forever where
     the workers ignore SIGINT, as under a shell's ``&``). A Dask executor's tasks are left to the
     cluster, which :func:`backend` closes (``local:N``) or does not own (``tcp://``)."""
-    workers = list((getattr(pool, "_processes", None) or {}).values())  # a ProcessPoolExecutor's (shutdown drops them)
+    if not isinstance(pool, ProcessPoolExecutor):  # (Dask's executor takes no cancel_futures)
+        pool.shutdown(wait=False)
+        return
+    workers = list((pool._processes or {}).values())  # shutdown drops them; 3.11 has no public way to them
     pool.shutdown(wait=False, cancel_futures=True)
     for process in workers:
         process.terminate()
