@@ -396,6 +396,12 @@ def test_the_reproduce_command_names_the_recorded_scene_file(tmp_path, monkeypat
     from importlib.resources import files
     packaged = Path(str(files('vdinv') / 'data' / 'figure1-rgb.toml')).resolve()
     assert f"vdinv run {packaged} --printer" in (run / "report.md").read_text()
+    config["stages"] = ["design", "printability", "check", "report"]  # a sweep's job of some stages
+    write_json(run / "config.json", config)
+    write_report(run)
+    md = (run / "report.md").read_text()
+    assert "the same run, spelled out" not in md
+    assert "ran the stages design, printability, check only" in md
 
 
 def test_the_reproduce_commands_name_files_under_the_working_folder_relative_to_it(tmp_path, monkeypatch):

@@ -227,14 +227,14 @@ def test_globs_take_scene_files_and_printers_need_their_own_names(sweep_file, tm
     (tmp_path / "same.toml").write_text(profile)  # the shipped profile under another reference: one printer
     assert len(resolve(SweepSpec(scenes=("scenes/*.toml",), printers=("polyjet-j850", "same.toml"),
                                  base_dir=str(tmp_path)))) == 1
-    assert "base_thickness_mm = 1.008" in profile
-    (tmp_path / "rough.toml").write_text(profile.replace("base_thickness_mm = 1.008", "base_thickness_mm = 2.002"))
+    assert "lateral_bleed_mm = 0.3" in profile
+    (tmp_path / "rough.toml").write_text(profile.replace("lateral_bleed_mm = 0.3", "lateral_bleed_mm = 0.4"))
     with pytest.raises(InputError, match="^printers: printer profile .*rough.toml: name: 'polyjet-j850' is a shipped "
                                          "profile's name, and this profile differs from it"):
         resolve(SweepSpec(scenes=("scenes/*.toml",), printers=("polyjet-j850", "rough.toml"), base_dir=str(tmp_path)))
     mine = profile.replace('name = "polyjet-j850"', 'name = "mine"')
     (tmp_path / "mine-a.toml").write_text(mine)
-    (tmp_path / "mine-b.toml").write_text(mine.replace("base_thickness_mm = 1.008", "base_thickness_mm = 2.002"))
+    (tmp_path / "mine-b.toml").write_text(mine.replace("lateral_bleed_mm = 0.3", "lateral_bleed_mm = 0.4"))
     with pytest.raises(InputError, match="^printers: .*mine-a.toml and .*mine-b.toml are both named 'mine' but"):
         resolve(SweepSpec(scenes=("scenes/*.toml",), printers=("mine-a.toml", "mine-b.toml"), base_dir=str(tmp_path)))
 

@@ -9,7 +9,7 @@ Colour encodings: the images shown are the stages' PNG previews, sRGB-encoded 8-
 place by relative paths (the page opens offline, without external resources); the heat maps are
 drawn (matplotlib, Agg) from the CIEDE2000 maps ``view_{i}_delta_e*.exr`` (one linear float32
 channel, CIEDE2000 units) on one scale for the whole report, the smallest of
-:data:`vdinv.plots.DELTA_E_SCALES` that holds the 95th percentiles of every map shown, so that
+:data:`vdinv.plots.DELTA_E_SCALES` that holds the 95th percentiles of every map shown (the largest when none does), so that
 figures compare across views, and across runs on the same scale.
 
 ``metrics.json``::
@@ -401,9 +401,14 @@ def commands(run: Run) -> tuple[tuple[str, ...], list[str]]:
         printer = "PRINTER"
     out = shlex.quote(_shown(run.dir))
     scene_arg = scene_file if scene_file == "SCENE" else shlex.quote(_shown(Path(scene_file)))
-    return (("# as recorded, from the folder it ran in:", run.config["command"],
-             "# the same run, spelled out (rerun with the same --out to resume):",
-             f"vdinv run {scene_arg} --printer {shlex.quote(printer)} --out {out}",
+    spelled = ("# the same run, spelled out (rerun with the same --out to resume):",
+               f"vdinv run {scene_arg} --printer {shlex.quote(printer)} --out {out}")
+    some = [s for s in run.config.get("stages", STAGES) if s != "report"]
+    if some != list(RUN_STAGES):  # `vdinv run` runs them all: the recorded command is the reproduction
+        notes.append(f"This run ran the stages {', '.join(some)} only (a sweep's or suite's job): vdinv run would "
+                     "run every stage, so the recorded command is the one that reproduces it.")
+        spelled = ()
+    return (("# as recorded, from the folder it ran in:", run.config["command"], *spelled,
              "# redraw this report:", f"vdinv report {out}"), notes)
 
 

@@ -7,7 +7,8 @@ A run folder holds:
 
 - ``config.json``: the resolved scene, the scene file it was read from (``null`` when none holds
   it as it is, as for a sweep's job), the printer, the versions (vdinv, mitsuba, drjit, variant,
-  LLVM), the seeds, and the run's key; ``run.log``: one line per stage event;
+  LLVM), the seeds, the stages asked for (a sweep's or suite's job may run some only) and the
+  run's key; ``run.log``: one line per stage event;
 - one folder per stage, complete when its ``stage.json`` (written last, atomically) names the
   run's key: ``design/`` (:mod:`vdinv.design_stage`), ``printability/printability.json``,
   ``export/`` (3MF and GLB), ``check/`` (:mod:`vdinv.check_stage` of the analytic design),
@@ -245,7 +246,8 @@ def _run_stages(scene: Scene, printer: Printer, out: Path, key: str, *, command:
                                      "scene_file": None if scene_file is None else str(scene_file),
                                      "printer": to_mapping(printer), "versions": versions(),
                                      "seeds": {"design": scene.design.seed, "check": scene.check.seed,
-                                               "finetune": scene.finetune.seed}})
+                                               "finetune": scene.finetune.seed},
+                                     "stages": [s for s in STAGES if s in stages or s == "report"]})
     status, redo = {}, False
     summary = {"printable": True, "pass": None}
     settings = settings_for(scene)
