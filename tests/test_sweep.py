@@ -337,6 +337,17 @@ def test_a_suite_takes_its_printer_profile_from_where_the_command_runs(tmp_path,
     assert f"error: --printer: {(tmp_path / 'here' / 'mine.toml').resolve()}: file not found" in capsys.readouterr().err
 
 
+def test_a_second_sweep_into_a_folder_in_use_is_refused(sweep_file, tmp_path, capsys):
+    from vdinv.cli import main as cli
+    from vdinv.io import folder_lock
+
+    out = tmp_path / "out"
+    with folder_lock(out, "vdinv sweep"):  # another sweep, writing there now
+        assert cli(["sweep", str(sweep_file), "--out", str(out), "--workers", "1"]) == 2
+    assert f"error: {out}: another vdinv sweep is writing into this folder now" in capsys.readouterr().err
+    assert not (out / "jobs").exists()
+
+
 def test_shipped_example_sweeps_resolve():
     files = sorted((ROOT / "sweeps").glob("*.toml"))
     assert files

@@ -91,7 +91,7 @@ from typing import Any
 from vdinv import __version__
 from vdinv.config import INTERNAL, digest, from_mapping, read_toml, source_digest, to_mapping
 from vdinv.errors import InputError, check_choice, check_number
-from vdinv.io import write_json, write_text
+from vdinv.io import folder_lock, write_json, write_text
 from vdinv.materials import TIERS
 from vdinv.printers import Printer, load_printer, shipped_printers
 from vdinv.run_stage import PRINTED_STAGES, STAGES, run, stage_done
@@ -661,7 +661,9 @@ def main(spec: SweepSpec, out: Path, *, workers: int, scheduler: str | None, com
     out = Path(out).resolve()  # the workers, on a cluster, write there too: not relative to their own folder
     jobs = resolve(spec)
     started = time.perf_counter()
-    with backend(workers, scheduler) as where:  # checks --workers and --scheduler before the summary goes
+    # --workers and --scheduler checked before the summary goes; two sweeps into one folder would
+    # remove each other's summaries and take each other's jobs for runs in use
+    with backend(workers, scheduler) as where, folder_lock(out, "vdinv sweep"):
         withdraw_summary(out)
         print(f"sweep: {len(jobs)} job{'s' if len(jobs) != 1 else ''} on {where.description}", file=sys.stderr)
         records = execute(jobs, out, where, command=command)
