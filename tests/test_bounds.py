@@ -372,6 +372,10 @@ def test_bounds_command_writes_bounds_json_and_refuses_a_design_of_another_grid(
     save(Design(np.zeros((4, 4)), np.zeros((4, 4, 3)), 0.5), tmp_path / "design.npz")
     assert main(["bounds", str(tmp_path / "scene.toml"), "--design", str(tmp_path / "design.npz")]) == 2
     assert f"error: {tmp_path / 'design.npz'}: has 4 x 4 bars, the scene's grid is 12 x 6" in capsys.readouterr().err
+    save(Design(np.full((6, 12), 2.5), np.zeros((6, 12, 3)), 0.5), tmp_path / "tall.npz")  # the grid's are <= 2 mm
+    assert main(["bounds", str(tmp_path / "scene.toml"), "--design", str(tmp_path / "tall.npz")]) == 2
+    assert "tall.npz: bars up to 2.5 mm, and the bounds hold for bars within the scene's grid.max_height_mm (2 mm)" in (
+        capsys.readouterr().err)
 
 
 def test_tops_are_shared_where_the_shadow_envelope_touches_them():
@@ -382,6 +386,14 @@ def test_tops_are_shared_where_the_shadow_envelope_touches_them():
     touching = np.isclose(shadow_envelope(row, PITCH, 40.0, 55.0, x), row[np.arange(x.size) // samples], atol=0.0)
     measured = touching.sum() * PITCH / samples
     assert measured == pytest.approx(shared_top_lengths(row[None], PITCH, 40.0, 55.0)[0], abs=2 * 20 * PITCH / samples)
+
+
+def test_each_cell_of_the_far_ends_search_takes_its_own_weight():
+    """Figure 1's orthographic pair (green and blue at 40 degrees): a design's mean far ends lie in
+    one cell, which may take its own lambda. The best single lambda for all cells gave 2.011; a
+    review's search over rows found designs down to 2.037, so the bound lies between."""
+    result = opposite_view_bound(np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]), 0.5, 4.0, 32.0, 40.0, 40.0)
+    assert 2.025 <= result.bound <= 2.037
 
 
 def test_the_opposite_view_bound_is_attained_by_fins_with_compromise_tops():

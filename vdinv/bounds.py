@@ -294,6 +294,7 @@ def shared_top_bound(color_a: np.ndarray, top_targets: np.ndarray, fraction: flo
 
 
 ENVELOPE_CELLS = 160  # cells per axis of the search over the far ends' envelopes (a lower bound on each cell)
+CELL_LAMBDAS = np.concatenate([np.linspace(0.0, 4.0, 801), np.linspace(4.5, 10.0, 12)])  # each cell's weights
 # where the colour minimum mu(rho) is sampled: interpolated linearly in between (mu is concave, so its
 # chords lie below it, given samples at the minima: an independent search found them at most 1.3e-6 high)
 # and held beyond the last (mu does not fall)
@@ -342,8 +343,10 @@ def opposite_view_bound(color_a: np.ndarray, color_c: np.ndarray, pitch_mm: floa
     with ``w = g(L) / s_A``, ``u = g(0) / s_C`` and ``Z >= z(u + w)`` (:func:`_least_shared_length`);
     over many rows the same holds for the rows' mean ``u`` and ``w`` with ``z``'s convex envelope.
     The minimum over ``u`` and ``w`` is taken on a grid whose cells are bounded from below (``z``
-    grows and the bracket falls with each); the minimum over colours ``mu(rho)`` of
-    ``dE(A, c) + rho dE(C, c)`` comes from :func:`_colour_minima`."""
+    grows and the bracket falls with each), each cell with its own best ``lambda`` (the design's
+    mean lies in one cell); the minimum over colours ``mu(rho)`` of ``dE(A, c) + rho dE(C, c)``
+    comes from :func:`_colour_minima`. The result's ``weight`` and ``compromise_top_color`` are
+    those of the cell that gives the bound."""
     a, c = (np.asarray(x, dtype=np.float64) for x in (color_a, color_c))
     if a.shape != (3,) or c.shape != (3,) or not (np.all(np.isfinite(a)) and np.all(np.isfinite(c))):
         raise InputError("targets", "expected finite linear RGB colours")
@@ -358,12 +361,15 @@ def opposite_view_bound(color_a: np.ndarray, color_c: np.ndarray, pitch_mm: floa
     shared = np.interp(lo_u + lo_w, *vertices)  # a lower bound of z over each cell
     image_a, image_c = length + hi_w + d_a, length + hi_u + d_c  # upper bounds of the images over each cell
     mus, colors = _colour_minima(tuple(a), tuple(c))
-    best = SharedTopBound(0.0, 0.0, tuple(a))
-    for lam in LAMBDAS:
-        rho = lam * image_a / image_c
-        value = shared * np.interp(rho, RHOS, mus) / image_a / (1.0 + lam)
-        k = np.unravel_index(int(np.argmin(value)), value.shape)
-        if value[k] > best.bound:
-            color = colors[int(np.argmin(np.abs(RHOS - rho[k])))]
-            best = SharedTopBound(float(value[k]), float(lam), tuple(float(v) for v in color))
-    return best
+    # a design's rows' mean (u, w) lies in one cell, and each lambda bounds that cell: the bound is
+    # the least over the cells of the best lambda for each (the best lambda for all cells at once
+    # is lower: 2.011 against 2.029 for Figure 1's orthographic pair)
+    per_cell, best_lambda = np.zeros(shared.shape), np.zeros(shared.shape)
+    for lam in CELL_LAMBDAS:
+        value = shared * np.interp(lam * image_a / image_c, RHOS, mus) / image_a / (1.0 + lam)
+        better = value > per_cell
+        per_cell[better], best_lambda[better] = value[better], lam
+    k = np.unravel_index(int(np.argmin(per_cell)), per_cell.shape)
+    lam = float(best_lambda[k])
+    color = colors[int(np.argmin(np.abs(RHOS - lam * image_a[k] / image_c[k])))]
+    return SharedTopBound(float(per_cell[k]), lam, tuple(float(v) for v in color))

@@ -338,6 +338,10 @@ def _bounds(args: argparse.Namespace) -> int:
     heights = None
     if args.design:
         heights = _design_for(args.design, scene).heights
+        if heights.max() > scene.grid.max_height_mm:  # every bound takes heights within the grid's
+            raise InputError(str(args.design), f"bars up to {heights.max():.4g} mm, and the bounds hold for bars "
+                                               f"within the scene's grid.max_height_mm ({scene.grid.max_height_mm:g} "
+                                               "mm): give a design of this scene's heights")
     result = scene_bounds(scene, heights)
     print("view  least top share")
     for v in result["views"]:
