@@ -9,7 +9,8 @@ change only ``grid.colors``, and Figure 1's orthographic counterpart only its vi
 as wide as the perspective image at its target), the case the opposite-view bound covers, and its
 fan and diagonal variants only the ridge start (``ridge_along = "view"`` along view 1's rays, or
 ``ridge_along = "azimuth"`` at 45 degrees: staircases along the grid's diagonal), then also view 1's
-weight, and staircases at 34 degrees every 9 bars (the lowest worst view found, session 21). Scores
+weight, and staircases at 34 degrees every 9 bars, also with weights on the views (the lowest
+worst views found, session 21). Scores
 are mean CIEDE2000 over the object's pixels at the scene's resolution, and "resolved" scores at
 RESOLVED_FACTOR times the resolution in each direction (the pixel-resolved limit the bounds speak
 of). Took 12 minutes on 2 cores while tests shared them (its last rebuild).
@@ -42,6 +43,7 @@ HERE = Path(__file__).resolve().parent
 SCENES = HERE.parents[1] / "scenes"
 RESOLVED_FACTOR = 4
 VIEW1_WEIGHT = 1.5  # view 1's weight in the weighted fan and diagonal variants
+STAIRCASE_WEIGHTS = (0.65, 1.1, 1.0)  # the views' weights in the weighted staircases at 34 degrees
 FIGURES = {"figure1-rgb": "figure1-faces.png", "figure6-white-black": "figure6-faces.png",
            "figure1-rgb-fan": "figure1-fan-faces.png", "figure1-rgb-diagonal": "figure1-diagonal-faces.png",
            "figure1-rgb-staircases-34": "figure1-staircases-34-faces.png"}
@@ -158,9 +160,11 @@ def main() -> None:
                                                     for i, v in enumerate(scene.views)))))
     # staircases at 34 degrees every 9 bars: the lowest worst view of the azimuths (25 to 60
     # degrees) and periods (8 to 11) tried in session 21
-    variants.append(("figure1-rgb-staircases-34", "faces",
-                     replace(f1, design=replace(f1.design, ridge_along="azimuth", ridge_azimuth_deg=34.0,
-                                                ridge_period=9))))
+    staircases = replace(f1, design=replace(f1.design, ridge_along="azimuth", ridge_azimuth_deg=34.0, ridge_period=9))
+    variants.append(("figure1-rgb-staircases-34", "faces", staircases))
+    variants.append(("figure1-rgb-staircases-34-weighted", "faces",  # view 0, the best, gives some of its weight
+                     replace(staircases, views=tuple(replace(v, weight=w)
+                                                     for v, w in zip(staircases.views, STAIRCASE_WEIGHTS)))))
     for name, colors, scene in variants:
         scene = replace(scene, grid=replace(scene.grid, colors=colors))
         t = time.perf_counter()
