@@ -19,7 +19,8 @@ and ``DIR/check.json``::
 
     {"views": [{"index": i, "pass": bool, "target_vs_render": S, "target_vs_analytic": S,
                 "analytic_vs_render": S, "gamut_target_vs_render": S, "seconds": t}],
-     "overall": {"target_vs_render": O, ...}, "pass": bool, "tier": ..., "spp": n, "seed": k, "printer": ..., "variant": ...,
+     "overall": {"target_vs_render": O, ...}, "pass": bool, "tier": ..., "spp": n, "seed": k,
+     "printer": ..., "variant": ...,
      "thresholds": {"max_mean_delta_e": ..., "max_p95_delta_e": ...}, "seconds": t, "key": k}
 
 with ``S = {"mean", "median", "p95", "max", "frac_over_3"}`` of CIEDE2000 over the object's pixels,

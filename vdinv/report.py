@@ -9,8 +9,8 @@ Colour encodings: the images shown are the stages' PNG previews, sRGB-encoded 8-
 place by relative paths (the page opens offline, without external resources); the heat maps are
 drawn (matplotlib, Agg) from the CIEDE2000 maps ``view_{i}_delta_e*.exr`` (one linear float32
 channel, CIEDE2000 units) on one scale for the whole report, the smallest of
-:data:`vdinv.plots.DELTA_E_SCALES` that holds the 95th percentiles of every map shown (the largest when none does), so that
-figures compare across views, and across runs on the same scale.
+:data:`vdinv.plots.DELTA_E_SCALES` that holds the 95th percentiles of every map shown (the largest
+when none does), so that figures compare across views, and across runs on the same scale.
 
 ``metrics.json``::
 

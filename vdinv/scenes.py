@@ -417,7 +417,8 @@ class Scene:
                 images[v.target.image] = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
         printer = self.design.printer_profile()
         results = replace(self, base_dir=".", source="", description="",
-                          design=replace(self.design, checkpoint_every=1), finetune=replace(self.finetune, checkpoint_every=1))
+                          design=replace(self.design, checkpoint_every=1),
+                          finetune=replace(self.finetune, checkpoint_every=1))
         return {"scene": to_mapping(results), "images": images,
                 "design_printer": None if printer is None else to_mapping(printer)}
 

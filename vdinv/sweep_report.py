@@ -127,7 +127,8 @@ def grid_rows(rows: list[str], values: np.ndarray) -> list[tuple[Cell, ...]]:
 def _intro(records: list[dict], command: str, seconds: float, backend: str) -> list[str]:
     counts = Counter(r["status"] for r in records)
     scopes = sorted({r["peak_rss_scope"] for r in records if r["peak_rss_scope"]})
-    return [f"Produced on {backend} in {seconds:.0f} s by the command below: {len(records)} job{'s' if len(records) != 1 else ''}, "
+    jobs = f"{len(records)} job{'s' if len(records) != 1 else ''}"
+    return [f"Produced on {backend} in {seconds:.0f} s by the command below: {jobs}, "
             + ", ".join(f"{counts[s]} {s}" for s in STATUSES) + " (skipped: complete from an earlier run).",
             "CIEDE2000: means over each view's object pixels; mean over views and worst view. Analytic: "
             "design/metrics.json; render: the last Mitsuba check (finetune/after, else check). Peak RSS: the "
