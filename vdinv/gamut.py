@@ -199,9 +199,10 @@ def _nearest_any_hue(refs: np.ndarray, lattices: _Lattices) -> tuple[np.ndarray,
             for _ in range(DESCENT_ROUNDS):  # move to the best of the fine mixes around the best so far
                 near = tree.query(centre, k=min(CANDIDATES, len(fine)), workers=-1)[1].reshape(len(active), -1)
                 d = _delta_e_to(ref[active], fine, near)
-                arg = near[np.arange(len(active)), np.argmin(d, axis=1)]
-                better = d.min(axis=1) < low[active]
-                low[active[better]] = d.min(axis=1)[better]
+                nearest = np.argmin(d, axis=1)
+                arg, d_min = near[np.arange(len(active)), nearest], d[np.arange(len(active)), nearest]
+                better = d_min < low[active]
+                low[active[better]] = d_min[better]
                 mix[active[better]] = lattices.fine_rgb[arg[better]]
                 moved = fine[arg]
                 going = np.any(moved != centre, axis=1)

@@ -89,6 +89,7 @@ from types import MappingProxyType
 from typing import Any
 
 from vdinv import __version__
+from vdinv.colorimetry import overall
 from vdinv.config import INTERNAL, digest, from_mapping, read_toml, source_digest, to_mapping
 from vdinv.errors import InputError, check_choice, check_number
 from vdinv.io import folder_lock, write_json, write_text
@@ -486,10 +487,11 @@ def job_metrics(folder: Path) -> dict:
     render = None if source is None else readable(folder / source, lambda c: [float(v["target_vs_render"]["mean"])
                                                                             for v in c["views"]] or None)
     source = None if render is None else source
+    summary = {} if render is None else overall(render)
     return {"analytic_mean_delta_e": design.get("mean_delta_e_2000"),
             "analytic_worst_view_delta_e": design.get("worst_view_mean_delta_e_2000"),
-            "render_mean_delta_e": None if render is None else sum(render) / len(render),
-            "render_worst_view_delta_e": None if render is None else max(render),
+            "render_mean_delta_e": summary.get("mean_delta_e_2000"),
+            "render_worst_view_delta_e": summary.get("worst_view_mean_delta_e_2000"),
             "render_source": source}
 
 
