@@ -1,12 +1,13 @@
 """The pre-print fidelity check: files, check.json, exit codes, white normalisation."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from PIL import Image
 
-from vdinv.check_stage import check, settings_for
+from vdinv.check_stage import check, settings_for, views_key
 from vdinv.cli import main
 from vdinv.colorimetry import STAT_KEYS
 from vdinv.designs import Design, save
@@ -134,3 +135,34 @@ def test_a_check_into_a_folder_another_check_writes_is_refused(tmp_path, flat, c
         assert main(["check", str(flat), str(_scene(tmp_path, GREY)), "--printer", "ideal", "--out", str(out)]) == 2
     assert f"{out}: another vdinv check is writing into this folder now" in capsys.readouterr().err
     assert not (out / "check.json").exists() and not (out / "views").exists()
+
+
+def test_checks_of_the_same_views_compare_and_checks_of_others_are_refused(tmp_path, flat):
+    """``views_key`` hashes the cameras and targets only: a check of another design or printer has
+    the same, a check against another target another, and ``vdinv compare`` refuses that pair."""
+    from vdinv.compare import compare
+    from vdinv.errors import InputError
+    from vdinv.scenes import load_scene
+
+    grey, green = _scene(tmp_path, GREY), tmp_path / "green.toml"
+    green.write_text(grey.read_text().replace(str(list(GREY)), "[0.1, 0.6, 0.1]"))
+    other = tmp_path / "other.npz"
+    save(Design(np.full((4, 6), 0.5), np.full((4, 6, 3), 0.7), 0.5), other)
+    runs = {"a": (flat, grey, "ideal"), "b": (other, grey, "polyjet-j850"), "c": (flat, green, "ideal")}
+    keys = {}
+    for name, (design, scene, printer) in runs.items():
+        main(["check", str(design), str(scene), "--printer", printer, "--out", str(tmp_path / name)])
+        result = json.loads((tmp_path / name / "check.json").read_text())
+        keys[name] = result["views_key"]
+        assert result["scene"] == "flat"
+    assert keys["a"] == keys["b"] != keys["c"]
+    scene = load_scene(grey)
+    assert keys["a"] == views_key(scene, scene.targets())
+    turned = replace(scene, views=(replace(scene.views[0], azimuth_deg=10.0), scene.views[1]))
+    assert views_key(turned, turned.targets()) != keys["a"]
+    result = compare(tmp_path / "a", tmp_path / "b", tmp_path / "ab")
+    assert (result["a"]["printer"], result["b"]["printer"], result["b"]["tier"]) == ("ideal", "polyjet-j850", "albedo")
+    assert "(fidelity check FAIL, albedo tier, 16 spp, polyjet-j850)" in (tmp_path / "ab" / "compare.md").read_text()
+    with pytest.raises(InputError, match="other cameras or targets"):
+        compare(tmp_path / "a", tmp_path / "c", tmp_path / "ac")
+    assert not (tmp_path / "ac").exists()

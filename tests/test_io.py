@@ -72,6 +72,25 @@ def test_each_file_reaches_the_disk_before_its_rename_and_the_folder_after_the_s
                      ("sync", "<folder>", False)]
 
 
+def test_a_file_that_cannot_be_reopened_to_sync_fails_the_set_and_leaves_the_old_files(tmp_path, monkeypatch):
+    """A written file that cannot be opened again to be synced (as a write-only file is, but for
+    root) is an error: its data are not known to be on the disk, so nothing of the set is renamed.
+    Only a folder that cannot be opened (Windows opens none) is skipped."""
+    (tmp_path / "a.txt").write_text("old a")
+    opener = os.open
+
+    def refusing(path, flags, *args):
+        if flags == os.O_RDONLY and Path(path).is_file():
+            raise PermissionError(errno.EACCES, "Permission denied", str(path))
+        return opener(path, flags, *args)
+
+    monkeypatch.setattr(os, "open", refusing)
+    with pytest.raises(PermissionError):
+        with file_set() as stage:
+            stage(tmp_path / "a.txt", lambda p: p.write_text("new a"))
+    assert {p.name: p.read_text() for p in tmp_path.iterdir()} == {"a.txt": "old a"}
+
+
 def test_a_killed_writers_temporary_file_goes_with_the_next_write_of_that_file(tmp_path):
     """A writer killed mid-write (SIGKILL: no cleanup runs) leaves ``.name.<host>-<pid>.*``; the
     next write of the file removes it once that process is gone. A live writer's file, another

@@ -419,3 +419,20 @@ def test_compare_rejects_views_of_other_sizes(tmp_path):
     with pytest.raises(InputError, match="view 1 is 10 x 8 pixels"):
         compare(a, b, tmp_path / "out")
     assert not (tmp_path / "out").exists()
+
+
+def test_vdinv_report_of_a_folder_a_run_is_writing_is_refused(tmp_path, capsys):
+    """``vdinv report`` takes the run folder's lock: while another process holds it (a ``vdinv
+    run`` still writing), the report is refused with exit code 2 and the pages stay as they were."""
+    from vdinv.cli import main
+    from vdinv.io import folder_lock
+
+    run = make_run(tmp_path / "run")
+    write_report(run)
+    before = (run / "index.html").read_bytes()
+    with folder_lock(run, "vdinv run"):
+        assert main(["report", str(run)]) == 2
+    assert f"{run}: another vdinv run or vdinv report is writing into this folder now" in capsys.readouterr().err
+    assert (run / "index.html").read_bytes() == before
+    assert main(["report", str(run)]) == 0
+    assert main(["report", str(tmp_path / "missing")]) == 2 and not (tmp_path / "missing").exists()

@@ -21,17 +21,20 @@ and ``DIR/check.json``::
                 "analytic_vs_render": S, "gamut_target_vs_render": S, "seconds": t}],
      "overall": {"target_vs_render": O, ...}, "pass": bool, "tier": ..., "spp": n, "seed": k,
      "printer": ..., "variant": ...,
-     "thresholds": {"max_mean_delta_e": ..., "max_p95_delta_e": ...}, "seconds": t, "key": k}
+     "thresholds": {"max_mean_delta_e": ..., "max_p95_delta_e": ...}, "seconds": t, "key": k,
+     "scene": name, "views_key": v}
 
 with ``S = {"mean", "median", "p95", "max", "frac_over_3"}`` of CIEDE2000 over the object's pixels,
 ``O = {"mean_delta_e_2000", "worst_view_mean_delta_e_2000"}`` the mean and the largest of the
 views' means for each of the four comparisons, and ``key`` the hash of what the check rendered
-(:func:`check_key`).
+(:func:`check_key`); ``views_key`` is the hash of the cameras and targets alone (:func:`views_key`),
+equal for two checks that compare view by view whatever designs, printers and tiers they checked.
 A view passes when its target-vs-render mean and 95th percentile are within the thresholds.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from dataclasses import replace
@@ -113,6 +116,15 @@ def check_key(scene: Scene, design: Design, printer: Printer, settings: CheckSpe
     check's settings and the code (a fine-tuning reuses a before check only of its own key)."""
     rendered = replace(scene, design=DesignSpec(), finetune=FinetuneSpec())
     return digest(rendered.identity(), design.digest(), printer, settings, __version__, source_digest())
+
+
+def views_key(scene: Scene, targets: list[np.ndarray]) -> str:
+    """A hash of what ``scene``'s views show and ask for: each camera (:class:`vdinv.cameras.View`)
+    and its target image ``targets`` (linear RGB, as :meth:`vdinv.scenes.Scene.targets` gives them)."""
+    h = hashlib.sha256(digest([v.camera() for v in scene.views]).encode())
+    for target in targets:
+        h.update(np.ascontiguousarray(target, dtype=np.float64).tobytes())
+    return h.hexdigest()[:16]
 
 
 def settings_for(scene: Scene, *, tier: str | None = None, spp: int | None = None) -> CheckSpec:
@@ -229,6 +241,7 @@ def check(scene: Scene, design: Design, printer: Printer, settings: CheckSpec, o
                   "seed": settings.seed, "printer": printer.name, "variant": mi.variant(),
                   "thresholds": {"max_mean_delta_e": settings.max_mean_delta_e,
                                  "max_p95_delta_e": settings.max_p95_delta_e},
-                  "seconds": time.perf_counter() - started, "key": check_key(scene, design, printer, settings)}
+                  "seconds": time.perf_counter() - started, "key": check_key(scene, design, printer, settings),
+                  "scene": scene.name, "views_key": views_key(scene, targets)}
         write_json(out / "check.json", result)
         return result

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import shlex
 import signal
@@ -256,10 +257,13 @@ def _change(before: float, after: float) -> str:
 
 
 def _report(args: argparse.Namespace) -> int:
+    from vdinv.io import folder_lock
     from vdinv.report import write_report
 
     out = Path(args.run_dir)
-    write_report(out)
+    # a run writing there holds the lock (and redraws the report when it ends); a missing folder is write_report's error
+    with folder_lock(out, "vdinv run or vdinv report") if out.is_dir() else contextlib.nullcontext():
+        write_report(out)
     print(f"wrote {out / 'index.html'}, {out / 'report.md'} and {out / 'metrics.json'}")
     return 0
 

@@ -12,12 +12,16 @@ from the saved results only (atomically), into ``out``:
 - ``compare.md`` and ``compare.json``: per view the mean CIEDE2000 over the object's pixels of A and
   B against the target and the difference B - A, then the means over the views::
 
-    {"a": {"path": ..., "check": folder, "pass": bool}, "b": {...},   (absolute paths)
+    {"a": {"path": ..., "check": folder, "pass": bool, "scene": ..., "tier": ..., "spp": n,
+           "printer": ...}, "b": {...},   (absolute paths; what the check.json says)
      "views": [{"index": i, "a_mean_delta_e": x, "b_mean_delta_e": x, "difference": x}],
      "overall": {"a_mean_delta_e": x, "b_mean_delta_e": x, "difference": x}}
 
-Both must have as many views, each of the same size in pixels (:class:`vdinv.errors.InputError`
-otherwise).
+Both must be checks of the same cameras and targets: their ``check.json``'s ``views_key``
+(:func:`vdinv.check_stage.views_key`) must agree, and where one of them predates that key, both
+must have as many views, each of the same size in pixels (:class:`vdinv.errors.InputError`
+otherwise). Designs, printers, tiers and samples per pixel may differ: they are what is compared,
+and the page says each side's.
 """
 
 from __future__ import annotations
@@ -62,14 +66,19 @@ def side(path: Path) -> Side:
     return Side(path, folder, check)
 
 
+SIDE_KEYS = ("scene", "tier", "spp", "printer")  # what compare.json and compare.md say of each check
+
+
 def table(a: Side, b: Side) -> dict:
     """``compare.json`` (see the module docstring)."""
+    def about(s: Side) -> dict:
+        return {"path": str(s.path.resolve()), "check": str(s.folder.resolve()), "pass": s.check["pass"],
+                **{k: s.check.get(k) for k in SIDE_KEYS}}
+
     views = [{"index": i, "a_mean_delta_e": a.mean(i), "b_mean_delta_e": b.mean(i), "difference": b.mean(i) - a.mean(i)}
              for i in range(len(a.check["views"]))]
     overall = {k: float(np.mean([v[k] for v in views])) for k in ("a_mean_delta_e", "b_mean_delta_e", "difference")}
-    return {"a": {"path": str(a.path.resolve()), "check": str(a.folder.resolve()), "pass": a.check["pass"]},
-            "b": {"path": str(b.path.resolve()), "check": str(b.folder.resolve()), "pass": b.check["pass"]},
-            "views": views, "overall": overall}
+    return {"a": about(a), "b": about(b), "views": views, "overall": overall}
 
 
 def figure(a: Side, b: Side, renders: list[tuple[np.ndarray, np.ndarray]]):
@@ -96,7 +105,9 @@ def figure(a: Side, b: Side, renders: list[tuple[np.ndarray, np.ndarray]]):
 def markdown(result: dict) -> str:
     """``compare.md``: which checks, the per-view table and the figure."""
     def verdict(s: dict) -> str:
-        return "PASS" if s["pass"] else "FAIL"
+        known = [f"{s['tier']} tier" if s.get("tier") else None, f"{s['spp']} spp" if s.get("spp") else None,
+                 s.get("printer")]
+        return ", ".join(["PASS" if s["pass"] else "FAIL", *(k for k in known if k)])
 
     rows = [(str(v["index"]), *(format_number(v[k]) for k in ("a_mean_delta_e", "b_mean_delta_e")),
              f"{v['difference']:+.2f}") for v in result["views"]]
@@ -115,6 +126,11 @@ def markdown(result: dict) -> str:
 def compare(run_a: Path, run_b: Path, out: Path) -> dict:
     """Write ``compare.png``, ``compare.md`` and ``compare.json`` into ``out``; returns the JSON."""
     a, b = side(run_a), side(run_b)
+    ka, kb = a.check.get("views_key"), b.check.get("views_key")
+    if ka is not None and kb is not None and ka != kb:
+        raise InputError(str(run_b), f"was checked against other cameras or targets than {run_a} (scene "
+                                     f"{b.check.get('scene')!r} against {a.check.get('scene')!r}): only checks of the "
+                                     "same views compare")
     na, nb = len(a.check["views"]), len(b.check["views"])
     if na != nb:
         raise InputError(str(run_b), f"has {nb} views and {run_a} has {na}: only runs with the same views compare")

@@ -66,11 +66,15 @@ def file_set() -> Iterator[Callable[[str | Path, Callable[[Path], None]], Path]]
 
 def _sync(path: Path) -> None:
     """Flush a file's data, or a folder's entries, to the disk (``fsync``). File systems and
-    platforms that cannot sync a folder (Windows opens none) skip it."""
+    platforms that cannot sync a folder (Windows opens none) skip it; a file that cannot be
+    opened is an ``OSError``, as its data would not be known to be on the disk."""
+    folder = path.is_dir()
     try:
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0) * path.is_dir())
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0) * folder)
     except OSError:
-        return
+        if folder:
+            return
+        raise
     try:
         os.fsync(fd)
     except OSError as err:
