@@ -82,3 +82,46 @@ def test_printability_command_exit_codes(tmp_path, capsys):
 def main_output(path, printer, capsys):
     assert main(["printability", str(path), "--printer", printer]) == 0
     return capsys.readouterr().out
+
+
+def test_a_design_that_fills_the_tray_exactly_fits():
+    """875 bars of 0.56 mm are 490 mm, the PolyJet tray's length, though their product in floating
+    point is 490 + 6e-14; the widest frame is then 0, and one micron more does not fit."""
+    exact = Design(np.zeros((1, 875)), np.full((1, 875, 3), 0.5), 0.56)
+    printer = load_printer("polyjet-j850")
+    assert check(exact, printer, gamut=False)[0].message == \
+        "490.000 x 0.560 x 1.008 mm in 490 x 390 x 200 mm: fits"
+    from vdinv.printability import widest_border_mm
+
+    assert widest_border_mm(exact, printer) == 0.0
+    over = Design(np.zeros((1, 875)), np.full((1, 875, 3), 0.5), 0.56 + 2e-6)
+    assert check(over, printer, gamut=False)[0].fatal and widest_border_mm(over, printer) < 0
+
+
+def test_layer_snapping_warns_where_heights_move_visibly_or_bars_vanish(tmp_path, capsys):
+    """On 0.2 mm layers heights move by up to 0.1 mm, 20% of a 0.5 mm bar (a warning); a 0.09 mm bar
+    snaps to 0 and is gone. On 14 micron layers neither happens."""
+    heights = np.array([[0.1, 0.29, 0.31, 0.09], [1.0, 2.0, 3.0, 0.3]])
+    d = Design(heights, np.full((2, 4, 3), 0.5), 0.5)
+    layers = {p: next(f for f in check(d, load_printer(p), gamut=False) if f.check == "layers")
+              for p in ("fdm-4color", "polyjet-j850")}
+    assert layers["fdm-4color"].warn and layers["fdm-4color"].message == (
+        "heights snap to 0.2 mm layers, moving by up to 0.1000 mm, 20% of a bar; 2 bars lower than half a layer vanish")
+    assert not layers["polyjet-j850"].warn and "vanish" not in layers["polyjet-j850"].message
+    path = tmp_path / "d.npz"
+    save(d, path)
+    assert main(["printability", str(path), "--printer", "fdm-4color"]) == 0
+    assert "   warn  layers" in capsys.readouterr().out
+
+
+def test_the_printability_command_checks_a_frame(tmp_path, capsys):
+    """``--border-mm`` as export takes it: a frame that does not fit the tray is unprintable, a
+    negative one is bad input naming the flag."""
+    path = tmp_path / "d.npz"
+    save(design(), path)
+    assert main(["printability", str(path), "--printer", "polyjet-j850", "--border-mm", "2"]) == 0
+    assert "8.000 x 8.000 x" in capsys.readouterr().out
+    assert main(["printability", str(path), "--printer", "polyjet-j850", "--border-mm", "200"]) == 1
+    assert "does not fit; a frame fits up to 193.00 mm wide" in capsys.readouterr().out
+    assert main(["printability", str(path), "--printer", "polyjet-j850", "--border-mm", "-1"]) == 2
+    assert "--border-mm" in capsys.readouterr().err

@@ -311,7 +311,11 @@ def _printability(args: argparse.Namespace) -> int:
     from vdinv.printers import load_printer
 
     printer = load_printer(args.printer)
-    findings = check(load(_design_path(args.design)), printer)
+    try:
+        findings = check(load(_design_path(args.design)), printer,
+                         border_mm=check_number("--border-mm", args.border_mm, 0.0))
+    except InputError as err:
+        raise err.renamed("border_mm", "--border-mm") from None
     for f in findings:
         print(f"{f.label:>7}  {f.check:<15} {f.message}")
     unprintable = any(f.fatal for f in findings)
@@ -350,12 +354,15 @@ def _bounds(args: argparse.Namespace) -> int:
     print("view  least top share")
     for v in result["views"]:
         print(f"{v['index']:>4}  {'-' if v['top_fraction'] is None else format(v['top_fraction'], '.4f')}")
-    print("pair        views  shared top share  bound on the worse view" + ("  design's shares" if heights is not None else ""))
+    print("pair                  views  shared top share  bound on the worse view"
+          + ("  design's shares" if heights is not None else ""))
     for p in result["pairs"]:
         shares = " / ".join(f"{s:.4f}" for s in p.get("design_shared_top_shares", []))
-        print(f"{p['kind']:<10}  {p['views'][0]}, {p['views'][1]}  {p['top_fraction']:16.4f}  {p['bound']:23.2f}  {shares}")
+        share = "-" if p["top_fraction"] is None else f"{p['top_fraction']:.4f}"
+        print(f"{p['kind']:<20}  {p['views'][0]}, {p['views'][1]}  {share:>16}  {p['bound']:23.2f}  {shares}")
     if not result["pairs"]:
-        print("no pair of views is covered (orthographic views at multiples of 90 degrees with solid targets)")
+        print("no pair of views is covered (orthographic views at multiples of 90 degrees, or perspective views at "
+              "azimuths 0 and 180 with their eyes at one height, with solid targets)")
     if args.out:
         write_json(Path(args.out) / "bounds.json", result)
         print(f"wrote {Path(args.out) / 'bounds.json'}")
@@ -471,7 +478,8 @@ def parser() -> argparse.ArgumentParser:
                        description="Lower bounds on the views' mean CIEDE2000 (resolved pixels, per-face colours) "
                                    "that the geometry of square bars imposes on every design of SCENE: the least top "
                                    "share per view, and for pairs of orthographic views (an oblique view and one "
-                                   "straight down; two views from opposite sides) the least score of the worse view. "
+                                   "straight down; two views from opposite sides) and of perspective views (at "
+                                   "azimuths 0 and 180, eyes at one height) the least score of the worse view. "
                                    "With --design, also the share its tops seen by both opposite views take. "
                                    "Writes DIR/bounds.json with --out.")
     n.add_argument("scene", metavar="SCENE", nargs="?", help="scene file (TOML; default: the built-in Figure 1 scene)")
@@ -572,6 +580,8 @@ def parser() -> argparse.ArgumentParser:
                                    "addressability, layers, gamut); exit code 1 when the design is unprintable.")
     b.add_argument("design", metavar="DESIGN_OR_RUN_DIR", help=DESIGN_HELP)
     b.add_argument("--printer", required=True, metavar="NAME", help="shipped profile name or a profile .toml")
+    b.add_argument("--border-mm", type=float, default=0.0, metavar="MM",
+                   help="width of the frame that export --border-mm would add around the grid (default: 0, none)")
     b.set_defaults(run=_printability)
 
     e = sub.add_parser("export", help="write the printable mesh of a design",

@@ -18,6 +18,8 @@ from vdinv.printers import Printer
 
 
 EDGE_SHIFT_WARN = 0.1  # edges that move by more than this share of the bar pitch deserve a look
+# (a height that moves by that much moves a shadow line across the bars by about as much at 45 degrees)
+FIT_TOLERANCE_MM = 1e-6  # sizes within this of the build volume fit: 875 bars of 0.56 mm are 490 mm, not 490 + 6e-14
 GAMUT_WARN_DELTA_E = 3.0  # a design colour farther than this from the printer's gamut is visibly lost
 
 
@@ -61,7 +63,8 @@ def widest_border_mm(design: Design, printer: Printer) -> float:
     ny, nx = design.heights.shape
     grid = np.array([nx, ny]) * design.pitch_mm
     x, y = printer.build_volume_mm[:2]
-    return float(max(min(x - grid[0], y - grid[1]), min(x - grid[1], y - grid[0])) / 2)
+    widest = float(max(min(x - grid[0], y - grid[1]), min(x - grid[1], y - grid[0])) / 2)
+    return 0.0 if abs(widest) < FIT_TOLERANCE_MM else widest
 
 
 def check(design: Design, printer: Printer, *, border_mm: float = 0.0, gamut: bool = True) -> list[Finding]:
@@ -74,7 +77,8 @@ def check(design: Design, printer: Printer, *, border_mm: float = 0.0, gamut: bo
     snapped = printed_heights(design.heights, printer)  # what the printer makes, and the mesh holds
     size = np.array([nx * p + 2 * border_mm, ny * p + 2 * border_mm, snapped.max() + printer.base_thickness_mm])
     volume = np.asarray(printer.build_volume_mm)
-    fits = bool(np.all(size <= volume) or np.all(size[[1, 0, 2]] <= volume))
+    room = volume + FIT_TOLERANCE_MM
+    fits = bool(np.all(size <= room) or np.all(size[[1, 0, 2]] <= room))
     widest = widest_border_mm(design, printer)
     frame = ("" if border_mm == 0 or fits or widest < 0 or size[2] > volume[2]
              else f"; a frame fits up to {widest:.2f} mm wide")
@@ -100,8 +104,13 @@ def check(design: Design, printer: Printer, *, border_mm: float = 0.0, gamut: bo
         findings.append(Finding("addressability", f"a bar is {voxels:.2f} printer pixels wide"
                                 + ("" if whole else f"; edges move by up to {shift:.4f} mm"
                                    + (f", {100 * shift / p:.0f}% of a bar" if visible else "")), False, visible))
+    moved = float(np.abs(snapped - design.heights).max())
+    vanished = int(np.count_nonzero((design.heights > 0) & (snapped == 0)))
     findings.append(Finding("layers", f"heights snap to {printer.layer_height_mm:g} mm layers, moving by up to "
-                            f"{np.abs(snapped - design.heights).max():.4f} mm", False))
+                            f"{moved:.4f} mm" + (f", {100 * moved / p:.0f}% of a bar" if moved > EDGE_SHIFT_WARN * p
+                                                 else "")
+                            + (f"; {vanished} bar{'s' * (vanished != 1)} lower than half a layer vanish"
+                               if vanished else ""), False, moved > EDGE_SHIFT_WARN * p or vanished > 0))
     if not gamut:
         return findings
     s = statistics(distance_to_gamut(design.render_colors.reshape(-1, 3), printer.primaries))
