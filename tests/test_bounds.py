@@ -368,7 +368,7 @@ def test_bounds_command_writes_bounds_json_and_refuses_a_design_of_another_grid(
     assert main(["bounds", str(tmp_path / "scene.toml"), "--out", str(tmp_path / "out")]) == 0
     result = json.loads((tmp_path / "out" / "bounds.json").read_text())
     assert {p["kind"] for p in result["pairs"]} == {"shared-top", "opposite"}
-    assert "opposite    0, 1" in capsys.readouterr().out
+    assert "opposite              0, 1" in capsys.readouterr().out
     save(Design(np.zeros((4, 4)), np.zeros((4, 4, 3)), 0.5), tmp_path / "design.npz")
     assert main(["bounds", str(tmp_path / "scene.toml"), "--design", str(tmp_path / "design.npz")]) == 2
     assert f"error: {tmp_path / 'design.npz'}: has 4 x 4 bars, the scene's grid is 12 x 6" in capsys.readouterr().err

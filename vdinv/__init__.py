@@ -10,7 +10,7 @@ analytic design), ``predict_stage``, ``check_stage`` (the Mitsuba check), ``fine
 ``designs``, ``printers``, ``config``), the print (``printability``, ``mesh``, ``exports``,
 ``gamut``), colour (``colorimetry``, ``colour_params``), files (``io``, ``imaging``,
 ``checkpoints``), the figures and tables (``plots``, ``documents``, ``compare``, ``report``), the
-studies (``ablation``, ``sweep`` and their reports, ``bounds``) and ``cli`` (the ``vdinv`` command).
+studies (``ablation``, ``sweep`` and their reports, ``bounds``, ``perspective_bounds``) and ``cli`` (the ``vdinv`` command).
 """
 
 __version__ = "0.1.0"

@@ -13,10 +13,17 @@ smaller than a bar) for designs with per-face colours (per-bar colours can only 
   axis-aligned azimuths, the same (:func:`vdinv.bounds.opposite_view_bound`); ``top_fraction`` is
   the least share of either view that tops seen by both take.
 
+- ``pairs`` of kind ``perspective-opposite``: two perspective views with solid targets at azimuths
+  0 and 180 whose eyes share height and ``y``, over a base without visible sides
+  (:func:`vdinv.perspective_bounds.perspective_opposite_bound`); ``lambda`` is ``(1 - w) / w`` for
+  the weight ``w`` of the lower-indexed view that proves it, ``top_fraction`` and
+  ``compromise_top_color`` are null (the share and the compromise vary over the tops), and
+  ``fin_columns`` are the first columns of the runs of tops that the binding envelope peaks on.
+
 Given a design, each ``opposite`` pair also reports ``design_shared_top_shares``: the share of each
 view's image that the design's tops seen by both take (at least ``top_fraction``). Views outside
-these cases (perspective, other azimuths, images that crop the grid, patterns where a solid target
-is needed) get no bound.
+these cases (other azimuths, images that crop the grid, patterns where a solid target is needed)
+get no bound.
 """
 
 from __future__ import annotations
@@ -34,6 +41,7 @@ from vdinv.bounds import (
     top_fraction_bound,
 )
 from vdinv.cameras import frame
+from vdinv.perspective_bounds import eye_pair, perspective_opposite_bound
 from vdinv.scenes import Scene
 
 
@@ -99,7 +107,30 @@ def scene_bounds(scene: Scene, heights: np.ndarray | None = None) -> dict:
                                            vc.elevation_deg, base)
                 entry["design_shared_top_shares"] = [round(s, 4) for s in shares]
             pairs.append(entry)
+    if base == 0.0:
+        pairs.extend(_perspective_pairs(scene, views, targets))
     return {"scene": scene.name,
             "views": [{"index": i, "top_fraction": None if f is None else round(f, 4)}
                       for i, f in enumerate(fractions)],
             "pairs": pairs}
+
+
+def _perspective_pairs(scene: Scene, views, targets) -> list[dict]:
+    """The ``perspective-opposite`` entries of ``scene``'s views (module docstring)."""
+    g, entries = scene.grid, []
+    for a in range(len(views)):
+        for c in range(a + 1, len(views)):
+            colors = (_solid(targets[a]), _solid(targets[c]))
+            if colors[0] is None or colors[1] is None:
+                continue
+            for first, second in ((0, 1), (1, 0)):  # the view at azimuth 0 goes first
+                pair = eye_pair(views[(a, c)[first]], views[(a, c)[second]], (g.ny, g.nx), g.pitch_mm,
+                                g.max_height_mm)
+                if pair is None:
+                    continue
+                bound = perspective_opposite_bound(pair, colors[first], colors[second])
+                weight = bound.weight if first == 0 else 1.0 - bound.weight  # of view a
+                entries.append({"kind": "perspective-opposite", "views": [a, c], "top_fraction": None,
+                                "bound": round(bound.bound, 3), "lambda": round((1.0 - weight) / weight, 4),
+                                "compromise_top_color": None, "fin_columns": list(bound.peaks)})
+    return entries
