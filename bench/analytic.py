@@ -70,6 +70,7 @@ def mitsuba_step(prob: HeightfieldProblem, heights: np.ndarray, colors: np.ndarr
 
     from vdinv.designs import Design
     from vdinv.mitsuba_env import mitsuba
+    from vdinv.mitsuba_render import view_sensors
     from vdinv.mitsuba_scene import mesh_shape, printed_object, sensor
     from vdinv.printers import load_printer
 
@@ -87,7 +88,7 @@ def mitsuba_step(prob: HeightfieldProblem, heights: np.ndarray, colors: np.ndarr
     params = mi.traverse(scene)
     keys = ("design.vertex_positions", "design.face_color")
     targets = [mi.TensorXf(np.ascontiguousarray(t, dtype=np.float32)) for t in prob.targets]
-    sensors = {s.id(): s for s in scene.sensors()}
+    sensors = view_sensors(scene)
 
     def step(seed: int) -> None:
         for key in keys:
@@ -95,7 +96,7 @@ def mitsuba_step(prob: HeightfieldProblem, heights: np.ndarray, colors: np.ndarr
         params.update()
         loss = 0.0
         for i, target in enumerate(targets):
-            image = mi.render(scene, params, sensor=sensors[f"view_{i}"], seed=seed * 16 + i)
+            image = mi.render(scene, params, sensor=sensors[i], seed=seed * 16 + i)
             loss = loss + dr.mean(dr.square(image[..., :3] - target), axis=None)
         dr.backward(loss)
         grads = [dr.grad(params[key]) for key in keys]

@@ -186,6 +186,13 @@ def test_a_steps_flag_that_does_not_fit_coarse_to_fine_names_the_flag(files, cap
     assert _run(["design", scene, "--out", tmp / "out", "--steps", "2"], capsys).startswith(
         "vdinv design: error: --steps: 2 steps cannot reach full resolution")
     assert not (tmp / "out").exists()
+    # the scene's own steps are too few for its subdivisions, and --steps gives enough: it runs
+    scene.write_text(SCENE.replace('config = "clamp"', 'config = "subdivide+clamp"\n[design.optimizer]\nsteps = 2\n'
+                                                       'subdivide_levels = 2'))
+    assert _run(["design", scene, "--out", tmp / "out"], capsys) == (
+        f"vdinv design: error: {scene}: design.optimizer.steps: 2 steps cannot reach full resolution through 2 "
+        "subdivisions: at least 3")
+    assert main(["design", str(scene), "--out", str(tmp / "out"), "--steps", "4"]) == 0
 
 
 def test_a_scene_that_is_not_utf8(files, capsys):

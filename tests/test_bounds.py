@@ -376,6 +376,10 @@ def test_bounds_command_writes_bounds_json_and_refuses_a_design_of_another_grid(
     assert main(["bounds", str(tmp_path / "scene.toml"), "--design", str(tmp_path / "tall.npz")]) == 2
     assert "tall.npz: bars up to 2.5 mm, and the bounds hold for bars within the scene's grid.max_height_mm (2 mm)" in (
         capsys.readouterr().err)
+    # a view whose pixels are all far wider than the grid sees nothing of it, as the design stage says
+    (tmp_path / "wide.toml").write_text(BOUNDS_SCENE.replace("extent_mm = 9.0", "extent_mm = 1e6", 1))
+    assert main(["bounds", str(tmp_path / "wide.toml")]) == 2
+    assert f"{tmp_path / 'wide.toml'}: views[0]: no pixel of this view sees the grid" in capsys.readouterr().err
 
 
 def test_tops_are_shared_where_the_shadow_envelope_touches_them():

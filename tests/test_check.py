@@ -166,3 +166,19 @@ def test_checks_of_the_same_views_compare_and_checks_of_others_are_refused(tmp_p
     with pytest.raises(InputError, match="other cameras or targets"):
         compare(tmp_path / "a", tmp_path / "c", tmp_path / "ac")
     assert not (tmp_path / "ac").exists()
+
+
+def test_two_views_of_one_camera_are_both_checked(tmp_path, flat):
+    """Mitsuba gives two identical sensors one id; each view still renders from its own sensor,
+    in view order (a check of such a scene stopped with an internal error)."""
+    scene = _scene(tmp_path, GREY)
+    text = scene.read_text()
+    first = text[text.index("[[views]]"):text.index("[[views]]", text.index("[[views]]") + 1)]
+    scene.write_text(text.replace(first, first + first, 1))
+    out = tmp_path / "check"
+    assert main(["check", str(flat), str(scene), "--printer", "ideal", "--out", str(out)]) == 0
+    result = json.loads((out / "check.json").read_text())
+    assert [v["index"] for v in result["views"]] == [0, 1, 2]
+    np.testing.assert_array_equal(read_exr(out / "views" / "view_0_render.exr"),
+                                  read_exr(out / "views" / "view_1_render.exr"))
+    assert read_exr(out / "views" / "view_2_render.exr").shape == (12, 12, 3)

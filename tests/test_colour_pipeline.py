@@ -1,5 +1,8 @@
 """Targets, colour conversions and scores: known values, encodings, bad input."""
 
+import struct
+import zlib
+
 import numpy as np
 import pytest
 from PIL import Image
@@ -226,16 +229,16 @@ def test_losses_mean_over_every_value_and_refuse_mixed_channel_counts():
         weighted_loss("mse", [images[0], images[1][:, :1]], [targets[0], targets[1][:, :1]])
 
 
+def _png_chunk(kind: bytes, data: bytes) -> bytes:
+    """One chunk of a PNG file: length, kind, data and CRC (the PNG specification)."""
+    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+
 def _png16(path, samples):
     """A 16-bit PNG of ``samples`` (h, w, 3) uint16 (RGB) or (h, w, 2) (grey and alpha), which
     Pillow cannot write: the format's signature, header, one zlib stream of unfiltered rows, and end
     (the PNG specification)."""
-    import struct
-    import zlib
-
-    def chunk(kind, data):
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
-
+    chunk = _png_chunk
     h, w, channels = samples.shape
     rows = b"".join(b"\x00" + samples[y].astype(">u2").tobytes() for y in range(h))
     header = struct.pack(">IIBBBBB", w, h, 16, {3: 2, 2: 4}[channels], 0, 0, 0)  # colour type 2: RGB, 4: grey, alpha
@@ -255,6 +258,20 @@ def test_images_without_an_exact_decoding_are_refused_by_name(tmp_path):
                           ("wide.tif", "grey levels from 0 to 1e\\+06, not those of a 16-bit grey image")):
         with pytest.raises(InputError, match=f"^target.image: .*{name}: {message}"):
             target_image(TargetSpec(image=name), 4, 3, tmp_path, background=BLACK)
+
+
+def test_an_image_too_large_to_decode_safely_or_a_folder_is_refused_in_one_line(tmp_path, recwarn):
+    """A PNG whose header claims 10000 x 10000 pixels (more than Pillow's limit, which it only warns
+    of up to twice that) and a folder named as the image: one error each, and no warning printed."""
+    header = struct.pack(">IIBBBBB", 10000, 10000, 8, 2, 0, 0, 0)
+    (tmp_path / "huge.png").write_bytes(b"\x89PNG\r\n\x1a\n" + _png_chunk(b"IHDR", header) + _png_chunk(b"IEND", b""))
+    with pytest.raises(InputError, match=r"^target.image: .*huge.png: too large to decode safely \(Image size "
+                                         r"\(100000000 pixels\) exceeds limit"):
+        target_image(TargetSpec(image="huge.png"), 4, 3, tmp_path, background=BLACK)
+    (tmp_path / "folder").mkdir()
+    with pytest.raises(InputError, match=r"^target.image: a folder, not an image file: .*folder$"):
+        target_image(TargetSpec(image="folder"), 4, 3, tmp_path, background=BLACK)
+    assert not [w for w in recwarn if issubclass(w.category, Warning) and "decompression" in str(w.message)]
 
 
 def test_a_jpeg_target_stands_as_its_orientation_tag_says(tmp_path):
@@ -370,7 +387,12 @@ def test_a_grey_exr_target_is_grey_and_one_without_colour_channels_is_refused_by
         f.write(str(tmp_path / "depth.exr"))
     with OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION}, {"Y": grey, "RY": grey, "BY": grey}) as f:
         f.write(str(tmp_path / "chroma.exr"))  # luminance and chroma: not a grey image
-    for name, channels in (("depth.exr", "Z"), ("chroma.exr", "BY, RY, Y")):
+    with OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION},
+                      {f"diffuse.{c}": grey for c in "RGB"}) as f:  # a layer of a multi-layer render
+        f.write(str(tmp_path / "layer.exr"))
+    for name, channels in (("depth.exr", "Z"), ("chroma.exr", "BY, RY, Y"), ("layer.exr", "diffuse")):
         with pytest.raises(InputError, match=f"^target.image: .*{name}: an EXR needs R, G and B channels "
-                                             rf"\(or Y alone, with or without A\), and this one has {channels}$"):
+                                             rf"\(or Y alone, with or without A\), and this one has {channels} "
+                                             r"\(layers or channels of other names are not read: give the colour as "
+                                             r"the top-level R, G and B\)$"):
             target_image(TargetSpec(image=name), 2, 1, tmp_path, background=BLACK)

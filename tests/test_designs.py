@@ -60,6 +60,17 @@ def test_missing_and_corrupt_files(tmp_path):
     with pytest.raises(InputError, match=r"not a readable .npz design file \(ValueError: member heights.npy claims "
                                          r"\(100000, 100000\) of float64 \(80000000000 bytes\) and holds 64 bytes"):
         load(tmp_path / "huge.npz")
+    # Python objects (a pickle) and a member that is no array at all: each said as what it is
+    good = {"heights": np.ones((2, 2)), "colors": np.zeros((2, 2, 3)), "pitch_mm": np.float64(0.5)}
+    np.savez(tmp_path / "objects.npz", **{**good, "heights": np.array([np.ones((2, 2))] * 2, dtype=object)})
+    with pytest.raises(InputError, match=r"member heights.npy holds Python objects \(object\), which are read only "
+                                         r"by unpickling: save numbers"):
+        load(tmp_path / "objects.npz")
+    np.savez(tmp_path / "readme.npz", **good)
+    with zipfile.ZipFile(tmp_path / "readme.npz", "a") as z:
+        z.writestr("readme.txt", b"made by hand")
+    with pytest.raises(InputError, match=r"readme.npz: readme.txt: unknown key; valid keys: "):
+        load(tmp_path / "readme.npz")
 
 
 def test_a_design_saved_under_any_name_is_that_file_alone(tmp_path):

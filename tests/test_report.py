@@ -436,3 +436,12 @@ def test_vdinv_report_of_a_folder_a_run_is_writing_is_refused(tmp_path, capsys):
     assert (run / "index.html").read_bytes() == before
     assert main(["report", str(run)]) == 0
     assert main(["report", str(tmp_path / "missing")]) == 2 and not (tmp_path / "missing").exists()
+
+
+def test_a_design_history_without_its_losses_is_named(tmp_path):
+    """A ``design/history.json`` that lacks the loss per step is refused naming that file (it was
+    an internal KeyError's text)."""
+    run = make_run(tmp_path / "run")
+    write_json(run / "design" / "history.json", {"loss_name": "de2000"})
+    with pytest.raises(InputError, match=r"design/history.json: lacks 'loss', the design's loss per step"):
+        write_report(run)

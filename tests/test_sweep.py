@@ -161,6 +161,26 @@ def test_override_converts_and_checks_values(sweep_file):
         override(scene, [("views.2", {"elevation_deg": 30.0})])
 
 
+def test_a_printer_profile_path_in_the_grid_is_the_scene_files(sweep_file, tmp_path, monkeypatch):
+    """``"design.printer" = ["profiles/mine.toml"]`` in a sweep's grid names a profile beside the
+    scene file, as in the scene itself, from whatever folder the sweep runs (it was taken from the
+    current folder)."""
+    from vdinv.printers import shipped_printers
+
+    folder = sweep_file.parent / "scenes"
+    (folder / "profiles").mkdir()
+    shipped = Path(__import__("vdinv").__file__).parent / "printers" / "polyjet-j850.toml"
+    assert "polyjet-j850" in shipped_printers()
+    (folder / "profiles" / "mine.toml").write_text(shipped.read_text().replace('name = "polyjet-j850"',
+                                                                               'name = "mine"'))
+    monkeypatch.chdir(tmp_path)
+    scene = override(load_scene(folder / "red-green.toml"), [("design.printer", "profiles/mine.toml")])
+    assert scene.design.printer == str(folder / "profiles" / "mine.toml")
+    assert scene.design.printer_profile().name == "mine"
+    whole = override(load_scene(folder / "red-green.toml"), [("design", {"printer": "profiles/mine.toml"})])
+    assert whole.design.printer == str(folder / "profiles" / "mine.toml")
+
+
 def test_keys_checked_against_each_other_change_together(sweep_file):
     """One key at a time, a ``ridge_period`` of 4 would be refused with the scene's ``ridge_width``
     (1 to 3 allowed), or a ``ridge_width`` of 3 with its period of 3: the keys of one table are set

@@ -14,7 +14,7 @@ linear RGB, so that ``weights @ primaries`` are the design's colours.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -115,12 +115,10 @@ def _start(scene: Scene, steps: int | None, framing: bool, printer: Printer | No
     """:func:`prepare`'s checks and start, its errors named by key."""
     if framing:
         object_masks(scene, np.zeros((scene.grid.ny, scene.grid.nx)))  # every view must see the grid
-    settings = scene.design.settings()
-    if steps is not None:
-        try:
-            settings = replace(settings, steps=steps)
-        except InputError as err:  # the command line's --steps stands for the scene's steps
-            raise err.renamed("steps", "--steps") from None
+    try:
+        settings = scene.design.settings(steps)
+    except InputError as err:  # the command line's --steps stands for the scene's steps
+        raise (err if steps is None else err.renamed("design.optimizer.steps", "--steps")) from None
     problem = scene.problem(printer)
     printer = scene.design.printer_profile()
     color_model = RGB if printer is None else PaletteMix(printer.primaries)

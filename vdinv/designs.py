@@ -75,12 +75,12 @@ def load(path: str | Path) -> Design:
         arrays = read_npz(p)
     except (OSError, ValueError, EOFError, TypeError, AttributeError, zipfile.BadZipFile) as err:
         raise InputError(str(path), f"not a readable .npz design file ({type(err).__name__}: {err})") from None
+    unknown = sorted(set(arrays) - set(KEYS))  # (a member that is no .npy array at all, such as a readme, too)
+    if unknown:
+        raise InputError(f"{path}: {unknown[0]}", f"unknown key; valid keys: {', '.join(KEYS)}")
     damaged = [k for k, v in arrays.items() if not isinstance(v, np.ndarray)]  # members that are not .npy arrays
     if damaged:
         raise InputError(f"{path}: {damaged[0]}", "not a numpy array (.npy) inside the .npz file: the file is damaged")
-    unknown = sorted(set(arrays) - set(KEYS))
-    if unknown:
-        raise InputError(f"{path}: {unknown[0]}", f"unknown key; valid keys: {', '.join(KEYS)}")
     for key in KEYS[:3]:
         if key not in arrays:
             raise InputError(f"{path}: {key}", "missing")

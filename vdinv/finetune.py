@@ -59,6 +59,7 @@ class DifferentiableScene:
 
     def __init__(self, scene: Scene, printer: Printer, *, spp: int, white: list[np.ndarray], loss: str = "mse"):
         from vdinv.mitsuba_env import mitsuba
+        from vdinv.mitsuba_render import view_sensors
         from vdinv.mitsuba_scene import emitters, reach, sensor
 
         mi = mitsuba()
@@ -80,7 +81,7 @@ class DifferentiableScene:
             d[f"view_{i}"] = sensor(v.camera(), scene.size_mm, r, spp=spp, sample_border=True)
         self.mi_scene = mi.load_dict(d)
         self.params = mi.traverse(self.mi_scene)
-        self.sensors = {s.id(): s for s in self.mi_scene.sensors()}
+        self.sensors = view_sensors(self.mi_scene)
         self.prb = mi.load_dict({"type": "prb", "max_depth": SURFACE_DEPTH, "hide_emitters": True})
         self.projective = mi.load_dict({"type": "direct_projective", "sppc": spp, "sppp": spp, "sppi": 0,
                                         "hide_emitters": True})
@@ -135,7 +136,7 @@ class DifferentiableScene:
         background = np.asarray(self.scene.render.background)
         renders, images = [], []
         for i in range(len(self.scene.views)):
-            out = mi.render(self.mi_scene, self.params, sensor=self.sensors[f"view_{i}"], integrator=self.prb,
+            out = mi.render(self.mi_scene, self.params, sensor=self.sensors[i], integrator=self.prb,
                             seed=_seed(seed, i, 0), spp=self.spp)
             renders.append(out)
             rgba = np.asarray(out, dtype=np.float64)
@@ -154,7 +155,7 @@ class DifferentiableScene:
             for i in self.perspective:  # each backward pass consumes the graph from h to the positions
                 self.params[POSITIONS_KEY] = self._positions(h)
                 self.params.update()
-                out = mi.render(self.mi_scene, self.params, sensor=self.sensors[f"view_{i}"],
+                out = mi.render(self.mi_scene, self.params, sensor=self.sensors[i],
                                 integrator=self.projective, seed=_seed(seed, i, 1))
                 try:
                     dr.backward(self._surrogate(out, grads[i], i))

@@ -52,8 +52,11 @@ def read_exr_rgba(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:
             if set(channels) in ({"Y"}, {"Y", "A"}):  # luminance alone: a grey image
                 return np.repeat(np.asarray(channels["Y"].pixels, dtype=np.float64)[..., None], 3, axis=-1), alpha
             if not {"R", "G", "B"} <= set(channels):
+                layered = set(channels) - {"R", "G", "B", "A", "Y"}  # OpenEXR names a layer's channels by the layer
                 raise InputError(str(path), f"an EXR needs R, G and B channels (or Y alone, with or without A), and "
-                                            f"this one has {', '.join(sorted(channels)) or 'none'}")
+                                            f"this one has {', '.join(sorted(channels)) or 'none'}"
+                                            + (" (layers or channels of other names are not read: give the colour "
+                                               "as the top-level R, G and B)" if layered else ""))
             return np.stack([np.asarray(channels[c].pixels, dtype=np.float64) for c in "RGB"], -1), alpha
     except (KeyError, RuntimeError, OSError) as err:
         raise InputError(str(path), f"cannot read RGB from this EXR ({err})") from None

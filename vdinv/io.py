@@ -209,8 +209,11 @@ def read_npz(path: str | Path) -> dict[str, Any]:
                     raise ValueError(f"member {info.filename}: .npy format {version} is not read here")
                 shape, _, dtype = read[version](member)
                 held = info.file_size - member.tell()
+            if dtype.hasobject:
+                raise ValueError(f"member {info.filename} holds Python objects ({dtype}), which are read only by "
+                                 "unpickling: save numbers")
             claimed = math.prod(shape) * dtype.itemsize
-            if dtype.hasobject or claimed != held:
+            if claimed != held:
                 raise ValueError(f"member {info.filename} claims {shape} of {dtype} ({claimed} bytes) and holds "
                                  f"{held} bytes")
     with np.load(path, allow_pickle=False) as data:

@@ -29,11 +29,14 @@ class Render:
     alpha: np.ndarray
 
 
-def _sensor(mi_scene, index: int):
-    for s in mi_scene.sensors():
-        if s.id() == f"view_{index}":
-            return s
-    raise KeyError(f"view_{index}")
+def view_sensors(mi_scene) -> list:
+    """The sensors of a scene of :mod:`vdinv.mitsuba_scene`, in view order: its dictionaries list
+    ``view_{i}`` in that order, and Mitsuba keeps it, but gives two identical sensors (two views of
+    one camera) the first one's id, so an id names no view for sure."""
+    sensors = list(mi_scene.sensors())
+    if not all(s.id().startswith("view_") for s in sensors):
+        raise ValueError(f"expected only view sensors, got {[s.id() for s in sensors]}")
+    return sensors
 
 
 def _seed(seed: int, index: int, k: int) -> int:
@@ -44,7 +47,7 @@ def _seed(seed: int, index: int, k: int) -> int:
 def render_view(mi_scene, index: int, spp: int, seed: int, *, on_pass: Callable[[], None] | None = None) -> Render:
     """Render sensor ``view_{index}`` of a loaded scene with ``spp`` samples per pixel."""
     mi = mitsuba()
-    sensor = _sensor(mi_scene, index)
+    sensor = view_sensors(mi_scene)[index]
     passes = [PASS_SPP] * (spp // PASS_SPP) + ([spp % PASS_SPP] if spp % PASS_SPP else [])
     total = None
     for k, n in enumerate(passes):

@@ -109,6 +109,18 @@ def _of_this_run(marker: dict | None, config: dict) -> bool:
     return marker is not None and marker.get("key") == config.get("key")
 
 
+def _read_history(path: Path) -> dict | None:
+    """The design stage's ``history.json`` (None when absent); :class:`InputError` naming it when
+    it lacks the loss per step."""
+    data = read_json(path)
+    if data is not None and not (isinstance(data.get("loss"), list)
+                                 and all(isinstance(v, (int, float)) for v in data["loss"])):
+        raise InputError(str(path), "lacks 'loss', the design's loss per step (a list of numbers): not the "
+                                    "history.json of a design stage; remove the design folder and rerun `vdinv run` "
+                                    "with this --out")
+    return data
+
+
 def load_run(run_dir: Path) -> Run:
     """Read a run folder; :class:`InputError` naming the path when it is not one."""
     run_dir = Path(run_dir)
@@ -127,7 +139,7 @@ def load_run(run_dir: Path) -> Run:
         return read(run_dir / stage / relative) if _of_this_run(stages[stage], config) else None
 
     return Run(dir=run_dir, config=config, stages=stages, log=last_log_messages(run_dir / "run.log"),
-               design_metrics=of("design", "metrics.json"), design_history=of("design", "history.json"),
+               design_metrics=of("design", "metrics.json"), design_history=of("design", "history.json", _read_history),
                printability=of("printability", "printability.json"), before=of("check", "check.json", read_check),
                after=of("finetune", "after/check.json", read_check), finetune=of("finetune", "finetune.json"))
 

@@ -175,9 +175,12 @@ class DesignSpec:
             raise InputError("design.optimizer.techniques", "set them with design.config")
         self.printer_profile()
 
-    def settings(self) -> OptimizerSettings:
+    def settings(self, steps: int | None = None) -> OptimizerSettings:
+        """The optimiser's settings with the techniques of ``config`` (and ``steps`` instead of the
+        scene's, when given: checked with the techniques, which may need more steps)."""
         try:
-            return replace(self.optimizer, techniques=parse_config(self.config))
+            return replace(self.optimizer, techniques=parse_config(self.config),
+                           steps=self.optimizer.steps if steps is None else steps)
         except InputError as err:  # a setting that does not fit the techniques of `config`
             raise err.within("design.optimizer") from None
 

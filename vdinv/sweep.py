@@ -245,7 +245,7 @@ def override(scene: Scene, settings: Sequence[tuple[str, Any]]) -> Scene:
     tables: dict[tuple[str, ...], dict[str, Any]] = {}
     for key, value in settings:
         *parent, leaf = key.split(".")
-        tables.setdefault(tuple(parent), {})[leaf] = value
+        tables.setdefault(tuple(parent), {})[leaf] = _from_scene_file(scene, key, value)
     for parent, leaves in tables.items():
         keys = {".".join((*parent, leaf)): value for leaf, value in leaves.items()}
         first = next(iter(keys))
@@ -256,6 +256,20 @@ def override(scene: Scene, settings: Sequence[tuple[str, Any]]) -> Scene:
             detail = err.message if err.field in keys else f"{keys[first]!r} is not valid: {err}"
             raise InputError(key, f"{detail} (scene {scene.name!r})") from None
     return scene
+
+
+def _from_scene_file(scene: Scene, key: str, value: Any) -> Any:
+    """``value`` of ``key`` with a relative profile path for ``design.printer`` (given as the key or
+    in a whole ``design`` table) taken from the scene file's folder, as :func:`load_scene` takes it."""
+    def resolved(path: Any) -> Any:
+        relative = isinstance(path, str) and path.endswith(".toml") and not Path(path).is_absolute()
+        return str(Path(scene.base_dir) / path) if relative else path
+
+    if key == "design.printer":
+        return resolved(value)
+    if key == "design" and isinstance(value, dict) and "printer" in value:
+        return {**value, "printer": resolved(value["printer"])}
+    return value
 
 
 # ---- jobs ---------------------------------------------------------------------------------------

@@ -3,6 +3,7 @@ resolution (height, width, 3), row 0 at the top."""
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -156,7 +157,8 @@ def _read_image(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
     """Linear RGB (h, w, 3) premultiplied by alpha, and the alpha (h, w) in [0, 1] of an image that
     has one (else ``None``), from an EXR (linear) or a PNG/JPEG (sRGB-encoded)."""
     if not path.is_file():
-        raise InputError("target.image", f"file not found: {path}")
+        raise InputError("target.image", f"{'a folder, not an image file' if path.is_dir() else 'file not found'}: "
+                                         f"{path}")
     if path.suffix.lower() == ".exr":
         from vdinv.imaging import read_exr_rgba
 
@@ -174,7 +176,16 @@ def _read_image(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
     from PIL import Image, ImageOps, UnidentifiedImageError
 
     try:
-        with Image.open(path) as img:
+        with warnings.catch_warnings():  # the warning of an image too large to trust is an error, in one line
+            warnings.simplefilter("error", Image.DecompressionBombWarning)
+            img = Image.open(path)
+    except Image.DecompressionBombWarning as warning:
+        raise InputError("target.image", f"{path}: too large to decode safely ({warning}); give a smaller image "
+                                         "(targets are resampled to the view's resolution)") from None
+    except (UnidentifiedImageError, OSError, Image.DecompressionBombError) as err:
+        raise InputError("target.image", f"cannot read {path}: {err}") from None
+    try:
+        with img:
             kind = _sixteen_bit_png_kind(path)
             if kind is not None:
                 raise InputError("target.image", f"{path}: a 16-bit {kind} PNG, which Pillow reads as its high bytes "
