@@ -441,3 +441,18 @@ def test_a_fine_tuning_stopped_at_its_start_leaves_no_earlier_result(tmp_path, m
     with pytest.raises(KeyboardInterrupt):
         finetune(load_scene(scene_file), load(design), load_printer("polyjet-j850"), out, progress=False)
     assert not any((out / name).exists() for name in earlier)
+
+
+def test_two_views_of_one_camera_fine_tune_together(tmp_path):
+    """The gloss scene's view twice: Mitsuba gives the two identical sensors one id, and each view
+    still renders through its own (fine-tuning stopped with an internal error); both start and end
+    alike."""
+    scene_file, design = _gloss(tmp_path, iterations=2)
+    text = scene_file.read_text()
+    view = text[text.index("[[views]]"):]
+    scene_file.write_text(text + view)
+    out = tmp_path / "ft"
+    assert main(["finetune", str(design), str(scene_file), "--out", str(out)]) == 0
+    first, second = json.loads((out / "finetune.json").read_text())["views"]
+    assert first["before"]["mean"] == pytest.approx(second["before"]["mean"], rel=0.1)
+    assert first["after"]["mean"] == pytest.approx(second["after"]["mean"], rel=0.1)
