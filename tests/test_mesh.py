@@ -210,6 +210,10 @@ def test_bad_input():
         build_mesh(np.full((2, 2), np.nan), np.zeros((2, 2, 3)), P, base_thickness_mm=1.0)
     with pytest.raises(InputError, match="colors: axis 1 must have length 2"):
         build_mesh(np.ones((2, 2)), np.zeros((2, 3, 3)), P, base_thickness_mm=1.0)
+    with pytest.raises(InputError, match=r"colors: axis -1 must have length 3, got shape \(2, 2, 4\)"):  # RGBA
+        build_mesh(np.ones((2, 2)), np.zeros((2, 2, 4)), P, base_thickness_mm=1.0)
+    with pytest.raises(InputError, match=r"colors: axis 2 must have length 5, got shape \(2, 2, 2, 3\)"):  # 2 faces
+        build_mesh(np.ones((2, 2)), np.zeros((2, 2, 2, 3)), P, base_thickness_mm=1.0)
     with pytest.raises(InputError, match="border_mm: -0.5 is outside"):
         build_mesh(np.ones((2, 2)), np.zeros((2, 2, 3)), P, base_thickness_mm=1.0, border_mm=-0.5)
     with pytest.raises(InputError, match="border_height_mm: nan is outside"):

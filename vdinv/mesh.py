@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vdinv.errors import check_array, check_number
-from vdinv.heightfield import face_colors
+from vdinv.heightfield import FACES, face_colors
 
 KINDS = ("top", "-x", "+x", "-y", "+y", "base", "bottom")
 
@@ -119,7 +119,8 @@ def build_mesh(heights: np.ndarray, colors: np.ndarray, pitch_mm: float, *, base
     the footprint grows by ``border_mm`` on every side."""
     h = check_array("heights", heights, ndim=2, lo=0.0)
     ny, nx = h.shape
-    faces = face_colors(check_array("colors", colors, ndim=(3, 4), lo=0.0, hi=1.0, shape={0: ny, 1: nx}))
+    colors = check_array("colors", colors, ndim=(3, 4), lo=0.0, hi=1.0, shape={0: ny, 1: nx, -1: 3})
+    faces = face_colors(colors if colors.ndim == 3 else check_array("colors", colors, ndim=4, shape={2: len(FACES)}))
     p = check_number("pitch_mm", pitch_mm, 0.0, lo_open=True)
     t = check_number("base_thickness_mm", base_thickness_mm, 0.0, lo_open=True)
     base = check_array("base_color", base_color, ndim=1, lo=0.0, hi=1.0, shape={0: 3})
