@@ -503,7 +503,7 @@ def parser() -> argparse.ArgumentParser:
 
     u = sub.add_parser("run", help="run a scene end to end: design, printability, export, check, finetune, report",
                        description="Run SCENE (default: the built-in Figure 1 scene) end to end: design with the "
-                                   "analytic model, export, printability, the Mitsuba fidelity check, fine-tuning "
+                                   "analytic model, printability, export, the Mitsuba fidelity check, fine-tuning "
                                    "(with its check), oblique renders and the report (DIR/index.html, report.md, "
                                    "metrics.json). Rerun with the same --out to resume from the last finished stage. "
                                    "Exit code 0 when every stage ran (the fidelity verdict is in the report; with "
