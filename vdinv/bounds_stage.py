@@ -41,7 +41,7 @@ from vdinv.bounds import (
     top_fraction_bound,
 )
 from vdinv.cameras import frame
-from vdinv.perspective_bounds import eye_pair, perspective_opposite_bound
+from vdinv.perspective_bounds import SEARCH_STEPS, eye_pair, perspective_opposite_bound
 from vdinv.scenes import Scene
 
 
@@ -71,9 +71,10 @@ def _entry(kind: str, views: tuple[int, int], fraction: float, bound) -> dict:
             "lambda": bound.lam, "compromise_top_color": [round(c, 4) for c in bound.color]}
 
 
-def scene_bounds(scene: Scene, heights: np.ndarray | None = None) -> dict:
+def scene_bounds(scene: Scene, heights: np.ndarray | None = None, *, progress: bool = False) -> dict:
     """The bounds that apply to ``scene`` (module docstring); ``heights`` (ny, nx) mm of a design,
-    optional, add its shared-top shares."""
+    optional, add its shared-top shares; ``progress``: a progress bar over the perspective pairs'
+    search (seconds each)."""
     g, base = scene.grid, scene.render.base_depth_mm
     targets = scene.targets()
     views = [v.camera() for v in scene.views]
@@ -108,15 +109,17 @@ def scene_bounds(scene: Scene, heights: np.ndarray | None = None) -> dict:
                 entry["design_shared_top_shares"] = [round(s, 4) for s in shares]
             pairs.append(entry)
     if base == 0.0:
-        pairs.extend(_perspective_pairs(scene, views, targets))
+        pairs.extend(_perspective_pairs(scene, views, targets, progress))
     return {"scene": scene.name,
             "views": [{"index": i, "top_fraction": None if f is None else round(f, 4)}
                       for i, f in enumerate(fractions)],
             "pairs": pairs}
 
 
-def _perspective_pairs(scene: Scene, views, targets) -> list[dict]:
+def _perspective_pairs(scene: Scene, views, targets, progress: bool) -> list[dict]:
     """The ``perspective-opposite`` entries of ``scene``'s views (module docstring)."""
+    from tqdm import tqdm
+
     g, entries = scene.grid, []
     for a in range(len(views)):
         for c in range(a + 1, len(views)):
@@ -128,7 +131,9 @@ def _perspective_pairs(scene: Scene, views, targets) -> list[dict]:
                                 g.max_height_mm)
                 if pair is None:
                     continue
-                bound = perspective_opposite_bound(pair, colors[first], colors[second])
+                with tqdm(total=SEARCH_STEPS, desc=f"bound views {a} and {c}", unit="weight",
+                          disable=not progress) as bar:
+                    bound = perspective_opposite_bound(pair, colors[first], colors[second], on_weight=bar.update)
                 weight = bound.weight if first == 0 else 1.0 - bound.weight  # of view a
                 entries.append({"kind": "perspective-opposite", "views": [a, c], "top_fraction": None,
                                 "bound": round(bound.bound, 3), "lambda": round((1.0 - weight) / weight, 4),

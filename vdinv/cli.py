@@ -357,7 +357,7 @@ def _bounds(args: argparse.Namespace) -> int:
             raise InputError(str(args.design), f"bars up to {heights.max():.4g} mm, and the bounds hold for bars "
                                                f"within the scene's grid.max_height_mm ({scene.grid.max_height_mm:g} "
                                                "mm): give a design of this scene's heights")
-    result = scene_bounds(scene, heights)
+    result = scene_bounds(scene, heights, progress=True)
     print("view  least top share")
     for v in result["views"]:
         print(f"{v['index']:>4}  {'-' if v['top_fraction'] is None else format(v['top_fraction'], '.4f')}")

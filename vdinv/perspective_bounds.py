@@ -45,6 +45,7 @@ has one colour for all of it, which is most of the gap to the best design found 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -324,18 +325,30 @@ def _bound_at(pair: EyePair, mus: np.ndarray, weight: float, cells: tuple[int, i
     return low, plane_minimum(pair, tables, weight, low)[1]
 
 
+SEARCH_STEPS = len(WEIGHTS) + len(REFINE)  # weights tried by perspective_opposite_bound (for a progress bar)
+
+
 def perspective_opposite_bound(pair: EyePair, color_a: np.ndarray, color_c: np.ndarray, *,
-                               cells: tuple[int, int] = (Z_CELLS, X_CELLS), coarse: tuple[int, int] = COARSE
-                               ) -> PerspectiveBound:
+                               cells: tuple[int, int] = (Z_CELLS, X_CELLS), coarse: tuple[int, int] = COARSE,
+                               on_weight: Callable[[], None] | None = None) -> PerspectiveBound:
     """The bound (module docstring) for solid targets ``color_a`` and ``color_c`` (linear RGB):
     the best of :data:`WEIGHTS` with ``coarse`` cells, then the weights :data:`REFINE` away from it
-    with ``cells`` (any weight proves its bound: the search only makes it tighter)."""
+    with ``cells`` (any weight proves its bound: the search only makes it tighter). ``on_weight``
+    is called after each of the :data:`SEARCH_STEPS` weights."""
     mus = np.maximum(_colour_minima(tuple(map(float, color_a)), tuple(map(float, color_c)))[0] - COLOUR_MARGIN, 0.0)
-    first = max(WEIGHTS, key=lambda w: _bound_at(pair, mus, float(w), coarse)[0])
+    tick = on_weight or (lambda: None)
+
+    def coarse_bound(weight: float) -> float:
+        value = _bound_at(pair, mus, float(weight), coarse)[0]
+        tick()
+        return value
+
+    first = max(WEIGHTS, key=coarse_bound)
     best = PerspectiveBound(0.0, 0.5, ())
     for weight in first + REFINE:
         if 0.0 < weight < 1.0:
             value, peaks = _bound_at(pair, mus, float(weight), cells)
             if value > best.bound:
                 best = PerspectiveBound(value, float(weight), tuple(peaks))
+        tick()
     return best
