@@ -149,3 +149,35 @@ def test_the_bound_covers_only_the_views_its_argument_holds_for(figure1):
         assert eye_pair(a, c, shape, 0.5, 4.0) is None
     turned = eye_pair(replace(view_a, azimuth_deg=360.0), replace(view_c, azimuth_deg=-180.0), shape, 0.5, 4.0)
     assert turned is not None and turned.a == pytest.approx(pair.a) and turned.H == pytest.approx(pair.H)
+
+
+def test_views_along_y_are_bounded_over_the_transposed_grid(figure1, tmp_path):
+    """Views at azimuths 90 and 270 are the shipped pair with x and y swapped (a mirror): the same
+    eyes, so the same bound; ``vdinv bounds`` reports such a pair too, in either order."""
+    from vdinv.bounds_stage import scene_bounds
+    from vdinv.perspective_bounds import transposed
+
+    view_a, view_c, pair = figure1
+    along_y = [replace(view_a, azimuth_deg=90.0), replace(view_c, azimuth_deg=270.0)]
+    turned = eye_pair(*map(transposed, along_y), (64, 64), 0.5, 4.0)
+    assert turned is not None and turned.a == pytest.approx(pair.a) and turned.y_e == pytest.approx(pair.y_e)
+    assert eye_pair(*along_y, (64, 64), 0.5, 4.0) is None  # as given, they are no pair along x
+    scene = tmp_path / "y.toml"
+    views = "".join(f"""
+[[views]]
+azimuth_deg = {az}
+elevation_deg = 40.0
+projection = "perspective"
+distance_mm = 40.0
+fov_deg = 20.0
+resolution = [16, 16]
+target = {{ color = {color} }}
+""" for az, color in ((270.0, [0.0, 0.0, 1.0]), (90.0, [0.0, 1.0, 0.0])))
+    scene.write_text(f'name = "y"\n[grid]\nnx = 6\nny = 10\npitch_mm = 0.5\nmax_height_mm = 1.0\ncolors = "faces"\n{views}')
+    (entry,) = scene_bounds(load_scene(scene))["pairs"]
+    assert entry["kind"] == "perspective-opposite" and entry["views"] == [0, 1] and 0.0 < entry["bound"] < 10.0
+    mirror = tmp_path / "x.toml"  # the same scene with x and y swapped: views at 180 and 0
+    mirror.write_text(scene.read_text().replace("nx = 6\nny = 10", "nx = 10\nny = 6")
+                      .replace("azimuth_deg = 270.0", "azimuth_deg = 180.0").replace("azimuth_deg = 90.0", "azimuth_deg = 0.0"))
+    (same,) = scene_bounds(load_scene(mirror))["pairs"]
+    assert same["bound"] == entry["bound"] and same["lambda"] == pytest.approx(entry["lambda"])

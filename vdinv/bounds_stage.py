@@ -14,7 +14,8 @@ smaller than a bar) for designs with per-face colours (per-bar colours can only 
   the least share of either view that tops seen by both take.
 
 - ``pairs`` of kind ``perspective-opposite``: two perspective views with solid targets at azimuths
-  0 and 180 whose eyes share height and ``y``, over a base without visible sides
+  0 and 180 whose eyes share height and ``y`` (or at 90 and 270, sharing height and ``x``: the
+  same pair over the transposed grid), over a base without visible sides
   (:func:`vdinv.perspective_bounds.perspective_opposite_bound`); ``lambda`` is ``(1 - w) / w`` for
   the weight ``w`` of the lower-indexed view that proves it, ``top_fraction`` and
   ``compromise_top_color`` are null (the share and the compromise vary over the tops), and
@@ -41,7 +42,7 @@ from vdinv.bounds import (
     top_fraction_bound,
 )
 from vdinv.cameras import frame
-from vdinv.perspective_bounds import SEARCH_STEPS, eye_pair, perspective_opposite_bound
+from vdinv.perspective_bounds import SEARCH_STEPS, eye_pair, perspective_opposite_bound, transposed
 from vdinv.scenes import Scene
 
 
@@ -126,9 +127,10 @@ def _perspective_pairs(scene: Scene, views, targets, progress: bool) -> list[dic
             colors = (_solid(targets[a]), _solid(targets[c]))
             if colors[0] is None or colors[1] is None:
                 continue
-            for first, second in ((0, 1), (1, 0)):  # the view at azimuth 0 goes first
-                pair = eye_pair(views[(a, c)[first]], views[(a, c)[second]], (g.ny, g.nx), g.pitch_mm,
-                                g.max_height_mm)
+            for first, second in ((0, 1), (1, 0)):  # the view at azimuth 0 (or 90) goes first
+                va, vc = views[(a, c)[first]], views[(a, c)[second]]
+                pair = (eye_pair(va, vc, (g.ny, g.nx), g.pitch_mm, g.max_height_mm)
+                        or eye_pair(transposed(va), transposed(vc), (g.nx, g.ny), g.pitch_mm, g.max_height_mm))
                 if pair is None:
                     continue
                 with tqdm(total=SEARCH_STEPS, desc=f"bound views {a} and {c}", unit="weight",

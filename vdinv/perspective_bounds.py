@@ -46,7 +46,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -157,6 +157,14 @@ def eye_pair(view_a: View, view_c: View, shape: tuple[int, int], pitch_mm: float
                 np.any(np.abs(d @ f.up / depth) >= half_width * view.height / view.width):
             return None
     return pair
+
+
+def transposed(view: View) -> View:
+    """``view`` in the world with ``x`` and ``y`` swapped (a mirror, which no measure of an image
+    sees): azimuth 90 becomes 0 and 270 becomes 180, so that a pair of views along ``y`` is bounded
+    as one along ``x`` over the transposed grid."""
+    target = None if view.target_mm is None else (view.target_mm[1], view.target_mm[0], view.target_mm[2])
+    return replace(view, azimuth_deg=(90.0 - view.azimuth_deg) % 360.0, target_mm=target)
 
 
 def edge_measure(pair: EyePair, view: str) -> float:
