@@ -139,7 +139,8 @@ def eye_pair(view_a: View, view_c: View, shape: tuple[int, int], pitch_mm: float
         return None
     if view_a.azimuth_deg % 360.0 != 0.0 or view_c.azimuth_deg % 360.0 != 180.0:
         return None
-    eyes = [frame(v, size).back(v.distance_mm) for v in (view_a, view_c)]
+    frames = [frame(v, size) for v in (view_a, view_c)]
+    eyes = [f.back(v.distance_mm) for f, v in zip(frames, (view_a, view_c))]
     if abs(eyes[0][1] - eyes[1][1]) > EYE_TOLERANCE_MM or abs(eyes[0][2] - eyes[1][2]) > EYE_TOLERANCE_MM:
         return None
     pair = EyePair(float(eyes[0][0]), float(eyes[1][0]), float(eyes[0][1]), float(eyes[0][2]),
@@ -148,8 +149,7 @@ def eye_pair(view_a: View, view_c: View, shape: tuple[int, int], pitch_mm: float
     if not (pair.a < 0.0 < size[0] < pair.c and pair.H > max_height_mm and 0.0 <= pair.y_e <= size[1]):
         return None
     corners = np.array([[x, y, z] for x in (0.0, size[0]) for y in (0.0, size[1]) for z in (0.0, max_height_mm)])
-    for view, eye in zip((view_a, view_c), eyes):
-        f = frame(view, size)
+    for view, f, eye in zip((view_a, view_c), frames, eyes):
         d = corners - eye
         depth = d @ f.forward
         half_width = math.tan(math.radians(view.fov_deg) / 2.0)

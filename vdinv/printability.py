@@ -106,11 +106,11 @@ def check(design: Design, printer: Printer, *, border_mm: float = 0.0, gamut: bo
                                    + (f", {100 * shift / p:.0f}% of a bar" if visible else "")), False, visible))
     moved = float(np.abs(snapped - design.heights).max())
     vanished = int(np.count_nonzero((design.heights > 0) & (snapped == 0)))
+    visible = moved > EDGE_SHIFT_WARN * p
     findings.append(Finding("layers", f"heights snap to {printer.layer_height_mm:g} mm layers, moving by up to "
-                            f"{moved:.4f} mm" + (f", {100 * moved / p:.0f}% of a bar" if moved > EDGE_SHIFT_WARN * p
-                                                 else "")
+                            f"{moved:.4f} mm" + (f", {100 * moved / p:.0f}% of a bar" if visible else "")
                             + (f"; {vanished} bar{'s' * (vanished != 1)} lower than half a layer vanish"
-                               if vanished else ""), False, moved > EDGE_SHIFT_WARN * p or vanished > 0))
+                               if vanished else ""), False, visible or vanished > 0))
     if not gamut:
         return findings
     s = statistics(distance_to_gamut(design.render_colors.reshape(-1, 3), printer.primaries))

@@ -496,14 +496,22 @@ def is_packaged_scene(path: Path) -> bool:
     return path.parent.name == PACKAGED_SCENES and path.parent.parent.name == "vdinv" and path.suffix == ".toml"
 
 
+def profile_path(printer: object, folder: Path) -> object:
+    """A ``design.printer`` value as a scene file in ``folder`` means it: a relative profile path
+    (``.toml``) taken from that folder; an absolute one, a shipped name or anything else as it is."""
+    if isinstance(printer, str) and printer.endswith(".toml") and not Path(printer).is_absolute():
+        return str(folder / printer)
+    return printer
+
+
 def load_scene(path: str | Path) -> Scene:
     """Read and validate a scene file; its relative paths (target images, ``design.printer``) are
     taken from the file's folder."""
     data = read_toml(path)
     folder = Path(path).resolve().parent
     design = data.get("design")
-    if isinstance(design, dict) and isinstance(design.get("printer"), str) and design["printer"].endswith(".toml"):
-        design["printer"] = str(folder / design["printer"])  # an absolute path stays as it is
+    if isinstance(design, dict) and "printer" in design:
+        design["printer"] = profile_path(design["printer"], folder)
     try:  # the error names the file: check and finetune take a design file too
         given = [f.name for f in fields(Scene) if f.metadata.get(INTERNAL) and f.name in data]
         if given:

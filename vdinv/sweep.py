@@ -96,7 +96,7 @@ from vdinv.io import folder_lock, write_json, write_text
 from vdinv.materials import TIERS
 from vdinv.printers import Printer, load_printer, shipped_printers
 from vdinv.run_stage import PRINTED_STAGES, STAGES, run, stage_done
-from vdinv.scenes import Scene, load_scene
+from vdinv.scenes import Scene, load_scene, profile_path
 
 SUITE_STAGES = ("design", "printability", "export", "check")
 POOL_RESTARTS = 3
@@ -260,15 +260,12 @@ def override(scene: Scene, settings: Sequence[tuple[str, Any]]) -> Scene:
 
 def _from_scene_file(scene: Scene, key: str, value: Any) -> Any:
     """``value`` of ``key`` with a relative profile path for ``design.printer`` (given as the key or
-    in a whole ``design`` table) taken from the scene file's folder, as :func:`load_scene` takes it."""
-    def resolved(path: Any) -> Any:
-        relative = isinstance(path, str) and path.endswith(".toml") and not Path(path).is_absolute()
-        return str(Path(scene.base_dir) / path) if relative else path
-
+    in a whole ``design`` table) taken from the scene file's folder, as :func:`load_scene` takes it
+    (:func:`vdinv.scenes.profile_path`)."""
     if key == "design.printer":
-        return resolved(value)
+        return profile_path(value, Path(scene.base_dir))
     if key == "design" and isinstance(value, dict) and "printer" in value:
-        return {**value, "printer": resolved(value["printer"])}
+        return {**value, "printer": profile_path(value["printer"], Path(scene.base_dir))}
     return value
 
 

@@ -179,12 +179,6 @@ def _read_image(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
         with warnings.catch_warnings():  # the warning of an image too large to trust is an error, in one line
             warnings.simplefilter("error", Image.DecompressionBombWarning)
             img = Image.open(path)
-    except Image.DecompressionBombWarning as warning:
-        raise InputError("target.image", f"{path}: too large to decode safely ({warning}); give a smaller image "
-                                         "(targets are resampled to the view's resolution)") from None
-    except (UnidentifiedImageError, OSError, Image.DecompressionBombError) as err:
-        raise InputError("target.image", f"cannot read {path}: {err}") from None
-    try:
         with img:
             kind = _sixteen_bit_png_kind(path)
             if kind is not None:
@@ -211,6 +205,9 @@ def _read_image(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
                 encoded, alpha = rgba[..., :3], rgba[..., 3]
             else:
                 encoded = np.asarray(img.convert("RGB"), dtype=np.float64) / 255.0
+    except Image.DecompressionBombWarning as warning:
+        raise InputError("target.image", f"{path}: too large to decode safely ({warning}); give a smaller image "
+                                         "(targets are resampled to the view's resolution)") from None
     except (UnidentifiedImageError, OSError, Image.DecompressionBombError) as err:
         raise InputError("target.image", f"cannot read {path}: {err}") from None
     linear = srgb_to_linear(encoded)
