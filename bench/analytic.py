@@ -20,8 +20,8 @@ over :data:`ROUNDS` rounds of each side, ``ratio`` the ratio of the medians; the
 starts :data:`SETTLE_SECONDS` after the Mitsuba step, with one untimed step (right after a Mitsuba
 step the analytic steps are up to 20% slower). ``peak_rss_mib`` is the resident high-water mark of a
 fresh process that builds and runs the case's analytic model once, after compiling the kernels on
-a tiny problem (Linux: the mark reset in between; Mitsuba not loaded). Each row also says the
-Mitsuba variant, the thread counts of numba and Dr.Jit and the load average.
+a tiny problem with as many views (Linux: the mark reset in between; Mitsuba not loaded). Each row
+also says the Mitsuba variant, the thread counts of numba and Dr.Jit and the load average.
 
     python bench/analytic.py [--json] [--no-mitsuba] [--rounds N] [--quick]
 """
@@ -142,10 +142,11 @@ def main():
     p.add_argument("--memory-of", metavar="BARS,VIEWS,PIXELS", help=argparse.SUPPRESS)  # the child of case_memory
     args = p.parse_args()
     if args.memory_of:
-        run_once(8, 1, 16)  # compiles the kernels (or loads them), so that the peak is not the compiler's
+        bars, views, pixels = map(int, args.memory_of.split(","))
+        run_once(8, views, 16)  # compiles the kernels for this many views (or loads them): the peak is not the compiler's
         gc.collect()
         reset = reset_peak_rss()
-        run_once(*map(int, args.memory_of.split(",")))
+        run_once(bars, views, pixels)
         print(peak_rss_mb(reset))
         return
     import numba

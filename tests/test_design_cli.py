@@ -182,8 +182,8 @@ def test_resume_refuses_another_scenes_checkpoint(scene_file, tmp_path, capsys, 
 def test_resume_names_a_checkpoint_of_this_run_that_lacks_what_it_needs(tmp_path, capsys, monkeypatch):
     """A checkpoint with this run's key but a missing array, an array of the wrong shape for its
     step (the grid is subdivided at step 12), a step outside the run, a broken generator state, NaN
-    parameters or a negative second moment is a one-line error naming the file, exit 2, before any
-    step runs, not an internal error."""
+    parameters, a negative second moment, or heights or colours outside what the clamped run keeps
+    them in is a one-line error naming the file, exit 2, before any step runs, not an internal error."""
     scene_file = write_scene(tmp_path / "tiny.toml", "faces")
     out = tmp_path / "out"
     design_interrupted(monkeypatch, [scene_file, "--out", out], step=15)
@@ -198,7 +198,9 @@ def test_resume_names_a_checkpoint_of_this_run_that_lacks_what_it_needs(tmp_path
              ({**good, "meta": json.dumps({**meta, "rng": {"state": 1}})}, "rng: not a generator state"),
              ({**good, "meta": json.dumps({**meta, "accepted": "x"})}, "accepted: missing or of the wrong type"),
              ({**good, "h": np.full_like(good["h"], np.nan)}, "h: contains NaN or infinite values"),
-             ({**good, "vc": -np.ones_like(good["vc"])}, "vc: negative values in a second moment")]
+             ({**good, "vc": -np.ones_like(good["vc"])}, "vc: negative values in a second moment"),
+             ({**good, "h": np.full_like(good["h"], 2.5)}, "h: values from 2.5 to 2.5, outside the run's [0, 2]"),
+             ({**good, "c": good["c"] + 1.0}, "c: colours outside [0, 1], which a clamped run never leaves")]
     capsys.readouterr()
     for arrays, message in cases:
         np.savez(ckpt, **arrays)

@@ -311,6 +311,9 @@ def test_resume_refuses_a_damaged_checkpoint_or_before_check_of_this_run(tmp_pat
     meta = {"it": 2, "elapsed": 1.0, "history": history, "color_iterations": 2}
     assert "a damaged checkpoint (heights: expected a float array of shape" in resume_with(meta, {**good, "heights": np.ones((3, 3))})
     assert "a damaged checkpoint (it: missing or of the wrong type)" in resume_with({**meta, "it": "2"}, good)
+    top = min(sc.grid.max_height_mm, printer.max_height_mm)  # heights the run never leaves
+    assert f"(heights: values from {top + 1:g} to {top + 1:g}, outside the run's [0, {top:g}])" in resume_with(
+        meta, {**good, "heights": np.full_like(design.heights, top + 1)})
     assert "a damaged checkpoint (it: -1 iterations done)" in resume_with({**meta, "it": -1}, good)
     assert "a damaged checkpoint (logits: contains NaN or infinite values)" in resume_with(
         meta, {**good, "logits": np.full_like(logits, np.nan)})

@@ -54,11 +54,13 @@ def _save_checkpoint(path: Path, ckpt: Checkpoint, key: str) -> None:
                     {"history": ckpt.history, **ckpt.arrays})
 
 
-def _load_checkpoint(path: Path, key: str, settings: OptimizerSettings, start: tuple[np.ndarray, np.ndarray],
-                     refine: tuple[int, ...]) -> Checkpoint | None:
-    """The checkpoint at ``path``, checked against the run: a step within the run's ``settings.steps``,
-    a loss history of that many steps, and parameters and Adam moments of the shapes that the start
-    ``(heights, colour variables)`` has after the schedule's subdivisions before that step."""
+def _load_checkpoint(path: Path, key: str, begin: Start) -> Checkpoint | None:
+    """The checkpoint at ``path``, checked against the run ``begin``: a step within its
+    ``settings.steps``, a loss history of that many steps, and parameters and Adam moments of the
+    shapes that its start (heights, colour variables) has after the schedule's subdivisions before
+    that step; with ``clamp``, parameters that its projection leaves as they are (heights in
+    ``[0, max_height_mm]``, colours in [0, 1])."""
+    settings, refine = begin.settings, begin.refine
     loaded = load_checkpoint(path, key, meta_types={"step": int, "accepted": int, "rng": dict})
     if loaded is None:
         return None
@@ -67,12 +69,14 @@ def _load_checkpoint(path: Path, key: str, settings: OptimizerSettings, start: t
     if not 0 < step < settings.steps:
         raise damaged(path, f"step: {step}, outside [1, {settings.steps - 1}]")
     splits = sum(1 for t in make_schedule(settings).splits if t < step)
-    h, c = start
+    h, c = begin.heights, begin.colors
     for _ in range(splits):
         h, c = split_cells(h, refine), split_cells(c, refine)
     expected = {"h": h.shape, "mh": h.shape, "vh": h.shape, "c": c.shape, "mc": c.shape, "vc": c.shape,
                 "history": (step,)}
-    check_arrays(path, arrays, expected)
+    check_arrays(path, arrays, expected, {"h": (0.0, begin.problem.max_height_mm)} if settings.uses("clamp") else None)
+    if settings.uses("clamp") and not np.array_equal(begin.color_model.project(arrays["c"]), arrays["c"]):
+        raise damaged(path, "c: colours outside [0, 1], which a clamped run never leaves")
     try:  # the generator's state as numpy wrote it
         np.random.default_rng().bit_generator.state = meta["rng"]
     except (TypeError, ValueError, KeyError) as err:
@@ -151,7 +155,7 @@ def design(scene: Scene, out: Path, *, resume: bool = False, steps: int | None =
     h0, c0 = begin.heights, begin.colors
     key = run_key(scene, settings, problem.shading)
     ckpt_path = out / CHECKPOINT
-    start = _load_checkpoint(ckpt_path, key, settings, (h0, c0), refine) if resume else None
+    start = _load_checkpoint(ckpt_path, key, begin) if resume else None
     with folder_lock(out, "vdinv design"):  # (it makes the folder) two designs at once would mix their files
         withdraw(out / "metrics.json", "design.npz", "history.json", "palette_weights.npz")  # an earlier run's design
         write_json(out / "scene.json", to_mapping(scene))

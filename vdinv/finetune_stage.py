@@ -154,7 +154,8 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
     key = _key(scene, design, printer, settings.spp)
     ckpt_path = out / CHECKPOINT
     logits = initial_logits(design.render_colors, printer.primaries)
-    state = _load(ckpt_path, key, design.heights.shape, logits.shape, spec) if resume else None
+    top = min(scene.grid.max_height_mm, printer.max_height_mm)  # heights stay within [0, top] (mm)
+    state = _load(ckpt_path, key, design.heights.shape, logits.shape, spec, top) if resume else None
     before_dir = before or out / "before"
     before_key = check_key(scene, design, printer, settings)
     before_result = None if before is None and state is None else _own_check(before_dir / "check.json", before_key)
@@ -172,7 +173,6 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
         white = [np.asarray(v["white_level"]) for v in before_result["views"]]
         model = PaletteMix(printer.primaries)
         per_face = design.face_colors is not None
-        top = min(scene.grid.max_height_mm, printer.max_height_mm)
         if state is None:
             state = {"it": 0, "heights": np.clip(design.heights, 0.0, top), "logits": logits,
                      "history": _new_history(spec.loss),
@@ -261,13 +261,15 @@ def _save(path: Path, state: dict, key: str, color_iterations: int) -> None:
 
 
 def _load(path: Path, key: str, heights: tuple[int, ...], logits: tuple[int, ...],
-          spec: FinetuneSpec) -> dict | None:
-    """The saved state, checked against the run: heights and their moments of shape ``heights``,
-    colour logits and theirs of shape ``logits``; no more iterations done than ``spec.iterations``,
-    and those done on the schedule of ``spec.color_iterations`` (colours alone before it)."""
+          spec: FinetuneSpec, top: float) -> dict | None:
+    """The saved state, checked against the run: heights (mm, within ``[0, top]``) and their
+    moments of shape ``heights``, colour logits and theirs of shape ``logits``; no more iterations
+    done than ``spec.iterations``, and those done on the schedule of ``spec.color_iterations``
+    (colours alone before it)."""
     loaded = load_checkpoint(path, key, {"heights": heights, "mh": heights, "vh": heights, "logits": logits,
                                          "mc": logits, "vc": logits},
-                             {"it": int, "elapsed": (int, float), "history": dict, "color_iterations": int})
+                             {"it": int, "elapsed": (int, float), "history": dict, "color_iterations": int},
+                             {"heights": (0.0, top)})
     if loaded is None:
         return None
     meta, arrays = loaded
