@@ -116,9 +116,21 @@ def read_3mf(path):
     return model, vertices, faces, np.array([p.ResourceID for p in props]), np.array([p.PropertyIDs[:] for p in props])
 
 
+def build_placement(model) -> np.ndarray:
+    """The translation (3,) mm of a 3MF's one build item, whose transform moves nothing else."""
+    items = model.GetBuildItems()
+    assert items.Count() == 1 and items.MoveNext()
+    fields = np.array([row[:] for row in items.GetCurrent().GetObjectTransform().Fields])
+    np.testing.assert_array_equal(fields[:3], np.eye(3))
+    return fields[3]
+
+
 def test_3mf_colour_group_round_trip(design, printer, mesh, tmp_path):
     model, vertices, faces, resource, ids = read_3mf(written(design, printer, "3mf", tmp_path)["design.3mf"])
     np.testing.assert_allclose(vertices, mesh.vertices, atol=1e-5)
+    placed = vertices + build_placement(model)  # on the tray: the positive octant, the bottom on z = 0
+    np.testing.assert_allclose(placed.min(axis=0), 0.0, atol=1e-6)
+    assert mesh.vertices[:, 2].min() == -printer.base_thickness_mm  # (the design's frame: the plate's top at 0)
     np.testing.assert_array_equal(faces, mesh.faces)
     (group_id,) = np.unique(resource)
     group = model.GetColorGroupByID(int(group_id))
@@ -129,11 +141,21 @@ def test_3mf_colour_group_round_trip(design, printer, mesh, tmp_path):
     assert group.GetCount() == len(np.unique(to_srgb8(mesh.face_colors), axis=0))
 
 
+def test_3mf_with_a_frame_is_placed_in_the_positive_octant(design, printer, tmp_path):
+    """The frame reaches below x = 0 and y = 0 in the design's coordinates; the build item moves the
+    whole print onto the tray."""
+    (path,) = [p for p in export(design, printer, "3mf", tmp_path, border_mm=1.0) if p.name == "design.3mf"]
+    model, vertices, *_ = read_3mf(path)
+    np.testing.assert_allclose(vertices.min(axis=0), [-1.0, -1.0, -printer.base_thickness_mm], atol=1e-5)
+    np.testing.assert_allclose(build_placement(model), [1.0, 1.0, printer.base_thickness_mm], atol=1e-5)
+
+
 def test_3mf_texture_round_trip(design, printer, mesh, tmp_path):
     import lib3mf
 
     model, vertices, faces, resource, ids = read_3mf(written(design, printer, "3mf", tmp_path)["design-texture.3mf"])
     np.testing.assert_allclose(vertices, mesh.vertices, atol=1e-5)
+    np.testing.assert_allclose((vertices + build_placement(model)).min(axis=0), 0.0, atol=1e-6)
     np.testing.assert_array_equal(faces, mesh.faces)
     (group_id,) = np.unique(resource)
     group = model.GetTexture2DGroupByID(int(group_id))

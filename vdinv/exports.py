@@ -141,7 +141,9 @@ def _ctypes_array(ctype, values: np.ndarray, dtype) -> object:
 
 
 def _3mf(mesh: BarMesh, printer: Printer, out: Path, stage) -> tuple[Path, ...]:
-    """``design.3mf`` (a colour group) and ``design-texture.3mf`` (a texture group), millimetres."""
+    """``design.3mf`` (a colour group) and ``design-texture.3mf`` (a texture group), millimetres.
+    The object keeps the design's coordinates; its build item moves it into the positive octant with
+    its bottom on z = 0 (the 3MF core specification's placement on the tray)."""
     import lib3mf
 
     wrapper = lib3mf.get_wrapper()
@@ -159,7 +161,7 @@ def _3mf(mesh: BarMesh, printer: Printer, out: Path, stage) -> tuple[Path, ...]:
         obj.SetAllTriangleProperties(_ctypes_array(lib3mf.TriangleProperties, np.column_stack(
             [np.full(len(ids), resource), ids, ids, ids]), np.uint32))
         obj.SetObjectLevelProperty(resource, int(ids[0]))
-        model.AddBuildItem(obj, wrapper.GetIdentityTransform())
+        model.AddBuildItem(obj, wrapper.GetTranslationTransform(*map(float, -mesh.vertices.min(axis=0))))
         return bytes(model.QueryWriter("3mf").WriteToBuffer())
 
     def colour_group(model):
