@@ -150,6 +150,21 @@ def test_3mf_with_a_frame_is_placed_in_the_positive_octant(design, printer, tmp_
     np.testing.assert_allclose(build_placement(model), [1.0, 1.0, printer.base_thickness_mm], atol=1e-5)
 
 
+def test_no_wall_vanishes_in_float32_on_a_printer_without_layers(tmp_path):
+    """Bars 1e-8 mm apart on the ideal printer: in float32 (3MF, PLY, GLB) their walls had zero
+    area, 212 of 404 triangles; on the 0.1 micron grid the bars are one height and have none."""
+    rng = np.random.default_rng(0)
+    heights = 3.0 + rng.uniform(0.0, 1e-8, (6, 6))
+    heights[2, 3] += 0.01  # and one wall that stays
+    ideal = load_printer("ideal")
+    (path,) = [p for p in export(Design(heights, rng.uniform(0, 1, (6, 6, 3)), 0.5), ideal, "3mf", tmp_path)
+               if p.name == "design.3mf"]
+    _, vertices, faces, *_ = read_3mf(path)
+    corners = vertices[faces].astype(np.float32).astype(np.float64)
+    area = np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1) / 2
+    assert area.min() > 1e-3 and (np.abs(vertices[:, 2] - 3.01) < 1e-6).sum() == 4
+
+
 def test_3mf_texture_round_trip(design, printer, mesh, tmp_path):
     import lib3mf
 
