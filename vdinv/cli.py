@@ -339,17 +339,12 @@ def _export(args: argparse.Namespace) -> int:
 
 
 def _bounds(args: argparse.Namespace) -> int:
-    import numpy as np
-
     from vdinv.bounds_stage import scene_bounds
     from vdinv.io import write_json
-    from vdinv.predict_stage import object_masks
+    from vdinv.predict_stage import check_framing
 
     scene = _scene(args.scene)
-    try:  # a view that sees nothing of the grid bounds nothing, as the design stage refuses it
-        object_masks(scene, np.zeros((scene.grid.ny, scene.grid.nx)))
-    except InputError as err:
-        raise scene.named(err) from None
+    check_framing(scene)  # a view that sees nothing of the grid bounds nothing, as the design stage refuses it
     heights = None
     if args.design:
         heights = _design_for(args.design, scene).heights

@@ -29,7 +29,7 @@ from vdinv.errors import InputError
 from vdinv.io import folder_lock, withdraw, write_json, write_npz
 from vdinv.optimize import (Checkpoint, OptimizerSettings, coarse_shape, initial_design, make_schedule, optimize,
                             project, split_axes, split_cells)
-from vdinv.predict_stage import object_masks, predict
+from vdinv.predict_stage import check_framing, predict
 from vdinv.printers import Printer
 from vdinv.scenes import Scene
 from vdinv.shading import SkyShading
@@ -118,7 +118,7 @@ def prepare(scene: Scene, steps: int | None = None, *, framing: bool = True,
 def _start(scene: Scene, steps: int | None, framing: bool, printer: Printer | None) -> Start:
     """:func:`prepare`'s checks and start, its errors named by key."""
     if framing:
-        object_masks(scene, np.zeros((scene.grid.ny, scene.grid.nx)))  # every view must see the grid
+        check_framing(scene)
     try:
         settings = scene.design.settings(steps)
     except InputError as err:  # the command line's --steps stands for the scene's steps

@@ -60,6 +60,11 @@ def object_masks(scene: Scene, heights: np.ndarray, base_depth_mm: float | None 
     return masks
 
 
+def check_framing(scene: Scene) -> None:
+    """Raise :func:`object_masks`' error, naming the view, unless every view sees the grid."""
+    object_masks(scene, np.zeros((scene.grid.ny, scene.grid.nx)))
+
+
 def score(scene: Scene, images: list[np.ndarray], targets: tuple[np.ndarray, ...],
           masks: list[np.ndarray]) -> dict:
     """``metrics.json``: per view the MSE (linear RGB, over all the view's pixels, as the design loss
