@@ -320,7 +320,7 @@ def test_unknown_format(design, printer, tmp_path):
 
 @pytest.mark.parametrize("fmt", FORMATS)
 @pytest.mark.parametrize("kwargs, message", [
-    (dict(n=700), "build volume"), (dict(top=300.0), "build volume"), (dict(pitch=0.1), "feature size"),
+    (dict(n=700), "build volume"), (dict(top=300.0), "height: tallest bar 300.000 mm, printer maximum 254.8 mm"), (dict(pitch=0.1), "feature size"),
 ])
 def test_unprintable_designs_are_refused_and_nothing_is_written(tmp_path, capsys, kwargs, message, fmt):
     n, top, pitch = kwargs.get("n", 4), kwargs.get("top", 2.0), kwargs.get("pitch", 0.5)

@@ -38,14 +38,14 @@ def test_snapped_bars_stay_within_the_printer_height_and_the_volume_counts_them_
     with pytest.raises(InputError, match=r"max_height_mm: 10.1 mm is outside the valid range \[0.3, 9.6\] mm"):
         replace(printer, build_volume_mm=(490.0, 390.0, 10.5))  # 10.1 mm of bars on the 0.9 mm plate: too tall
     barely = replace(printer, build_volume_mm=(1.996, 390.0, 11.1))  # 4 microns short: the message shows them
-    assert check(tall, barely)[0].message == "2.000 x 2.000 x 10.800 mm in 1.996 x 390 x 11.1 mm: does not fit"
+    assert check(tall, barely)[1].message == "2.000 x 2.000 x 10.800 mm in 1.996 x 390 x 11.1 mm: does not fit"
     # a lower limit of the caller's (fine-tuning keeps the scene's) holds too: 2 mm bars round to 2.1, print at 1.8
     np.testing.assert_allclose(printed_heights(np.array([2.0, 1.0]), printer, max_mm=2.0), [1.8, 0.9])
 
 
 def test_a_fitting_design_is_printable_and_the_findings_are_complete():
     findings = check(design(), load_printer("polyjet-j850"))
-    assert [f.check for f in findings] == ["build volume", "height", "feature size", "addressability", "layers",
+    assert [f.check for f in findings] == ["height", "build volume", "feature size", "addressability", "layers",
                                            "gamut"]
     assert not any(f.fatal for f in findings)
     quick = check(design(), load_printer("polyjet-j850"), gamut=False)  # what the export asks: no gamut search
@@ -55,7 +55,7 @@ def test_a_fitting_design_is_printable_and_the_findings_are_complete():
 @pytest.mark.parametrize("d, printer, failing", [
     (design(n=1200, rows=1), "fdm-4color", ["build volume"]),
     (design(pitch=0.2), "fdm-4color", ["feature size"]),
-    (design(top=300.0), "polyjet-j850", ["build volume", "height"]),
+    (design(top=300.0), "polyjet-j850", ["height", "build volume"]),  # the height names the cause
 ])
 def test_unprintable_designs(d, printer, failing):
     assert [f.check for f in check(d, load_printer(printer)) if f.fatal] == failing
@@ -89,13 +89,13 @@ def test_a_design_that_fills_the_tray_exactly_fits():
     point is 490 + 6e-14; the widest frame is then 0, and one micron more does not fit."""
     exact = Design(np.zeros((1, 875)), np.full((1, 875, 3), 0.5), 0.56)
     printer = load_printer("polyjet-j850")
-    assert check(exact, printer, gamut=False)[0].message == \
+    assert check(exact, printer, gamut=False)[1].message == \
         "490.000 x 0.560 x 1.008 mm in 490 x 390 x 200 mm: fits"
     from vdinv.printability import widest_border_mm
 
     assert widest_border_mm(exact, printer) == 0.0
     over = Design(np.zeros((1, 875)), np.full((1, 875, 3), 0.5), 0.56 + 2e-6)
-    assert check(over, printer, gamut=False)[0].fatal and widest_border_mm(over, printer) < 0
+    assert check(over, printer, gamut=False)[1].fatal and widest_border_mm(over, printer) < 0
 
 
 def test_layer_snapping_warns_where_heights_move_visibly_or_bars_vanish(tmp_path, capsys):

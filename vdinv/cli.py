@@ -578,7 +578,7 @@ def parser() -> argparse.ArgumentParser:
     q.set_defaults(run=_printers)
 
     b = sub.add_parser("printability", help="check a design against a printer profile",
-                       description="List each printability finding (build volume, height, feature size, "
+                       description="List each printability finding (height, build volume, feature size, "
                                    "addressability, layers, gamut); exit code 1 when the design is unprintable.")
     b.add_argument("design", metavar="DESIGN_OR_RUN_DIR", help=DESIGN_HELP)
     b.add_argument("--printer", required=True, metavar="NAME", help="shipped profile name or a profile .toml")

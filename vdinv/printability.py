@@ -1,4 +1,4 @@
-"""Can this printer make this design? Layer snapping, feature size, build volume, height, gamut.
+"""Can this printer make this design? Layer snapping, height, build volume, feature size, gamut.
 
 Pure functions on a :class:`vdinv.designs.Design` and a :class:`vdinv.printers.Printer`; the
 ``vdinv printability`` command prints the findings and exits 1 when any is fatal.
@@ -82,12 +82,12 @@ def check(design: Design, printer: Printer, *, border_mm: float = 0.0, gamut: bo
     widest = widest_border_mm(design, printer)
     frame = ("" if border_mm == 0 or fits or widest < 0 or size[2] > volume[2]
              else f"; a frame fits up to {widest:.2f} mm wide")
-    findings = [Finding("build volume", f"{size[0]:.3f} x {size[1]:.3f} x {size[2]:.3f} mm in "  # to the micron
-                        f"{volume[0]:g} x {volume[1]:g} x {volume[2]:g} mm: {'fits' if fits else 'does not fit'}"
-                        + frame, not fits)]
-    too_tall = design.heights.max() > printer.max_height_mm
-    findings.append(Finding("height", f"tallest bar {design.heights.max():.3f} mm, printer maximum "
-                            f"{printer.max_height_mm:g} mm", bool(too_tall)))
+    too_tall = design.heights.max() > printer.max_height_mm  # first: a bar too tall is also a print too tall
+    findings = [Finding("height", f"tallest bar {design.heights.max():.3f} mm, printer maximum "
+                        f"{printer.max_height_mm:g} mm", bool(too_tall))]
+    findings.append(Finding("build volume", f"{size[0]:.3f} x {size[1]:.3f} x {size[2]:.3f} mm in "  # to the micron
+                            f"{volume[0]:g} x {volume[1]:g} x {volume[2]:g} mm: {'fits' if fits else 'does not fit'}"
+                            + frame, not fits))
     narrow = p < printer.min_feature_mm
     findings.append(Finding("feature size", f"bar pitch {p:g} mm, minimum feature {printer.min_feature_mm:g} mm",
                             bool(narrow)))
