@@ -623,7 +623,7 @@ def test_a_terminated_sweep_stops_its_workers_at_once_and_exits_143(tmp_path):
     """SIGTERM to a sweep whose two workers are busy with long jobs (a third queued), the driver
     started as under a shell's ``&`` (SIGINT ignored, which its spawned workers inherit): it exits
     with 143 within seconds and leaves no worker, where it used to wait for every running and
-    queued job (minutes) or, with SIGINT ignored, for ever."""
+    queued job (minutes) or, with SIGINT ignored, for ever; and no warning of leaked semaphores."""
     root = tmp_path / "long"
     for name in ("a", "b", "c"):
         write_scene(root / "scenes", name)
@@ -645,7 +645,9 @@ def test_a_terminated_sweep_stops_its_workers_at_once_and_exits_143(tmp_path):
         driver.send_signal(signal.SIGTERM)
         assert driver.wait(timeout=60) == 143
         assert time.monotonic() - started < 30
-        assert "sweep: terminated; rerun the same command to resume" in driver.stderr.read()
+        err = driver.stderr.read()  # to its end: the resource tracker's warnings come after the driver's exit
+        assert "sweep: terminated; rerun the same command to resume" in err
+        assert "leaked semaphore" not in err, err  # the stopped workers' tqdm locks (2 of them) were left behind
         time.sleep(1.0)
         assert not [p for p in workers if _running(p)]
     finally:

@@ -420,16 +420,24 @@ def stop_workers(pool: Executor) -> None:
         process.terminate()
 
 
-def exit_with_parent(parent: int) -> None:
-    """A local pool worker's initializer: a daemon thread ends the worker once its driver process
-    ``parent`` has gone (killed with SIGKILL, which no handler sees), instead of leaving it to finish
-    its jobs orphaned and then wait forever, writing beside a rerun."""
+def start_worker(parent: int) -> None:
+    """A local pool worker's initializer.
+
+    - A daemon thread ends the worker once its driver process ``parent`` has gone (killed with
+      SIGKILL, which no handler sees), instead of leaving it to finish its jobs orphaned and then
+      wait forever, writing beside a rerun.
+    - tqdm's bars in the worker take a thread lock: tqdm's default, a multiprocessing lock, is a
+      named semaphore that a worker ended by :func:`stop_workers` never removes, and the
+      interpreter then warns of each one when the stopped sweep exits."""
     def watch() -> None:
         while os.getppid() == parent:
             time.sleep(PARENT_POLL_S)
         os._exit(1)
 
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+    from tqdm import tqdm
+
+    tqdm.set_lock(threading.RLock())
 
 
 @contextmanager
@@ -441,7 +449,7 @@ def backend(workers: int, scheduler: str | None = None) -> Iterator[Backend]:
     if scheduler is None:
         n = int(check_number("--workers", workers, 1, MAX_WORKERS, integer=True))
         context = multiprocessing.get_context("spawn")
-        yield Backend(lambda: ProcessPoolExecutor(n, mp_context=context, initializer=exit_with_parent,
+        yield Backend(lambda: ProcessPoolExecutor(n, mp_context=context, initializer=start_worker,
                                                   initargs=(os.getpid(),)),
                       f"{n} local worker process{'es' if n > 1 else ''}")
         return
