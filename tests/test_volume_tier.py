@@ -6,8 +6,8 @@ import pytest
 
 from vdinv.check_stage import check, settings_for
 from vdinv.designs import Design
-from vdinv.materials import (chandrasekhar_h, diffuse_fresnel, half_space_albedo, integrator, scattering_albedo,
-                             surface_bsdf)
+from vdinv.materials import (VOLUME_RR_DEPTH, chandrasekhar_h, diffuse_fresnel, half_space_albedo, integrator,
+                             scattering_albedo, surface_bsdf)
 from vdinv.mitsuba_env import mitsuba
 from vdinv.printers import load_printer
 from vdinv.scenes import GridSpec, Scene, ViewSpec
@@ -44,9 +44,10 @@ def test_scattering_albedo_inverts_the_boundary_and_the_half_space(ior):
     assert scattering_albedo(np.array([1.0, 2.0]), ior) == pytest.approx([albedo[-1]] * 2)  # capped
 
 
-def _slab_render(mi, albedo: float, printer, spp: int) -> float:
+def _slab_render(mi, albedo: float, printer, spp: int, rr_depth: int = 1 << 30) -> float:
     """The mean of a 45-degree view of a thick slab of the volume tier's medium (uniform albedo)
-    and boundary under a uniform sky of radiance 1, without Russian roulette."""
+    and boundary under a uniform sky of radiance 1, with Russian roulette from interaction
+    ``rr_depth`` (default: none)."""
     medium = {"type": "homogeneous", "sigma_t": 1 / printer.mean_free_path_mm,
               "albedo": {"type": "rgb", "value": [albedo] * 3}}
     slab = {"type": "cube", "to_world": mi.ScalarTransform4f().translate([0, 0, -50.0]).scale([50.0] * 3),
@@ -55,7 +56,7 @@ def _slab_render(mi, albedo: float, printer, spp: int) -> float:
               "to_world": mi.ScalarTransform4f().look_at(origin=[0, -100, 100], target=[0, 0, 0], up=[0, 0, 1]),
               "film": {"type": "hdrfilm", "width": 8, "height": 8, "rfilter": {"type": "box"}, "pixel_format": "rgb"},
               "sampler": {"type": "independent", "sample_count": spp}}
-    scene = mi.load_dict({"type": "scene", "integrator": integrator("volume") | {"rr_depth": 1 << 30}, "slab": slab,
+    scene = mi.load_dict({"type": "scene", "integrator": integrator("volume") | {"rr_depth": rr_depth}, "slab": slab,
                           "sky": {"type": "constant", "radiance": 1.0}, "camera": camera})
     return float(np.asarray(mi.render(scene, seed=3))[..., 0].mean())
 
@@ -75,10 +76,22 @@ def test_a_thick_slab_in_mitsuba_reflects_the_body_colour_of_the_model():
         assert _slab_render(mi, albedo, printer, 512) - gloss == pytest.approx(model, abs=0.03)
 
 
+def test_the_tiers_russian_roulette_leaves_a_bright_body_its_brightness():
+    """A thick slab of body colour 0.8 (albedo 0.998) renders within 0.02 of its render without
+    Russian roulette, 0.767. From volpath's default 5th interaction the roulette gave 0.674 at
+    64 samples per pixel (an estimate of infinite variance: see :mod:`vdinv.materials`)."""
+    mi = mitsuba()
+    printer = load_printer("polyjet-j850")
+    albedo = float(scattering_albedo(np.array(0.8), printer.surface.ior))
+    exact = _slab_render(mi, albedo, printer, 256)
+    assert exact == pytest.approx(0.767, abs=0.01)
+    assert _slab_render(mi, albedo, printer, 256, VOLUME_RR_DEPTH) == pytest.approx(exact, abs=0.02)
+
+
 def test_a_flat_grey_print_checks_in_the_volume_tier_close_to_its_colour(tmp_path):
     """A grey of 0.5 on the PolyJet profile renders at 0.5 (the body's 0.5 (1 - r_e) and the
-    gloss), within 0.05 at 64 samples per pixel, whose Russian roulette darkens bright colours a
-    little; the two-flux inversion without the boundary rendered it at 0.24."""
+    gloss), within 0.05 at 64 samples per pixel; the two-flux inversion without the boundary
+    rendered it at 0.24."""
     printer = load_printer("polyjet-j850")
     view = ViewSpec(azimuth_deg=0.0, elevation_deg=60.0, projection="orthographic", extent_mm=6.0,
                     resolution=(16, 16), target=TargetSpec(color=(0.5, 0.5, 0.5)))

@@ -16,9 +16,15 @@ triangle) and takes its other parameters from the printer profile (:mod:`vdinv.p
   whose single-scattering albedo varies per bar column (a ``gridvolume``) so that a thick slab of
   it reflects the colour a full-colour printer deposits there (:func:`shell_colors`: each exposed
   face's colour in a shell ``color_shell_mm`` deep, the base colour inside) through the boundary
-  (:func:`scattering_albedo`). Rendered by ``volpath`` with unbounded depth; its Russian roulette
-  makes bright colours (albedos above 0.95) heavy-tailed, so that a render of few samples per
-  pixel is darker there than its expectation.
+  (:func:`scattering_albedo`). Rendered by ``volpath`` with unbounded depth, and Russian roulette
+  only after :data:`VOLUME_RR_DEPTH` interactions. volpath's roulette keeps a path with probability
+  at most 0.95 and divides its weight by that, so in a medium of albedo ``a`` above 0.95 a
+  surviving path's weight grows by ``a / 0.95`` per scattering: the estimate has infinite variance,
+  and a render is darker than its expectation but for rare bright pixels. With the roulette from
+  the 5th interaction (volpath's default) a thick slab of body colour 0.8 (albedo 0.998) rendered
+  at 0.674 at 64 samples per pixel, some pixels at 7 to 29, against 0.767 without any roulette;
+  from the 1000th it renders at 0.765, and Figure 1's print (bars 0.5 mm wide, which light soon
+  leaves) checks the same from the 1000th and from the 10,000th.
 
 These functions build plain dictionaries for ``mitsuba.load_dict``; nothing here imports Mitsuba.
 """
@@ -34,6 +40,7 @@ TIERS = ("albedo", "surface", "volume")
 DIFFERENTIABLE_TIER = "surface"  # the tier fine-tuning differentiates, and checks before and after
 FACE_COLOR = {"type": "mesh_attribute", "name": "face_color"}
 SURFACE_DEPTH = 8  # path length of the surface tier: glossy inter-reflections between bars
+VOLUME_RR_DEPTH = 1000  # interactions before volpath's Russian roulette: see the module docstring
 MAX_REFLECTANCE = 0.995  # keeps the volume tier's albedo below 1, so every path ends
 FRESNEL_NODES = 400  # Gauss-Legendre nodes of the boundary's hemispherical averages
 H_NODES = 64  # ... of the H-function
@@ -66,7 +73,7 @@ def integrator(tier: str) -> dict:
                 "inner": {"type": "path", "max_depth": 1, "hide_emitters": True}}
     if tier == "surface":
         return {"type": "path", "max_depth": SURFACE_DEPTH, "hide_emitters": True}
-    return {"type": "volpath", "max_depth": -1, "hide_emitters": True}
+    return {"type": "volpath", "max_depth": -1, "rr_depth": VOLUME_RR_DEPTH, "hide_emitters": True}
 
 
 def diffuse_fresnel(ior: float) -> tuple[float, float]:
