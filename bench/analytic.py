@@ -19,9 +19,12 @@ Mitsuba step, after a warm-up that compiles both. Reported per case: the median 
 over :data:`ROUNDS` rounds of each side, ``ratio`` the ratio of the medians; the analytic burst
 starts :data:`SETTLE_SECONDS` after the Mitsuba step, with one untimed step (right after a Mitsuba
 step the analytic steps are up to 20% slower). ``peak_rss_mib`` is the resident high-water mark of a
-fresh process that builds and runs the case's analytic model once, after compiling the kernels on
-a tiny problem with as many views (Linux: the mark reset in between; Mitsuba not loaded). Each row
-also says the Mitsuba variant, the thread counts of numba and Dr.Jit and the load average.
+fresh process over its second build and run of the case's analytic model, the first having
+loaded the kernels (Linux: the mark reset in between; Mitsuba not loaded). The kernels are
+compiled into numba's cache by an earlier such process: one that compiles them keeps the
+compiler's memory, and measured 560 MiB for the first case where a process that loads them
+measures 247. Each row also says the Mitsuba variant, the thread counts of numba and Dr.Jit and
+the load average.
 
     python bench/analytic.py [--json] [--no-mitsuba] [--rounds N] [--quick]
 """
@@ -127,9 +130,10 @@ def run_once(bars: int, views: int, pixels: int) -> None:
 
 def case_memory(bars: int, views: int, pixels: int) -> float:
     """The resident high-water mark (MiB) of a fresh process over one run of the case (see the
-    module docstring)."""
-    child = subprocess.run([sys.executable, __file__, "--memory-of", f"{bars},{views},{pixels}"], check=True,
-                           capture_output=True, text=True)
+    module docstring), in the second of two: the first compiles the kernels into numba's cache."""
+    for _ in range(2):
+        child = subprocess.run([sys.executable, __file__, "--memory-of", f"{bars},{views},{pixels}"], check=True,
+                               capture_output=True, text=True)
     return float(child.stdout.split()[-1])
 
 
@@ -142,11 +146,11 @@ def main():
     p.add_argument("--memory-of", metavar="BARS,VIEWS,PIXELS", help=argparse.SUPPRESS)  # the child of case_memory
     args = p.parse_args()
     if args.memory_of:
-        bars, views, pixels = map(int, args.memory_of.split(","))
-        run_once(8, views, 16)  # compiles the kernels for this many views (or loads them): the peak is not the compiler's
+        case = tuple(map(int, args.memory_of.split(",")))
+        run_once(*case)  # compiles the kernels it takes (or loads them): the peak is not the compiler's
         gc.collect()
         reset = reset_peak_rss()
-        run_once(bars, views, pixels)
+        run_once(*case)
         print(peak_rss_mb(reset))
         return
     import numba
