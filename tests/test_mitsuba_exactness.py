@@ -18,6 +18,7 @@ from vdinv.imaging import write_exr
 from vdinv.mitsuba_env import mitsuba
 from vdinv.mitsuba_render import render_view
 from vdinv.mitsuba_scene import scene_dict
+from vdinv.printability import printed_heights
 from vdinv.printers import load_printer
 from vdinv.steps import Step
 
@@ -26,11 +27,13 @@ BOX_SPP, BOX_LATERAL, BOX_MAE = 4096, 64, 2e-3
 
 
 def _compare(mi_scene, names, design, step, spp, lateral, tmp_path):
-    canvas = printed_canvas(scene(*names), load_printer("ideal"))  # the object the Mitsuba scene holds
+    ideal = load_printer("ideal")
+    canvas = printed_canvas(scene(*names), ideal)  # the object the Mitsuba scene holds: its plate and heights
+    heights = printed_heights(design.heights, ideal)
     out = []
     for i, name in enumerate(names):
         got = render_view(mi_scene, i, spp, 0).rgb
-        want = analytic(design.heights, design.face_colors, VIEWS[name].camera(), canvas, Step(name=step),
+        want = analytic(heights, design.face_colors, VIEWS[name].camera(), canvas, Step(name=step),
                         lateral_samples=lateral)
         diff = np.abs(got - want)
         out.append(diff)

@@ -6,7 +6,7 @@ import pytest
 from vdinv.cli import main
 from vdinv.designs import Design, save
 from vdinv.errors import InputError
-from vdinv.printability import check, printed_heights, snap_heights
+from vdinv.printability import HEIGHT_RESOLUTION_MM, check, printed_heights, snap_heights
 from vdinv.printers import load_printer
 
 
@@ -18,8 +18,10 @@ def design(n=8, pitch=0.5, top=3.0, rows=None):
 
 def test_snapping_to_layers():
     np.testing.assert_allclose(snap_heights(np.array([0.0, 0.013, 0.021, 1.0]), 0.014), [0.0, 0.014, 0.028, 0.994])
-    h = np.array([0.1234])
-    assert snap_heights(h, 0.0) is h
+    # without layers: on a 0.1 micron grid, so that bars 1e-9 mm apart are one height (no wall of zero area)
+    assert HEIGHT_RESOLUTION_MM == 1e-4
+    np.testing.assert_allclose(snap_heights(np.array([0.12345678, 3.0 + 1e-9, 3.0]), 0.0), [0.1235, 3.0, 3.0],
+                               rtol=0, atol=1e-12)
 
 
 def test_snapped_bars_stay_within_the_printer_height_and_the_volume_counts_them_snapped():

@@ -43,7 +43,6 @@ from vdinv.printability import check, printed_heights
 from vdinv.printers import Printer
 
 FORMATS = ("3mf", "obj", "wrl", "ply", "glb")
-MESH_RESOLUTION_MM = 1e-4  # 0.1 micron: distinct in float32 up to 500 mm (its spacing there is 3e-5 mm)
 TEXEL_BLOCK = 3  # odd: the sampled texel is the block's centre, a ring of one texel guards it from its neighbours
 TEXTURE_RELATIONSHIP = "http://schemas.microsoft.com/3dmanufacturing/2013/01/3dtexture"
 
@@ -53,18 +52,13 @@ def printable_mesh(design: Design, printer: Printer, *, border_mm: float = 0.0) 
     ``border_mm`` where only the frame makes it fatal).
 
     ``border_mm`` > 0 adds a frame that wide (mm) around the grid, as tall as the tallest snapped
-    bar, in the base colour (the palette's white, else white). A printer without layers gets
-    heights rounded to :data:`MESH_RESOLUTION_MM`: bars that differ by less than float32 resolves
-    (3MF, PLY and GLB store float32) would otherwise give walls of zero area."""
+    bar, in the base colour (the palette's white, else white)."""
     fatal = [f for f in check(design, printer, border_mm=border_mm, gamut=False) if f.fatal]
     if fatal:
         unframed = {f.check for f in check(design, printer, gamut=False) if f.fatal} if border_mm > 0 else None
         field = fatal[0].check if unframed is None or fatal[0].check in unframed else "border_mm"
         raise InputError(field, f"{fatal[0].message} (printer {printer.name})")
-    heights = printed_heights(design.heights, printer)
-    if printer.layer_height_mm <= 0:
-        heights = np.round(heights / MESH_RESOLUTION_MM) * MESH_RESOLUTION_MM
-    return build_mesh(heights, design.render_colors, design.pitch_mm,
+    return build_mesh(printed_heights(design.heights, printer), design.render_colors, design.pitch_mm,
                       base_thickness_mm=printer.base_thickness_mm, base_color=tuple(printer.base_color),
                       border_mm=border_mm)
 

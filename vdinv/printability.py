@@ -20,6 +20,8 @@ from vdinv.printers import Printer
 EDGE_SHIFT_WARN = 0.1  # edges that move by more than this share of the bar pitch deserve a look
 # (a height that moves by that much moves a shadow line across the bars by about as much at 45 degrees)
 FIT_TOLERANCE_MM = 1e-6  # sizes within this of the build volume fit: 875 bars of 0.56 mm are 490 mm, not 490 + 6e-14
+HEIGHT_RESOLUTION_MM = 1e-4  # a printer without layers: bars closer than float32 resolves (3MF, PLY and GLB
+# store float32) would give walls of zero area; 0.1 micron steps stay distinct in float32 up to 500 mm (3e-5 mm there)
 GAMUT_WARN_DELTA_E = 3.0  # a design colour farther than this from the printer's gamut is visibly lost
 
 
@@ -40,12 +42,12 @@ class Finding:
 
 
 def snap_heights(heights: np.ndarray, layer_mm: float, max_mm: float = np.inf) -> np.ndarray:
-    """Heights (mm) rounded to whole layers (unchanged for a printer without layers); a height within
-    ``max_mm`` stays within it, rounded down to the last whole layer below ``max_mm`` if need be."""
-    if layer_mm <= 0:
-        return heights
-    snapped = np.round(heights / layer_mm) * layer_mm
-    top = np.floor(max_mm / layer_mm + 1e-9) * layer_mm
+    """Heights (mm) rounded to whole layers, or for a printer without layers to
+    :data:`HEIGHT_RESOLUTION_MM`; a height within ``max_mm`` stays within it, rounded down to the
+    last whole layer below ``max_mm`` if need be."""
+    step = layer_mm if layer_mm > 0 else HEIGHT_RESOLUTION_MM
+    snapped = np.round(heights / step) * step
+    top = np.floor(max_mm / step + 1e-9) * step
     return np.where(heights <= max_mm, np.minimum(snapped, top), snapped)
 
 
