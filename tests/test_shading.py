@@ -107,7 +107,7 @@ def test_the_radiosity_gradient_matches_central_differences(bleed_mm):
     central = (np.sum(radiosity(light, albedo + eps * direction) * weights)
                - np.sum(radiosity(light, albedo - eps * direction) * weights)) / (2 * eps)
     assert np.sum(grad * direction) == pytest.approx(central, rel=1e-7)
-    assert BOUNCES == 7
+    assert BOUNCES == 31  # every reflection of the surface tier's paths of 32 segments
 
 
 @pytest.mark.parametrize("gloss", [False, True])

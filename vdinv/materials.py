@@ -39,7 +39,9 @@ import numpy as np
 TIERS = ("albedo", "surface", "volume")
 DIFFERENTIABLE_TIER = "surface"  # the tier fine-tuning differentiates, and checks before and after
 FACE_COLOR = {"type": "mesh_attribute", "name": "face_color"}
-SURFACE_DEPTH = 8  # path length of the surface tier: glossy inter-reflections between bars
+SURFACE_DEPTH = 32  # path length of the surface tier (segments), its inter-reflections between bars converged:
+# the shipped Figure 1 ridges all in white render 5.8% darker at 8 (0.4775 against 0.5069 for the image's mean,
+# 64 spp), 0.3% at 16, and the same at 32 and 64; a view costs 15% more than at 8
 VOLUME_RR_DEPTH = 1000  # interactions before volpath's Russian roulette: see the module docstring
 MAX_REFLECTANCE = 0.995  # keeps the volume tier's albedo below 1, so every path ends
 FRESNEL_NODES = 400  # Gauss-Legendre nodes of the boundary's hemispherical averages
