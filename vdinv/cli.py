@@ -519,7 +519,8 @@ def parser() -> argparse.ArgumentParser:
                                    "passes, 1 when one fails, 2 on bad input.")
     _design_and_scene(c)
     _printer_option(c)
-    c.add_argument("--tier", choices=TIERS, help="material model (default: the scene's, surface)")
+    c.add_argument("--tier", choices=TIERS, help="material model (default: the scene's, surface); volume renders "
+                                                 "subsurface scattering, about 8 to 90 times slower than surface")
     c.add_argument("--spp", type=int, metavar="N", help="samples per pixel (default: the scene's, 64)")
     c.add_argument("--out", required=True, metavar="DIR", help="output folder")
     c.set_defaults(run=_check)
