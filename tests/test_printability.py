@@ -22,6 +22,9 @@ def test_snapping_to_layers():
     assert HEIGHT_RESOLUTION_MM == 1e-4
     np.testing.assert_allclose(snap_heights(np.array([0.12345678, 3.0 + 1e-9, 3.0]), 0.0), [0.1235, 3.0, 3.0],
                                rtol=0, atol=1e-12)
+    fine = Design(np.array([[0.12345678, 1.0]]), np.full((1, 2, 3), 0.5), 0.5)
+    (layers,) = [f for f in check(fine, load_printer("ideal")) if f.check == "layers"]
+    assert layers.message == "heights snap to 0.1 micron steps (no layers), moving by up to 0.0000 mm"
 
 
 def test_snapped_bars_stay_within_the_printer_height_and_the_volume_counts_them_snapped():

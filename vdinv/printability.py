@@ -109,7 +109,9 @@ def check(design: Design, printer: Printer, *, border_mm: float = 0.0, gamut: bo
     moved = float(np.abs(snapped - design.heights).max())
     vanished = int(np.count_nonzero((design.heights > 0) & (snapped == 0)))
     visible = moved > EDGE_SHIFT_WARN * p
-    findings.append(Finding("layers", f"heights snap to {printer.layer_height_mm:g} mm layers, moving by up to "
+    layers = (f"{printer.layer_height_mm:g} mm layers" if printer.layer_height_mm > 0
+              else f"{HEIGHT_RESOLUTION_MM * 1e3:g} micron steps (no layers)")
+    findings.append(Finding("layers", f"heights snap to {layers}, moving by up to "
                             f"{moved:.4f} mm" + (f", {100 * moved / p:.0f}% of a bar" if visible else "")
                             + (f"; {vanished} bar{'s' * (vanished != 1)} lower than half a layer vanish"
                                if vanished else ""), False, visible or vanished > 0))
