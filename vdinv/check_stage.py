@@ -34,7 +34,6 @@ A view passes when its target-vs-render mean and 95th percentile are within the 
 
 from __future__ import annotations
 
-import hashlib
 import math
 import time
 from dataclasses import replace
@@ -45,7 +44,7 @@ import numpy as np
 
 from vdinv import __version__
 from vdinv.colorimetry import STAT_KEYS, delta_e_2000, overall, statistics
-from vdinv.config import digest, source_digest
+from vdinv.config import array_digest, digest, source_digest
 from vdinv.designs import Design
 from vdinv.gamut import gamut_map
 from vdinv.gloss import glossy_faces
@@ -121,10 +120,7 @@ def check_key(scene: Scene, design: Design, printer: Printer, settings: CheckSpe
 def views_key(scene: Scene, targets: list[np.ndarray]) -> str:
     """A hash of what ``scene``'s views show and ask for: each camera (:class:`vdinv.cameras.View`)
     and its target image ``targets`` (linear RGB, as :meth:`vdinv.scenes.Scene.targets` gives them)."""
-    h = hashlib.sha256(digest([v.camera() for v in scene.views]).encode())
-    for target in targets:
-        h.update(np.ascontiguousarray(target, dtype=np.float64).tobytes())
-    return h.hexdigest()[:16]
+    return array_digest(digest([v.camera() for v in scene.views]).encode(), targets)
 
 
 def settings_for(scene: Scene, *, tier: str | None = None, spp: int | None = None) -> CheckSpec:

@@ -8,7 +8,7 @@ import json
 import tomllib
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from functools import lru_cache
 from pathlib import Path
 from typing import Any, TypeVar
@@ -138,3 +138,14 @@ def digest(*parts: Any) -> str:
     """A short hash of JSON-able parts (dataclasses allowed): the identity of a run or a cell."""
     text = json.dumps([to_mapping(p) for p in parts], sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def array_digest(head: bytes, arrays: Iterable[Any]) -> str:
+    """A short hash of ``head`` and the values of ``arrays`` as float64 (C order; shapes are not
+    hashed, so ``head`` says what fixes them): the identity of a design or of a scene's targets."""
+    import numpy as np
+
+    h = hashlib.sha256(head)
+    for array in arrays:
+        h.update(np.ascontiguousarray(array, dtype=np.float64).tobytes())
+    return h.hexdigest()[:16]

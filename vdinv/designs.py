@@ -3,13 +3,13 @@
 
 from __future__ import annotations
 
-import hashlib
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from vdinv.config import array_digest
 from vdinv.errors import InputError, check_array, check_number
 from vdinv.io import read_npz, write_npz
 
@@ -50,10 +50,7 @@ class Design:
     def digest(self) -> str:
         """A hash of the design's pitch, heights and rendered colours: what ties a run or a check to
         the design it started from."""
-        h = hashlib.sha256(np.float64(self.pitch_mm).tobytes())
-        for array in (self.heights, self.render_colors):
-            h.update(np.ascontiguousarray(array, dtype=np.float64).tobytes())
-        return h.hexdigest()[:16]
+        return array_digest(np.float64(self.pitch_mm).tobytes(), (self.heights, self.render_colors))
 
 
 def save(design: Design, path: str | Path) -> Path:
