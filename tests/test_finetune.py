@@ -188,6 +188,7 @@ def test_finetuning_compensates_gloss(tmp_path, capsys):
     (view,) = result["views"]
     assert view["before"]["mean"] > 2.0
     assert view["after"]["mean"] <= 0.7 * view["before"]["mean"]
+    assert (result["color_iterations"], result["height_gradient"]) == (30, None)  # colours only: no height gradient
     assert result["overall"] == {when: {"mean_delta_e_2000": view[when]["mean"],
                                         "worst_view_mean_delta_e_2000": view[when]["mean"]} for when in ("before", "after")}
     for name in ("design.npz", "mesh/design.3mf", "before/check.json", "after/check.json", "history.json",
@@ -280,6 +281,8 @@ def test_resume_with_more_iterations_extends_a_finished_run(tmp_path, monkeypatc
     monkeypatch.setattr(DifferentiableScene, "step", lambda self, *a, **k: steps.append(1) or step(self, *a, **k))
     result = finetune(longer, design, printer, out, resume=True, progress=False)
     assert len(steps) == 3 and result["iterations"] == 7 and first["iterations"] == 4
+    # the 3 iterations after the scene's 4 colour-only ones move heights too, by the default gradient
+    assert (first["height_gradient"], result["height_gradient"], result["color_iterations"]) == (None, "analytic", 4)
     assert len(json.loads((out / "history.json").read_text())["loss"]) == 7
     np.testing.assert_allclose(load(out / "design.npz").colors, load(tmp_path / "whole" / "design.npz").colors,
                                atol=1e-5)  # LLVM renders repeat to about 1e-7

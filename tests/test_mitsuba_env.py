@@ -1,9 +1,11 @@
 """Finding a libLLVM for Dr.Jit, the variant, the doctor, and lazy imports."""
 
+import os
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import vdinv.mitsuba_env as env
@@ -105,3 +107,25 @@ def test_scene_building_sets_up_mitsuba_itself():
             "print(sorted(scene_dict(d, load_scene('scenes/figure1-rgb.toml'), load_printer('ideal'), 'albedo', spp=4)))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert "'view_2'" in out.stdout, out.stderr
+
+
+def test_a_missing_mitsuba_package_is_an_input_error_of_the_cli(tmp_path):
+    """Where ``import mitsuba`` fails (here a package that shadows it and raises ImportError), the
+    commands that render say so in one line and exit 2, as for a missing libLLVM (it was an
+    internal error, exit 3)."""
+    fake = tmp_path / "shadow" / "mitsuba"
+    fake.mkdir(parents=True)
+    (fake / "__init__.py").write_text("raise ImportError('no mitsuba here', name='mitsuba')\n")
+    env_vars = {**os.environ, "PYTHONPATH": str(fake.parent)}
+    run = subprocess.run([sys.executable, "-m", "vdinv", "doctor"], env=env_vars, capture_output=True, text=True)
+    assert run.returncode == 1 and "cannot import mitsuba" in run.stdout
+    design = tmp_path / "design.npz"
+    np.savez(design, heights=np.zeros((4, 4)), colors=np.full((4, 4, 3), 0.5), pitch_mm=0.5)
+    scene = tmp_path / "scene.toml"
+    scene.write_text('name = "s"\n[grid]\nnx = 4\nny = 4\npitch_mm = 0.5\nmax_height_mm = 1.0\n'
+                     '[[views]]\nazimuth_deg = 0.0\nelevation_deg = 45.0\nresolution = [8, 8]\nextent_mm = 3.0\n'
+                     'target = { color = [0.5, 0.5, 0.5] }\n')
+    run = subprocess.run([sys.executable, "-m", "vdinv", "check", str(design), str(scene), "--out", str(tmp_path / "c")],
+                         env=env_vars, capture_output=True, text=True)
+    assert run.returncode == 2, run.stderr
+    assert run.stderr.count("\n") == 1 and "cannot import mitsuba" in run.stderr and "pip install" in run.stderr

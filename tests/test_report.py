@@ -2,6 +2,7 @@
 folders: tiny images and JSON in the layout of vdinv.run_stage, no Mitsuba."""
 
 import json
+import re
 import shutil
 import subprocess
 from html.parser import HTMLParser
@@ -249,6 +250,21 @@ def test_compare_writes_figure_and_tables(tmp_path):
     assert within["overall"]["difference"] == pytest.approx(-1.5)
     odd = make_run(tmp_path / "m $\\q$ x", before=2.5, seed=3)  # a folder name that is no matplotlib maths
     assert compare(odd, b, tmp_path / "odd")["a"]["check"] == str(odd / "finetune/after")
+
+
+def test_compare_without_out_writes_under_runs_compare(tmp_path, monkeypatch, capsys):
+    """`vdinv compare RUN_A RUN_B` as issue 7 writes it: without --out, a new folder
+    runs/compare/<timestamp>-<hash of the two folders>/ where the command runs."""
+    from vdinv.cli import main as cli
+
+    a = make_run(tmp_path / "a", before=2.5, after=1.0, seed=1)
+    b = make_run(tmp_path / "b", stages=ALL_STAGES[:4], before=2.5, seed=2)
+    monkeypatch.chdir(tmp_path)
+    assert cli(["compare", str(a), str(b)]) == 0
+    (made,) = (tmp_path / "runs" / "compare").iterdir()
+    assert re.fullmatch(r"\d{8}-\d{6}-[0-9a-f]{8}", made.name)
+    assert json.loads((made / "compare.json").read_text())["views"][1]["difference"] == 1.5
+    assert f"wrote {Path('runs') / 'compare' / made.name / 'compare.png'}" in capsys.readouterr().out
 
 
 def test_compare_rejects_runs_of_other_views_or_without_a_check(tmp_path):

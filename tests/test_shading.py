@@ -27,7 +27,7 @@ from vdinv.predict_stage import predict
 from vdinv.printers import load_printer
 from vdinv.run_stage import STAGES
 from vdinv.scenes import GridSpec, LightingSpec, RenderSpec, Scene, ViewSpec, load_scene
-from vdinv.shading import BOUNCES, SkyShading, face_geometry, radiosity, radiosity_grad, transport
+from vdinv.shading import BOUNCES, SkyShading, face_geometry, solve, transport
 from vdinv.steps import Step
 from vdinv.targets import TargetSpec
 
@@ -73,7 +73,7 @@ def test_every_ray_is_counted_and_an_open_white_plate_stays_white():
     np.testing.assert_allclose(light.sky + np.asarray(light.hits.sum(axis=1)).ravel(), 1.0, atol=1e-12)
     flat = transport(np.zeros((5, 6)), PITCH, SkyShading(samples=16))
     albedo = np.random.default_rng(1).random((5, 6, 5, 3))
-    np.testing.assert_array_equal(radiosity(flat, albedo), albedo)
+    np.testing.assert_array_equal(solve(flat, albedo).radiosity, albedo)
 
 
 def test_a_long_channels_floor_sees_the_crossed_strings_share_of_sky():
@@ -102,10 +102,10 @@ def test_the_radiosity_gradient_matches_central_differences(bleed_mm):
     light = transport(_ridges(8), PITCH, SkyShading(samples=32, bleed_mm=bleed_mm))
     albedo = rng.uniform(0.2, 0.9, (8, 8, 5, 3))
     weights, direction = rng.normal(size=albedo.shape), rng.normal(size=albedo.shape)
-    grad = radiosity_grad(light, albedo, weights)
+    grad = solve(light, albedo).grad(weights)
     eps = 1e-6
-    central = (np.sum(radiosity(light, albedo + eps * direction) * weights)
-               - np.sum(radiosity(light, albedo - eps * direction) * weights)) / (2 * eps)
+    central = (np.sum(solve(light, albedo + eps * direction).radiosity * weights)
+               - np.sum(solve(light, albedo - eps * direction).radiosity * weights)) / (2 * eps)
     assert np.sum(grad * direction) == pytest.approx(central, rel=1e-7)
     assert BOUNCES == 31  # every reflection of the surface tier's paths of 32 segments
 

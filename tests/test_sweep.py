@@ -357,6 +357,20 @@ def test_a_suite_takes_its_printer_profile_from_where_the_command_runs(tmp_path,
     assert f"error: --printer: {(tmp_path / 'here' / 'mine.toml').resolve()}: file not found" in capsys.readouterr().err
 
 
+def test_a_suite_without_out_writes_under_runs_suite(tmp_path, monkeypatch):
+    """`vdinv suite scenes/` as issue 8 writes it: without --out, runs/suite/<the folder's name>, the
+    same folder each time, so that a rerun resumes."""
+    import vdinv.cli as cli
+
+    write_scene(tmp_path / "scenes", "one")
+    outs = []
+    monkeypatch.setattr(cli, "_run_sweep", lambda spec, args: outs.append((spec.scenes, args.out)) or 0)
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["suite", "scenes"]) == 0 and cli.main(["suite", str(tmp_path / "scenes")]) == 0
+    assert outs == [(("one.toml",), str(Path("runs") / "suite" / "scenes"))] * 2
+    assert cli.main(["suite", "scenes", "--out", "mine"]) == 0 and outs[-1][1] == "mine"
+
+
 def test_a_second_sweep_into_a_folder_in_use_is_refused(sweep_file, tmp_path, capsys):
     from vdinv.cli import main as cli
     from vdinv.io import folder_lock

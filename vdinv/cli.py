@@ -79,6 +79,9 @@ def _suite(args: argparse.Namespace) -> int:
     # a profile path is the command line's, relative to where it runs, as every --printer is
     printers = () if args.printer is None else (
         str(Path(args.printer).resolve()) if args.printer.endswith(".toml") else args.printer,)
+    if args.out is None:
+        args.out = str(Path("runs") / "suite" / (Path(args.folder).resolve().name or "root"))
+        check_out_dir(args.out)
     try:
         return _run_sweep(suite_spec(args.folder, printers=printers, stages=stages), args)
     except InputError as err:  # the suite's flags stand for a sweep file's keys (``printers: FILE: key`` too)
@@ -153,19 +156,26 @@ def _predict(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run(args: argparse.Namespace) -> int:
+def _stamped_out(args: argparse.Namespace, folder: Path, key: str) -> Path:
+    """``--out``, or when not given ``folder/<timestamp>-<key's first 8 characters>``, checked as
+    ``--out`` is."""
     import time
 
+    if args.out:
+        return Path(args.out)
+    out = folder / f"{time.strftime('%Y%m%d-%H%M%S')}-{key[:8]}"
+    check_out_dir(str(out))
+    return out
+
+
+def _run(args: argparse.Namespace) -> int:
     from vdinv.run_stage import run, run_key
 
     scene = _scene(args.scene)
     printer = _printer_of(args, scene)
-    if args.out:
-        out = Path(args.out)
-    else:
-        out = Path("runs") / scene.name / f"{time.strftime('%Y%m%d-%H%M%S')}-{run_key(scene, printer)[:8]}"
-        check_out_dir(str(out))
-        args.chosen_out = out  # a rerun without --out would start a new folder: the interrupt says which to give
+    out = _stamped_out(args, Path("runs") / scene.name, run_key(scene, printer))
+    if not args.out:  # a rerun without --out would start a new folder: the interrupt says which to give
+        args.chosen_out = out
     result = run(scene, printer, out, command="vdinv " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
                  scene_file=_scene_file(args.scene).resolve())
     for stage, state in result["stages"].items():
@@ -269,9 +279,12 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
+    import hashlib
+
     from vdinv.compare import compare
 
-    out = Path(args.out)
+    pair = "\n".join(str(Path(r).resolve()) for r in (args.run_a, args.run_b))
+    out = _stamped_out(args, Path("runs") / "compare", hashlib.sha256(pair.encode()).hexdigest())
     result = compare(Path(args.run_a), Path(args.run_b), out)
     print("view  A mean dE00  B mean dE00   B - A")
     for v in result["views"]:
@@ -391,8 +404,10 @@ def _workers_option(p: argparse.ArgumentParser) -> None:
                    help="local worker processes (default: the number of cores)")
 
 
-def _sweep_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder (rerun with the same DIR to resume)")
+def _sweep_options(p: argparse.ArgumentParser, default_out: str | None = None) -> None:
+    """--out (required unless ``default_out`` names the default's help), --workers and --scheduler."""
+    p.add_argument("--out", required=default_out is None, metavar="DIR",
+                   help="output folder (rerun with the same DIR to resume" + (f"; default: {default_out})" if default_out else ")"))
     _workers_option(p)
     p.add_argument("--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP)
 
@@ -464,7 +479,7 @@ def parser() -> argparse.ArgumentParser:
     _printer_option(t)
     t.add_argument("--stages", default="design,printability,export,check", metavar="LIST",
                    help="comma-separated stages (default: design,printability,export,check; the report always runs)")
-    _sweep_options(t)
+    _sweep_options(t, default_out="runs/suite/<FOLDER's name>")
     t.set_defaults(run=_suite)
 
     d = sub.add_parser("design", help="design a heightfield for a scene with the analytic model",
@@ -562,7 +577,8 @@ def parser() -> argparse.ArgumentParser:
                                    "numbers of views or one has no check.")
     m.add_argument("run_a", metavar="RUN_A", help="run folder, or a check folder")
     m.add_argument("run_b", metavar="RUN_B", help="run folder, or a check folder")
-    m.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    m.add_argument("--out", metavar="DIR", help="output folder (default: runs/compare/<timestamp>-<hash of the two "
+                                                "folders>/)")
     m.set_defaults(run=_compare)
 
     o = sub.add_parser("doctor", help="check that Mitsuba and Dr.Jit can run here, and say what to install",

@@ -12,7 +12,7 @@ from vdinv.errors import InputError, check_choice
 from vdinv.gloss import glossy_faces, mirror
 from vdinv.heightfield import Canvas, face_colors, render_view, render_views_loss_grad
 from vdinv.losses import LOSSES, view_scales, weighted_loss
-from vdinv.shading import SkyShading, lit_faces, radiosity_grad, transport
+from vdinv.shading import Radiosity, SkyShading, solve, transport
 from vdinv.steps import Step
 
 
@@ -61,11 +61,16 @@ class HeightfieldProblem:
     def shown(self, heights: np.ndarray, colors: np.ndarray) -> list[np.ndarray]:
         """Per view, the colours it sees (linear RGB): ``colors`` itself, or with ``shading`` each
         face's radiosity (ny, nx, 5, C) with the gloss that view sees (:mod:`vdinv.gloss`)."""
+        return self._lit(heights, colors)[0]
+
+    def _lit(self, heights: np.ndarray, colors: np.ndarray) -> tuple[list[np.ndarray], Radiosity | None]:
+        """:meth:`shown`, and the :class:`vdinv.shading.Radiosity` it came from (None without
+        ``shading``), whose gradient :meth:`loss_grad` takes."""
         if self.shading is None:
-            return [colors] * len(self.views)
+            return [colors] * len(self.views), None
         pitch = self.canvas_for(heights).pitch_mm
-        lit = lit_faces(heights, pitch, self.shading, colors)
-        return [glossy_faces(heights, pitch, lit, v, self.shading) for v in self.views]
+        light = solve(transport(heights, pitch, self.shading), face_colors(colors))
+        return [glossy_faces(heights, pitch, light.radiosity, v, self.shading) for v in self.views], light
 
     def render(self, heights: np.ndarray, colors: np.ndarray, step: Step) -> list[np.ndarray]:
         canvas = self.canvas_for(heights)
@@ -83,15 +88,15 @@ class HeightfieldProblem:
         gloss are held at the current heights: their gradient is what the views see of the lit
         faces, and the colours' runs back through the gloss and the radiosity."""
         canvas = self.canvas_for(heights)
-        shown = self.shown(heights, colors)
+        shown, light = self._lit(heights, colors)
         if self.shading is None or self.shading.ior == 1.0:  # one colour table for every view: one call
             loss, _, gh, gc = render_views_loss_grad(heights, shown[0], self.views, canvas, step, self.targets,
                                                      self.loss_name, self.view_weights,
                                                      lateral_samples=self.lateral_samples)
         else:
             loss, gh, gc = self._glossy_loss_grad(heights, shown, canvas, step)
-        if self.shading is not None:  # the light of shown(), from transport's cache
-            gc = radiosity_grad(transport(heights, canvas.pitch_mm, self.shading), face_colors(colors), gc)
+        if light is not None:
+            gc = light.grad(gc)
             gc = gc if colors.ndim == 4 else gc.sum(axis=2)
         return loss, gh, gc
 

@@ -229,7 +229,10 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
                   "overall": {when: overall([v["target_vs_render"]["mean"] for v in r["views"]])
                               for when, r in (("before", before_result), ("after", after))},
                   "pass": after["pass"], "seconds": state["elapsed"], "seconds_total": time.perf_counter() - started,
-                  "iterations": spec.iterations, "printer": printer.name, "tier": DIFFERENTIABLE_TIER, "spp": spec.spp,
+                  "iterations": spec.iterations, "color_iterations": spec.color_iterations,
+                  # heights move after the colour-only iterations, by this gradient (none if those are all)
+                  "height_gradient": spec.height_gradient if spec.color_iterations < spec.iterations else None,
+                  "printer": printer.name, "tier": DIFFERENTIABLE_TIER, "spp": spec.spp,
                   "check_spp": settings.spp, "loss": spec.loss, "before_check": str(before_dir.resolve()),
                   "after_check": str((out / "after").resolve())}
         write_json(out / "finetune.json", result)

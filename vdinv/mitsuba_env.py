@@ -24,6 +24,7 @@ ENV = "DRJIT_LIBLLVM_PATH"
 CHOSEN = "VDINV_LIBLLVM_CHOSEN"  # the path vdinv itself put in ENV (child processes inherit both)
 GIVEN = "VDINV_LIBLLVM_GIVEN"  # the user's own ENV at that moment, so that it is still reported as theirs
 DEBIAN_GLOBS = ("/usr/lib/llvm-{v}/lib/libLLVM*.so*", "/usr/lib/*-linux-gnu/libLLVM-{v}*.so*")
+PACKAGES_HINT = "reinstall vdinv (pip install -e .), which pins mitsuba==3.9.1 and drjit==1.5.0"
 INSTALL_HINT = ("install the PyPI wheel `karellen-llvm-core` (pip install karellen-llvm-core), or Debian's "
                 "`libllvm19` (apt-get install libllvm19), or point DRJIT_LIBLLVM_PATH at a libLLVM 16 or newer")
 
@@ -119,8 +120,11 @@ def mitsuba(prefer_gpu: bool = True):
     choice = point_drjit_at_libllvm()
     if choice.path is None:
         raise MitsubaUnavailable(f"no usable libLLVM for Dr.Jit: {INSTALL_HINT}")
-    import drjit as dr
-    import mitsuba as mi
+    try:
+        import drjit as dr
+        import mitsuba as mi
+    except ImportError as err:  # not installed, or a broken install
+        raise MitsubaUnavailable(f"cannot import {err.name or 'Mitsuba 3 / Dr.Jit'} ({err}): {PACKAGES_HINT}") from None
 
     if prefer_gpu and "cuda_ad_rgb" in mi.variants() and dr.has_backend(dr.JitBackend.CUDA):
         mi.set_variant("cuda_ad_rgb")

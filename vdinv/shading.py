@@ -11,9 +11,10 @@ that meets face ``g`` first: an open face of albedo 1 gives ``B = 1``, a green w
 between a blue wall and a red floor far less. :func:`transport` estimates ``V`` and ``F`` per face
 (the mean over the face's exposed area) by tracing rays with the analytic renderer's grid traversal
 (:func:`vdinv.heightfield.first_hits`) from a scrambled Sobol set of points and cosine-weighted
-directions, the same set on every face. :func:`radiosity` sums ``B`` over as many reflections as
-the surface tier's paths allow (:data:`BOUNCES`), so that it estimates what that tier renders, and
-:func:`radiosity_grad` runs the sum in reverse for the gradient w.r.t. the albedos. Light that leaves
+directions, the same set on every face. :func:`solve` sums ``B`` over as many reflections as the
+surface tier's paths allow (:data:`BOUNCES`), so that it estimates what that tier renders, and keeps
+the irradiances that its :meth:`Radiosity.grad` runs back through for the gradient w.r.t. the
+albedos. Light that leaves
 the footprint reaches the sky, below the plate's top as well (nothing but the environment is there
 in the physically based scene). The albedos are first mixed by the printer's lateral bleed, the
 surface tier's blur (:func:`vdinv.materials.bleed_matrix`) over the exposed faces' centres instead
@@ -183,34 +184,42 @@ def lit_faces(heights: np.ndarray, pitch_mm: float, settings: SkyShading, colors
     """Each face's radiosity (ny, nx, 5, C) on the bars ``heights`` (mm) of pitch ``pitch_mm``, for
     albedos ``colors`` per bar (ny, nx, C) or per face (ny, nx, 5, C), linear RGB: what a lit
     analytic render shows."""
-    return radiosity(transport(heights, pitch_mm, settings), face_colors(colors))
+    return solve(transport(heights, pitch_mm, settings), face_colors(colors)).radiosity
 
 
-def radiosity(light: Transport, albedo: np.ndarray) -> np.ndarray:
-    """Each face's radiosity ``B`` (shaped like ``albedo``: (ny, nx, 5, C), linear RGB) relative to
-    a white diffuser under the same sky, for face albedos ``albedo`` in [0, 1], after
-    :data:`BOUNCES` reflections: ``B = sum_{k < BOUNCES} (R F)^k R V`` with ``R = diag(rho)``."""
-    return _bounces(light, light.bleed @ albedo.reshape(-1, albedo.shape[-1]))[-1].reshape(albedo.shape)
+@dataclass(frozen=True)
+class Radiosity:
+    """The light of :func:`solve`: ``radiosity`` (shaped like the albedos, (ny, nx, 5, C), linear
+    RGB relative to a white diffuser under the same sky), with what its gradient needs: the
+    transport, the bled albedos ``rho`` (N, C) and the irradiance before each reflection
+    ``irradiance`` (:data:`BOUNCES` arrays (N, C): ``E_0 = V``, ``E_k = V + F B_{k-1}``)."""
+
+    light: Transport
+    rho: np.ndarray
+    irradiance: tuple[np.ndarray, ...]
+    radiosity: np.ndarray
+
+    def grad(self, grad_b: np.ndarray) -> np.ndarray:
+        """The gradient w.r.t. the albedos (shaped like them) of a scalar whose gradient w.r.t.
+        :attr:`radiosity` is ``grad_b``: the reflections in reverse, through the stored
+        irradiances (``B_k = rho E_k``)."""
+        nc = self.rho.shape[-1]
+        g = grad_b.reshape(-1, nc)
+        transposed = self.light.hits.T.tocsr()
+        out = np.zeros_like(self.rho)
+        for e in self.irradiance[:0:-1]:
+            out += g * e
+            g = transposed @ (self.rho * g)
+        out += g * self.irradiance[0]
+        return (self.light.bleed.T @ out).reshape(self.radiosity.shape)
 
 
-def _bounces(light: Transport, rho: np.ndarray) -> list[np.ndarray]:
-    """The radiosity after 1, 2, ... :data:`BOUNCES` reflections, (N, C) each."""
-    out = [rho * light.sky[:, None]]
+def solve(light: Transport, albedo: np.ndarray) -> Radiosity:
+    """The faces' :class:`Radiosity` for albedos ``albedo`` ((ny, nx, 5, C) in [0, 1], linear RGB)
+    after :data:`BOUNCES` reflections: ``B = sum_{k < BOUNCES} (R F)^k R V`` with ``R = diag(rho)``,
+    the albedos mixed by the bleed."""
+    rho = light.bleed @ albedo.reshape(-1, albedo.shape[-1])
+    irradiance = [np.broadcast_to(light.sky[:, None], rho.shape)]
     for _ in range(BOUNCES - 1):
-        out.append(rho * (light.sky[:, None] + light.hits @ out[-1]))
-    return out
-
-
-def radiosity_grad(light: Transport, albedo: np.ndarray, grad_b: np.ndarray) -> np.ndarray:
-    """The gradient w.r.t. ``albedo`` (shaped like it) of a scalar whose gradient w.r.t. the
-    radiosity of :func:`radiosity` is ``grad_b``: the bounces of :func:`radiosity` in reverse."""
-    nc = albedo.shape[-1]
-    rho, g = light.bleed @ albedo.reshape(-1, nc), grad_b.reshape(-1, nc)
-    b = _bounces(light, rho)
-    transposed = light.hits.T.tocsr()
-    out = np.zeros_like(rho)
-    for k in range(BOUNCES - 1, 0, -1):
-        out += g * (light.sky[:, None] + light.hits @ b[k - 1])
-        g = transposed @ (rho * g)
-    out += g * light.sky[:, None]
-    return (light.bleed.T @ out).reshape(albedo.shape)
+        irradiance.append(light.sky[:, None] + light.hits @ (rho * irradiance[-1]))
+    return Radiosity(light, rho, tuple(irradiance), (rho * irradiance[-1]).reshape(albedo.shape))
