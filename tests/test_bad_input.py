@@ -61,7 +61,10 @@ def _run(args, capsys, code=2):
     (('config = "clamp"', 'config = "clamp"\n[lighting]\nkind = "environment"\nambient = 0.0'),
      'lighting.ambient: applies only to kind = "area", not to the environment'),
     (('config = "clamp"', 'config = "clamp"\n[lighting]\nradiance = [1.0, 0.0, 1.0]'),
-     "lighting.radiance: each channel must lie in (0, 1e+06], got [1.0, 0.0, 1.0]"),
+     "lighting.radiance: each channel must lie in [1e-06, 1e+06] (renders are divided by the white reference's), "
+     "got [1.0, 0.0, 1.0]"),
+    (('config = "clamp"', 'config = "clamp"\n[lighting]\nradiance = [1e-300, 1e-300, 1e-300]'),  # black in float32
+     "lighting.radiance: each channel must lie in [1e-06, 1e+06]"),
     (('config = "clamp"', 'config = "clamp"\n[lighting]\nradiance = [1e308, 1e308, 1e308]'),
      "lighting.radiance: values must lie in [0, 1e+06]"),
     (("elevation_deg = 45.0", "elevation_deg = 1e-300"), "views[0].elevation_deg: 1e-300 is outside the valid range [0.5, 90]"),
@@ -302,6 +305,17 @@ def test_a_missing_or_damaged_image_of_a_check_is_one_line_naming_it(tmp_path, c
     damaged.write_bytes(b"not a png")
     with pytest.raises(InputError, match=f"^{damaged}: cannot read this PNG"):
         read_png(damaged)
+    maps = tmp_path / "view_1_delta_e.exr"
+    write_exr(maps, np.ones((4, 5, 3)))  # a colour image where a CIEDE2000 map goes
+    with pytest.raises(InputError, match=f"^{maps}: holds the channels RGB, not the one channel Y of a CIEDE2000"):
+        read_delta_e(maps)
+    write_exr(maps, np.full((4, 5), np.nan))
+    with pytest.raises(InputError, match=r"holds values that are no CIEDE2000 \(NaN, infinite or negative\)"):
+        read_delta_e(maps)
+    write_exr(maps, np.ones((4, 5)))
+    assert read_delta_e(maps, (4, 5)).shape == (4, 5)
+    with pytest.raises(InputError, match="is 5 x 4 pixels, and its view's render 7 x 5: the check's files are damaged"):
+        read_delta_e(maps, (5, 7))
 
 
 def test_compare_refuses_an_incomplete_check_and_report_reads_any_log(tmp_path, capsys):
@@ -373,6 +387,34 @@ def test_an_npz_whose_members_are_not_arrays(files, capsys):
     (tmp / "scene.toml").write_text(SCENE)
     assert "heights: not a numpy array (.npy) inside the .npz file" in _run(
         ["predict", bad, tmp / "scene.toml", "--out", tmp / "out"], capsys)
+
+
+def test_a_compressed_npz_whose_data_is_damaged(files, capsys):
+    """``np.savez_compressed`` files load too; a compressed member whose data zlib refuses is a
+    damaged design (zlib's error was an internal error, exit 3), for predict and for a checkpoint."""
+    import struct
+    import zipfile
+
+    tmp, design = files
+    packed = tmp / "packed.npz"
+    np.savez_compressed(packed, **dict(np.load(design)))
+    (tmp / "scene.toml").write_text(SCENE)
+    assert main(["predict", str(packed), str(tmp / "scene.toml"), "--out", str(tmp / "ok")]) == 0
+    capsys.readouterr()
+    data = bytearray(packed.read_bytes())
+    with zipfile.ZipFile(packed) as archive:
+        offset = archive.getinfo("heights.npy").header_offset
+    name, extra = struct.unpack("<HH", data[offset + 26:offset + 30])  # the member's local header
+    data[offset + 30 + name + extra] = 0xFF  # its first deflate block of the reserved type 3
+    bad = tmp / "flipped.npz"
+    bad.write_bytes(bytes(data))
+    err = _run(["predict", bad, tmp / "scene.toml", "--out", tmp / "out"], capsys)
+    assert f"{bad}: not a readable .npz design file (ValueError: a compressed member does not decompress" in err
+    ckpt = tmp / "resumed" / "checkpoint.npz"
+    ckpt.parent.mkdir()
+    ckpt.write_bytes(bytes(data))
+    err = _run(["design", tmp / "scene.toml", "--steps", "2", "--resume", "--out", ckpt.parent], capsys)
+    assert f"{ckpt}: not a readable checkpoint (ValueError: a compressed member does not decompress" in err
 
 
 @pytest.mark.parametrize("edit, message", [

@@ -103,6 +103,41 @@ def test_sigterm_stops_like_ctrl_c_with_143(monkeypatch, capsys):
     assert signal.getsignal(signal.SIGTERM) is before
 
 
+@pytest.mark.parametrize("terminated", [False, True])
+def test_an_interrupt_that_a_callback_from_c_swallowed_still_stops_the_command(monkeypatch, capsys, terminated):
+    """numba compiles through llvmlite, whose callbacks from C print an exception raised in them
+    and return: a Ctrl-C or SIGTERM that landed there was lost, and the command ran on to exit 0
+    (or failed on the half-compiled kernel). The signal is sent again, and stops the command."""
+    import ctypes
+    import signal
+    import time
+
+    import vdinv.cli as cli
+
+    def raiser():
+        raise cli.Terminated() if terminated else KeyboardInterrupt()
+
+    callback = ctypes.CFUNCTYPE(None)(raiser)
+    finished = []
+
+    def work():
+        callback()  # ctypes reports the interrupt to sys.unraisablehook and returns
+        time.sleep(5)
+        finished.append(True)
+        return 0
+
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)  # Python's own Ctrl-C handler
+    hook = sys.unraisablehook
+    try:
+        assert _stops_with(monkeypatch, work) == (143 if terminated else 130)
+    finally:
+        signal.signal(signal.SIGINT, before)
+        sys.unraisablehook = hook  # (a stopped command leaves the process a silent one)
+    assert not finished
+    err = capsys.readouterr().err
+    assert err.strip() == f"vdinv printers: {'terminated' if terminated else 'interrupted'}; rerun the same command"
+
+
 def test_commands_with_a_scene_take_its_printer_unless_told(tmp_path):
     """A gamut-mode scene's colours are designed in its printer's palette: run, check and finetune
     take that printer by default; --printer still chooses."""

@@ -196,6 +196,11 @@ def test_resume_names_a_checkpoint_of_this_run_that_lacks_what_it_needs(tmp_path
              ({**good, "h": good["h"][::2, ::2]}, "h: expected a float array of shape (8, 8)"),
              ({**good, "meta": json.dumps({**meta, "step": 24})}, "step: 24, outside [1, 23]"),
              ({**good, "meta": json.dumps({**meta, "rng": {"state": 1}})}, "rng: not a generator state"),
+             # a state word out of uint64's range (OverflowError, an internal error before), or not an integer
+             ({**good, "meta": json.dumps({**meta, "rng": {**meta["rng"], "state": {**meta["rng"]["state"], "state": -1}}})},
+              "rng: not a generator state"),
+             ({**good, "meta": json.dumps({**meta, "rng": {**meta["rng"], "state": {**meta["rng"]["state"], "state": 1.5}}})},
+              "rng: not a generator state (numpy changes it when it takes it)"),
              ({**good, "meta": json.dumps({**meta, "accepted": "x"})}, "accepted: missing or of the wrong type"),
              ({**good, "h": np.full_like(good["h"], np.nan)}, "h: contains NaN or infinite values"),
              ({**good, "vc": -np.ones_like(good["vc"])}, "vc: negative values in a second moment"),

@@ -324,6 +324,22 @@ def test_resume_refuses_a_damaged_checkpoint_or_before_check_of_this_run(tmp_pat
             "(--iterations)") in resume_with({**meta, "it": 7, "color_iterations": 7}, good)
     assert ("its 5 iterations moved colours alone for the first 4, and this run does for the first 6: resume it "
             "with the same finetune.color_iterations") in resume_with({**meta, "it": 5, "color_iterations": 4}, good)
+    # the seconds and the convergence record of the 2 iterations done (it was an internal error, exit 3)
+    record = {"loss": [1.0, 0.9], "seconds": [0.5, 1.0], "logged": [0], "delta_e": [[3.0]], "loss_name": "mse"}
+    for change, message in (({"loss": "abc"}, "history.loss: expected a list of 2 numbers"),
+                            ({"loss": []}, "history.loss: expected a list of 2 numbers"),
+                            ({"seconds": None}, "history.seconds: expected a list of 2 numbers"),
+                            ({"seconds": [0.5, float("nan")]}, "history.seconds: contains NaN or infinite values"),
+                            ({"seconds": [1.0, 0.5]}, "history.seconds: falls"),
+                            ({"logged": ["a"]}, "history.logged: expected increasing iterations in [0, 2)"),
+                            ({"logged": [2]}, "history.logged: expected increasing iterations in [0, 2)"),
+                            ({"delta_e": [[1.0], [2, 3, 4]]}, "history.delta_e: expected one entry per logged"),
+                            ({"delta_e": [[1.0, 2.0]]}, "history.delta_e: expected a list of 1 numbers"),
+                            ({"loss_name": 3}, "history: not the fine-tuning's")):
+        assert f"a damaged checkpoint ({message}" in resume_with({**meta, "history": {**record, **change}}, good)
+    for elapsed in (float("nan"), -1e300):
+        assert "a damaged checkpoint (elapsed:" in resume_with({**meta, "history": record, "elapsed": elapsed}, good)
+    assert not (out / "design.npz").exists()  # refused before anything was written
     finished = tmp_path / "finished"  # a refusal leaves a finished run's results as they are
     assert main(["finetune", str(design_path), str(scene_file), "--iterations", "3", "--out", str(finished)]) == 0
     capsys.readouterr()

@@ -130,3 +130,7 @@ def test_the_printability_command_checks_a_frame(tmp_path, capsys):
     assert "does not fit; a frame fits up to 193.00 mm wide" in capsys.readouterr().out
     assert main(["printability", str(path), "--printer", "polyjet-j850", "--border-mm", "-1"]) == 2
     assert "--border-mm" in capsys.readouterr().err
+    for command in (["printability", str(path)], ["export", str(path), "--format", "ply", "--out", str(tmp_path / "e")]):
+        # not a frame's size printed with 300 digits
+        assert main(command + ["--printer", "polyjet-j850", "--border-mm", "1e300"]) == 2
+        assert capsys.readouterr().err.strip().endswith("--border-mm: 1e+300 is outside the valid range [0, 10000]")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import os
 import shlex
 import signal
@@ -21,6 +22,7 @@ from vdinv.printers import DEFAULT_PRINTER
 DESCRIPTION = ("Designs 3D-printable surfaces whose colour changes with the viewing direction, checks them in "
                "Mitsuba and fine-tunes them. Bad input: one line on stderr and exit code 2, never a traceback.")
 DEFAULT_SCENE = "figure1-rgb.toml"
+MAX_BORDER_MM = 1e4  # a frame 10 m wide fits no printer; wider ones are typos (and print as 300-digit sizes)
 RESUMED_BY_RERUN = ("run", "sweep", "suite", "ablation")  # they keep what they finished and skip it when rerun
 SCHEDULER_HELP = ("run on Dask instead of local processes: tcp://HOST:PORT, a running scheduler (its workers need "
                   "vdinv and DIR on a shared file system); local:N, a LocalCluster of N workers on loopback; "
@@ -326,7 +328,7 @@ def _printability(args: argparse.Namespace) -> int:
     printer = load_printer(args.printer)
     try:
         findings = check(load(_design_path(args.design)), printer,
-                         border_mm=check_number("--border-mm", args.border_mm, 0.0))
+                         border_mm=check_number("--border-mm", args.border_mm, 0.0, MAX_BORDER_MM))
     except InputError as err:
         raise err.renamed("border_mm", "--border-mm") from None
     for f in findings:
@@ -343,7 +345,7 @@ def _export(args: argparse.Namespace) -> int:
 
     try:
         paths = export(load(_design_path(args.design)), load_printer(args.printer), args.format, Path(args.out),
-                       border_mm=check_number("--border-mm", args.border_mm, 0.0))
+                       border_mm=check_number("--border-mm", args.border_mm, 0.0, MAX_BORDER_MM))
     except InputError as err:  # a frame too narrow or too wide for the printer: the flag gave it
         raise err.renamed("border_mm", "--border-mm") from None
     for path in paths:
@@ -682,10 +684,32 @@ def _stopped(args: argparse.Namespace, interrupt: KeyboardInterrupt) -> int:
     return 143 if isinstance(interrupt, Terminated) else 130
 
 
+REDELIVER_S = 0.05  # how long after an interrupt was lost in a callback it is sent again (once the callback returned)
+
+
+def _redeliver(previous, unraisable) -> None:
+    """``sys.unraisablehook`` while a command runs: an interrupt raised where Python cannot
+    propagate it (in a callback from C, such as llvmlite's while numba compiles a kernel) would be
+    printed and lost, and the command would run on. Its signal is sent again instead, from a timer
+    (sent from here, it would land in this hook and be lost again), so that it stops the command
+    where Python code runs next; anything else goes to ``previous``."""
+    if isinstance(unraisable.exc_value, KeyboardInterrupt) and os.getpid() in _COMMAND_PID:
+        number = signal.SIGTERM if isinstance(unraisable.exc_value, Terminated) else signal.SIGINT
+        timer = threading.Timer(REDELIVER_S, os.kill, (os.getpid(), number))
+        timer.daemon = True
+        timer.start()
+        return
+    previous(unraisable)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     on_main_thread = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _terminate) if on_main_thread else None
+    previous_hook = sys.unraisablehook
+    hook = functools.partial(_redeliver, previous_hook)
+    if on_main_thread:  # (a signal sent again lands in the main thread)
+        sys.unraisablehook = hook
     _COMMAND_PID.append(os.getpid())
     try:
         return _main(args)
@@ -693,6 +717,8 @@ def main(argv: list[str] | None = None) -> int:
         _COMMAND_PID.pop()
         if on_main_thread:
             signal.signal(signal.SIGTERM, previous)
+        if sys.unraisablehook is hook:  # (a stopped command keeps the silent hook of _stopped)
+            sys.unraisablehook = previous_hook
 
 
 def _main(args: argparse.Namespace) -> int:

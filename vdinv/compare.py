@@ -93,8 +93,8 @@ def figure(a: Side, b: Side, renders: list[tuple[np.ndarray, np.ndarray]]):
             ax.imshow(png, interpolation="nearest")
             ax.set_title(f"{name}: render, view {i}", fontsize=8)
             ax.set_axis_off()
-        for ax, s, name in zip(row[2:], (a, b), "AB"):
-            image = show_delta_e(ax, read_delta_e(s.folder / "views" / f"view_{i}_delta_e.exr"),
+        for ax, s, name, png in zip(row[2:], (a, b), "AB", renders[i]):
+            image = show_delta_e(ax, read_delta_e(s.folder / "views" / f"view_{i}_delta_e.exr", png.shape[:2]),
                                  f"{name}: CIEDE2000 vs target, view {i}\nmean {s.mean(i):.2f} over the object",
                                  read_mask(s.folder / "views", i), top)
     colour_bar(fig, image, axes[:, 2:])

@@ -77,10 +77,13 @@ def _load_checkpoint(path: Path, key: str, begin: Start) -> Checkpoint | None:
     check_arrays(path, arrays, expected, {"h": (0.0, begin.problem.max_height_mm)} if settings.uses("clamp") else None)
     if settings.uses("clamp") and not np.array_equal(begin.color_model.project(arrays["c"]), arrays["c"]):
         raise damaged(path, "c: colours outside [0, 1], which a clamped run never leaves")
-    try:  # the generator's state as numpy wrote it
-        np.random.default_rng().bit_generator.state = meta["rng"]
-    except (TypeError, ValueError, KeyError) as err:
+    generator = np.random.default_rng().bit_generator
+    try:  # the generator's state as numpy wrote it: numpy takes it, and gives the same back
+        generator.state = meta["rng"]
+    except (TypeError, ValueError, KeyError, OverflowError) as err:
         raise damaged(path, f"rng: not a generator state ({err})") from None
+    if generator.state != meta["rng"]:
+        raise damaged(path, "rng: not a generator state (numpy changes it when it takes it)")
     state = {k: arrays[k] for k in expected if k != "history"}  # the optimiser's state, nothing else
     return Checkpoint(step, state, arrays["history"], meta["accepted"], meta["rng"])
 

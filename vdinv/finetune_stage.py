@@ -24,6 +24,7 @@ run's key, only the schedule that the iterations already done followed (``color_
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -155,7 +156,7 @@ def finetune(scene: Scene, design: Design, printer: Printer, out: Path, *, check
     ckpt_path = out / CHECKPOINT
     logits = initial_logits(design.render_colors, printer.primaries)
     top = min(scene.grid.max_height_mm, printer.max_height_mm)  # heights stay within [0, top] (mm)
-    state = _load(ckpt_path, key, design.heights.shape, logits.shape, spec, top) if resume else None
+    state = _load(ckpt_path, key, design.heights.shape, logits.shape, spec, top, len(scene.views)) if resume else None
     before_dir = before or out / "before"
     before_key = check_key(scene, design, printer, settings)
     before_result = None if before is None and state is None else _own_check(before_dir / "check.json", before_key)
@@ -264,11 +265,12 @@ def _save(path: Path, state: dict, key: str, color_iterations: int) -> None:
 
 
 def _load(path: Path, key: str, heights: tuple[int, ...], logits: tuple[int, ...],
-          spec: FinetuneSpec, top: float) -> dict | None:
+          spec: FinetuneSpec, top: float, views: int) -> dict | None:
     """The saved state, checked against the run: heights (mm, within ``[0, top]``) and their
     moments of shape ``heights``, colour logits and theirs of shape ``logits``; no more iterations
     done than ``spec.iterations``, and those done on the schedule of ``spec.color_iterations``
-    (colours alone before it)."""
+    (colours alone before it); the seconds and the convergence record of those iterations
+    (:func:`_check_history`, over ``views`` views)."""
     loaded = load_checkpoint(path, key, {"heights": heights, "mh": heights, "vh": heights, "logits": logits,
                                          "mc": logits, "vc": logits},
                              {"it": int, "elapsed": (int, float), "history": dict, "color_iterations": int},
@@ -286,6 +288,38 @@ def _load(path: Path, key: str, heights: tuple[int, ...], logits: tuple[int, ...
         raise InputError(str(path), f"its {done} iterations moved colours alone for the first {before}, and this "
                                     f"run does for the first {spec.color_iterations}: resume it with the same "
                                     "finetune.color_iterations, or remove it to start afresh")
-    if set(meta["history"]) != set(_new_history("")):
-        raise damaged(path, "history: not the fine-tuning's")
+    if not math.isfinite(meta["elapsed"]) or meta["elapsed"] < 0:
+        raise damaged(path, f"elapsed: {meta['elapsed']} seconds")
+    _check_history(path, meta["history"], done, views)
     return {**arrays, **meta}
+
+
+def _check_history(path: Path, history: dict, done: int, views: int) -> None:
+    """The :func:`damaged` error of ``path`` unless ``history`` is the record of :func:`_new_history`
+    after ``done`` iterations: a loss and the seconds so far (finite, not falling) per iteration,
+    the logged iterations (increasing, below ``done``) and each one's ``views`` mean CIEDE2000
+    (finite, at least 0)."""
+    if set(history) != set(_new_history("")) or not isinstance(history["loss_name"], str):
+        raise damaged(path, "history: not the fine-tuning's")
+
+    def numbers(name: str, values, count: int) -> np.ndarray:
+        if not isinstance(values, list) or len(values) != count or \
+                not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+            raise damaged(path, f"history.{name}: expected a list of {count} numbers")
+        array = np.asarray(values, dtype=np.float64)
+        if not np.isfinite(array).all():
+            raise damaged(path, f"history.{name}: contains NaN or infinite values")
+        return array
+
+    numbers("loss", history["loss"], done)
+    if np.any(np.diff(numbers("seconds", history["seconds"], done), prepend=0.0) < 0):
+        raise damaged(path, "history.seconds: falls, or starts below 0")
+    logged = history["logged"]
+    if not isinstance(logged, list) or not all(isinstance(i, int) and not isinstance(i, bool) for i in logged) \
+            or any(b <= a for a, b in zip(logged, logged[1:])) or any(not 0 <= i < done for i in logged):
+        raise damaged(path, f"history.logged: expected increasing iterations in [0, {done})")
+    if not isinstance(history["delta_e"], list) or len(history["delta_e"]) != len(logged):
+        raise damaged(path, f"history.delta_e: expected one entry per logged iteration ({len(logged)})")
+    for row in history["delta_e"]:
+        if numbers("delta_e", row, views).min(initial=0.0) < 0:
+            raise damaged(path, "history.delta_e: a negative CIEDE2000")

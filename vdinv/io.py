@@ -188,36 +188,40 @@ def read_npz(path: str | Path) -> dict[str, Any]:
     """The arrays of the ``.npz`` file at ``path`` by name (pickles refused), after checking that
     every ``.npy`` member holds as many bytes as its header's shape and dtype claim, so that a
     damaged header cannot make numpy allocate what the file does not hold. Raises ``ValueError``
-    (a damaged member), ``OSError``, ``EOFError`` or ``zipfile.BadZipFile`` for a file that is not
-    a readable ``.npz``; a member that is not ``.npy`` inside (no magic string) comes back as numpy
-    reads it, not as an array."""
+    (a damaged member, or a compressed one that does not decompress), ``OSError``, ``EOFError`` or
+    ``zipfile.BadZipFile`` for a file that is not a readable ``.npz``; a member that is not ``.npy``
+    inside (no magic string) comes back as numpy reads it, not as an array."""
     import zipfile
+    import zlib
 
     import numpy as np
 
-    with zipfile.ZipFile(path) as archive:
-        for info in archive.infolist():
-            if not info.filename.endswith(".npy"):
-                continue
-            with archive.open(info) as member:
-                try:
-                    version = np.lib.format.read_magic(member)
-                except ValueError:
-                    continue  # not .npy inside: numpy reads it as the bytes it is, which callers refuse
-                read = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}
-                if version not in read:
-                    raise ValueError(f"member {info.filename}: .npy format {version} is not read here")
-                shape, _, dtype = read[version](member)
-                held = info.file_size - member.tell()
-            if dtype.hasobject:
-                raise ValueError(f"member {info.filename} holds Python objects ({dtype}), which are read only by "
-                                 "unpickling: save numbers")
-            claimed = math.prod(shape) * dtype.itemsize
-            if claimed != held:
-                raise ValueError(f"member {info.filename} claims {shape} of {dtype} ({claimed} bytes) and holds "
-                                 f"{held} bytes")
-    with np.load(path, allow_pickle=False) as data:
-        return {k: data[k] for k in data.files}
+    try:
+        with zipfile.ZipFile(path) as archive:
+            for info in archive.infolist():
+                if not info.filename.endswith(".npy"):
+                    continue
+                with archive.open(info) as member:
+                    try:
+                        version = np.lib.format.read_magic(member)
+                    except ValueError:
+                        continue  # not .npy inside: numpy reads it as the bytes it is, which callers refuse
+                    read = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}
+                    if version not in read:
+                        raise ValueError(f"member {info.filename}: .npy format {version} is not read here")
+                    shape, _, dtype = read[version](member)
+                    held = info.file_size - member.tell()
+                if dtype.hasobject:
+                    raise ValueError(f"member {info.filename} holds Python objects ({dtype}), which are read only by "
+                                     "unpickling: save numbers")
+                claimed = math.prod(shape) * dtype.itemsize
+                if claimed != held:
+                    raise ValueError(f"member {info.filename} claims {shape} of {dtype} ({claimed} bytes) and holds "
+                                     f"{held} bytes")
+        with np.load(path, allow_pickle=False) as data:
+            return {k: data[k] for k in data.files}
+    except zlib.error as err:  # a compressed member's data is damaged
+        raise ValueError(f"a compressed member does not decompress ({err})") from None
 
 
 def write_json(path: str | Path, obj: Any) -> Path:

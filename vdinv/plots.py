@@ -18,15 +18,27 @@ DELTA_E_SCALES = (10.0, 20.0, 40.0)  # tops of the heat maps' colour scales, CIE
 DELTA_E_CMAP = "inferno"
 
 
-def read_delta_e(path: Path) -> np.ndarray:
-    """A one-channel CIEDE2000 map (h, w) float64 from ``path`` (EXR channel ``Y``)."""
+def read_delta_e(path: Path, shape: tuple[int, int] | None = None) -> np.ndarray:
+    """A one-channel CIEDE2000 map (h, w) float64 from ``path`` (EXR channel ``Y``): finite and
+    at least 0 everywhere, and ``shape`` (h, w) pixels where given (its view's)."""
     import OpenEXR
 
     try:
         with OpenEXR.File(str(existing_file(path))) as f:
-            return np.asarray(f.channels()["Y"].pixels, dtype=np.float64)
-    except (KeyError, RuntimeError, OSError) as err:
+            channels = f.channels()
+            if "Y" not in channels:
+                raise InputError(str(path), f"holds the channels {', '.join(sorted(channels))}, not the one channel "
+                                            "Y of a CIEDE2000 map")
+            delta_e = np.asarray(channels["Y"].pixels, dtype=np.float64)
+    except (RuntimeError, OSError) as err:
         raise InputError(str(path), f"cannot read a one-channel CIEDE2000 map from this EXR ({err})") from None
+    if delta_e.size and not (np.isfinite(delta_e).all() and delta_e.min() >= 0.0):
+        raise InputError(str(path), "holds values that are no CIEDE2000 (NaN, infinite or negative): the check's "
+                                    "files are damaged")
+    if shape is not None and delta_e.shape != tuple(shape):
+        raise InputError(str(path), f"is {delta_e.shape[-1]} x {delta_e.shape[0]} pixels, and its view's render "
+                                    f"{shape[1]} x {shape[0]}: the check's files are damaged")
+    return delta_e
 
 
 def read_png(path: Path) -> np.ndarray:

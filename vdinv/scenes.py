@@ -50,6 +50,7 @@ SCENE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
 SEED_MAX = 2**32 - 1  # Mitsuba's sampler seeds are 32-bit
 HEIGHT_GRADIENTS = ("projective", "analytic")
 MAX_RADIANCE = 1e6  # only the light's shape matters (renders are divided by a white reference)
+MIN_RADIANCE = 1e-6  # a dimmer channel renders its white reference black in Mitsuba's float32
 MIN_LIGHT_MM = 0.01  # the smallest area light: a smaller one lights nothing next to the ambient term
 MAX_PIXELS = 2**24  # the views' pixels in all
 MAX_RAYS = 2**27  # the box step's and the masks' rays over the views: the analytic renderer keeps 64 bytes each
@@ -225,8 +226,9 @@ class LightingSpec:
     def __post_init__(self) -> None:
         check_choice("lighting.kind", self.kind, LIGHTS)
         radiance = check_array("lighting.radiance", self.radiance, ndim=1, lo=0.0, hi=MAX_RADIANCE, shape={0: 3})
-        if radiance.min() <= 0.0:  # the white reference would be black in that channel: nothing to divide by
-            raise InputError("lighting.radiance", f"each channel must lie in (0, {MAX_RADIANCE:g}], got "
+        if radiance.min() < MIN_RADIANCE:  # the white reference would be black in that channel: nothing to divide by
+            raise InputError("lighting.radiance", f"each channel must lie in [{MIN_RADIANCE:g}, {MAX_RADIANCE:g}] "
+                                                  f"(renders are divided by the white reference's), got "
                                                   f"{[float(v) for v in radiance]}")
         if self.kind == "environment":
             for name in AREA_LIGHT:
