@@ -408,8 +408,9 @@ def _workers_option(p: argparse.ArgumentParser) -> None:
 
 def _sweep_options(p: argparse.ArgumentParser, default_out: str | None = None) -> None:
     """--out (required unless ``default_out`` names the default's help), --workers and --scheduler."""
+    default = f"; default: {default_out}" if default_out else ""
     p.add_argument("--out", required=default_out is None, metavar="DIR",
-                   help="output folder (rerun with the same DIR to resume" + (f"; default: {default_out})" if default_out else ")"))
+                   help=f"output folder (rerun with the same DIR to resume{default})")
     _workers_option(p)
     p.add_argument("--scheduler", metavar="ADDRESS", help=SCHEDULER_HELP)
 
