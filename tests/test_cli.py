@@ -138,6 +138,30 @@ def test_an_interrupt_that_a_callback_from_c_swallowed_still_stops_the_command(m
     assert err.strip() == f"vdinv printers: {'terminated' if terminated else 'interrupted'}; rerun the same command"
 
 
+def test_an_interrupt_lost_as_a_command_ends_is_not_sent_to_its_caller(monkeypatch, capsys):
+    """A command that returns before the lost interrupt is sent again (``main`` called from a
+    script or a test) leaves its caller alone."""
+    import ctypes
+    import signal
+    import time
+
+    import vdinv.cli as cli
+
+    def raiser():
+        raise KeyboardInterrupt()
+
+    callback = ctypes.CFUNCTYPE(None)(raiser)
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        assert _stops_with(monkeypatch, lambda: callback() or 0) == 0
+        try:
+            time.sleep(4 * cli.REDELIVER_S)
+        except KeyboardInterrupt:
+            pytest.fail("the command's lost interrupt reached its caller")
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
 def test_commands_with_a_scene_take_its_printer_unless_told(tmp_path):
     """A gamut-mode scene's colours are designed in its printer's palette: run, check and finetune
     take that printer by default; --printer still chooses."""

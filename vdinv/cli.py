@@ -696,11 +696,18 @@ def _redeliver(previous, unraisable) -> None:
     where Python code runs next; anything else goes to ``previous``."""
     if isinstance(unraisable.exc_value, KeyboardInterrupt) and os.getpid() in _COMMAND_PID:
         number = signal.SIGTERM if isinstance(unraisable.exc_value, Terminated) else signal.SIGINT
-        timer = threading.Timer(REDELIVER_S, os.kill, (os.getpid(), number))
+        timer = threading.Timer(REDELIVER_S, _send_again, (os.getpid(), number))
         timer.daemon = True
         timer.start()
         return
     previous(unraisable)
+
+
+def _send_again(pid: int, number: int) -> None:
+    """Signal ``number`` to this process ``pid`` if its command is still running (one that has
+    returned in the meantime, as ``main`` called from a script or a test, is left alone)."""
+    if pid in _COMMAND_PID:
+        os.kill(pid, number)
 
 
 def main(argv: list[str] | None = None) -> int:
