@@ -139,7 +139,7 @@ def test_a_lit_design_steps_colour_gradient_matches_central_differences(layout, 
 
 @pytest.mark.parametrize(("bleed_mm", "gloss"), [(0.0, False), (0.3, False), (0.3, True)])
 def test_the_lit_analytic_images_agree_with_mitsubas_path_tracer(tmp_path, bleed_mm, gloss):
-    """Ridges with random face colours on the surface tier (paths of 8 segments, 256 spp): the
+    """Ridges with random face colours on the surface tier (paths of 32 segments, 256 spp): the
     ideal printer's diffuse faces, as shipped and with a lateral bleed of 0.3 mm, and a glossy
     resin with that bleed (GGX alpha 0.08, ior 1.5, as PolyJet's). The check's analytic images,
     lit by the sky in the colours of the printed triangles averaged per face, and with the resin's
