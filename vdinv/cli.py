@@ -281,12 +281,11 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    import hashlib
-
     from vdinv.compare import compare
+    from vdinv.config import digest
 
-    pair = "\n".join(str(Path(r).resolve()) for r in (args.run_a, args.run_b))
-    out = _stamped_out(args, Path("runs") / "compare", hashlib.sha256(pair.encode()).hexdigest())
+    pair = digest(*(str(Path(r).resolve()) for r in (args.run_a, args.run_b)))
+    out = _stamped_out(args, Path("runs") / "compare", pair)
     result = compare(Path(args.run_a), Path(args.run_b), out)
     print("view  A mean dE00  B mean dE00   B - A")
     for v in result["views"]:

@@ -20,11 +20,12 @@ triangle) and takes its other parameters from the printer profile (:mod:`vdinv.p
   only after :data:`VOLUME_RR_DEPTH` interactions. volpath's roulette keeps a path with probability
   at most 0.95 and divides its weight by that, so in a medium of albedo ``a`` above 0.95 a
   surviving path's weight grows by ``a / 0.95`` per scattering: in a thick print, whose light can
-  take very many scatterings to get out, the estimate has infinite variance, and a render is darker than its expectation but for rare bright pixels. With the roulette from
-  the 5th interaction (volpath's default) a thick slab of body colour 0.8 (albedo 0.998) rendered
-  at 0.674 at 64 samples per pixel, some pixels at 7 to 29, against 0.767 without any roulette;
-  from the 1000th it renders at 0.765, and Figure 1's print (bars 0.5 mm wide, which light soon
-  leaves) checks the same from the 1000th and from the 10,000th.
+  take very many scatterings to get out, the estimate has infinite variance, and a render is
+  darker than its expectation but for rare bright pixels. With the roulette from the 5th
+  interaction (volpath's default) a thick slab of body colour 0.8 (albedo 0.998) rendered at 0.674
+  at 64 samples per pixel, some pixels at 7 to 29, against 0.767 without any roulette; from the
+  1000th it renders at 0.765, and Figure 1's print (bars 0.5 mm wide, which light soon leaves)
+  checks the same from the 1000th and from the 10,000th.
 
 These functions build plain dictionaries for ``mitsuba.load_dict``; nothing here imports Mitsuba.
 """
