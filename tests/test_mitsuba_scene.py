@@ -87,6 +87,27 @@ def test_bleed_matrix_is_a_local_average():
     np.testing.assert_array_equal((bleed_matrix(centroids, areas, 0.0) @ colours), colours)
 
 
+def test_the_bleeds_pair_estimate_is_close_and_a_bleed_too_large_is_refused(monkeypatch):
+    """The estimate from 2000 triangles' neighbours is within 5% of the pairs' count, and a bleed
+    whose matrix would hold more than MAX_BLEED_PAIRS pairs stops with a message naming the key."""
+    from scipy.spatial import cKDTree
+
+    import vdinv.materials as materials
+    from vdinv.errors import InputError
+
+    rng = np.random.default_rng(1)
+    centroids, areas = rng.uniform(0, 5, (20000, 3)), rng.uniform(0.1, 1, 20000)
+    tree = cKDTree(centroids)
+    exact = len(tree.query_pairs(0.6, output_type="ndarray"))
+    assert abs(materials.bleed_pairs(tree, centroids, 0.6, np.random.default_rng(0)) / exact - 1.0) < 0.05
+    monkeypatch.setattr(materials, "MAX_BLEED_PAIRS", 0.5 * exact)
+    with pytest.raises(InputError, match=r"lateral_bleed_mm: a bleed of 0.2 mm \(cut at 0.6 mm\) couples about "
+                                         r"\S+ pairs of this print's 20000 triangles"):
+        bleed_matrix(centroids, areas, 0.2)
+    monkeypatch.setattr(materials, "MAX_BLEED_PAIRS", 2.0 * exact)
+    assert bleed_matrix(centroids, areas, 0.2).nnz == 20000 + 2 * exact
+
+
 def test_face_means_average_each_faces_printed_triangles():
     """Without bleed each face's mean is its own (gamut-mapped) colour; with it, the area-weighted
     mean of its bled triangles, and a wall hidden by a neighbour as tall keeps its own colour."""

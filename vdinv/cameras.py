@@ -16,7 +16,7 @@ views put the eye at ``target - forward * distance_mm`` with a horizontal field 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -115,7 +115,9 @@ class RayBundle:
     ``forward + sx right + sy up`` with ``(sx, sy)`` on the image plane at unit distance, an
     orthographic one is ``forward``. ``pixel_height`` is the height of one of a pixel's sub-rows
     (``vertical_samples`` of :func:`rays`) in the units of ``sy`` (mm for orthographic, image-plane
-    units for perspective).
+    units for perspective). ``across`` (3,) is the step from one lateral sub-sample to the next in
+    the same units (``size / lateral_samples`` times the frame's ``right``), which
+    :meth:`shifted` moves the rays by.
     """
 
     origins: np.ndarray
@@ -124,6 +126,18 @@ class RayBundle:
     perspective: bool
     pixel_height: float
     samples: int
+    across: np.ndarray
+
+    def shifted(self, fraction: float) -> RayBundle:
+        """The same rays with every lateral sub-sample moved across its pixel by ``fraction`` of the
+        sub-samples' spacing (a shift of 1 puts each where its right-hand neighbour was): a
+        perspective ray's image-plane point moves, an orthographic ray's origin (mm)."""
+        if fraction == 0.0:
+            return self
+        step = fraction * self.across
+        if self.perspective:
+            return replace(self, directions=self.directions + step)
+        return replace(self, origins=self.origins + step)
 
 
 def rays(view: View, grid_size_mm: tuple[float, float], *, lateral_samples: int = 1,
@@ -158,4 +172,4 @@ def rays(view: View, grid_size_mm: tuple[float, float], *, lateral_samples: int 
         directions = f.forward + sx[:, None] * f.right + sy[:, None] * f.up
         origins = np.broadcast_to(eye, directions.shape).copy()
     return RayBundle(origins, directions, f.up, view.projection == "perspective", size / vertical_samples,
-                     sub_y.size * n)
+                     sub_y.size * n, size / n * f.right)

@@ -35,7 +35,9 @@ class StripProblem:
         images, _ = render(heights, colors, self.scene, step)
         return mse(images, list(self.targets))[0]
 
-    def loss_grad(self, heights: np.ndarray, colors: np.ndarray, step: Step) -> tuple[float, np.ndarray, np.ndarray]:
+    def loss_grad(self, heights: np.ndarray, colors: np.ndarray, step: Step, *, sample: int = 0
+                  ) -> tuple[float, np.ndarray, np.ndarray]:
+        """MSE over all cameras' rays and its gradients; ``sample`` is unused (each ray is fixed)."""
         images, tape = render(heights, colors, self.scene, step)
         loss, grads = mse(images, list(self.targets))
         gh, gc = render_grad(tape, grads)

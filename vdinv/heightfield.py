@@ -476,13 +476,16 @@ def _rays(view: View, grid_mm: tuple[float, float], across: int, down: int) -> R
     return rays(view, grid_mm, lateral_samples=across, vertical_samples=down)
 
 
-def _prepare(view: View, grid_mm: tuple[float, float], step: Step, lateral_samples: int) -> _Prepared:
+def _prepare(view: View, grid_mm: tuple[float, float], step: Step, lateral_samples: int,
+             lateral_shift: float = 0.0) -> _Prepared:
     """Rays for one view, sampled as :func:`box_sampling` says for the box step, one per pixel
-    centre otherwise, and the step mode and temperature the kernels take."""
+    centre otherwise, each moved across its pixel by ``lateral_shift`` of the lateral sub-samples'
+    spacing (:meth:`vdinv.cameras.RayBundle.shifted`), and the step mode and temperature the
+    kernels take."""
     if step.name != "box":
-        return _Prepared(_rays(view, grid_mm, 1, 1), MODES[step.name], step.tau_mm)
+        return _Prepared(_rays(view, grid_mm, 1, 1).shifted(lateral_shift), MODES[step.name], step.tau_mm)
     across, down, mode = box_sampling(view, lateral_samples)
-    return _Prepared(_rays(view, grid_mm, across, down), MODES[mode], 1.0)
+    return _Prepared(_rays(view, grid_mm, across, down).shifted(lateral_shift), MODES[mode], 1.0)
 
 
 def _tape(threads: int, entries: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -516,11 +519,11 @@ def eye_obstruction(heights: np.ndarray, eye: np.ndarray, pitch_mm: float) -> st
     return None
 
 
-def _arguments(heights, levels, view, canvas, step, lateral_samples):
+def _arguments(heights, levels, view, canvas, step, lateral_samples, lateral_shift=0.0):
     """The leading arguments of both kernels, and the step mode their variant takes."""
     ny, nx = heights.shape
     check_number("lateral_samples", lateral_samples, 1, integer=True)  # none would render nothing, silently
-    prep = _prepare(view, (nx * canvas.pitch_mm, ny * canvas.pitch_mm), step, lateral_samples)
+    prep = _prepare(view, (nx * canvas.pitch_mm, ny * canvas.pitch_mm), step, lateral_samples, lateral_shift)
     b = prep.bundle
     reason = eye_obstruction(heights, b.origins[0], canvas.pitch_mm) if b.perspective else None
     if reason is not None:  # (orthographic rays start far above the grid: vdinv.cameras.rays)
@@ -576,13 +579,15 @@ def first_hits(heights: np.ndarray, origins: np.ndarray, directions: np.ndarray,
 
 def render_views_loss_grad(heights: np.ndarray, colors: np.ndarray, views: Sequence[View], canvas: Canvas,
                            step: Step, targets: Sequence[np.ndarray], loss: str,
-                           weights: tuple[float, ...] | None = None, *, lateral_samples: int = 4
-                           ) -> tuple[float, list[np.ndarray], np.ndarray, np.ndarray]:
+                           weights: tuple[float, ...] | None = None, *, lateral_samples: int = 4,
+                           lateral_shift: float = 0.0) -> tuple[float, list[np.ndarray], np.ndarray, np.ndarray]:
     """The loss ``loss`` (:data:`vdinv.losses.LOSSES`, views weighted by ``weights``) of the
     images of :func:`render_view` against ``targets`` (one (height, width, C) array per view,
     linear RGB), the images, and the loss's gradients w.r.t. heights (ny, nx) and colours (shaped
     like ``colors``): equal to :func:`vdinv.losses.weighted_loss` followed by
-    :func:`render_views_grad`, in one fused pass per view that traces each ray once."""
+    :func:`render_views_grad`, in one fused pass per view that traces each ray once. Every ray is
+    moved across its pixel by ``lateral_shift`` of the lateral sub-samples' spacing (see
+    :func:`_prepare`; 0: the sub-samples of :func:`render_view`)."""
     threads, nc = nb.get_num_threads(), colors.shape[-1]
     levels = _levels(colors, canvas)
     grad_h, grad_levels = _buffers(heights, colors)
@@ -590,7 +595,7 @@ def render_views_loss_grad(heights: np.ndarray, colors: np.ndarray, views: Seque
     m = loss_matrix(loss)
     images = []
     for view, target, scale in zip(views, targets, view_scales(loss, list(targets), weights), strict=True):
-        args, mode = _arguments(heights, levels, view, canvas, step, lateral_samples)
+        args, mode = _arguments(heights, levels, view, canvas, step, lateral_samples, lateral_shift)
         image = np.empty((view.height * view.width, nc))
         # a ray crosses at most nx + ny - 1 cells, each with two breakpoints, and three more
         tape = _tape(threads, args[0].shape[0] // image.shape[0] * (2 * sum(heights.shape) + 3))

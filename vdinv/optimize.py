@@ -122,8 +122,11 @@ class Problem(Protocol):
 
     max_height_mm: float
 
-    def loss_grad(self, heights: np.ndarray, colors: np.ndarray, step: Step) -> tuple[float, np.ndarray, np.ndarray]:
-        """Loss and its gradients w.r.t. heights (mm) and colours (linear RGB)."""
+    def loss_grad(self, heights: np.ndarray, colors: np.ndarray, step: Step, *, sample: int = 0
+                  ) -> tuple[float, np.ndarray, np.ndarray]:
+        """Loss and its gradients w.r.t. heights (mm) and colours (linear RGB). ``sample`` is the
+        optimiser's step, the same for every evaluation within it (its perturbations compare like
+        with like), for a problem that samples its pixels differently from step to step."""
 
 
 @dataclass(frozen=True)
@@ -390,7 +393,7 @@ class _Descent:
         """Training loss (model loss plus penalties) at step ``t`` and its gradients w.r.t. the
         heights and the colour variables."""
         colors = self.color_model.colors(state.c)
-        loss, gh, gc = self.problem.loss_grad(state.h, colors, self.schedule.steps[t])
+        loss, gh, gc = self.problem.loss_grad(state.h, colors, self.schedule.steps[t], sample=t)
         extra, ph, pc = penalties(state.h, colors, self.settings, self.k_h)
         return loss + extra, gh + ph, self.color_model.grad(state.c, gc + pc)
 

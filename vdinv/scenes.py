@@ -5,7 +5,7 @@
     [render]    background, base_color, base_depth_mm, step, tau_mm, lateral_samples, shading = "none" | "sky",
                 shading_samples
     [design]    config, init, ridge_period, ridge_along, ridge_width, ridge_view, ridge_azimuth_deg,
-                loss, seed, checkpoint_every, printer (gamut mode), [design.optimizer] ...
+                loss, seed, checkpoint_every, printer (gamut mode), jitter, [design.optimizer] ...
     [lighting]  kind = "environment" | "area", radiance, and for "area": azimuth_deg, elevation_deg,
                 distance_mm, size_mm, ambient
     [check]     tier, spp, seed, max_mean_delta_e, max_p95_delta_e
@@ -142,6 +142,12 @@ class DesignSpec:
     ``subdivide``. The ridge keys matter only for ``init = "ridges"``, and the ``optimizer`` keys
     of a technique only where ``config`` names it: they are accepted and unused otherwise, so that
     one table serves every configuration of an ablation or of a sweep over ``config``.
+
+    ``jitter`` (default true): each optimiser step moves the views' lateral sub-samples across their
+    pixels by its own fraction of their spacing (:func:`vdinv.design3d.jitter_shift`), so that
+    the design is scored over the whole pixel rather than at ``render.lateral_samples`` fixed
+    columns, between which ridges narrower than their spacing could hide. The prediction and the
+    metrics keep the centred sub-samples.
     """
 
     config: str = "subdivide+clamp+smooth"
@@ -155,6 +161,7 @@ class DesignSpec:
     seed: int = 0
     checkpoint_every: int = 100
     printer: str | None = None
+    jitter: bool = True
     optimizer: OptimizerSettings = field(default_factory=lambda: OptimizerSettings(
         steps=600, lr_height_mm=0.05, lr_color=0.02, subdivide_levels=2, smooth_tau_start_mm=0.5,
         smooth_tau_end_mm=0.02))
@@ -450,7 +457,8 @@ class Scene:
         return HeightfieldProblem(tuple(v.camera() for v in self.views), self.targets(), self.size_mm,
                                   self.grid.max_height_mm, self.render.canvas(self.grid.pitch_mm),
                                   lateral_samples=self.render.lateral_samples, loss_name=self.design.loss,
-                                  view_weights=self.view_weights(), shading=self.sky_shading(printer))
+                                  view_weights=self.view_weights(), shading=self.sky_shading(printer),
+                                  jitter=self.design.jitter)
 
     def sky_shading(self, printer: Printer | None = None) -> SkyShading | None:
         """How the analytic model lights the faces with ``render.shading = "sky"`` (None: each face

@@ -10,10 +10,13 @@ as wide as the perspective image at its target), the case the opposite-view boun
 fan and diagonal variants only the ridge start (``ridge_along = "view"`` along view 1's rays, or
 ``ridge_along = "azimuth"`` at 45 degrees: staircases along the grid's diagonal), then also view 1's
 weight, and staircases at 34 degrees every 9 bars, also with weights on the views (the lowest
-worst views found, session 21). Scores
-are mean CIEDE2000 over the object's pixels at the scene's resolution, and "resolved" scores at
+worst views found, session 21). Also the shipped Figure 1 designed with fixed sub-samples
+(``design.jitter = false``), and the scene on 0.125 mm bars (``scenes/figure1-rgb-fine.toml``).
+Scores are mean CIEDE2000 over the object's pixels at the scene's resolution with its
+``render.lateral_samples``, "converged" at that resolution with CONVERGED_SAMPLES sub-columns per
+pixel (what the pixels show, whatever sample columns the design saw), and "resolved" scores at
 RESOLVED_FACTOR times the resolution in each direction (the pixel-resolved limit the bounds speak
-of). Took 12 minutes on 2 cores while tests shared them (its last rebuild).
+of). Took 12 minutes on 2 cores while tests shared them (the rebuild before the converged scores).
 """
 
 from __future__ import annotations
@@ -42,11 +45,12 @@ from vdinv.scenes import load_scene
 HERE = Path(__file__).resolve().parent
 SCENES = HERE.parents[1] / "scenes"
 RESOLVED_FACTOR = 4
+CONVERGED_SAMPLES = 32  # sub-columns per pixel of the converged scores (64: the fine design's within 0.01)
 VIEW1_WEIGHT = 1.5  # view 1's weight in the weighted fan and diagonal variants
 STAIRCASE_WEIGHTS = (0.65, 1.1, 1.0)  # the views' weights in the weighted staircases at 34 degrees
 FIGURES = {"figure1-rgb": "figure1-faces.png", "figure6-white-black": "figure6-faces.png",
            "figure1-rgb-fan": "figure1-fan-faces.png", "figure1-rgb-diagonal": "figure1-diagonal-faces.png",
-           "figure1-rgb-staircases-34": "figure1-staircases-34-faces.png"}
+           "figure1-rgb-staircases-34": "figure1-staircases-34-faces.png", "figure1-rgb-fine": "figure1-fine-faces.png"}
 
 
 def view_means(metrics: dict) -> list[float]:
@@ -58,6 +62,12 @@ def resolved(scene, result, work: Path) -> list[float]:
     views = tuple(replace(v, resolution=(v.resolution[0] * RESOLVED_FACTOR, v.resolution[1] * RESOLVED_FACTOR))
                   for v in scene.views)
     return view_means(predict(replace(scene, views=views), result, work))
+
+
+def converged(scene, result, work: Path) -> list[float]:
+    """Per-view means at the scene's resolution with CONVERGED_SAMPLES sub-columns per pixel."""
+    return view_means(predict(replace(scene, render=replace(scene.render, lateral_samples=CONVERGED_SAMPLES)),
+                              result, work))
 
 
 def figure(scene, result, means: list[float], path: Path) -> None:
@@ -150,6 +160,8 @@ def main() -> None:
     variants = [(name, colors, load_scene(SCENES / f"{name}.toml"))
                 for name in ("figure1-rgb", "figure6-white-black") for colors in ("faces", "bar")]
     variants.append(("figure1-rgb-orthographic", "faces", orthographic_counterpart(f1)))
+    variants.append(("figure1-rgb-fixed-samples", "faces", replace(f1, design=replace(f1.design, jitter=False))))
+    variants.append(("figure1-rgb-fine", "faces", load_scene(SCENES / "figure1-rgb-fine.toml")))
     starts = {"fan": replace(f1.design, ridge_along="view", ridge_view=1),
               "diagonal": replace(f1.design, ridge_along="azimuth", ridge_azimuth_deg=45.0)}
     for start, spec in starts.items():
@@ -174,6 +186,7 @@ def main() -> None:
         rows.append({"scene": name, "colors": colors, "steps": scene.design.optimizer.steps,
                      "init": scene.design.init, "loss": scene.design.loss, "seconds": round(seconds, 1),
                      "view_means": view_means(metrics),
+                     "converged_view_means": converged(scene, result, work / f"{name}-{colors}-converged"),
                      "resolved_view_means": resolved(scene, result, work / f"{name}-{colors}-resolved")})
         print(json.dumps(rows[-1]), flush=True)
         if colors == "faces" and name in FIGURES:
