@@ -227,9 +227,9 @@ def bleed_matrix(centroids: np.ndarray, areas: np.ndarray, sigma_mm: float):
         raise InputError("lateral_bleed_mm", f"a bleed of {sigma_mm:g} mm (cut at {3.0 * sigma_mm:g} mm) couples "
                                              f"about {estimate:.2g} pairs of this print's {n} triangles, over the "
                                              f"{MAX_BLEED_PAIRS:.0e} its matrix may hold (about 100 bytes each): use "
-                                             f"a profile with less bleed, coarser bars (the pairs grow as the inverse "
-                                             f"fourth power of the pitch) or the albedo or volume tier, which do "
-                                             f"not bleed")
+                                             f"a profile with less bleed (ideal has none), coarser bars (the pairs grow "
+                                             f"as the inverse fourth power of the pitch) or the albedo or volume tier, "
+                                             f"which do not bleed")
     pairs = tree.query_pairs(3.0 * sigma_mm, output_type="ndarray")
     rows = np.concatenate([np.arange(n), pairs[:, 0], pairs[:, 1]])
     cols = np.concatenate([np.arange(n), pairs[:, 1], pairs[:, 0]])
