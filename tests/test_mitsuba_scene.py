@@ -102,7 +102,8 @@ def test_the_bleeds_pair_estimate_is_close_and_a_bleed_too_large_is_refused(monk
     assert abs(materials.bleed_pairs(tree, centroids, 0.6, np.random.default_rng(0)) / exact - 1.0) < 0.05
     monkeypatch.setattr(materials, "MAX_BLEED_PAIRS", 0.5 * exact)
     with pytest.raises(InputError, match=r"lateral_bleed_mm: a bleed of 0.2 mm \(cut at 0.6 mm\) couples about "
-                                         r"\S+ pairs of this print's 20000 triangles"):
+                                         r"\S+ pairs of the print's triangles \(20000\), over the \S+ its matrix "
+                                         r"may hold .*: use a profile"):
         bleed_matrix(centroids, areas, 0.2)
     monkeypatch.setattr(materials, "MAX_BLEED_PAIRS", 2.0 * exact)
     assert bleed_matrix(centroids, areas, 0.2).nnz == 20000 + 2 * exact

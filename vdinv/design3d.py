@@ -41,7 +41,10 @@ class HeightfieldProblem:
     optimiser's step ``sample`` of :meth:`loss_grad` moves every view's lateral sub-samples across
     their pixels by :func:`jitter_shift` of their spacing, so that no design is scored by one fixed
     set of sample columns: features narrower than their spacing (thin ridges seen end on) cannot
-    hide between them. :meth:`render` and :meth:`loss` keep the centred sub-samples.
+    hide between them. Only the lateral position moves: the ``box`` step integrates each
+    sub-column along the vertical, while the point-sampled steps (``hard``, ``logistic``) and
+    straight-down views keep their rows. :meth:`render` and :meth:`loss` keep the centred
+    sub-samples.
     """
 
     views: tuple[View, ...]

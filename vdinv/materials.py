@@ -53,6 +53,8 @@ H_NEWTON_STEPS = 50  # at most, for the H-function: from H = 1 it takes about 10
 ALBEDO_TABLE = 400  # albedos tabulated for the inversion
 MAX_BLEED_PAIRS = 2e7  # pairs of triangles the surface tier's bleed may couple (about 2 GB; Figure 1's: 5.6e5)
 BLEED_PAIR_SAMPLES = 2000  # triangles whose neighbours estimate the pairs' count
+SURFACE_BLEED_REMEDY = ("use a profile with less bleed (ideal has none), coarser bars (the pairs grow as the inverse "
+                        "fourth power of the pitch) or the albedo or volume tier, which do not bleed")
 
 
 def surface_bsdf(tier: str, roughness_alpha: float, ior: float) -> dict:
@@ -207,14 +209,15 @@ def bleed_pairs(tree, centroids: np.ndarray, radius_mm: float, rng: np.random.Ge
     return n * (float(tree.query_ball_point(sample, radius_mm, return_length=True).mean()) - 1.0) / 2.0
 
 
-def bleed_matrix(centroids: np.ndarray, areas: np.ndarray, sigma_mm: float):
+def bleed_matrix(centroids: np.ndarray, areas: np.ndarray, sigma_mm: float, *, items: str = "the print's triangles",
+                 remedy: str = SURFACE_BLEED_REMEDY):
     """Row-stochastic sparse matrix (F, F) that blurs per-triangle colours over the surface with a
     Gaussian of standard deviation ``sigma_mm`` (triangle centroids (F, 3) and areas (F,) in mm,
     Euclidean distance between centroids, cut at 3 sigma); the identity for ``sigma_mm = 0``.
     Linear, so gradients through it are its transpose. Its entries grow with the square of the
     triangles' density (the triangles and each one's neighbours): a bleed that would couple more
-    than :data:`MAX_BLEED_PAIRS` pairs is refused (``InputError`` on ``lateral_bleed_mm``) before
-    the memory runs out."""
+    than :data:`MAX_BLEED_PAIRS` pairs is refused (``InputError`` on ``lateral_bleed_mm``, naming
+    what the points are, ``items``, and what to do instead, ``remedy``) before the memory runs out."""
     import scipy.sparse as sp
     from scipy.spatial import cKDTree
 
@@ -225,11 +228,9 @@ def bleed_matrix(centroids: np.ndarray, areas: np.ndarray, sigma_mm: float):
     estimate = bleed_pairs(tree, centroids, 3.0 * sigma_mm, np.random.default_rng(0))
     if estimate > MAX_BLEED_PAIRS:
         raise InputError("lateral_bleed_mm", f"a bleed of {sigma_mm:g} mm (cut at {3.0 * sigma_mm:g} mm) couples "
-                                             f"about {estimate:.2g} pairs of this print's {n} triangles, over the "
-                                             f"{MAX_BLEED_PAIRS:.0e} its matrix may hold (about 100 bytes each): use "
-                                             f"a profile with less bleed (ideal has none), coarser bars (the pairs grow "
-                                             f"as the inverse fourth power of the pitch) or the albedo or volume tier, "
-                                             f"which do not bleed")
+                                             f"about {estimate:.2e} pairs of {items} ({n}), over the "
+                                             f"{MAX_BLEED_PAIRS:.2e} its matrix may hold (about 100 bytes each): "
+                                             f"{remedy}")
     pairs = tree.query_pairs(3.0 * sigma_mm, output_type="ndarray")
     rows = np.concatenate([np.arange(n), pairs[:, 0], pairs[:, 1]])
     cols = np.concatenate([np.arange(n), pairs[:, 1], pairs[:, 0]])

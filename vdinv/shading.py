@@ -44,6 +44,8 @@ from vdinv.jit_cache import compile_once
 from vdinv.materials import SURFACE_DEPTH, bleed_matrix
 
 SOBOL_SEED = 0  # the scrambling of the rays' Sobol set: fixed, so that the light is a function of the heights
+LIT_BLEED_REMEDY = ('design with render.shading = "none", on coarser bars or with a profile of less bleed (the '
+                    "lit model bleeds the albedos as the surface tier does)")
 OFFSET_MM = 1e-7  # rays start this far in front of their face, so that they do not meet it again
 BOUNCES = SURFACE_DEPTH - 1  # reflections on a path: as many as the surface tier's paths of SURFACE_DEPTH segments
 
@@ -172,7 +174,8 @@ def _transport(key: bytes, shape: tuple[int, int], pitch: float, settings: SkySh
     hits = sp.csr_matrix((np.full(per_face.sum(), 1.0 / count), hit[found], np.cumsum(per_face)), shape=(n, n))
     hits.sum_duplicates()
     centres, areas = corner[live] + 0.5 * (e1[live] + e2[live]), np.linalg.norm(np.cross(e1[live], e2[live]), axis=1)
-    among = bleed_matrix(centres, areas, settings.bleed_mm).tocoo()  # over the exposed faces; the others keep theirs
+    among = bleed_matrix(centres, areas, settings.bleed_mm, items="the lit model's exposed faces",
+                         remedy=LIT_BLEED_REMEDY).tocoo()  # over the exposed faces; the others keep theirs
     hidden = np.flatnonzero(~exposed)
     bleed = sp.csr_matrix((np.concatenate([among.data, np.ones(hidden.size)]),
                            (np.concatenate([live[among.row], hidden]), np.concatenate([live[among.col], hidden]))),
