@@ -79,8 +79,14 @@ def _tiny(grid, printer="ideal", target=(0.1, 0.1, 0.1), background=(0.0, 0.0, 0
                  views=(view,), render=RenderSpec(background=background)), load_printer(printer)
 
 
-@pytest.mark.parametrize("printer", ["ideal", "polyjet-j850"])  # the PolyJet's 0.3 mm bleed mixes the 1 mm faces
-def test_colour_gradient_matches_finite_differences(mi, printer):
+@pytest.mark.parametrize("printer, bleed", [("ideal", "exact"), ("polyjet-j850", "exact"), ("polyjet-j850", "grid")])
+def test_colour_gradient_matches_finite_differences(mi, printer, bleed, monkeypatch):
+    """The PolyJet's 0.3 mm bleed mixes the 1 mm faces, through the exact matrix or the voxel grid
+    (vdinv.bleed), which a print of more triangles than the matrix may hold gets."""
+    import vdinv.bleed
+
+    if bleed == "grid":
+        monkeypatch.setattr(vdinv.bleed, "MAX_BLEED_PAIRS", 0)
     sc, printer = _tiny(3, printer)
     rng = np.random.default_rng(0)
     h, c = rng.uniform(0.5, 2.0, (3, 3)), rng.uniform(0.2, 0.9, (3, 3, 5, 3))

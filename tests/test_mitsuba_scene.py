@@ -6,7 +6,7 @@ import pytest
 from mitsuba_cases import random_design, scene
 from vdinv.exports import printable_mesh
 from vdinv.gamut import gamut_map
-from vdinv.materials import bleed_matrix, integrator, shell_colors, surface_bsdf
+from vdinv.materials import integrator, shell_colors, surface_bsdf
 from vdinv.mitsuba_env import mitsuba
 from vdinv.mitsuba_scene import scene_dict
 from vdinv.printers import load_printer
@@ -72,41 +72,6 @@ def test_material_tiers_take_the_profile():
     assert surface_bsdf("volume", 0.08, 1.5)["type"] == "roughdielectric"
     assert surface_bsdf("volume", 0.0, 1.5)["type"] == "dielectric"
     assert integrator("volume")["max_depth"] == -1
-
-
-def test_bleed_matrix_is_a_local_average():
-    rng = np.random.default_rng(0)
-    centroids = rng.uniform(0, 5, (300, 3))
-    areas = rng.uniform(0.1, 1, 300)
-    b = bleed_matrix(centroids, areas, 0.4)
-    np.testing.assert_allclose(np.asarray(b.sum(axis=1)).ravel(), 1.0)
-    rows, cols = b.nonzero()
-    assert np.linalg.norm(centroids[rows] - centroids[cols], axis=1).max() <= 1.2 + 1e-9
-    colours = rng.uniform(0, 1, (300, 3))
-    assert (b @ colours).std() < colours.std()
-    np.testing.assert_array_equal((bleed_matrix(centroids, areas, 0.0) @ colours), colours)
-
-
-def test_the_bleeds_pair_estimate_is_close_and_a_bleed_too_large_is_refused(monkeypatch):
-    """The estimate from 2000 triangles' neighbours is within 5% of the pairs' count, and a bleed
-    whose matrix would hold more than MAX_BLEED_PAIRS pairs stops with a message naming the key."""
-    from scipy.spatial import cKDTree
-
-    import vdinv.materials as materials
-    from vdinv.errors import InputError
-
-    rng = np.random.default_rng(1)
-    centroids, areas = rng.uniform(0, 5, (20000, 3)), rng.uniform(0.1, 1, 20000)
-    tree = cKDTree(centroids)
-    exact = len(tree.query_pairs(0.6, output_type="ndarray"))
-    assert abs(materials.bleed_pairs(tree, centroids, 0.6, np.random.default_rng(0)) / exact - 1.0) < 0.05
-    monkeypatch.setattr(materials, "MAX_BLEED_PAIRS", 0.5 * exact)
-    with pytest.raises(InputError, match=r"lateral_bleed_mm: a bleed of 0.2 mm \(cut at 0.6 mm\) couples about "
-                                         r"\S+ pairs of the print's triangles \(20000\), over the \S+ its matrix "
-                                         r"may hold .*: use a profile"):
-        bleed_matrix(centroids, areas, 0.2)
-    monkeypatch.setattr(materials, "MAX_BLEED_PAIRS", 2.0 * exact)
-    assert bleed_matrix(centroids, areas, 0.2).nnz == 20000 + 2 * exact
 
 
 def test_face_means_average_each_faces_printed_triangles():

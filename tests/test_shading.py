@@ -232,9 +232,9 @@ def test_bad_shading_settings_are_refused_with_their_key():
 def test_a_lit_bleed_too_large_for_memory_names_the_lit_model(monkeypatch):
     """The lit model bleeds its faces with the surface tier's matrix, and a bleed too large for it
     stops with advice for the design stage, not the check's tiers."""
-    import vdinv.materials as materials
+    import vdinv.bleed as bleed
 
-    monkeypatch.setattr(materials, "MAX_BLEED_PAIRS", 10)
+    monkeypatch.setattr(bleed, "MAX_BLEED_PAIRS", 10)
     with pytest.raises(InputError, match=r"lateral_bleed_mm: .* pairs of the lit model's exposed faces .*: design "
                                          r"with render.shading = \"none\""):
         transport(_ridges(), PITCH, SkyShading(samples=16, bleed_mm=0.3))

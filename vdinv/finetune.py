@@ -32,7 +32,8 @@ import numpy as np
 
 from vdinv.heightfield import face_colors
 from vdinv.losses import weighted_loss
-from vdinv.materials import DIFFERENTIABLE_TIER, SURFACE_DEPTH, bleed_matrix, surface_bsdf
+from vdinv.bleed import bleed_operator
+from vdinv.materials import DIFFERENTIABLE_TIER, SURFACE_DEPTH, surface_bsdf
 from vdinv.printers import Printer
 from vdinv.render_mesh import BASE, RenderMesh, render_mesh, visible_patches
 from vdinv.scenes import Scene
@@ -98,9 +99,10 @@ class DifferentiableScene:
         return np.concatenate([faces.reshape(-1, 3), self.printer.base_color[None]])
 
     def _bleed(self, heights: np.ndarray):
-        """The bleed matrix (F, F) among the visible triangles (hidden ones keep their colour),
-        reused while the heights stay the same."""
+        """The bleed (F, F) among the visible triangles (hidden ones keep their colour) as a
+        linear operator (:func:`vdinv.bleed.bleed_operator`), reused while the heights stay the same."""
         import scipy.sparse as sp
+        from scipy.sparse.linalg import aslinearoperator
 
         if self._bleed_cache is not None and np.array_equal(self._bleed_cache[0], heights):
             return self._bleed_cache[1]
@@ -109,10 +111,10 @@ class DifferentiableScene:
         n = len(areas)
         pick = sp.csr_matrix((np.ones(len(seen)), (np.arange(len(seen)), seen)), shape=(len(seen), n))
         hidden = sp.diags((areas <= 0).astype(np.float64))
-        matrix = (pick.T @ bleed_matrix(centres[seen], areas[seen], self.printer.lateral_bleed_mm) @ pick
-                  + hidden).tocsr()
-        self._bleed_cache = (heights.copy(), matrix)
-        return matrix
+        among = bleed_operator(centres[seen], areas[seen], self.printer.lateral_bleed_mm)
+        bleed = aslinearoperator(pick.T) @ aslinearoperator(among) @ aslinearoperator(pick) + aslinearoperator(hidden)
+        self._bleed_cache = (heights.copy(), bleed)
+        return bleed
 
     def step(self, heights: np.ndarray, colors: np.ndarray, seed: int, *, with_heights: bool) -> StepResult:
         """Loss and gradients at ``heights`` (ny, nx) mm and ``colors`` (ny, nx, 3) or (ny, nx, 5, 3)

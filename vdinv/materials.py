@@ -9,7 +9,7 @@ triangle) and takes its other parameters from the printer profile (:mod:`vdinv.p
   ``eta`` = the profile's ``surface.ior`` (Fresnel) and roughness ``sqrt(surface.roughness)``
   (``principled`` squares its roughness into the GGX alpha; the profile stores alpha). Light that
   spreads sideways in the resin is modelled as a blur of the colours over the surface with a
-  Gaussian of standard deviation ``lateral_bleed_mm`` (:func:`bleed_matrix`). A profile with
+  Gaussian of standard deviation ``lateral_bleed_mm`` (:mod:`vdinv.bleed`). A profile with
   ``ior = 1`` has no interface: plain ``diffuse``.
 - ``volume``: resin with subsurface scattering: a (rough) dielectric boundary of the same ior and
   roughness around a homogeneous medium (``sigma_t = 1 / mean_free_path_mm``, scene units mm)
@@ -37,8 +37,6 @@ from functools import lru_cache
 
 import numpy as np
 
-from vdinv.errors import InputError
-
 TIERS = ("albedo", "surface", "volume")
 DIFFERENTIABLE_TIER = "surface"  # the tier fine-tuning differentiates, and checks before and after
 FACE_COLOR = {"type": "mesh_attribute", "name": "face_color"}
@@ -51,10 +49,6 @@ FRESNEL_NODES = 400  # Gauss-Legendre nodes of the boundary's hemispherical aver
 H_NODES = 64  # ... of the H-function
 H_NEWTON_STEPS = 50  # at most, for the H-function: from H = 1 it takes about 10 to 1e-14, albedos up to 1 - 1e-12
 ALBEDO_TABLE = 400  # albedos tabulated for the inversion
-MAX_BLEED_PAIRS = 2e7  # pairs of triangles the surface tier's bleed may couple (about 2 GB; Figure 1's: 5.6e5)
-BLEED_PAIR_SAMPLES = 2000  # triangles whose neighbours estimate the pairs' count
-SURFACE_BLEED_REMEDY = ("use a profile with less bleed (ideal has none), coarser bars (the pairs grow as the inverse "
-                        "fourth power of the pitch) or the albedo or volume tier, which do not bleed")
 
 
 def surface_bsdf(tier: str, roughness_alpha: float, ior: float) -> dict:
@@ -198,43 +192,3 @@ def shell_colors(heights: np.ndarray, faces: np.ndarray, pitch_mm: float, base_t
     colour = np.take_along_axis(palette, face[..., None, None], axis=3)[..., 0, :]
     inside = np.take_along_axis(dist, face[..., None], axis=-1)[..., 0] > shell_mm
     return np.where(inside[..., None], np.asarray(base_color), colour)
-
-
-def bleed_pairs(tree, centroids: np.ndarray, radius_mm: float, rng: np.random.Generator) -> float:
-    """About how many pairs of ``centroids`` (F, 3) mm lie within ``radius_mm`` of each other: the
-    mean neighbour count of up to :data:`BLEED_PAIR_SAMPLES` of them (``tree``: their
-    ``cKDTree``) times F / 2."""
-    n = len(centroids)
-    sample = centroids[rng.choice(n, min(n, BLEED_PAIR_SAMPLES), replace=False)]
-    return n * (float(tree.query_ball_point(sample, radius_mm, return_length=True).mean()) - 1.0) / 2.0
-
-
-def bleed_matrix(centroids: np.ndarray, areas: np.ndarray, sigma_mm: float, *, items: str = "the print's triangles",
-                 remedy: str = SURFACE_BLEED_REMEDY):
-    """Row-stochastic sparse matrix (F, F) that blurs per-triangle colours over the surface with a
-    Gaussian of standard deviation ``sigma_mm`` (triangle centroids (F, 3) and areas (F,) in mm,
-    Euclidean distance between centroids, cut at 3 sigma); the identity for ``sigma_mm = 0``.
-    Linear, so gradients through it are its transpose. Its entries grow with the square of the
-    triangles' density (the triangles and each one's neighbours): a bleed that would couple more
-    than :data:`MAX_BLEED_PAIRS` pairs is refused (``InputError`` on ``lateral_bleed_mm``, naming
-    what the points are, ``items``, and what to do instead, ``remedy``) before the memory runs out."""
-    import scipy.sparse as sp
-    from scipy.spatial import cKDTree
-
-    n = len(centroids)
-    if sigma_mm <= 0.0:
-        return sp.identity(n, format="csr")
-    tree = cKDTree(centroids)
-    estimate = bleed_pairs(tree, centroids, 3.0 * sigma_mm, np.random.default_rng(0))
-    if estimate > MAX_BLEED_PAIRS:
-        raise InputError("lateral_bleed_mm", f"a bleed of {sigma_mm:g} mm (cut at {3.0 * sigma_mm:g} mm) couples "
-                                             f"about {estimate:.2e} pairs of {items} ({n}), over the "
-                                             f"{MAX_BLEED_PAIRS:.2e} its matrix may hold (about 100 bytes each): "
-                                             f"{remedy}")
-    pairs = tree.query_pairs(3.0 * sigma_mm, output_type="ndarray")
-    rows = np.concatenate([np.arange(n), pairs[:, 0], pairs[:, 1]])
-    cols = np.concatenate([np.arange(n), pairs[:, 1], pairs[:, 0]])
-    dist2 = np.sum((centroids[rows] - centroids[cols]) ** 2, axis=1)
-    weights = areas[cols] * np.exp(-0.5 * dist2 / sigma_mm ** 2)
-    matrix = sp.csr_matrix((weights, (rows, cols)), shape=(n, n))
-    return sp.diags(1.0 / np.asarray(matrix.sum(axis=1)).ravel()) @ matrix

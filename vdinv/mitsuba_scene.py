@@ -23,7 +23,8 @@ from vdinv.designs import Design
 from vdinv.exports import printable_mesh
 from vdinv.gamut import gamut_map
 from vdinv.heightfield import face_colors
-from vdinv.materials import bleed_matrix, integrator, scattering_albedo, shell_colors, shell_voxel_mm, surface_bsdf
+from vdinv.bleed import bleed_operator
+from vdinv.materials import integrator, scattering_albedo, shell_colors, shell_voxel_mm, surface_bsdf
 from vdinv.mesh import BarMesh
 from vdinv.mitsuba_env import mitsuba
 from vdinv.printers import Printer
@@ -72,7 +73,7 @@ def printed_object(design: Design, printer: Printer, tier: str) -> PrintedObject
     colors = mapped[faces.size // 3:]
     if tier == "surface":
         centroids = mesh.vertices[mesh.faces].mean(axis=1)
-        colors = bleed_matrix(centroids, mesh.triangle_areas(), printer.lateral_bleed_mm) @ colors
+        colors = bleed_operator(centroids, mesh.triangle_areas(), printer.lateral_bleed_mm) @ colors
     return PrintedObject(mesh, colors, printed_heights(design.heights, printer),
                          mapped[:faces.size // 3].reshape(faces.shape), printer.base_color, tier)
 

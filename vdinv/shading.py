@@ -17,7 +17,7 @@ the irradiances that its :meth:`Radiosity.grad` runs back through for the gradie
 albedos. Light that leaves
 the footprint reaches the sky, below the plate's top as well (nothing but the environment is there
 in the physically based scene). The albedos are first mixed by the printer's lateral bleed, the
-surface tier's blur (:func:`vdinv.materials.bleed_matrix`) over the exposed faces' centres instead
+surface tier's blur (:func:`vdinv.bleed.bleed_matrix`) over the exposed faces' centres instead
 of the mesh triangles' (a tall wall's centre lies beyond the blur's reach of its top, where the
 mesh's upper triangle may not; the check, which has the printed triangles, lights their bled
 colours instead: :func:`vdinv.check_stage.analytic_colors`). The rendered colour of a face is
@@ -41,7 +41,8 @@ from scipy.stats import qmc
 from vdinv.errors import InputError, check_number
 from vdinv.heightfield import FACES, face_colors, first_hits
 from vdinv.jit_cache import compile_once
-from vdinv.materials import SURFACE_DEPTH, bleed_matrix
+from vdinv.bleed import bleed_matrix
+from vdinv.materials import SURFACE_DEPTH
 
 SOBOL_SEED = 0  # the scrambling of the rays' Sobol set: fixed, so that the light is a function of the heights
 LIT_BLEED_REMEDY = ('design with render.shading = "none", on coarser bars or with a profile of less bleed (the '
@@ -54,7 +55,7 @@ BOUNCES = SURFACE_DEPTH - 1  # reflections on a path: as many as the surface tie
 class SkyShading:
     """How :func:`transport` samples each face: ``samples`` rays (a power of two, for the Sobol
     set) from points spread over the face; the lateral bleed of the printer, ``bleed_mm``
-    (:func:`vdinv.materials.bleed_matrix` over the exposed faces' centres, as the surface tier blurs
+    (:func:`vdinv.bleed.bleed_matrix` over the exposed faces' centres, as the surface tier blurs
     the mesh's triangles); and its surface, a GGX ``roughness_alpha`` and ``ior``, whose gloss
     :mod:`vdinv.gloss` adds per view (``ior = 1``: none, plain diffuse faces)."""
 
