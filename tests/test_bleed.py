@@ -5,7 +5,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 import vdinv.bleed as bleed
-from vdinv.bleed import bleed_grid, bleed_matrix, bleed_operator
+from vdinv.bleed import bleed_among, bleed_grid, bleed_matrix, bleed_operator
 from vdinv.errors import InputError
 
 
@@ -114,3 +114,20 @@ def test_a_print_too_dense_for_the_exact_matrix_bleeds_on_the_grid(monkeypatch):
     flat = printed_object(design, polyjet, "albedo").colors
     assert np.abs(grid - exact).max() < 0.03
     assert np.abs(grid - flat).mean() > 10 * np.abs(grid - exact).mean()
+
+
+@pytest.mark.parametrize("pairs", [2e7, 0])  # the exact matrix, and the grid
+def test_a_bleed_among_some_points_keeps_the_others_colours(monkeypatch, pairs):
+    """Points outside ``among`` keep their colour and lend none; those inside bleed among
+    themselves alone, as the bleed of them by themselves does, through ``@`` and ``.T``."""
+    monkeypatch.setattr(bleed, "MAX_BLEED_PAIRS", pairs)
+    centres, areas, colours = _corrugated(4000, seed=5)
+    among = np.random.default_rng(6).uniform(size=4000) < 0.7
+    op = bleed_among(centres, areas, 0.3, among)
+    alone = bleed_operator(centres[among], areas[among], 0.3)
+    out = op @ colours
+    np.testing.assert_array_equal(out[~among], colours[~among])
+    np.testing.assert_allclose(out[among], alone @ colours[among], rtol=0, atol=1e-12)
+    back = op.T @ colours
+    np.testing.assert_array_equal(back[~among], colours[~among])
+    np.testing.assert_allclose(back[among], alone.T @ colours[among], rtol=0, atol=1e-12)

@@ -93,11 +93,25 @@ def test_a_long_channels_floor_sees_the_crossed_strings_share_of_sky():
     assert sky[:, -1, 1].mean() == pytest.approx(wall, abs=0.01)
 
 
-@pytest.mark.parametrize("bleed_mm", [0.0, 0.3])
-def test_the_radiosity_gradient_matches_central_differences(bleed_mm):
-    """The reversed bounces (and bleed) against central differences of the radiosity (step 1e-6),
-    to 1e-7 relative: the radiosity is a polynomial in the albedos, so the differences are exact
-    but for rounding."""
+@pytest.fixture
+def fresh_transports():
+    """Transports built afresh and not kept for later tests: for tests that patch the bleed's limits."""
+    import vdinv.shading
+
+    vdinv.shading._transport.cache_clear()
+    yield
+    vdinv.shading._transport.cache_clear()
+
+
+@pytest.mark.parametrize(("bleed_mm", "bleed"), [(0.0, "exact"), (0.3, "exact"), (0.3, "grid")])
+def test_the_radiosity_gradient_matches_central_differences(bleed_mm, bleed, monkeypatch, fresh_transports):
+    """The reversed bounces (and bleed, by the exact matrix or on the voxel grid that faces too
+    many for it get) against central differences of the radiosity (step 1e-6), to 1e-7 relative:
+    the radiosity is a polynomial in the albedos, so the differences are exact but for rounding."""
+    import vdinv.bleed
+
+    if bleed == "grid":
+        monkeypatch.setattr(vdinv.bleed, "MAX_BLEED_PAIRS", 0)
     rng = np.random.default_rng(2)
     light = transport(_ridges(8), PITCH, SkyShading(samples=32, bleed_mm=bleed_mm))
     albedo = rng.uniform(0.2, 0.9, (8, 8, 5, 3))
@@ -229,12 +243,13 @@ def test_bad_shading_settings_are_refused_with_their_key():
     assert transport([[0.0, 1.0]], PITCH, SkyShading()).sky.shape == (10,)  # nested lists are a grid too
 
 
-def test_a_lit_bleed_too_large_for_memory_names_the_lit_model(monkeypatch):
-    """The lit model bleeds its faces with the surface tier's matrix, and a bleed too large for it
-    stops with advice for the design stage, not the check's tiers."""
-    import vdinv.bleed as bleed
+def test_a_lit_bleed_too_large_for_memory_names_the_lit_model(monkeypatch, fresh_transports):
+    """The lit model bleeds its faces as the surface tier bleeds its triangles, and a bleed too
+    large even for the voxel grid stops with advice for the design stage, not the check's tiers."""
+    import vdinv.bleed
 
-    monkeypatch.setattr(bleed, "MAX_BLEED_PAIRS", 10)
-    with pytest.raises(InputError, match=r"lateral_bleed_mm: .* pairs of the lit model's exposed faces .*: design "
-                                         r"with render.shading = \"none\""):
+    monkeypatch.setattr(vdinv.bleed, "MAX_BLEED_PAIRS", 10)
+    monkeypatch.setattr(vdinv.bleed, "MAX_BLEED_VOXELS", 10)
+    with pytest.raises(InputError, match=r"lateral_bleed_mm: a bleed of 0.3 mm over the lit model's exposed faces "
+                                         r"\(\d+\) needs a grid .*: design with render.shading = \"none\""):
         transport(_ridges(), PITCH, SkyShading(samples=16, bleed_mm=0.3))

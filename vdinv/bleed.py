@@ -154,3 +154,20 @@ def bleed_operator(centroids: np.ndarray, areas: np.ndarray, sigma_mm: float, *,
     if estimate > MAX_BLEED_PAIRS:
         return bleed_grid(centroids, areas, sigma_mm, items=items, remedy=remedy)
     return _exact(tree, centroids, areas, sigma_mm)
+
+
+def bleed_among(centroids: np.ndarray, areas: np.ndarray, sigma_mm: float, among: np.ndarray, *,
+                items: str = "the print's triangles", remedy: str = SURFACE_BLEED_REMEDY):
+    """The bleed (:func:`bleed_operator`) among the points where ``among`` (N,) is true, centres
+    (N, 3) mm and areas (N,) mm^2; the others keep their colour. A sparse matrix (N, N) where the
+    bleed is, else a ``LinearOperator``: either takes ``@`` and ``.T``."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import aslinearoperator
+
+    n, seen = len(among), np.flatnonzero(among)
+    pick = sp.csr_matrix((np.ones(seen.size), (np.arange(seen.size), seen)), shape=(seen.size, n))
+    keep = sp.diags((~np.asarray(among, bool)).astype(np.float64))
+    inner = bleed_operator(centroids[seen], areas[seen], sigma_mm, items=items, remedy=remedy)
+    if sp.issparse(inner):
+        return (pick.T @ inner @ pick + keep).tocsr()
+    return aslinearoperator(pick.T) @ aslinearoperator(inner) @ aslinearoperator(pick) + aslinearoperator(keep)

@@ -30,9 +30,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vdinv.bleed import bleed_among
 from vdinv.heightfield import face_colors
 from vdinv.losses import weighted_loss
-from vdinv.bleed import bleed_operator
 from vdinv.materials import DIFFERENTIABLE_TIER, SURFACE_DEPTH, surface_bsdf
 from vdinv.printers import Printer
 from vdinv.render_mesh import BASE, RenderMesh, render_mesh, visible_patches
@@ -99,20 +99,12 @@ class DifferentiableScene:
         return np.concatenate([faces.reshape(-1, 3), self.printer.base_color[None]])
 
     def _bleed(self, heights: np.ndarray):
-        """The bleed (F, F) among the visible triangles (hidden ones keep their colour) as a
-        linear operator (:func:`vdinv.bleed.bleed_operator`), reused while the heights stay the same."""
-        import scipy.sparse as sp
-        from scipy.sparse.linalg import aslinearoperator
-
+        """The bleed (F, F) among the visible triangles (hidden ones keep their colour,
+        :func:`vdinv.bleed.bleed_among`), reused while the heights stay the same."""
         if self._bleed_cache is not None and np.array_equal(self._bleed_cache[0], heights):
             return self._bleed_cache[1]
         areas, centres = visible_patches(self.mesh, heights, self.scene.grid.pitch_mm)
-        seen = np.flatnonzero(areas > 0)
-        n = len(areas)
-        pick = sp.csr_matrix((np.ones(len(seen)), (np.arange(len(seen)), seen)), shape=(len(seen), n))
-        hidden = sp.diags((areas <= 0).astype(np.float64))
-        among = bleed_operator(centres[seen], areas[seen], self.printer.lateral_bleed_mm)
-        bleed = aslinearoperator(pick.T) @ aslinearoperator(among) @ aslinearoperator(pick) + aslinearoperator(hidden)
+        bleed = bleed_among(centres, areas, self.printer.lateral_bleed_mm, areas > 0)
         self._bleed_cache = (heights.copy(), bleed)
         return bleed
 

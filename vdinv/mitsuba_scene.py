@@ -18,12 +18,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vdinv.bleed import bleed_operator
 from vdinv.cameras import View, frame, grid_centre
 from vdinv.designs import Design
 from vdinv.exports import printable_mesh
 from vdinv.gamut import gamut_map
 from vdinv.heightfield import face_colors
-from vdinv.bleed import bleed_operator
 from vdinv.materials import integrator, scattering_albedo, shell_colors, shell_voxel_mm, surface_bsdf
 from vdinv.mesh import BarMesh
 from vdinv.mitsuba_env import mitsuba

@@ -17,7 +17,7 @@ the irradiances that its :meth:`Radiosity.grad` runs back through for the gradie
 albedos. Light that leaves
 the footprint reaches the sky, below the plate's top as well (nothing but the environment is there
 in the physically based scene). The albedos are first mixed by the printer's lateral bleed, the
-surface tier's blur (:func:`vdinv.bleed.bleed_matrix`) over the exposed faces' centres instead
+surface tier's blur (:func:`vdinv.bleed.bleed_among`) over the exposed faces' centres instead
 of the mesh triangles' (a tall wall's centre lies beyond the blur's reach of its top, where the
 mesh's upper triangle may not; the check, which has the printed triangles, lights their bled
 colours instead: :func:`vdinv.check_stage.analytic_colors`). The rendered colour of a face is
@@ -36,17 +36,18 @@ from functools import lru_cache
 import numba as nb
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.linalg import LinearOperator
 from scipy.stats import qmc
 
+from vdinv.bleed import bleed_among
 from vdinv.errors import InputError, check_number
 from vdinv.heightfield import FACES, face_colors, first_hits
 from vdinv.jit_cache import compile_once
-from vdinv.bleed import bleed_matrix
 from vdinv.materials import SURFACE_DEPTH
 
 SOBOL_SEED = 0  # the scrambling of the rays' Sobol set: fixed, so that the light is a function of the heights
-LIT_BLEED_REMEDY = ('design with render.shading = "none", on coarser bars or with a profile of less bleed (the '
-                    "lit model bleeds the albedos as the surface tier does)")
+LIT_BLEED_REMEDY = ('design with render.shading = "none", a smaller print or a profile of less bleed (the lit '
+                    "model bleeds the albedos as the surface tier does)")
 OFFSET_MM = 1e-7  # rays start this far in front of their face, so that they do not meet it again
 BOUNCES = SURFACE_DEPTH - 1  # reflections on a path: as many as the surface tier's paths of SURFACE_DEPTH segments
 
@@ -55,7 +56,7 @@ BOUNCES = SURFACE_DEPTH - 1  # reflections on a path: as many as the surface tie
 class SkyShading:
     """How :func:`transport` samples each face: ``samples`` rays (a power of two, for the Sobol
     set) from points spread over the face; the lateral bleed of the printer, ``bleed_mm``
-    (:func:`vdinv.bleed.bleed_matrix` over the exposed faces' centres, as the surface tier blurs
+    (:func:`vdinv.bleed.bleed_among` over the exposed faces' centres, as the surface tier blurs
     the mesh's triangles); and its surface, a GGX ``roughness_alpha`` and ``ior``, whose gloss
     :mod:`vdinv.gloss` adds per view (``ior = 1``: none, plain diffuse faces)."""
 
@@ -79,11 +80,12 @@ class Transport:
     """Per face (``cell * 5 + face``, :data:`vdinv.heightfield.FACES` order) of a design: ``sky``
     (N,) the share of the hemisphere that sees the sky (1 for a face with no exposed area, which
     nothing sees), ``hits`` (N, N) the shares that meet each other face first, and ``bleed`` (N, N)
-    the lateral bleed that mixes the albedos of neighbouring faces (sparse, row-stochastic)."""
+    the lateral bleed that mixes the albedos of neighbouring faces (a row-stochastic sparse matrix,
+    or a ``LinearOperator`` where the exact matrix would not fit: :func:`vdinv.bleed.bleed_among`)."""
 
     sky: np.ndarray
     hits: sp.csr_matrix
-    bleed: sp.csr_matrix
+    bleed: sp.csr_matrix | LinearOperator
 
 
 def face_geometry(heights: np.ndarray, pitch: float) -> tuple[np.ndarray, ...]:
@@ -174,13 +176,9 @@ def _transport(key: bytes, shape: tuple[int, int], pitch: float, settings: SkySh
     per_face[live + 1] = found.sum(axis=1)
     hits = sp.csr_matrix((np.full(per_face.sum(), 1.0 / count), hit[found], np.cumsum(per_face)), shape=(n, n))
     hits.sum_duplicates()
-    centres, areas = corner[live] + 0.5 * (e1[live] + e2[live]), np.linalg.norm(np.cross(e1[live], e2[live]), axis=1)
-    among = bleed_matrix(centres, areas, settings.bleed_mm, items="the lit model's exposed faces",
-                         remedy=LIT_BLEED_REMEDY).tocoo()  # over the exposed faces; the others keep theirs
-    hidden = np.flatnonzero(~exposed)
-    bleed = sp.csr_matrix((np.concatenate([among.data, np.ones(hidden.size)]),
-                           (np.concatenate([live[among.row], hidden]), np.concatenate([live[among.col], hidden]))),
-                          shape=(n, n))
+    centres, areas = corner + 0.5 * (e1 + e2), np.linalg.norm(np.cross(e1, e2), axis=1)
+    bleed = bleed_among(centres, areas, settings.bleed_mm, exposed, items="the lit model's exposed faces",
+                        remedy=LIT_BLEED_REMEDY)  # over the exposed faces; the others keep theirs
     return Transport(sky, hits, bleed)
 
 
