@@ -56,6 +56,7 @@ from vdinv.cameras import View, frame
 Z_CELLS = 64  # cells of height (of Z) in the plane's dynamic programme
 X_CELLS = 2400  # cells of X over which the least psi of a gap's extra shared length is taken
 COARSE = (24, 1200)  # (Z_CELLS, X_CELLS) of the first scan over the weights
+GAP_BLOCK = 8  # end edges of the gaps' table built at once (its temporaries: GAP_BLOCK / (n + 1) of the table each)
 WEIGHTS = np.linspace(0.3, 0.7, 9)  # the first scan's weights of view A; then those of REFINE from the best
 REFINE = np.linspace(-0.02, 0.02, 5)
 COLOUR_MARGIN = 1e-5  # taken off mu: its samples lie up to 2.3e-6 above the true minimum
@@ -256,12 +257,19 @@ def plane_tables(pair: EyePair, mus: np.ndarray, weight: float, z_cells: int, x_
     x1, x2 = left(xi[:-1, None], lo, hi), right(xi[1:, None], lo, hi)
     column = pair.pitch * lo / pair.D * psi(pair.density("a", x2 + hi), pair.density("c", hi - x1))
     peaks = np.vstack([np.zeros((1, z_cells)), np.cumsum(column, axis=0)])
-    e, s = xi[:, None, None, None], np.arange(z_cells)[None, :, None, None]
-    b, t = xi[None, None, :, None], np.arange(z_cells)[None, None, None, :]
-    extra = np.maximum(left(b, lo[t], hi[t]) - right(e, lo[s], hi[s]) - (hi[s] - pair.z0) - (hi[t] - pair.z0), 0.0)
-    gaps = np.where(extra > 0.0, extra * least(left(e, lo[s], hi[s]), right(b, lo[t], hi[t])), 0.0)
+    # gaps[e, s, b, t], (n + 1, z_cells) ** 2: built a block of end edges at a time, so that its
+    # temporaries take a block's memory, not the table's (2.2 GB for 256 columns and 64 cells)
+    gaps = np.empty((n + 1, z_cells, n + 1, z_cells))
     order = np.arange(n + 1)
-    gaps = np.where(order[None, None, :, None] >= order[:, None, None, None], gaps, np.inf)  # no overlap
+    b, t = xi[None, None, :, None], np.arange(z_cells)[None, None, None, :]
+    s = np.arange(z_cells)[None, :, None, None]
+    for first in range(0, n + 1, GAP_BLOCK):
+        block = slice(first, first + GAP_BLOCK)
+        e = xi[block, None, None, None]
+        extra = np.maximum(left(b, lo[t], hi[t]) - right(e, lo[s], hi[s]) - (hi[s] - pair.z0) - (hi[t] - pair.z0),
+                           0.0)
+        part = np.where(extra > 0.0, extra * least(left(e, lo[s], hi[s]), right(b, lo[t], hi[t])), 0.0)
+        gaps[block] = np.where(order[None, None, :, None] >= order[block, None, None, None], part, np.inf)  # no overlap
     r, b, t = np.arange(z_cells)[:, None, None], xi[None, :, None], np.arange(z_cells)[None, None, :]
     extra = np.maximum(left(b, lo[t], hi[t]) + pair.lam_s * lo[r] - np.maximum(hi[t] - lo[r], 0.0), 0.0)
     starts = np.where(extra > 0.0, extra * least(-pair.lam_s * hi[r], right(b, lo[t], hi[t])), 0.0)
