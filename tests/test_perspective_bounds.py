@@ -181,3 +181,19 @@ target = {{ color = {color} }}
                       .replace("azimuth_deg = 270.0", "azimuth_deg = 180.0").replace("azimuth_deg = 90.0", "azimuth_deg = 0.0"))
     (same,) = scene_bounds(load_scene(mirror))["pairs"]
     assert same["bound"] == entry["bound"] and same["lambda"] == pytest.approx(entry["lambda"])
+
+
+def test_the_gaps_table_is_the_same_whatever_its_blocks(figure1, monkeypatch):
+    """The table of gaps is built a block of end edges at a time to bound its memory: blocks of 3
+    edges (the last one short) and one block of them all give the same tables, bit for bit."""
+    import vdinv.perspective_bounds as pb
+
+    pair = figure1[2]
+    mus = _colour_minima(tuple(GREEN), tuple(BLUE))[0]
+    monkeypatch.setattr(pb, "GAP_BLOCK", 3)
+    blocked = pb.plane_tables(pair, mus, 0.4, 6, 200)
+    monkeypatch.setattr(pb, "GAP_BLOCK", 10 ** 6)
+    whole = pb.plane_tables(pair, mus, 0.4, 6, 200)
+    assert np.isinf(whole.gaps).any() and (whole.gaps > 0).any()
+    for name in ("peaks", "gaps", "starts", "ends"):
+        np.testing.assert_array_equal(getattr(blocked, name), getattr(whole, name))
