@@ -56,13 +56,12 @@ def _pairs_estimate(centroids: np.ndarray, sigma_mm: float):
     return tree, bleed_pairs(tree, centroids, CUT_SIGMAS * sigma_mm, np.random.default_rng(0))
 
 
-def bleed_matrix(centroids: np.ndarray, areas: np.ndarray, sigma_mm: float, *, items: str = "the print's triangles",
-                 remedy: str = SURFACE_BLEED_REMEDY):
+def bleed_matrix(centroids: np.ndarray, areas: np.ndarray, sigma_mm: float):
     """The exact bleed (the module docstring) as a row-stochastic sparse matrix (F, F), for
-    triangle centres (F, 3) mm and areas (F,) mm^2; the identity for ``sigma_mm = 0``. A bleed that
-    would couple more than :data:`MAX_BLEED_PAIRS` pairs is refused (``InputError`` on
-    ``lateral_bleed_mm``, naming what the points are, ``items``, and what to do instead,
-    ``remedy``) before the memory runs out."""
+    triangle centres (F, 3) mm and areas (F,) mm^2; the identity for ``sigma_mm = 0``: the
+    reference the grid is tested against. A bleed that would couple more than
+    :data:`MAX_BLEED_PAIRS` pairs is refused (``InputError`` on ``lateral_bleed_mm``) before the
+    memory runs out; :func:`bleed_operator` takes the grid there instead."""
     import scipy.sparse as sp
 
     n = len(centroids)
@@ -71,9 +70,9 @@ def bleed_matrix(centroids: np.ndarray, areas: np.ndarray, sigma_mm: float, *, i
     tree, estimate = _pairs_estimate(centroids, sigma_mm)
     if estimate > MAX_BLEED_PAIRS:
         raise InputError("lateral_bleed_mm", f"a bleed of {sigma_mm:g} mm (cut at {CUT_SIGMAS * sigma_mm:g} mm) "
-                                             f"couples about {estimate:.2e} pairs of {items} ({n}), over the "
-                                             f"{MAX_BLEED_PAIRS:.2e} its matrix may hold (about 100 bytes each): "
-                                             f"{remedy}")
+                                             f"couples about {estimate:.2e} pairs of the print's triangles ({n}), "
+                                             f"over the {MAX_BLEED_PAIRS:.2e} its matrix may hold (about 100 bytes "
+                                             f"each): {SURFACE_BLEED_REMEDY}")
     return _exact(tree, centroids, areas, sigma_mm)
 
 
