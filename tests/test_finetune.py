@@ -332,15 +332,17 @@ def test_resume_refuses_a_damaged_checkpoint_or_before_check_of_this_run(tmp_pat
             "with the same finetune.color_iterations") in resume_with({**meta, "it": 5, "color_iterations": 4}, good)
     # the seconds and the convergence record of the 2 iterations done (it was an internal error, exit 3)
     record = {"loss": [1.0, 0.9], "seconds": [0.5, 1.0], "logged": [0], "delta_e": [[3.0]], "loss_name": "mse"}
-    for change, message in (({"loss": "abc"}, "history.loss: expected a list of 2 numbers"),
-                            ({"loss": []}, "history.loss: expected a list of 2 numbers"),
-                            ({"seconds": None}, "history.seconds: expected a list of 2 numbers"),
+    for change, message in (({"loss": "abc"}, "history.loss: expected an array of real numbers"),
+                            ({"loss": []}, "history.loss: axis 0 must have length 2, got shape (0,)"),
+                            ({"seconds": None}, "history.seconds: expected an array of real numbers"),
                             ({"seconds": [0.5, float("nan")]}, "history.seconds: contains NaN or infinite values"),
                             ({"seconds": [1.0, 0.5]}, "history.seconds: falls"),
                             ({"logged": ["a"]}, "history.logged: expected increasing iterations in [0, 2)"),
                             ({"logged": [2]}, "history.logged: expected increasing iterations in [0, 2)"),
                             ({"delta_e": [[1.0], [2, 3, 4]]}, "history.delta_e: expected one entry per logged"),
-                            ({"delta_e": [[1.0, 2.0]]}, "history.delta_e: expected a list of 1 numbers"),
+                            ({"delta_e": [[1.0, 2.0]]}, "history.delta_e: axis 0 must have length 1, got shape (2,)"),
+                            ({"delta_e": [[-1.0]]}, "history.delta_e: values must lie in [0, inf]"),
+                            ({"loss": [1.0, True]}, "history.loss: expected an array of real numbers"),
                             ({"loss_name": 3}, "history: not the fine-tuning's")):
         assert f"a damaged checkpoint ({message}" in resume_with({**meta, "history": {**record, **change}}, good)
     for elapsed in (float("nan"), -1e300):

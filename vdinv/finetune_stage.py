@@ -37,7 +37,7 @@ from vdinv.colour_params import PaletteMix
 from vdinv.colorimetry import delta_e_2000, overall
 from vdinv.config import digest, source_digest
 from vdinv.designs import Design, save
-from vdinv.errors import InputError
+from vdinv.errors import InputError, check_array
 from vdinv.gamut import gamut_map, nearest_weights
 from vdinv.heightfield import face_colors
 from vdinv.io import folder_lock, withdraw, write_json
@@ -302,14 +302,11 @@ def _check_history(path: Path, history: dict, done: int, views: int) -> None:
     if set(history) != set(_new_history("")) or not isinstance(history["loss_name"], str):
         raise damaged(path, "history: not the fine-tuning's")
 
-    def numbers(name: str, values, count: int) -> np.ndarray:
-        if not isinstance(values, list) or len(values) != count or \
-                not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
-            raise damaged(path, f"history.{name}: expected a list of {count} numbers")
-        array = np.asarray(values, dtype=np.float64)
-        if not np.isfinite(array).all():
-            raise damaged(path, f"history.{name}: contains NaN or infinite values")
-        return array
+    def numbers(name: str, values, count: int, lo: float = -math.inf) -> np.ndarray:
+        try:
+            return check_array(f"history.{name}", values, ndim=1, shape={0: count}, lo=lo)
+        except InputError as err:
+            raise damaged(path, str(err)) from None
 
     numbers("loss", history["loss"], done)
     if np.any(np.diff(numbers("seconds", history["seconds"], done), prepend=0.0) < 0):
@@ -321,5 +318,4 @@ def _check_history(path: Path, history: dict, done: int, views: int) -> None:
     if not isinstance(history["delta_e"], list) or len(history["delta_e"]) != len(logged):
         raise damaged(path, f"history.delta_e: expected one entry per logged iteration ({len(logged)})")
     for row in history["delta_e"]:
-        if numbers("delta_e", row, views).min(initial=0.0) < 0:
-            raise damaged(path, "history.delta_e: a negative CIEDE2000")
+        numbers("delta_e", row, views, lo=0.0)
