@@ -182,3 +182,39 @@ def test_two_views_of_one_camera_are_both_checked(tmp_path, flat):
     np.testing.assert_array_equal(read_exr(out / "views" / "view_0_render.exr"),
                                   read_exr(out / "views" / "view_1_render.exr"))
     assert read_exr(out / "views" / "view_2_render.exr").shape == (12, 12, 3)
+
+
+def test_render_noise_compares_alternate_passes_and_falls_with_the_samples(tmp_path):
+    """A random design on the ideal printer's surface tier. A render of three passes (16 + 16 + 8
+    samples) is the sample-weighted mean of its even passes (24) and its odd one (16), to 1e-12,
+    and the two differ; a render of one pass keeps no halves. The check's ``render_noise`` (the
+    CIEDE2000 between the halves, per view, summarised in ``overall``) falls with the samples about
+    as ``1 / sqrt(spp)``: at most 0.4 times as large at 512 spp as at 32 (measured: 0.22 and 0.25), and it is
+    null in a check of one pass."""
+    from mitsuba_cases import random_design, scene as case_scene
+
+    from vdinv.mitsuba_env import mitsuba
+    from vdinv.mitsuba_render import render_view
+    from vdinv.mitsuba_scene import object_dict, printed_object
+
+    ideal = load_printer("ideal")
+    design, lit = random_design(), case_scene("perspective", "orthographic")
+    mi_scene = mitsuba().load_dict(object_dict(printed_object(design, ideal, "surface"), lit, ideal, spp=16))
+    whole = render_view(mi_scene, 0, 40, 3)
+    even, odd = whole.halves
+    np.testing.assert_allclose(whole.rgb, (24 * even.rgb + 16 * odd.rgb) / 40, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(whole.alpha, (24 * even.alpha + 16 * odd.alpha) / 40, rtol=0, atol=1e-12)
+    assert np.abs(even.rgb - odd.rgb).max() > 1e-3 and render_view(mi_scene, 0, 16, 3).halves is None
+    noise = {}
+    for spp in (16, 32, 512):
+        result = check(lit, design, ideal, settings_for(lit, tier="surface", spp=spp), tmp_path / str(spp),
+                       progress=False)
+        noise[spp] = [v["render_noise"] for v in result["views"]]
+        if spp == 16:
+            assert noise[spp] == [None, None] and "render_noise" not in result["overall"]
+            continue
+        assert all(set(n) == set(STAT_KEYS) and n["mean"] > 0 for n in noise[spp])
+        assert result["overall"]["render_noise"]["mean_delta_e_2000"] == pytest.approx(
+            np.mean([n["mean"] for n in noise[spp]]))
+    for low, high in zip(noise[32], noise[512]):
+        assert high["mean"] <= 0.4 * low["mean"], (low["mean"], high["mean"])

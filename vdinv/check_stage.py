@@ -18,7 +18,8 @@ Writes, for each view ``i`` in scene order, into ``DIR/views/``:
 and ``DIR/check.json``::
 
     {"views": [{"index": i, "pass": bool, "target_vs_render": S, "target_vs_analytic": S,
-                "analytic_vs_render": S, "gamut_target_vs_render": S, "seconds": t}],
+                "analytic_vs_render": S, "gamut_target_vs_render": S, "render_noise": S | null,
+                "seconds": t}],
      "overall": {"target_vs_render": O, ...}, "pass": bool, "tier": ..., "spp": n, "seed": k,
      "printer": ..., "variant": ...,
      "thresholds": {"max_mean_delta_e": ..., "max_p95_delta_e": ...}, "seconds": t, "key": k,
@@ -30,6 +31,13 @@ views' means for each of the four comparisons, and ``key`` the hash of what the 
 (:func:`check_key`); ``views_key`` is the hash of the cameras and targets alone (:func:`views_key`),
 equal for two checks that compare view by view whatever designs, printers and tiers they checked.
 A view passes when its target-vs-render mean and 95th percentile are within the thresholds.
+
+``render_noise`` is the CIEDE2000 between the renders of the view's even and odd passes
+(:class:`vdinv.mitsuba_render.Render`), each of about half the samples, over the object's pixels:
+the Monte Carlo noise of the check itself. Where the difference is small, the whole render's own
+noise is about half of it, and a target-vs-render mean well above it is the print's, not the
+samples'. It is ``null`` for a check of one pass (``spp`` of at most 16), and ``overall`` has its
+summary when every view has one.
 """
 
 from __future__ import annotations
@@ -220,8 +228,8 @@ def check(scene: Scene, design: Design, printer: Printer, settings: CheckSpec, o
                 t0 = time.perf_counter()
                 white = white_level(mitsuba_view(white_scene, i, settings.spp, settings.seed, on_pass=tick), mask,
                                     f"views[{i}]")
-                render = normalised(mitsuba_view(mi_scene, i, settings.spp, settings.seed, on_pass=tick), white,
-                                    background, f"views[{i}]")
+                rendered = mitsuba_view(mi_scene, i, settings.spp, settings.seed, on_pass=tick)
+                render = normalised(rendered, white, background, f"views[{i}]")
                 meta = {"scene": scene.name, "view": i, "spp": settings.spp, "variant": mi.variant(),
                         "seed": settings.seed, "tier": settings.tier, "printer": printer.name}
                 gamut_target = gamut_map(target, printer.primaries)
@@ -229,10 +237,16 @@ def check(scene: Scene, design: Design, printer: Printer, settings: CheckSpec, o
                 write_view(out / "views" / f"view_{i}_analytic", analytic[i], meta)
                 write_view(out / "views" / f"view_{i}_target_gamut", gamut_target, meta)
                 record = _view_record(i, target, gamut_target, analytic[i], render, mask, settings, out, meta)
+                record["render_noise"] = None if rendered.halves is None else statistics(
+                    delta_e_2000(*(normalised(h, white, background, f"views[{i}]") for h in rendered.halves)), mask)
                 record["white_level"] = [float(v) for v in white]
                 record["seconds"] = time.perf_counter() - t0
                 views.append(record)
-        result = {"views": views, "overall": {k: overall([v[k]["mean"] for v in views]) for k in PAIRS},
+        noise = [v["render_noise"] for v in views]
+        summary = {k: overall([v[k]["mean"] for v in views]) for k in PAIRS}
+        if all(noise):
+            summary["render_noise"] = overall([n["mean"] for n in noise])
+        result = {"views": views, "overall": summary,
                   "pass": all(v["pass"] for v in views), "tier": settings.tier, "spp": settings.spp,
                   "seed": settings.seed, "printer": printer.name, "variant": mi.variant(),
                   "thresholds": {"max_mean_delta_e": settings.max_mean_delta_e,

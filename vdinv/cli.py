@@ -218,14 +218,23 @@ def _check(args: argparse.Namespace) -> int:
     settings = settings_for(scene, tier=args.tier, spp=spp)
     out = Path(args.out)
     result = check(scene, _design_for(args.design, scene), _printer_of(args, scene), settings, out)
-    print(f"{'view':>4}  {'target-render':>13}  {'p95':>6}  {'target-analytic':>15}  {'analytic-render':>15}  verdict")
+    print(f"{'view':>4}  {'target-render':>13}  {'p95':>6}  {'target-analytic':>15}  {'analytic-render':>15}  "
+          f"{'noise':>5}  verdict")
     for v in result["views"]:
+        noise = "-" if v["render_noise"] is None else f"{v['render_noise']['mean']:.2f}"
         print(f"{v['index']:>4}  {v['target_vs_render']['mean']:13.2f}  {v['target_vs_render']['p95']:6.2f}  "
-              f"{v['target_vs_analytic']['mean']:15.2f}  {v['analytic_vs_render']['mean']:15.2f}  "
+              f"{v['target_vs_analytic']['mean']:15.2f}  {v['analytic_vs_render']['mean']:15.2f}  {noise:>5}  "
               f"{'pass' if v['pass'] else 'FAIL'}")
     print(f"{'PASS' if result['pass'] else 'FAIL'} (mean CIEDE2000 <= {settings.max_mean_delta_e:g} and p95 <= "
-          f"{settings.max_p95_delta_e:g} per view; {settings.tier} tier, {settings.spp} spp, {result['seconds']:.1f} s); "
+          f"{settings.max_p95_delta_e:g} per view; {settings.tier} tier, {settings.spp} spp, {result['seconds']:.1f} s; "
+          "noise: CIEDE2000 between the renders of alternate passes); "
           f"wrote {out / 'check.json'}")
+    noisy = [v["index"] for v in result["views"]
+             if v["render_noise"] is not None and v["render_noise"]["mean"] >= settings.max_mean_delta_e]
+    if noisy:
+        print(f"note: in views {', '.join(map(str, noisy))} the render's own noise (about half the noise column) "
+              f"takes at least half of the mean threshold {settings.max_mean_delta_e:g}: a faithful print could fail "
+              "on noise alone; raise --spp (the noise falls as 1/sqrt(spp))")
     return 0 if result["pass"] else 1
 
 

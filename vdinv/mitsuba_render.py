@@ -6,12 +6,16 @@ filter this equals one render at the full sample count, keeps memory flat at any
 drives the progress bar. The environment is hidden from camera rays; the render's alpha
 (coverage) puts the scene's background colour behind the object, as in the analytic model.
 Values are linear RGB (Rec. 709 primaries, D65 white).
+
+A render of two passes or more also keeps the averages of its even and of its odd passes
+(:attr:`Render.halves`): two independent renders of about half the samples each, whose difference
+measures the render's Monte Carlo noise (the check's ``render_noise``).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -23,10 +27,12 @@ PASS_SPP = 16
 
 @dataclass(frozen=True)
 class Render:
-    """One view: ``rgb`` (h, w, 3) linear, over a black background; ``alpha`` (h, w) coverage."""
+    """One view: ``rgb`` (h, w, 3) linear, over a black background; ``alpha`` (h, w) coverage;
+    ``halves`` the renders of its even and of its odd passes, ``None`` for a render of one pass."""
 
     rgb: np.ndarray
     alpha: np.ndarray
+    halves: tuple[Render, Render] | None = None
 
 
 def view_sensors(mi_scene) -> list:
@@ -49,15 +55,23 @@ def render_view(mi_scene, index: int, spp: int, seed: int, *, on_pass: Callable[
     mi = mitsuba()
     sensor = view_sensors(mi_scene)[index]
     passes = [PASS_SPP] * (spp // PASS_SPP) + ([spp % PASS_SPP] if spp % PASS_SPP else [])
-    total = None
+    sums, counts = [0.0, 0.0], [0, 0]  # the even passes' and the odd ones'
     for k, n in enumerate(passes):
         image = np.asarray(mi.render(mi_scene, sensor=sensor, spp=n, seed=_seed(seed, index, k)),
                            dtype=np.float64)
-        total = image * n if total is None else total + image * n
+        sums[k % 2] = sums[k % 2] + image * n
+        counts[k % 2] += n
         if on_pass:
             on_pass()
-    image = total / spp
-    rgb = image[..., 4:7] if image.shape[-1] >= 7 else image[..., :3]  # the albedo AOV follows RGBA
+    whole = _render((sums[0] + sums[1]) / spp)
+    if len(passes) < 2:
+        return whole
+    return replace(whole, halves=(_render(sums[0] / counts[0]), _render(sums[1] / counts[1])))
+
+
+def _render(image: np.ndarray) -> Render:
+    """The :class:`Render` of Mitsuba's image (h, w, C): RGBA, or RGBA and the albedo AOV after it."""
+    rgb = image[..., 4:7] if image.shape[-1] >= 7 else image[..., :3]
     return Render(rgb, image[..., 3])
 
 

@@ -355,11 +355,13 @@ def verdict_text(run: Run) -> Text:
 
 
 def stats_table(check: dict) -> Table:
-    """Per view, the mean and 95th percentile CIEDE2000 of each pair of :data:`PAIRS`."""
+    """Per view, the mean and 95th percentile CIEDE2000 of each pair of :data:`PAIRS`, and the mean
+    of the render's noise (``render_noise``, a dash where the check has none)."""
     names = [p.replace("_vs_", " vs ").replace("_", " ") for p in PAIRS]
-    header = ("view", *(f"{n} {s}" for n in names for s in ("mean", "p95")), "verdict")
+    header = ("view", *(f"{n} {s}" for n in names for s in ("mean", "p95")), "render noise mean", "verdict")
     rows = tuple((str(v["index"]), *(format_number(v[p][s]) for p in PAIRS for s in ("mean", "p95")),
-                  _passed(v["pass"])) for v in check["views"])
+                  format_number((v.get("render_noise") or {}).get("mean")), _passed(v["pass"]))
+                 for v in check["views"])
     return Table(header, rows)
 
 
@@ -376,7 +378,9 @@ def fidelity_blocks(run: Run, summary: dict) -> list:
               Text("Mean CIEDE2000 against the target over the object's pixels: for the analytic prediction, the "
                    "pixels where the design stage's model sees a bar (design/metrics.json); for the Mitsuba renders, "
                    "those where the check sees the printed object, its plate included (check.json, where the "
-                   "snapped analytic design is also scored over the same pixels).")]
+                   "snapped analytic design is also scored over the same pixels). Render noise: the CIEDE2000 "
+                   "between the renders of the check's alternate passes, each of about half its samples; the "
+                   "render's own noise is about half of it.")]
     for title, check in (("After fine-tuning (finetune/after/check.json)", run.after),
                          ("Before fine-tuning (check/check.json)", run.before)):
         if check is not None:
