@@ -218,3 +218,23 @@ def test_render_noise_compares_alternate_passes_and_falls_with_the_samples(tmp_p
             np.mean([n["mean"] for n in noise[spp]]))
     for low, high in zip(noise[32], noise[512]):
         assert high["mean"] <= 0.4 * low["mean"], (low["mean"], high["mean"])
+
+
+def test_the_cli_shows_the_noise_and_says_when_it_could_fail_a_faithful_print(tmp_path, capsys):
+    """Random bars on the ideal printer's surface tier: at 32 spp the noise column reaches the mean
+    threshold of 3 in both views (measured: 4.06 and 5.19) and the note says so; at 2048 spp it is
+    far below (measured: 0.52 and 0.63) and there is no note."""
+    rng = np.random.default_rng(0)
+    design = tmp_path / "bars.npz"
+    save(Design(rng.uniform(0, 1, (4, 6)), rng.uniform(0, 1, (4, 6, 3)), 0.5), design)
+    scene = _scene(tmp_path, GREY)
+    for spp, noisy in (("32", True), ("2048", False)):
+        assert main(["check", str(design), str(scene), "--printer", "ideal", "--tier", "surface", "--spp", spp,
+                     "--out", str(tmp_path / spp)]) == 1
+        out = capsys.readouterr().out
+        result = json.loads((tmp_path / spp / "check.json").read_text())
+        means = [v["render_noise"]["mean"] for v in result["views"]]
+        for v, mean in zip(out.splitlines()[1:3], means):
+            assert v.split()[5] == f"{mean:.2f}"
+        assert ("note: in views 0, 1 the render's own noise" in out) == noisy
+        assert all(m >= 3.0 for m in means) if noisy else all(m < 1.0 for m in means)
