@@ -236,5 +236,5 @@ def test_the_cli_shows_the_noise_and_says_when_it_could_fail_a_faithful_print(tm
         means = [v["render_noise"]["mean"] for v in result["views"]]
         for v, mean in zip(out.splitlines()[1:3], means):
             assert v.split()[5] == f"{mean:.2f}"
-        assert ("note: in views 0, 1 the render's own noise" in out) == noisy
+        assert ("note: In views 0, 1 the render noise reaches the mean threshold (3) at 32 spp" in out) == noisy
         assert all(m >= 3.0 for m in means) if noisy else all(m < 1.0 for m in means)

@@ -184,6 +184,22 @@ def test_report_md_and_metrics_json_carry_the_verdict_and_numbers(tmp_path):
     assert m["seconds"] == {s: 1.5 for s in ALL_STAGES} and m["missing"] == []
 
 
+def test_the_check_tables_show_the_render_noise_and_say_where_it_could_fail_a_faithful_print(tmp_path):
+    run = make_run(tmp_path / "run")
+    before = json.loads((run / "check" / "check.json").read_text())
+    for view, mean in zip(before["views"], (1.0, 4.0)):  # view 1's noise reaches the threshold of 3
+        view["render_noise"] = _stats(mean)
+    write_json(run / "check" / "check.json", {**before, "spp": 64})
+    write_report(run)
+    md = (run / "report.md").read_text()
+    after, before = md.split("### After fine-tuning")[1].split("### Before fine-tuning")
+    assert "render noise mean" in after and "render noise mean" in before
+    assert "| 1.00 | pass |" not in after and "| – | pass |" in after  # the after check has no noise record
+    assert "| 1.00 |" in before and "| 4.00 |" in before
+    assert "In view 1 the render noise reaches the mean threshold (3) at 64 spp" in before
+    assert "render noise reaches" not in after
+
+
 def test_failing_check_without_finetune_takes_the_verdict_from_check(tmp_path):
     run = make_run(tmp_path / "run", stages=ALL_STAGES[:4], before=2.5)  # view 1: 3.5 > 3
     write_report(run)

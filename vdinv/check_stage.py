@@ -117,6 +117,21 @@ def read_check(path: Path, *, white_levels: bool = False) -> dict | None:
     return data
 
 
+def noise_note(result: dict, remedy: str) -> str | None:
+    """A sentence on the views of a ``check.json`` whose ``render_noise`` mean reaches the mean
+    threshold, naming ``remedy`` (how to raise the samples), or None when there are none: their
+    renders' own noise (about half of it) takes at least half of what a view may score, so that a
+    faithful print could fail on noise alone."""
+    limit = result["thresholds"]["max_mean_delta_e"]
+    noisy = [str(v["index"]) for v in result["views"] if (v.get("render_noise") or {}).get("mean", 0.0) >= limit]
+    if not noisy:
+        return None
+    which = f"view {noisy[0]}" if len(noisy) == 1 else f"views {', '.join(noisy)}"
+    return (f"In {which} the render noise reaches the mean threshold ({limit:g}) at {result['spp']} spp: the "
+            "render's own noise, about half of it, takes at least half of what a view may score, so a faithful "
+            f"print could fail on noise alone; raise {remedy} (the noise falls as 1/sqrt(spp)).")
+
+
 def check_key(scene: Scene, design: Design, printer: Printer, settings: CheckSpec) -> str:
     """A hash of everything that determines a check's results: the scene but for how its design is
     made and fine-tuned (its ``[design]`` and ``[finetune]`` tables), the design, the printer, the

@@ -211,7 +211,7 @@ def _design_for(path: str, scene):
 
 
 def _check(args: argparse.Namespace) -> int:
-    from vdinv.check_stage import check, settings_for
+    from vdinv.check_stage import check, noise_note, settings_for
 
     scene = _scene(args.scene)
     spp = None if args.spp is None else int(check_number("--spp", args.spp, 1, 65536, integer=True))
@@ -229,12 +229,9 @@ def _check(args: argparse.Namespace) -> int:
           f"{settings.max_p95_delta_e:g} per view; {settings.tier} tier, {settings.spp} spp, {result['seconds']:.1f} s; "
           "noise: CIEDE2000 between the renders of alternate passes); "
           f"wrote {out / 'check.json'}")
-    noisy = [v["index"] for v in result["views"]
-             if v["render_noise"] is not None and v["render_noise"]["mean"] >= settings.max_mean_delta_e]
-    if noisy:
-        print(f"note: in views {', '.join(map(str, noisy))} the render's own noise (about half the noise column) "
-              f"takes at least half of the mean threshold {settings.max_mean_delta_e:g}: a faithful print could fail "
-              "on noise alone; raise --spp (the noise falls as 1/sqrt(spp))")
+    note = noise_note(result, "--spp")
+    if note:
+        print(f"note: {note}")
     return 0 if result["pass"] else 1
 
 

@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vdinv.check_stage import PAIRS, read_check
+from vdinv.check_stage import PAIRS, noise_note, read_check
 from vdinv.documents import Code, Heading, Picture, Pictures, Table, Text, format_number, to_html, to_markdown
 from vdinv.errors import InputError
 from vdinv.io import file_set, read_json, withdraw
@@ -385,6 +385,9 @@ def fidelity_blocks(run: Run, summary: dict) -> list:
                          ("Before fine-tuning (check/check.json)", run.before)):
         if check is not None:
             blocks += [Heading(title, 3), stats_table(check)]
+            note = noise_note(check, "the scene's [check] spp")
+            if note:
+                blocks.append(Text(note, "note"))
     return blocks
 
 
