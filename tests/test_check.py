@@ -1,6 +1,7 @@
 """The pre-print fidelity check: files, check.json, exit codes, white normalisation."""
 
 import json
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -222,8 +223,9 @@ def test_render_noise_compares_alternate_passes_and_falls_with_the_samples(tmp_p
 
 def test_the_cli_shows_the_noise_and_says_when_it_could_fail_a_faithful_print(tmp_path, capsys):
     """Random bars on the ideal printer's surface tier: at 32 spp the noise column reaches the mean
-    threshold of 3 in both views (measured: 4.06 and 5.19) and the note says so; at 2048 spp it is
-    far below (measured: 0.52 and 0.63) and there is no note."""
+    threshold of 3 in both views (measured: 4.06 and 5.19) and the note says so, suggesting the spp
+    that would bring the worst to 1.5 (384); at 2048 spp it is far below (measured: 0.52 and 0.63)
+    and there is no note."""
     rng = np.random.default_rng(0)
     design = tmp_path / "bars.npz"
     save(Design(rng.uniform(0, 1, (4, 6)), rng.uniform(0, 1, (4, 6, 3)), 0.5), design)
@@ -237,4 +239,6 @@ def test_the_cli_shows_the_noise_and_says_when_it_could_fail_a_faithful_print(tm
         for v, mean in zip(out.splitlines()[1:3], means):
             assert v.split()[5] == f"{mean:.2f}"
         assert ("note: In views 0, 1 the render noise reaches the mean threshold (3) at 32 spp" in out) == noisy
+        enough = 16 * math.ceil(32 * (max(means) / 1.5) ** 2 / 16)  # the worst view's noise down to 1.5
+        assert (f"raise --spp to about {enough} (the noise falls" in out) == noisy
         assert all(m >= 3.0 for m in means) if noisy else all(m < 1.0 for m in means)

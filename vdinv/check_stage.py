@@ -121,15 +121,21 @@ def noise_note(result: dict, remedy: str) -> str | None:
     """A sentence on the views of a ``check.json`` whose ``render_noise`` mean reaches the mean
     threshold, naming ``remedy`` (how to raise the samples), or None when there are none: their
     renders' own noise (about half of it) takes at least half of what a view may score, so that a
-    faithful print could fail on noise alone."""
+    faithful print could fail on noise alone. It suggests the samples per pixel that would bring the
+    worst view's noise to half the threshold, as the noise falls with ``1 / sqrt(spp)`` (rounded up
+    to whole passes of :data:`vdinv.mitsuba_render.PASS_SPP`)."""
+    from vdinv.mitsuba_render import PASS_SPP
+
     limit = result["thresholds"]["max_mean_delta_e"]
-    noisy = [str(v["index"]) for v in result["views"] if (v.get("render_noise") or {}).get("mean", 0.0) >= limit]
+    noise = {v["index"]: (v.get("render_noise") or {}).get("mean", 0.0) for v in result["views"]}
+    noisy = [str(i) for i, n in noise.items() if n >= limit]
     if not noisy:
         return None
     which = f"view {noisy[0]}" if len(noisy) == 1 else f"views {', '.join(noisy)}"
+    enough = PASS_SPP * math.ceil(result["spp"] * (max(noise.values()) / (limit / 2.0)) ** 2 / PASS_SPP)
     return (f"In {which} the render noise reaches the mean threshold ({limit:g}) at {result['spp']} spp: the "
             "render's own noise, about half of it, takes at least half of what a view may score, so a faithful "
-            f"print could fail on noise alone; raise {remedy} (the noise falls as 1/sqrt(spp)).")
+            f"print could fail on noise alone; raise {remedy} to about {enough} (the noise falls as 1/sqrt(spp)).")
 
 
 def check_key(scene: Scene, design: Design, printer: Printer, settings: CheckSpec) -> str:
