@@ -110,6 +110,10 @@ def _run(args, capsys, code=2):
     (('name = "t"', 'name = "../escape"'), "name: '../escape': 1 to 100 letters, digits"),
     (('config = "clamp"', 'config = "clamp"\n[check]\nseed = 50000000000000000000'),
      "check.seed: 50000000000000000000 is outside the valid range [0, 4294967295]"),
+    (('config = "clamp"', 'config = "clamp"\n[check]\nmax_noise = -1.0'),
+     "check.max_noise: -1.0 is outside the valid range [0, inf)"),
+    (('config = "clamp"', 'config = "clamp"\n[check]\nmax_noise = nan'),
+     "check.max_noise: nan is outside the valid range [0, inf)"),
 ])
 def test_bad_scene_values(files, capsys, edit, message):
     tmp, design = files

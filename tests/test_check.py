@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from vdinv.check_stage import check, settings_for, views_key
+from vdinv.check_stage import PAIRS, check, settings_for, views_key
 from vdinv.cli import main
 from vdinv.colorimetry import STAT_KEYS
 from vdinv.designs import Design, save
@@ -101,6 +101,8 @@ def test_an_unfaithful_design_fails_with_exit_code_1(tmp_path, flat):
     (["missing.npz"], "missing.npz"),
     (["{flat}", "--printer", "nope"], "unknown printer 'nope'"),
     (["{flat}", "--spp", "0"], "--spp: 0 is outside the valid range"),
+    (["{flat}", "--max-noise", "-0.5"], "--max-noise: -0.5 is outside the valid range [0, inf)"),
+    (["{flat}", "--max-noise", "inf"], "--max-noise: inf is outside the valid range [0, inf)"),
 ])
 def test_bad_input_exits_2_and_writes_nothing(tmp_path, flat, capsys, args, message):
     out = tmp_path / "check"
@@ -224,8 +226,8 @@ def test_render_noise_compares_alternate_passes_and_falls_with_the_samples(tmp_p
 def test_the_cli_shows_the_noise_and_says_when_it_could_fail_a_faithful_print(tmp_path, capsys):
     """Random bars on the ideal printer's surface tier: at 32 spp the noise column reaches the mean
     threshold of 3 in both views (measured: 4.06 and 5.19) and the note says so, suggesting the spp
-    that would bring the worst to 1.5 (384); at 2048 spp it is far below (measured: 0.52 and 0.63)
-    and there is no note."""
+    that would bring the worst below 1.5 (480, aiming at 0.9 of it); at 2048 spp it is far below
+    (measured: 0.52 and 0.63) and there is no note."""
     rng = np.random.default_rng(0)
     design = tmp_path / "bars.npz"
     save(Design(rng.uniform(0, 1, (4, 6)), rng.uniform(0, 1, (4, 6, 3)), 0.5), design)
@@ -239,6 +241,47 @@ def test_the_cli_shows_the_noise_and_says_when_it_could_fail_a_faithful_print(tm
         for v, mean in zip(out.splitlines()[1:3], means):
             assert v.split()[5] == f"{mean:.2f}"
         assert ("note: In views 0, 1 the render noise reaches the mean threshold (3) at 32 spp" in out) == noisy
-        enough = 16 * math.ceil(32 * (max(means) / 1.5) ** 2 / 16)  # the worst view's noise down to 1.5
+        enough = 16 * math.ceil(32 * (max(means) / (0.9 * 1.5)) ** 2 / 16)  # the worst view's noise below 1.5
         assert (f"raise --spp to about {enough} (the noise falls" in out) == noisy
         assert all(m >= 3.0 for m in means) if noisy else all(m < 1.0 for m in means)
+
+
+def test_enough_spp_follows_the_noise_in_whole_passes_within_the_limit():
+    """``spp (noise / (0.9 target))^2`` in whole passes of 16, at least 1.5 times ``spp`` (twice for
+    an unmeasured noise), at most MAX_CHECK_SPP."""
+    from vdinv.check_stage import enough_spp
+    from vdinv.scenes import MAX_CHECK_SPP
+
+    assert enough_spp(64, 6.41, 1.5) == 1456  # 64 (6.41 / 1.35)^2 = 1442.9: 91 passes
+    assert enough_spp(64, 1.6, 1.5) == 96  # 64 (1.6 / 1.35)^2 = 89.9, below 1.5 x 64
+    assert enough_spp(16, None, 1.5) == 32 and enough_spp(20, None, 1.5) == 48  # twice, in whole passes
+    assert enough_spp(4096, 50.0, 0.1) == MAX_CHECK_SPP
+
+
+def test_max_noise_renders_each_view_again_until_its_noise_is_below_it(tmp_path, capsys):
+    """Random bars on the ideal printer's surface tier, checked from 16 spp (one pass: no noise
+    measured) with ``max_noise = 1.5``: every view ends with a noise of at most 1.5 at more samples
+    (its ``spp``, whole passes), the summary line names them, and each view's record is what a check
+    at its spp gives. Without ``max_noise`` the same check keeps 16 spp and measures no noise."""
+    rng = np.random.default_rng(0)
+    design = tmp_path / "bars.npz"
+    save(Design(rng.uniform(0, 1, (4, 6)), rng.uniform(0, 1, (4, 6, 3)), 0.5), design)
+    scene = _scene(tmp_path, GREY)
+    base = ["check", str(design), str(scene), "--printer", "ideal", "--tier", "surface"]
+    assert main([*base, "--max-noise", "1.5", "--out", str(tmp_path / "noise")]) == 1
+    out = capsys.readouterr().out
+    result = json.loads((tmp_path / "noise" / "check.json").read_text())
+    assert result["spp"] == 16 and result["max_noise"] == 1.5
+    for v in result["views"]:
+        assert v["spp"] > 16 and v["spp"] % 16 == 0 and v["render_noise"]["mean"] <= 1.5, v
+    spp = sorted(v["spp"] for v in result["views"])
+    assert (f"{spp[0]}-{spp[-1]} spp" if spp[0] != spp[-1] else f"{spp[0]} spp") in out
+    assert "until it is at most 1.5" in out
+    for v in result["views"]:  # the same record as a plain check at the view's spp
+        assert main([*base, "--spp", str(v["spp"]), "--out", str(tmp_path / str(v["spp"]))]) == 1
+        same = json.loads((tmp_path / str(v["spp"]) / "check.json").read_text())["views"][v["index"]]
+        assert {k: same[k] for k in (*PAIRS, "render_noise", "white_level", "spp")} == \
+            {k: v[k] for k in (*PAIRS, "render_noise", "white_level", "spp")}
+    assert main([*base, "--out", str(tmp_path / "plain")]) == 1
+    plain = json.loads((tmp_path / "plain" / "check.json").read_text())
+    assert plain["max_noise"] == 0.0 and all(v["spp"] == 16 and v["render_noise"] is None for v in plain["views"])

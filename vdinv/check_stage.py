@@ -19,7 +19,7 @@ and ``DIR/check.json``::
 
     {"views": [{"index": i, "pass": bool, "target_vs_render": S, "target_vs_analytic": S,
                 "analytic_vs_render": S, "gamut_target_vs_render": S, "render_noise": S | null,
-                "seconds": t}],
+                "spp": n, "seconds": t}],
      "overall": {"target_vs_render": O, ...}, "pass": bool, "tier": ..., "spp": n, "seed": k,
      "printer": ..., "variant": ...,
      "thresholds": {"max_mean_delta_e": ..., "max_p95_delta_e": ...}, "seconds": t, "key": k,
@@ -37,7 +37,11 @@ A view passes when its target-vs-render mean and 95th percentile are within the 
 the Monte Carlo noise of the check itself. Where the difference is small, the whole render's own
 noise is about half of it, and a target-vs-render mean well above it is the print's, not the
 samples'. It is ``null`` for a check of one pass (``spp`` of at most 16), and ``overall`` has its
-summary when every view has one.
+summary when every view has one. With ``check.max_noise`` a view whose noise is larger (or
+unmeasured) is rendered again with the samples that :func:`enough_spp` expects to bring it there,
+until it is, or the view has :data:`vdinv.scenes.MAX_CHECK_SPP` samples, its white reference too,
+so that the view's record is what a check at that many samples gives; each view's ``spp`` says
+how many it was scored with (the top-level ``spp`` is the check's first).
 """
 
 from __future__ import annotations
@@ -62,11 +66,12 @@ from vdinv.errors import InputError
 from vdinv.io import folder_lock, read_json, withdraw, write_json
 from vdinv.predict_stage import check_fits, object_masks
 from vdinv.printers import Printer
-from vdinv.scenes import CheckSpec, DesignSpec, FinetuneSpec, Scene
+from vdinv.scenes import MAX_CHECK_SPP, CheckSpec, DesignSpec, FinetuneSpec, Scene
 from vdinv.shading import SkyShading, lit_faces
 from vdinv.steps import Step
 
 if TYPE_CHECKING:
+    from vdinv.mitsuba_render import Render
     from vdinv.mitsuba_scene import PrintedObject
 
 CHECK_IMAGES = ("render", "analytic", "target_gamut", "delta_e", "delta_e_analytic", "mask")  # view_{i}_<kind>.*
@@ -117,25 +122,49 @@ def read_check(path: Path, *, white_levels: bool = False) -> dict | None:
     return data
 
 
+NOISE_MARGIN = 0.9  # enough_spp aims this far below its target, so that one more render usually suffices
+
+
+def enough_spp(spp: int, noise: float | None, target: float) -> int:
+    """The samples per pixel that should bring a view's ``render_noise`` mean ``noise`` at ``spp``
+    below ``target``, since the noise falls as ``1 / sqrt(spp)``: ``spp (noise / (0.9 target))^2``
+    in whole passes of :data:`vdinv.mitsuba_render.PASS_SPP`, at least 1.5 times ``spp`` (twice
+    where ``noise`` is None: a render of one pass), at most :data:`vdinv.scenes.MAX_CHECK_SPP`."""
+    from vdinv.mitsuba_render import PASS_SPP
+
+    wanted = 2 * spp if noise is None else max(1.5 * spp, spp * (noise / (NOISE_MARGIN * target)) ** 2)
+    return min(MAX_CHECK_SPP, PASS_SPP * math.ceil(wanted / PASS_SPP))
+
+
+def samples_text(result: dict) -> str:
+    """The samples per pixel a ``check.json``'s views were scored with: ``"N spp"``, or
+    ``"N-M spp"`` where ``check.max_noise`` rendered some views with more."""
+    spp = sorted({v.get("spp", result["spp"]) for v in result["views"]})
+    return f"{spp[0]} spp" if len(spp) == 1 else f"{spp[0]}-{spp[-1]} spp"
+
+
+def _noise_mean(view: dict) -> float:
+    """A ``check.json`` view's mean ``render_noise``, 0 where it has none."""
+    return (view.get("render_noise") or {}).get("mean", 0.0)
+
+
 def noise_note(result: dict, remedy: str) -> str | None:
     """A sentence on the views of a ``check.json`` whose ``render_noise`` mean reaches the mean
     threshold, naming ``remedy`` (how to raise the samples), or None when there are none: their
     renders' own noise (about half of it) takes at least half of what a view may score, so that a
     faithful print could fail on noise alone. It suggests the samples per pixel that would bring the
-    worst view's noise to half the threshold, as the noise falls with ``1 / sqrt(spp)`` (rounded up
-    to whole passes of :data:`vdinv.mitsuba_render.PASS_SPP`)."""
-    from vdinv.mitsuba_render import PASS_SPP
-
+    worst view's noise to half the threshold (:func:`enough_spp`)."""
     limit = result["thresholds"]["max_mean_delta_e"]
-    noise = {v["index"]: (v.get("render_noise") or {}).get("mean", 0.0) for v in result["views"]}
-    noisy = [str(i) for i, n in noise.items() if n >= limit]
+    noisy = [v for v in result["views"] if _noise_mean(v) >= limit]
     if not noisy:
         return None
-    which = f"view {noisy[0]}" if len(noisy) == 1 else f"views {', '.join(noisy)}"
-    enough = PASS_SPP * math.ceil(result["spp"] * (max(noise.values()) / (limit / 2.0)) ** 2 / PASS_SPP)
-    return (f"In {which} the render noise reaches the mean threshold ({limit:g}) at {result['spp']} spp: the "
-            "render's own noise, about half of it, takes at least half of what a view may score, so a faithful "
-            f"print could fail on noise alone; raise {remedy} to about {enough} (the noise falls as 1/sqrt(spp)).")
+    which = f"view {noisy[0]['index']}" if len(noisy) == 1 else f"views {', '.join(str(v['index']) for v in noisy)}"
+    worst = max(noisy, key=_noise_mean)
+    spp = worst.get("spp", result["spp"])
+    return (f"In {which} the render noise reaches the mean threshold ({limit:g}) at {spp} spp: the render's own "
+            "noise, about half of it, takes at least half of what a view may score, so a faithful print could fail "
+            f"on noise alone; raise {remedy} to about {enough_spp(spp, _noise_mean(worst), limit / 2.0)} (the "
+            "noise falls as 1/sqrt(spp)).")
 
 
 def check_key(scene: Scene, design: Design, printer: Printer, settings: CheckSpec) -> str:
@@ -152,9 +181,11 @@ def views_key(scene: Scene, targets: list[np.ndarray]) -> str:
     return array_digest(digest([v.camera() for v in scene.views]).encode(), targets)
 
 
-def settings_for(scene: Scene, *, tier: str | None = None, spp: int | None = None) -> CheckSpec:
+def settings_for(scene: Scene, *, tier: str | None = None, spp: int | None = None,
+                 max_noise: float | None = None) -> CheckSpec:
     """The scene's ``[check]`` settings with the command line's overrides (validated again)."""
-    return replace(scene.check, tier=tier or scene.check.tier, spp=scene.check.spp if spp is None else spp)
+    return replace(scene.check, tier=tier or scene.check.tier, spp=scene.check.spp if spp is None else spp,
+                   max_noise=scene.check.max_noise if max_noise is None else max_noise)
 
 
 def printed_canvas(scene: Scene, printer: Printer) -> Canvas:
@@ -216,6 +247,17 @@ def _view_record(i: int, target: np.ndarray, gamut_target: np.ndarray, analytic:
     return record
 
 
+def _render_noise(rendered: Render, white: np.ndarray, background: np.ndarray, mask: np.ndarray,
+                  view: str) -> dict | None:
+    """The statistics over ``mask`` of the CIEDE2000 between the white-normalised renders of the
+    alternate passes of ``rendered`` (:attr:`Render.halves`), None for a render of one pass."""
+    from vdinv.mitsuba_render import normalised
+
+    if rendered.halves is None:
+        return None
+    return statistics(delta_e_2000(*(normalised(h, white, background, view) for h in rendered.halves)), mask)
+
+
 def check(scene: Scene, design: Design, printer: Printer, settings: CheckSpec, out: Path, *,
           progress: bool = True) -> dict:
     """Render, score and write everything listed in the module docstring; returns ``check.json``."""
@@ -247,30 +289,40 @@ def check(scene: Scene, design: Design, printer: Printer, settings: CheckSpec, o
             views = []
             for i, (target, mask) in enumerate(zip(targets, masks)):
                 t0 = time.perf_counter()
-                white = white_level(mitsuba_view(white_scene, i, settings.spp, settings.seed, on_pass=tick), mask,
-                                    f"views[{i}]")
-                rendered = mitsuba_view(mi_scene, i, settings.spp, settings.seed, on_pass=tick)
+                spp = settings.spp
+                white = white_level(mitsuba_view(white_scene, i, spp, settings.seed, on_pass=tick), mask, f"views[{i}]")
+                rendered = mitsuba_view(mi_scene, i, spp, settings.seed, on_pass=tick)
+                noise = _render_noise(rendered, white, background, mask, f"views[{i}]")
+                while settings.max_noise and spp < MAX_CHECK_SPP and (noise is None
+                                                                      or noise["mean"] > settings.max_noise):
+                    spp = enough_spp(spp, None if noise is None else noise["mean"], settings.max_noise)
+                    bar.total += 2 * passes(spp)
+                    bar.refresh()
+                    white = white_level(mitsuba_view(white_scene, i, spp, settings.seed, on_pass=tick), mask,
+                                        f"views[{i}]")  # as a check at this spp renders it
+                    rendered = mitsuba_view(mi_scene, i, spp, settings.seed, on_pass=tick)
+                    noise = _render_noise(rendered, white, background, mask, f"views[{i}]")
                 render = normalised(rendered, white, background, f"views[{i}]")
-                meta = {"scene": scene.name, "view": i, "spp": settings.spp, "variant": mi.variant(),
+                meta = {"scene": scene.name, "view": i, "spp": spp, "variant": mi.variant(),
                         "seed": settings.seed, "tier": settings.tier, "printer": printer.name}
                 gamut_target = gamut_map(target, printer.primaries)
                 write_view(out / "views" / f"view_{i}_render", render, meta)
                 write_view(out / "views" / f"view_{i}_analytic", analytic[i], meta)
                 write_view(out / "views" / f"view_{i}_target_gamut", gamut_target, meta)
                 record = _view_record(i, target, gamut_target, analytic[i], render, mask, settings, out, meta)
-                record["render_noise"] = None if rendered.halves is None else statistics(
-                    delta_e_2000(*(normalised(h, white, background, f"views[{i}]") for h in rendered.halves)), mask)
+                record["render_noise"] = noise
+                record["spp"] = spp
                 record["white_level"] = [float(v) for v in white]
                 record["seconds"] = time.perf_counter() - t0
                 views.append(record)
-        noise = [v["render_noise"] for v in views]
+        noises = [v["render_noise"] for v in views]
         summary = {k: overall([v[k]["mean"] for v in views]) for k in PAIRS}
-        if all(noise):
-            summary["render_noise"] = overall([n["mean"] for n in noise])
+        if all(noises):
+            summary["render_noise"] = overall([n["mean"] for n in noises])
         result = {"views": views, "overall": summary,
                   "pass": all(v["pass"] for v in views), "tier": settings.tier, "spp": settings.spp,
-                  "seed": settings.seed, "printer": printer.name, "variant": mi.variant(),
-                  "thresholds": {"max_mean_delta_e": settings.max_mean_delta_e,
+                  "max_noise": settings.max_noise, "seed": settings.seed, "printer": printer.name,
+                  "variant": mi.variant(), "thresholds": {"max_mean_delta_e": settings.max_mean_delta_e,
                                  "max_p95_delta_e": settings.max_p95_delta_e},
                   "seconds": time.perf_counter() - started, "key": check_key(scene, design, printer, settings),
                   "scene": scene.name, "views_key": views_key(scene, targets)}

@@ -210,25 +210,32 @@ def _design_for(path: str, scene):
     return design
 
 
+def _noise_goal(max_noise: float) -> str:
+    """What the check's summary line says of ``check.max_noise``."""
+    return f", each view rendered with more samples until it is at most {max_noise:g}" if max_noise else ""
+
+
 def _check(args: argparse.Namespace) -> int:
-    from vdinv.check_stage import check, noise_note, settings_for
+    from vdinv.check_stage import check, noise_note, samples_text, settings_for
+    from vdinv.scenes import MAX_CHECK_SPP
 
     scene = _scene(args.scene)
-    spp = None if args.spp is None else int(check_number("--spp", args.spp, 1, 65536, integer=True))
-    settings = settings_for(scene, tier=args.tier, spp=spp)
+    spp = None if args.spp is None else int(check_number("--spp", args.spp, 1, MAX_CHECK_SPP, integer=True))
+    max_noise = None if args.max_noise is None else float(check_number("--max-noise", args.max_noise, 0.0))
+    settings = settings_for(scene, tier=args.tier, spp=spp, max_noise=max_noise)
     out = Path(args.out)
     result = check(scene, _design_for(args.design, scene), _printer_of(args, scene), settings, out)
     print(f"{'view':>4}  {'target-render':>13}  {'p95':>6}  {'target-analytic':>15}  {'analytic-render':>15}  "
-          f"{'noise':>5}  verdict")
+          f"{'noise':>5}  {'spp':>5}  verdict")
     for v in result["views"]:
         noise = "-" if v["render_noise"] is None else f"{v['render_noise']['mean']:.2f}"
         print(f"{v['index']:>4}  {v['target_vs_render']['mean']:13.2f}  {v['target_vs_render']['p95']:6.2f}  "
               f"{v['target_vs_analytic']['mean']:15.2f}  {v['analytic_vs_render']['mean']:15.2f}  {noise:>5}  "
-              f"{'pass' if v['pass'] else 'FAIL'}")
+              f"{v['spp']:>5}  {'pass' if v['pass'] else 'FAIL'}")
     print(f"{'PASS' if result['pass'] else 'FAIL'} (mean CIEDE2000 <= {settings.max_mean_delta_e:g} and p95 <= "
-          f"{settings.max_p95_delta_e:g} per view; {settings.tier} tier, {settings.spp} spp, {result['seconds']:.1f} s; "
-          "noise: CIEDE2000 between the renders of alternate passes); "
-          f"wrote {out / 'check.json'}")
+          f"{settings.max_p95_delta_e:g} per view; {settings.tier} tier, {samples_text(result)}, "
+          f"{result['seconds']:.1f} s; noise: CIEDE2000 "
+          f"between the renders of alternate passes{_noise_goal(settings.max_noise)}); wrote {out / 'check.json'}")
     note = noise_note(result, "--spp")
     if note:
         print(f"note: {note}")
@@ -545,6 +552,10 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("--tier", choices=TIERS, help="material model (default: the scene's, surface); volume renders "
                                                  "subsurface scattering, about 8 to 90 times slower than surface")
     c.add_argument("--spp", type=int, metavar="N", help="samples per pixel (default: the scene's, 64)")
+    c.add_argument("--max-noise", type=float, metavar="X",
+                   help="render each view again with more samples until its noise (the mean CIEDE2000 between "
+                        "the renders of alternate passes) is at most X (default: the scene's check.max_noise; "
+                        "0: off)")
     c.add_argument("--out", required=True, metavar="DIR", help="output folder")
     c.set_defaults(run=_check)
 

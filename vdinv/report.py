@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vdinv.check_stage import PAIRS, noise_note, read_check
+from vdinv.check_stage import PAIRS, noise_note, read_check, samples_text
 from vdinv.documents import Code, Heading, Picture, Pictures, Table, Text, format_number, to_html, to_markdown
 from vdinv.errors import InputError
 from vdinv.io import file_set, read_json, withdraw
@@ -351,7 +351,7 @@ def verdict_text(run: Run) -> Text:
     t = final["thresholds"]
     return Text(f"Fidelity check: {state.upper()} ({source}/check.json): every view needs a target-vs-render mean "
                 f"CIEDE2000 ≤ {t['max_mean_delta_e']:g} and 95th percentile ≤ {t['max_p95_delta_e']:g} over the "
-                f"object's pixels; {final['tier']} tier, {final['spp']} spp.", state)
+                f"object's pixels; {final['tier']} tier, {samples_text(final)}.", state)
 
 
 def stats_table(check: dict) -> Table:

@@ -8,7 +8,7 @@
                 loss, seed, checkpoint_every, printer (gamut mode), jitter, [design.optimizer] ...
     [lighting]  kind = "environment" | "area", radiance, and for "area": azimuth_deg, elevation_deg,
                 distance_mm, size_mm, ambient
-    [check]     tier, spp, seed, max_mean_delta_e, max_p95_delta_e
+    [check]     tier, spp, seed, max_mean_delta_e, max_p95_delta_e, max_noise
     [finetune]  iterations, color_iterations, spp, lr_height_mm, lr_color, loss, height_gradient,
                 laplacian, seed, checkpoint_every, log_every
     [[views]]   azimuth_deg, elevation_deg, projection, resolution, extent_mm | distance_mm + fov_deg,
@@ -48,6 +48,7 @@ SHADINGS = ("none", "sky")  # the analytic model's light: none (each face its al
 LIGHTS = ("environment", "area")
 SCENE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
 SEED_MAX = 2**32 - 1  # Mitsuba's sampler seeds are 32-bit
+MAX_CHECK_SPP = 65536  # the most samples per pixel a check renders a view with
 HEIGHT_GRADIENTS = ("projective", "analytic")
 MAX_RADIANCE = 1e6  # only the light's shape matters (renders are divided by a white reference)
 MIN_RADIANCE = 1e-6  # a dimmer channel renders its white reference black in Mitsuba's float32
@@ -262,22 +263,27 @@ class LightingSpec:
 
 @dataclass(frozen=True, kw_only=True)
 class CheckSpec:
-    """The pre-print fidelity check: the material tier, samples per pixel, the renderer's seed, and
-    the pass thresholds on the target-vs-render CIEDE2000 of every view (mean and 95th percentile
-    over the object's pixels)."""
+    """The pre-print fidelity check: the material tier, samples per pixel, the renderer's seed, the
+    pass thresholds on the target-vs-render CIEDE2000 of every view (mean and 95th percentile over
+    the object's pixels), and ``max_noise``: 0 to render every view with ``spp`` samples, else the
+    largest mean ``render_noise`` (CIEDE2000 between the renders of alternate passes) a view may
+    keep, each view rendered again with more samples until its noise is at most that, up to
+    :data:`MAX_CHECK_SPP`."""
 
     tier: str = "surface"
     spp: int = 64
     seed: int = 0
     max_mean_delta_e: float = 3.0
     max_p95_delta_e: float = 6.0
+    max_noise: float = 0.0
 
     def __post_init__(self) -> None:
         check_choice("check.tier", self.tier, TIERS)
-        check_number("check.spp", self.spp, 1, 65536, integer=True)
+        check_number("check.spp", self.spp, 1, MAX_CHECK_SPP, integer=True)
         check_number("check.seed", self.seed, 0, SEED_MAX, integer=True)
         check_number("check.max_mean_delta_e", self.max_mean_delta_e, 0.0, lo_open=True)
         check_number("check.max_p95_delta_e", self.max_p95_delta_e, 0.0, lo_open=True)
+        check_number("check.max_noise", self.max_noise, 0.0)
 
 
 @dataclass(frozen=True, kw_only=True)
