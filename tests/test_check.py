@@ -242,7 +242,8 @@ def test_the_cli_shows_the_noise_and_says_when_it_could_fail_a_faithful_print(tm
             assert v.split()[5] == f"{mean:.2f}"
         assert ("note: In views 0, 1 the render noise reaches the mean threshold (3) at 32 spp" in out) == noisy
         enough = 16 * math.ceil(32 * (max(means) / (0.9 * 1.5)) ** 2 / 16)  # the worst view's noise below 1.5
-        assert (f"raise --spp to about {enough} (the noise falls" in out) == noisy
+        assert (f"raise --spp to about {enough} (the noise falls as 1/sqrt(spp)), or bound the noise with "
+                "--max-noise." in out) == noisy
         assert all(m >= 3.0 for m in means) if noisy else all(m < 1.0 for m in means)
 
 

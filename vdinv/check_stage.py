@@ -148,9 +148,10 @@ def _noise_mean(view: dict) -> float:
     return (view.get("render_noise") or {}).get("mean", 0.0)
 
 
-def noise_note(result: dict, remedy: str) -> str | None:
+def noise_note(result: dict, remedy: str, bound: str) -> str | None:
     """A sentence on the views of a ``check.json`` whose ``render_noise`` mean reaches the mean
-    threshold, naming ``remedy`` (how to raise the samples), or None when there are none: their
+    threshold, naming ``remedy`` (how to raise the samples) and ``bound`` (how to set
+    ``check.max_noise``), or None when there are none: their
     renders' own noise (about half of it) takes at least half of what a view may score, so that a
     faithful print could fail on noise alone. It suggests the samples per pixel that would bring the
     worst view's noise to half the threshold (:func:`enough_spp`)."""
@@ -164,7 +165,7 @@ def noise_note(result: dict, remedy: str) -> str | None:
     return (f"In {which} the render noise reaches the mean threshold ({limit:g}) at {spp} spp: the render's own "
             "noise, about half of it, takes at least half of what a view may score, so a faithful print could fail "
             f"on noise alone; raise {remedy} to about {enough_spp(spp, _noise_mean(worst), limit / 2.0)} (the "
-            "noise falls as 1/sqrt(spp)).")
+            f"noise falls as 1/sqrt(spp)), or bound the noise with {bound}.")
 
 
 def check_key(scene: Scene, design: Design, printer: Printer, settings: CheckSpec) -> str:

@@ -236,7 +236,7 @@ def _check(args: argparse.Namespace) -> int:
           f"{settings.max_p95_delta_e:g} per view; {settings.tier} tier, {samples_text(result)}, "
           f"{result['seconds']:.1f} s; noise: CIEDE2000 "
           f"between the renders of alternate passes{_noise_goal(settings.max_noise)}); wrote {out / 'check.json'}")
-    note = noise_note(result, "--spp")
+    note = noise_note(result, "--spp", "--max-noise")
     if note:
         print(f"note: {note}")
     return 0 if result["pass"] else 1

@@ -385,7 +385,7 @@ def fidelity_blocks(run: Run, summary: dict) -> list:
                          ("Before fine-tuning (check/check.json)", run.before)):
         if check is not None:
             blocks += [Heading(title, 3), stats_table(check)]
-            note = noise_note(check, "the scene's [check] spp")
+            note = noise_note(check, "the scene's [check] spp", "its [check] max_noise")
             if note:
                 blocks.append(Text(note, "note"))
     return blocks
