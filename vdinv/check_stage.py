@@ -143,9 +143,14 @@ def samples_text(result: dict) -> str:
     return f"{spp[0]} spp" if len(spp) == 1 else f"{spp[0]}-{spp[-1]} spp"
 
 
-def _noise_mean(view: dict) -> float:
-    """A ``check.json`` view's mean ``render_noise``, 0 where it has none."""
-    return (view.get("render_noise") or {}).get("mean", 0.0)
+def noise_mean(view: dict) -> float | None:
+    """A ``check.json`` view's mean ``render_noise``, None where it has none."""
+    return (view.get("render_noise") or {}).get("mean")
+
+
+def _noise_or_zero(view: dict) -> float:
+    """:func:`noise_mean`, 0 where the view has none (for comparisons)."""
+    return noise_mean(view) or 0.0
 
 
 def noise_note(result: dict, remedy: str, bound: str) -> str | None:
@@ -156,15 +161,15 @@ def noise_note(result: dict, remedy: str, bound: str) -> str | None:
     faithful print could fail on noise alone. It suggests the samples per pixel that would bring the
     worst view's noise to half the threshold (:func:`enough_spp`)."""
     limit = result["thresholds"]["max_mean_delta_e"]
-    noisy = [v for v in result["views"] if _noise_mean(v) >= limit]
+    noisy = [v for v in result["views"] if _noise_or_zero(v) >= limit]
     if not noisy:
         return None
     which = f"view {noisy[0]['index']}" if len(noisy) == 1 else f"views {', '.join(str(v['index']) for v in noisy)}"
-    worst = max(noisy, key=_noise_mean)
+    worst = max(noisy, key=_noise_or_zero)
     spp = worst.get("spp", result["spp"])
     return (f"In {which} the render noise reaches the mean threshold ({limit:g}) at {spp} spp: the render's own "
             "noise, about half of it, takes at least half of what a view may score, so a faithful print could fail "
-            f"on noise alone; raise {remedy} to about {enough_spp(spp, _noise_mean(worst), limit / 2.0)} (the "
+            f"on noise alone; raise {remedy} to about {enough_spp(spp, noise_mean(worst), limit / 2.0)} (the "
             f"noise falls as 1/sqrt(spp)), or bound the noise with {bound}.")
 
 
@@ -290,19 +295,22 @@ def check(scene: Scene, design: Design, printer: Printer, settings: CheckSpec, o
             views = []
             for i, (target, mask) in enumerate(zip(targets, masks)):
                 t0 = time.perf_counter()
+                def render_at(spp: int) -> tuple:
+                    """The white level, the render and its noise of view ``i`` at ``spp``, as a check at
+                    that spp renders them."""
+                    white = white_level(mitsuba_view(white_scene, i, spp, settings.seed, on_pass=tick), mask,
+                                        f"views[{i}]")
+                    rendered = mitsuba_view(mi_scene, i, spp, settings.seed, on_pass=tick)
+                    return white, rendered, _render_noise(rendered, white, background, mask, f"views[{i}]")
+
                 spp = settings.spp
-                white = white_level(mitsuba_view(white_scene, i, spp, settings.seed, on_pass=tick), mask, f"views[{i}]")
-                rendered = mitsuba_view(mi_scene, i, spp, settings.seed, on_pass=tick)
-                noise = _render_noise(rendered, white, background, mask, f"views[{i}]")
+                white, rendered, noise = render_at(spp)
                 while settings.max_noise and spp < MAX_CHECK_SPP and (noise is None
                                                                       or noise["mean"] > settings.max_noise):
                     spp = enough_spp(spp, None if noise is None else noise["mean"], settings.max_noise)
                     bar.total += 2 * passes(spp)
                     bar.refresh()
-                    white = white_level(mitsuba_view(white_scene, i, spp, settings.seed, on_pass=tick), mask,
-                                        f"views[{i}]")  # as a check at this spp renders it
-                    rendered = mitsuba_view(mi_scene, i, spp, settings.seed, on_pass=tick)
-                    noise = _render_noise(rendered, white, background, mask, f"views[{i}]")
+                    white, rendered, noise = render_at(spp)
                 render = normalised(rendered, white, background, f"views[{i}]")
                 meta = {"scene": scene.name, "view": i, "spp": spp, "variant": mi.variant(),
                         "seed": settings.seed, "tier": settings.tier, "printer": printer.name}

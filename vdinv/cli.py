@@ -248,13 +248,15 @@ def _finetune(args: argparse.Namespace) -> int:
     import numpy as np
 
     from vdinv.finetune_stage import CHECKPOINT, finetune
+    from vdinv.scenes import MAX_CHECK_SPP
 
     scene = _scene(args.scene)
     if args.iterations is not None:
         iterations = int(check_number("--iterations", args.iterations, 1, 100_000, integer=True))
         scene = replace(scene, finetune=replace(scene.finetune, iterations=iterations,
                                                 color_iterations=min(scene.finetune.color_iterations, iterations)))
-    spp = None if args.check_spp is None else int(check_number("--check-spp", args.check_spp, 1, 65536, integer=True))
+    spp = None if args.check_spp is None else int(check_number("--check-spp", args.check_spp, 1, MAX_CHECK_SPP,
+                                                               integer=True))
     out = Path(args.out)
     design = _design_for(args.design, scene)
     if out.resolve() == _design_path(args.design).resolve().parent:

@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vdinv.check_stage import PAIRS, noise_note, read_check, samples_text
+from vdinv.check_stage import PAIRS, noise_mean, noise_note, read_check, samples_text
 from vdinv.documents import Code, Heading, Picture, Pictures, Table, Text, format_number, to_html, to_markdown
 from vdinv.errors import InputError
 from vdinv.io import file_set, read_json, withdraw
@@ -360,7 +360,7 @@ def stats_table(check: dict) -> Table:
     names = [p.replace("_vs_", " vs ").replace("_", " ") for p in PAIRS]
     header = ("view", *(f"{n} {s}" for n in names for s in ("mean", "p95")), "render noise mean", "verdict")
     rows = tuple((str(v["index"]), *(format_number(v[p][s]) for p in PAIRS for s in ("mean", "p95")),
-                  format_number((v.get("render_noise") or {}).get("mean")), _passed(v["pass"]))
+                  format_number(noise_mean(v)), _passed(v["pass"]))
                  for v in check["views"])
     return Table(header, rows)
 
