@@ -188,32 +188,45 @@ def test_two_views_of_one_camera_are_both_checked(tmp_path, flat):
 
 
 def test_render_noise_compares_alternate_passes_and_falls_with_the_samples(tmp_path):
-    """A random design on the ideal printer's surface tier. A render of three passes (16 + 16 + 8
-    samples) is the sample-weighted mean of its even passes (24) and its odd one (16), to 1e-12,
-    and the two differ; a render of one pass keeps no halves. The check's ``render_noise`` (the
-    CIEDE2000 between the halves, per view, summarised in ``overall``) falls with the samples about
-    as ``1 / sqrt(spp)``: at most 0.4 times as large at 512 spp as at 32 (measured: 0.22 and 0.25), and it is
-    null in a check of one pass."""
+    """A random design on the ideal printer's surface tier. A render of 40 spp is the mean of its
+    even passes (16 + 4 samples) and its odd ones (16 + 4), to 1e-12, and the two differ; a render
+    of one pass (1 spp) keeps no halves. A render of 72 spp that goes on from the one of 40 renders
+    only its four passes after their common pair and equals the render of 72 from scratch to the
+    bit; one of another seed cannot go on from it. The check's ``render_noise`` (the CIEDE2000
+    between the halves, per view, summarised in ``overall``) falls with the samples about as
+    ``1 / sqrt(spp)``: at most 0.4 times as large at 512 spp as at 32 (measured: 0.22 and 0.25),
+    and it is null in a check of one pass."""
     from mitsuba_cases import random_design, scene as case_scene
 
     from vdinv.mitsuba_env import mitsuba
-    from vdinv.mitsuba_render import render_view
+    from vdinv.mitsuba_render import pass_plan, render_view
     from vdinv.mitsuba_scene import object_dict, printed_object
 
     ideal = load_printer("ideal")
     design, lit = random_design(), case_scene("perspective", "orthographic")
     mi_scene = mitsuba().load_dict(object_dict(printed_object(design, ideal, "surface"), lit, ideal, spp=16))
+    assert pass_plan(40) == (16, 16, 4, 4) and pass_plan(16) == (8, 8) and pass_plan(1) == (1,)
+    assert pass_plan(35) == (16, 16, 2, 1) and pass_plan(64) == (16,) * 4
     whole = render_view(mi_scene, 0, 40, 3)
     even, odd = whole.halves
-    np.testing.assert_allclose(whole.rgb, (24 * even.rgb + 16 * odd.rgb) / 40, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(whole.alpha, (24 * even.alpha + 16 * odd.alpha) / 40, rtol=0, atol=1e-12)
-    assert np.abs(even.rgb - odd.rgb).max() > 1e-3 and render_view(mi_scene, 0, 16, 3).halves is None
+    np.testing.assert_allclose(whole.rgb, (even.rgb + odd.rgb) / 2, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(whole.alpha, (even.alpha + odd.alpha) / 2, rtol=0, atol=1e-12)
+    assert np.abs(even.rgb - odd.rgb).max() > 1e-3 and render_view(mi_scene, 0, 1, 3).halves is None
+    rendered = []
+    more = render_view(mi_scene, 0, 72, 3, resume=whole, on_pass=lambda: rendered.append(1))
+    fresh = render_view(mi_scene, 0, 72, 3)
+    assert len(rendered) == 4 and more.pairs.pairs == fresh.pairs.pairs == 2
+    for a, b in ((more, fresh), *zip(more.halves, fresh.halves)):
+        np.testing.assert_array_equal(a.rgb, b.rgb)
+        np.testing.assert_array_equal(a.alpha, b.alpha)
+    with pytest.raises(ValueError, match="seed 3"):
+        render_view(mi_scene, 0, 72, 4, resume=whole)
     noise = {}
-    for spp in (16, 32, 512):
+    for spp in (1, 32, 512):
         result = check(lit, design, ideal, settings_for(lit, tier="surface", spp=spp), tmp_path / str(spp),
                        progress=False)
         noise[spp] = [v["render_noise"] for v in result["views"]]
-        if spp == 16:
+        if spp == 1:
             assert noise[spp] == [None, None] and "render_noise" not in result["overall"]
             continue
         assert all(set(n) == set(STAT_KEYS) and n["mean"] > 0 for n in noise[spp])
@@ -226,7 +239,7 @@ def test_render_noise_compares_alternate_passes_and_falls_with_the_samples(tmp_p
 def test_the_cli_shows_the_noise_and_says_when_it_could_fail_a_faithful_print(tmp_path, capsys):
     """Random bars on the ideal printer's surface tier: at 32 spp the noise column reaches the mean
     threshold of 3 in both views (measured: 4.06 and 5.19) and the note says so, suggesting the spp
-    that would bring the worst below 1.5 (480, aiming at 0.9 of it); at 2048 spp it is far below
+    that would bring the worst below 1.5 (480, in whole pairs of passes, aiming at 0.9 of it); at 2048 spp it is far below
     (measured: 0.52 and 0.63) and there is no note."""
     rng = np.random.default_rng(0)
     design = tmp_path / "bars.npz"
@@ -241,29 +254,31 @@ def test_the_cli_shows_the_noise_and_says_when_it_could_fail_a_faithful_print(tm
         for v, mean in zip(out.splitlines()[1:3], means):
             assert v.split()[5] == f"{mean:.2f}"
         assert ("note: In views 0, 1 the render noise reaches the mean threshold (3) at 32 spp" in out) == noisy
-        enough = 16 * math.ceil(32 * (max(means) / (0.9 * 1.5)) ** 2 / 16)  # the worst view's noise below 1.5
+        enough = 32 * math.ceil(32 * (max(means) / (0.9 * 1.5)) ** 2 / 32)  # the worst view's noise below 1.5
         assert (f"raise --spp to about {enough} (the noise falls as 1/sqrt(spp)), or bound the noise with "
                 "--max-noise." in out) == noisy
         assert all(m >= 3.0 for m in means) if noisy else all(m < 1.0 for m in means)
 
 
-def test_enough_spp_follows_the_noise_in_whole_passes_within_the_limit():
-    """``spp (noise / (0.9 target))^2`` in whole passes of 16, at least 1.5 times ``spp`` (twice for
-    an unmeasured noise), at most MAX_CHECK_SPP."""
+def test_enough_spp_follows_the_noise_in_whole_pairs_of_passes_within_the_limit():
+    """``spp (noise / (0.9 target))^2`` in whole pairs of passes of 16 (multiples of 32), at least
+    1.5 times ``spp`` (twice for an unmeasured noise), at most MAX_CHECK_SPP."""
     from vdinv.check_stage import enough_spp
     from vdinv.scenes import MAX_CHECK_SPP
 
-    assert enough_spp(64, 6.41, 1.5) == 1456  # 64 (6.41 / 1.35)^2 = 1442.9: 91 passes
+    assert enough_spp(64, 6.41, 1.5) == 1472  # 64 (6.41 / 1.35)^2 = 1442.9: 46 pairs
     assert enough_spp(64, 1.6, 1.5) == 96  # 64 (1.6 / 1.35)^2 = 89.9, below 1.5 x 64
-    assert enough_spp(16, None, 1.5) == 32 and enough_spp(20, None, 1.5) == 48  # twice, in whole passes
+    assert enough_spp(1, None, 1.5) == 32 and enough_spp(20, None, 1.5) == 64  # twice, in whole pairs
     assert enough_spp(4096, 50.0, 0.1) == MAX_CHECK_SPP
 
 
 def test_max_noise_renders_each_view_again_until_its_noise_is_below_it(tmp_path, capsys):
-    """Random bars on the ideal printer's surface tier, checked from 16 spp (one pass: no noise
-    measured) with ``max_noise = 1.5``: every view ends with a noise of at most 1.5 at more samples
-    (its ``spp``, whole passes), the summary line names them, and each view's record is what a check
-    at its spp gives. Without ``max_noise`` the same check keeps 16 spp and measures no noise."""
+    """Random bars on the ideal printer's surface tier, checked from 16 spp with ``max_noise =
+    1.5``: every view ends with a noise of at most 1.5 at more samples (its ``spp``, whole pairs of
+    passes), the summary line names them, and each view's record is what a check at its spp gives
+    (the further renders go on from the first ones). Without ``max_noise`` the same check keeps 16
+    spp, whose noise is above 1.5. From 1 spp (one pass: no noise measured) the views end within
+    1.5 too."""
     rng = np.random.default_rng(0)
     design = tmp_path / "bars.npz"
     save(Design(rng.uniform(0, 1, (4, 6)), rng.uniform(0, 1, (4, 6, 3)), 0.5), design)
@@ -274,7 +289,7 @@ def test_max_noise_renders_each_view_again_until_its_noise_is_below_it(tmp_path,
     result = json.loads((tmp_path / "noise" / "check.json").read_text())
     assert result["spp"] == 16 and result["max_noise"] == 1.5
     for v in result["views"]:
-        assert v["spp"] > 16 and v["spp"] % 16 == 0 and v["render_noise"]["mean"] <= 1.5, v
+        assert v["spp"] > 16 and v["spp"] % 32 == 0 and v["render_noise"]["mean"] <= 1.5, v
     spp = sorted(v["spp"] for v in result["views"])
     assert (f"{spp[0]}-{spp[-1]} spp" if spp[0] != spp[-1] else f"{spp[0]} spp") in out
     assert "until it is at most 1.5" in out
@@ -285,4 +300,8 @@ def test_max_noise_renders_each_view_again_until_its_noise_is_below_it(tmp_path,
             {k: v[k] for k in (*PAIRS, "render_noise", "white_level", "spp")}
     assert main([*base, "--out", str(tmp_path / "plain")]) == 1
     plain = json.loads((tmp_path / "plain" / "check.json").read_text())
-    assert plain["max_noise"] == 0.0 and all(v["spp"] == 16 and v["render_noise"] is None for v in plain["views"])
+    assert plain["max_noise"] == 0.0 and all(v["spp"] == 16 and v["render_noise"]["mean"] > 1.5
+                                             for v in plain["views"])
+    assert main([*base, "--spp", "1", "--max-noise", "1.5", "--out", str(tmp_path / "one")]) == 1
+    one = json.loads((tmp_path / "one" / "check.json").read_text())
+    assert all(v["spp"] % 32 == 0 and v["render_noise"]["mean"] <= 1.5 for v in one["views"])

@@ -33,15 +33,16 @@ equal for two checks that compare view by view whatever designs, printers and ti
 A view passes when its target-vs-render mean and 95th percentile are within the thresholds.
 
 ``render_noise`` is the CIEDE2000 between the renders of the view's even and odd passes
-(:class:`vdinv.mitsuba_render.Render`), each of about half the samples, over the object's pixels:
+(:class:`vdinv.mitsuba_render.Render`), each of half the samples, over the object's pixels:
 the Monte Carlo noise of the check itself. Where the difference is small, the whole render's own
 noise is about half of it, and a target-vs-render mean well above it is the print's, not the
-samples'. It is ``null`` for a check of one pass (``spp`` of at most 16), and ``overall`` has its
-summary when every view has one. With ``check.max_noise`` a view whose noise is larger (or
-unmeasured) is rendered again with the samples that :func:`enough_spp` expects to bring it there,
-until it is, or the view has :data:`vdinv.scenes.MAX_CHECK_SPP` samples, its white reference too,
-so that the view's record is what a check at that many samples gives; each view's ``spp`` says
-how many it was scored with (the top-level ``spp`` is the check's first).
+samples'. It is ``null`` for a check of one pass (``spp = 1``), and ``overall`` has its summary
+when every view has one. With ``check.max_noise`` a view whose noise is larger (or unmeasured) is
+rendered again with the samples that :func:`enough_spp` expects to bring it there, until it is, or
+the view has :data:`vdinv.scenes.MAX_CHECK_SPP` samples, its white reference too. Each further
+render goes on from the whole pairs of passes of the one before, and equals a render of that many
+samples from scratch, so the view's record is what a check at that many samples gives; each
+view's ``spp`` says how many it was scored with (the top-level ``spp`` is the check's first).
 """
 
 from __future__ import annotations
@@ -128,12 +129,13 @@ NOISE_MARGIN = 0.9  # enough_spp aims this far below its target, so that one mor
 def enough_spp(spp: int, noise: float | None, target: float) -> int:
     """The samples per pixel that should bring a view's ``render_noise`` mean ``noise`` at ``spp``
     below ``target``, since the noise falls as ``1 / sqrt(spp)``: ``spp (noise / (0.9 target))^2``
-    in whole passes of :data:`vdinv.mitsuba_render.PASS_SPP`, at least 1.5 times ``spp`` (twice
+    in whole pairs of passes of :data:`vdinv.mitsuba_render.PASS_SPP` (multiples of 32, so that the
+    render goes on from the whole pairs of the one at ``spp``), at least 1.5 times ``spp`` (twice
     where ``noise`` is None: a render of one pass), at most :data:`vdinv.scenes.MAX_CHECK_SPP`."""
     from vdinv.mitsuba_render import PASS_SPP
 
     wanted = 2 * spp if noise is None else max(1.5 * spp, spp * (noise / (NOISE_MARGIN * target)) ** 2)
-    return min(MAX_CHECK_SPP, PASS_SPP * math.ceil(wanted / PASS_SPP))
+    return min(MAX_CHECK_SPP, 2 * PASS_SPP * math.ceil(wanted / (2 * PASS_SPP)))
 
 
 def samples_text(result: dict) -> str:
@@ -295,22 +297,24 @@ def check(scene: Scene, design: Design, printer: Printer, settings: CheckSpec, o
             views = []
             for i, (target, mask) in enumerate(zip(targets, masks)):
                 t0 = time.perf_counter()
-                def render_at(spp: int) -> tuple:
-                    """The white level, the render and its noise of view ``i`` at ``spp``, as a check at
-                    that spp renders them."""
-                    white = white_level(mitsuba_view(white_scene, i, spp, settings.seed, on_pass=tick), mask,
-                                        f"views[{i}]")
-                    rendered = mitsuba_view(mi_scene, i, spp, settings.seed, on_pass=tick)
-                    return white, rendered, _render_noise(rendered, white, background, mask, f"views[{i}]")
+                def render_at(spp: int, earlier: tuple = (None, None)) -> tuple:
+                    """The white reference's render, its level, the render and its noise of view ``i``
+                    at ``spp``, as a check at that spp renders them, going on from the ``earlier``
+                    renders of the white reference and of the view with fewer samples."""
+                    white_render = mitsuba_view(white_scene, i, spp, settings.seed, on_pass=tick, resume=earlier[0])
+                    white = white_level(white_render, mask, f"views[{i}]")
+                    rendered = mitsuba_view(mi_scene, i, spp, settings.seed, on_pass=tick, resume=earlier[1])
+                    return white_render, white, rendered, _render_noise(rendered, white, background, mask,
+                                                                        f"views[{i}]")
 
                 spp = settings.spp
-                white, rendered, noise = render_at(spp)
+                white_render, white, rendered, noise = render_at(spp)
                 while settings.max_noise and spp < MAX_CHECK_SPP and (noise is None
                                                                       or noise["mean"] > settings.max_noise):
                     spp = enough_spp(spp, None if noise is None else noise["mean"], settings.max_noise)
-                    bar.total += 2 * passes(spp)
+                    bar.total += passes(spp, white_render) + passes(spp, rendered)
                     bar.refresh()
-                    white, rendered, noise = render_at(spp)
+                    white_render, white, rendered, noise = render_at(spp, (white_render, rendered))
                 render = normalised(rendered, white, background, f"views[{i}]")
                 meta = {"scene": scene.name, "view": i, "spp": spp, "variant": mi.variant(),
                         "seed": settings.seed, "tier": settings.tier, "printer": printer.name}
