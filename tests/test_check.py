@@ -260,6 +260,32 @@ def test_the_cli_shows_the_noise_and_says_when_it_could_fail_a_faithful_print(tm
         assert all(m >= 3.0 for m in means) if noisy else all(m < 1.0 for m in means)
 
 
+def test_the_noise_note_names_the_views_whose_verdict_the_noise_could_decide():
+    """At a mean threshold of 3 and 64 spp: a view whose noise reaches 3, and a failing view whose
+    mean exceeds 3 by at most half its noise, get the note; a view that fails by more, and one that
+    passes, do not. The suggested spp is the most that one of them needs: noise 3.5 to 1.5 (448)
+    or noise 1.2 to twice the excess of 0.4 (192), in whole pairs of passes."""
+    from vdinv.check_stage import noise_note
+
+    def view(index, mean, noise):
+        return {"index": index, "target_vs_render": {"mean": mean}, "render_noise": {"mean": noise}}
+
+    def result(*views):
+        return {"thresholds": {"max_mean_delta_e": 3.0}, "spp": 64, "views": list(views)}
+
+    close, far, passing, noisy = view(0, 3.4, 1.2), view(1, 3.4, 0.6), view(2, 2.0, 1.0), view(3, 10.0, 3.5)
+    assert noise_note(result(far, passing), "--spp", "--max-noise") is None
+    both = noise_note(result(close, far, passing, noisy), "--spp", "--max-noise")
+    assert both == ("In view 3 the render noise reaches the mean threshold (3) at 64 spp: the render's own noise, "
+                    "about half of it, takes at least half of what a view may score, so a faithful print could fail "
+                    "on noise alone; in view 0 the mean exceeds the threshold (3) by at most half the render noise, "
+                    "about the render's own noise, so the print may be faithful; raise --spp to about 448 (the "
+                    "noise falls as 1/sqrt(spp)), or bound the noise with --max-noise.")
+    assert noise_note(result(close, far), "--spp", "--max-noise").startswith(
+        "In view 0 the mean exceeds the threshold (3) by at most half the render noise")
+    assert "raise --spp to about 192 " in noise_note(result(close, far), "--spp", "--max-noise")
+
+
 def test_enough_spp_follows_the_noise_in_whole_pairs_of_passes_within_the_limit():
     """``spp (noise / (0.9 target))^2`` in whole pairs of passes of 16 (multiples of 32), at least
     1.5 times ``spp`` (twice for an unmeasured noise), at most MAX_CHECK_SPP."""

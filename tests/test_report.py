@@ -197,7 +197,7 @@ def test_the_check_tables_show_the_render_noise_and_say_where_it_could_fail_a_fa
     assert "| 1.00 | pass |" not in after and "| – | pass |" in after  # the after check has no noise record
     assert "| 1.00 |" in before and "| 4.00 |" in before
     assert "In view 1 the render noise reaches the mean threshold (3) at 64 spp" in before
-    assert "raise the scene's \\[check\\] spp to about 576 (the noise" in before  # 64 (4 / 1.35)^2 = 562: 36 passes
+    assert "raise the scene's \\[check\\] spp to about 576 (the noise" in before  # 64 (4 / 1.35)^2 = 562: 18 pairs of passes
     assert "or bound the noise with its \\[check\\] max_noise." in before
     assert "render noise reaches" not in after
 

@@ -155,24 +155,40 @@ def _noise_or_zero(view: dict) -> float:
     return noise_mean(view) or 0.0
 
 
+def _views_text(views: list[dict]) -> str:
+    """``"view 2"`` or ``"views 0, 1"``: the indices of ``check.json`` views."""
+    return f"view {views[0]['index']}" if len(views) == 1 else f"views {', '.join(str(v['index']) for v in views)}"
+
+
 def noise_note(result: dict, remedy: str, bound: str) -> str | None:
-    """A sentence on the views of a ``check.json`` whose ``render_noise`` mean reaches the mean
-    threshold, naming ``remedy`` (how to raise the samples) and ``bound`` (how to set
-    ``check.max_noise``), or None when there are none: their
-    renders' own noise (about half of it) takes at least half of what a view may score, so that a
-    faithful print could fail on noise alone. It suggests the samples per pixel that would bring the
-    worst view's noise to half the threshold (:func:`enough_spp`)."""
+    """A sentence on the views of a ``check.json`` whose verdict the render noise could decide,
+    naming ``remedy`` (how to raise the samples) and ``bound`` (how to set ``check.max_noise``), or
+    None when there are none. The render's own noise is about half its ``render_noise`` mean, and
+    raises its target-vs-render mean by up to that much where the print is faithful. So a view
+    whose noise reaches the mean threshold could fail on noise alone, as could a view that fails
+    the mean threshold by at most half its noise. The note suggests the samples per pixel
+    (:func:`enough_spp`) that would bring the noise of the first kind of view to half the
+    threshold and that of the second kind to twice its excess over the threshold, the most that
+    one of its views needs."""
     limit = result["thresholds"]["max_mean_delta_e"]
-    noisy = [v for v in result["views"] if _noise_or_zero(v) >= limit]
-    if not noisy:
+    reach = [v for v in result["views"] if _noise_or_zero(v) >= limit]
+    close = [v for v in result["views"]
+             if v not in reach and limit < v["target_vs_render"]["mean"] <= limit + _noise_or_zero(v) / 2.0]
+    if not (reach or close):
         return None
-    which = f"view {noisy[0]['index']}" if len(noisy) == 1 else f"views {', '.join(str(v['index']) for v in noisy)}"
-    worst = max(noisy, key=_noise_or_zero)
-    spp = worst.get("spp", result["spp"])
-    return (f"In {which} the render noise reaches the mean threshold ({limit:g}) at {spp} spp: the render's own "
-            "noise, about half of it, takes at least half of what a view may score, so a faithful print could fail "
-            f"on noise alone; raise {remedy} to about {enough_spp(spp, noise_mean(worst), limit / 2.0)} (the "
-            f"noise falls as 1/sqrt(spp)), or bound the noise with {bound}.")
+    goals = [(v, limit / 2.0) for v in reach] + [(v, 2.0 * (v["target_vs_render"]["mean"] - limit)) for v in close]
+    needed = max(enough_spp(v.get("spp", result["spp"]), noise_mean(v), goal) for v, goal in goals)
+    parts = []
+    if reach:
+        spp = max(reach, key=_noise_or_zero).get("spp", result["spp"])
+        parts.append(f"In {_views_text(reach)} the render noise reaches the mean threshold ({limit:g}) at {spp} spp: "
+                     "the render's own noise, about half of it, takes at least half of what a view may score, so a "
+                     "faithful print could fail on noise alone")
+    if close:
+        parts.append(f"{'in' if reach else 'In'} {_views_text(close)} the mean exceeds the threshold ({limit:g}) by at "
+                     "most half the render noise, about the render's own noise, so the print may be faithful")
+    return (f"{'; '.join(parts)}; raise {remedy} to about {needed} (the noise falls as 1/sqrt(spp)), or bound the "
+            f"noise with {bound}.")
 
 
 def check_key(scene: Scene, design: Design, printer: Printer, settings: CheckSpec) -> str:
