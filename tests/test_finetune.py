@@ -24,8 +24,8 @@ from vdinv.render_mesh import BASE, render_mesh, visible_patches
 from vdinv.scenes import FinetuneSpec, GridSpec, RenderSpec, Scene, ViewSpec
 from vdinv.targets import TargetSpec
 
-COLOR_RTOL = 0.02  # colour gradients: prb re-traces the same paths, so the estimate is exact per sample set
-COLOR_ATOL = 2e-5  # ... up to Russian roulette, which depends on the albedo (gradients here are 1e-3 to 1e-2)
+COLOR_RTOL = 0.02  # colour gradients against central differences of the same seed, at 256 spp
+COLOR_ATOL = 2e-5  # ... (gradients here are 1e-3 to 1e-2)
 HEIGHT_RTOL = 0.15  # one isolated bar: direct_projective at 64 spp against central differences at 4096 spp
 EDGE_RTOL = 0.25  # the analytic Jacobian of a two-colour bar: it sees visibility, not the shading it changes (16% here)
 
@@ -82,7 +82,9 @@ def _tiny(grid, printer="ideal", target=(0.1, 0.1, 0.1), background=(0.0, 0.0, 0
 @pytest.mark.parametrize("printer, bleed", [("ideal", "exact"), ("polyjet-j850", "exact"), ("polyjet-j850", "grid")])
 def test_colour_gradient_matches_finite_differences(mi, printer, bleed, monkeypatch):
     """The PolyJet's 0.3 mm bleed mixes the 1 mm faces, through the exact matrix or the voxel grid
-    (vdinv.bleed), which a print of more triangles than the matrix may hold gets."""
+    (vdinv.bleed), which a print of more triangles than the matrix may hold gets. At 256 spp: on
+    the glossy resin the gradient's estimate and the central differences of the same seed differ by
+    up to 2.7% at 64 spp (measured, session 28), 1.5% at 256."""
     import vdinv.bleed
 
     if bleed == "grid":
@@ -90,7 +92,7 @@ def test_colour_gradient_matches_finite_differences(mi, printer, bleed, monkeypa
     sc, printer = _tiny(3, printer)
     rng = np.random.default_rng(0)
     h, c = rng.uniform(0.5, 2.0, (3, 3)), rng.uniform(0.2, 0.9, (3, 3, 5, 3))
-    diff = DifferentiableScene(sc, printer, spp=64, white=[np.ones(3)])
+    diff = DifferentiableScene(sc, printer, spp=256, white=[np.ones(3)])
     grad = diff.step(h, c, 7, with_heights=False).grad_faces
     for k in [(1, 1, 0, 1), (0, 2, 1, 0), (2, 2, 3, 2)]:
         e = np.zeros_like(c)
@@ -172,7 +174,7 @@ projection = "perspective"
 distance_mm = 30.0
 fov_deg = 6.0
 resolution = [24, 24]
-target = {{ color = [0.25, 0.45, 0.35] }}
+target = {{ color = [0.12, 0.25, 0.18] }}
 """
 
 
@@ -180,7 +182,7 @@ def _gloss(tmp_path, iterations=30):
     path = tmp_path / "gloss.toml"
     path.write_text(GLOSS_SCENE.format(iterations=iterations))
     design = tmp_path / "flat.npz"
-    save(Design(np.full((4, 4), 0.5), np.broadcast_to((0.25, 0.45, 0.35), (4, 4, 3)).copy(), 1.0), design)
+    save(Design(np.full((4, 4), 0.5), np.broadcast_to((0.12, 0.25, 0.18), (4, 4, 3)).copy(), 1.0), design)
     return path, design
 
 

@@ -15,13 +15,16 @@ PITCH = 0.5
 
 def test_the_lobes_of_a_glossy_resin_and_of_a_plain_diffuser():
     """PolyJet's resin (GGX alpha 0.08, ior 1.5): head-on the specular lobe reflects Fresnel's
-    ((n - 1) / (n + 1))^2 = 0.04 within 3%, more towards grazing, and the diffuse lobe stays near
-    1; ior 1 is Mitsuba's plain diffuse: exactly 1 and 0."""
+    ((n - 1) / (n + 1))^2 = 0.04 within 3%, more towards grazing, and the two lobes of a white body
+    return all the light, ``D + S`` within 0.01 of 1 up to 60 degrees (measured: 1.000 and 0.996;
+    the body scale makes it so), and at least 0.93 at 80 (0.952: the rough interface's own loss at
+    grazing), never above 1. ior 1 is Mitsuba's plain diffuse: exactly 1 and 0."""
     resin = lobes(0.08, 1.5)
-    diffuse, specular = resin.at(np.array([1.0, 0.5, 0.17]))
+    diffuse, specular = resin.at(np.cos(np.radians([0.0, 60.0, 80.0])))
     assert specular[0] == pytest.approx(0.04, rel=0.03)
     assert specular[0] < specular[1] < specular[2] < 0.5
-    assert np.all(np.abs(diffuse - 1.0) < 0.1)
+    np.testing.assert_allclose((diffuse + specular)[:2], 1.0, atol=0.01)
+    assert 0.93 <= diffuse[2] + specular[2] and np.all(resin.diffuse + resin.specular <= 1.0 + 1e-3)
     plain = lobes(0.3, 1.0)
     np.testing.assert_array_equal(plain.diffuse, 1.0)
     np.testing.assert_array_equal(plain.specular, 0.0)
@@ -100,4 +103,6 @@ def test_the_plate_side_under_a_border_bar_of_no_height_is_glossy_too():
         raised = heights.copy()
         raised[:, 0] = 1e-4
         np.testing.assert_allclose(flat, glossy_faces(raised, PITCH, b, view, resin)[:, 0, 1], atol=1e-4)
-        assert np.all(flat > 0.3 + 0.03)  # the specular lobe's sky on top of the diffuse albedo
+        diffuse, specular = lobes(0.08, 1.5).at(np.array(np.cos(np.radians(30.0))))  # the wall's angle, orthographic
+        assert np.all(np.abs(flat - (0.3 * diffuse + specular)) < 0.01)  # the lobes at about its angle, under the sky
+        assert np.all(flat > 0.3 + 0.02)  # the specular lobe's sky shows: not the matte 0.3

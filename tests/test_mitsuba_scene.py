@@ -66,12 +66,44 @@ def test_area_lighting(mi):
 
 def test_material_tiers_take_the_profile():
     printer = load_printer("polyjet-j850")
-    s = surface_bsdf("surface", printer.surface.roughness, printer.surface.ior)
-    assert s["type"] == "principled" and s["eta"] == 1.5 and s["roughness"] == pytest.approx(np.sqrt(0.08))
+    s = surface_bsdf("surface", printer.surface.roughness, printer.surface.ior, body_scale=1.078)
+    assert s["type"] == "roughplastic" and s["int_ior"] == 1.5 and s["alpha"] == 0.08 and not s["nonlinear"]
+    assert s["diffuse_reflectance"] == {"type": "face_color", "scale": 1.078}
     assert surface_bsdf("surface", 0.1, 1.0)["type"] == "diffuse"  # no interface without an index step
     assert surface_bsdf("volume", 0.08, 1.5)["type"] == "roughdielectric"
     assert surface_bsdf("volume", 0.0, 1.5)["type"] == "dielectric"
     assert integrator("volume")["max_depth"] == -1
+
+
+def test_a_white_print_returns_the_light_of_the_sky_in_the_surface_tier(mi):
+    """A white furnace: every face of ridges 2 mm tall, every third bar, in colour 1 on PolyJet's
+    surface tier under the uniform sky renders at the white reference's level, inter-reflections
+    between the ridges included: the object's mean within 0.97 and 1.01 (measured: 0.997 and 0.990
+    in the two views, 256 spp) and no pixel above 1.25 (1.05 and 1.08). Mitsuba's principled BSDF,
+    the surface tier's until session 28, adds its specular lobe to a full diffuse one: the same
+    print renders above 1.05 there (measured: 1.10 and 1.11, pixels up to 2.2)."""
+    from dataclasses import replace
+
+    from vdinv.designs import Design
+    from vdinv.materials import FACE_COLOR
+    from vdinv.mitsuba_render import render_view
+    from vdinv.mitsuba_scene import mesh_shape, object_dict, printed_object
+
+    printer = load_printer("polyjet-j850")
+    heights = np.zeros((6, 8))
+    heights[:, ::3] = 2.0
+    obj = printed_object(Design(heights, np.ones((6, 8, 3)), 0.5), printer, "surface")
+    obj = replace(obj, colors=np.ones_like(obj.colors))  # the plate's too
+    resin = object_dict(obj, scene("orthographic", "perspective"), printer, spp=16)
+    principled = {**resin, "design": mesh_shape(obj, {"type": "principled", "base_color": FACE_COLOR, "eta": 1.5,
+                                                      "roughness": np.sqrt(0.08), "metallic": 0.0})}
+    for d, check in ((resin, lambda mean: 0.97 <= mean <= 1.01), (principled, lambda mean: mean > 1.05)):
+        mi_scene = mi.load_dict(d)
+        for i in range(2):
+            rendered = render_view(mi_scene, i, 256, 1)
+            covered = rendered.rgb[rendered.alpha > 0.999]
+            assert check(covered.mean()), (d is resin, i, covered.mean())
+            assert d is principled or covered.max() <= 1.25, (i, covered.max())
 
 
 def test_face_means_average_each_faces_printed_triangles():

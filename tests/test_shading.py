@@ -158,10 +158,12 @@ def test_the_lit_analytic_images_agree_with_mitsubas_path_tracer(tmp_path, bleed
     resin with that bleed (GGX alpha 0.08, ior 1.5, as PolyJet's). The check's analytic images,
     lit by the sky in the colours of the printed triangles averaged per face, and with the resin's
     gloss, score a mean CIEDE2000 of at most 3 per view against the render (measured: 1.9-2.5
-    without bleed, 2.3-2.5 with it, 2.6-2.9 glossy; with the light's own bleed over the faces'
-    centres instead, 4.0-5.4), less than half of what the same images unlit score (measured:
-    5.2-7.1, 12.5-14.2 and 12.5-13.2), and glossy at most 0.8 times the same light without the
-    gloss (3.7-4.5)."""
+    without bleed, 2.3-2.5 with it, 2.2-2.5 glossy; with the light's own bleed over the faces'
+    centres instead, 4.0-5.4, measured before session 28), less than half of what the same images
+    unlit score (measured: 5.1-7.1, 12.5-14.1 and 12.8-13.6), and glossy at most 0.9 times the same
+    light without the gloss (2.9-3.4; the resin's energy-conserving gloss since session 28 darkens
+    the diffuse light about as much as its specular light adds, so the matte model is nearer than
+    it was with principled's, 3.7-4.5)."""
     rng = np.random.default_rng(3)
     heights = _ridges()
     faces = rng.uniform(0.05, 1.0, heights.shape + (5, 3))
@@ -190,7 +192,7 @@ def test_the_lit_analytic_images_agree_with_mitsubas_path_tracer(tmp_path, bleed
         assert lit <= 3.0, (i, lit)
         assert lit < 0.5 * delta_e_2000(unlit[i], render)[mask].mean(), i
         if gloss:
-            assert lit <= 0.8 * delta_e_2000(matte[i], render)[mask].mean(), i
+            assert lit <= 0.9 * delta_e_2000(matte[i], render)[mask].mean(), i
 
 
 def test_a_lit_design_takes_the_bleed_of_the_printer_it_is_for():

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vdinv.bleed import bleed_among
+from vdinv.gloss import body_scale
 from vdinv.heightfield import face_colors
 from vdinv.losses import weighted_loss
 from vdinv.materials import DIFFERENTIABLE_TIER, SURFACE_DEPTH, surface_bsdf
@@ -68,7 +69,9 @@ class DifferentiableScene:
         ny, nx = scene.grid.ny, scene.grid.nx
         self.mesh: RenderMesh = render_mesh(ny, nx, scene.grid.pitch_mm, printer.base_thickness_mm)
         props = mi.Properties()
-        props["bsdf"] = mi.load_dict(surface_bsdf(DIFFERENTIABLE_TIER, printer.surface.roughness, printer.surface.ior))
+        surface = printer.surface
+        props["bsdf"] = mi.load_dict(surface_bsdf(DIFFERENTIABLE_TIER, surface.roughness, surface.ior,
+                                                  body_scale=body_scale(surface.roughness, surface.ior)))
         shape = mi.Mesh("design", len(self.mesh.positions), len(self.mesh.faces), props=props)
         shape.add_attribute("face_color", 3, np.full(3 * len(self.mesh.faces), 0.5, dtype=np.float32))
         params = mi.traverse(shape)
@@ -119,9 +122,7 @@ class DifferentiableScene:
         source_rows = np.where(self.mesh.source == BASE, len(table) - 1, self.mesh.source)
         bleed = self._bleed(heights)
         attribute = bleed @ table[source_rows]
-        h = mi.Float(heights.astype(np.float32).ravel())
-        if with_heights:
-            dr.enable_grad(h)
+        h = mi.Float(heights.astype(np.float32).ravel())  # no gradient through prb's shading: see below
         color_attr = mi.Float(attribute.astype(np.float32).ravel())
         dr.enable_grad(color_attr)
         self.params[FACE_COLOR_KEY] = color_attr
@@ -144,8 +145,9 @@ class DifferentiableScene:
         grad_table = np.zeros_like(table)
         np.add.at(grad_table, source_rows, bleed.T @ grad_attr)
         grad_h = np.zeros(heights.size)
-        if with_heights and self.perspective:
+        if with_heights and self.perspective:  # only the projective passes give the heights a gradient
             dr.disable_grad(color_attr)
+            dr.enable_grad(h)
             for i in self.perspective:  # each backward pass consumes the graph from h to the positions
                 self.params[POSITIONS_KEY] = self._positions(h)
                 self.params.update()

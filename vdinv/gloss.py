@@ -1,13 +1,15 @@
 """The surface tier's gloss in the lit analytic model: what a lit face shows from one view (in
 design and predict, :class:`vdinv.design3d.HeightfieldProblem`, and in the check's analytic images).
 
-The surface tier's ``principled`` BSDF (:func:`vdinv.materials.surface_bsdf`) reflects light in
+The surface tier's ``roughplastic`` BSDF (:func:`vdinv.materials.surface_bsdf`) reflects light in
 two lobes: a diffuse one, scaled by the face's albedo, and a white specular one (GGX, Fresnel of
 the profile's ior). Under the check's uniform sky, relative to a white diffuser under the same
 light, an open flat face of albedo ``rho`` seen at ``theta`` from its normal renders as
 ``D(theta) rho + S(theta)``: :func:`lobes` tabulates ``D`` and ``S`` over ``cos(theta)`` by
-sampling Mitsuba's own BSDF (on PolyJet, ``S`` is 0.040 head-on, 0.087 at 60 degrees and 0.29 at
-80; ``D`` is 0.99 head-on, 0.92 at 80 degrees and 0.78 at grazing).
+sampling Mitsuba's own BSDF, its albedo scaled by :func:`body_scale` (on PolyJet, ``S`` is 0.040
+head-on, 0.088 at 60 degrees and 0.28 at 80; ``D`` is 0.96 head-on, 0.91 at 60 and 0.67 at 80, so
+that ``D + S`` is 1.000, 0.996 and 0.952: a white body returns the light, less the rough
+interface's own loss towards grazing).
 
 In a heightfield the lobes see other light. :func:`glossy_faces` shows each exposed face of
 radiosity ``B`` (:func:`vdinv.shading.radiosity`) from a view as ``D B + S M``, where ``M`` is the
@@ -54,19 +56,16 @@ class Lobes:
 
 
 @lru_cache(maxsize=8)
-def lobes(roughness_alpha: float, ior: float) -> Lobes:
-    """:class:`Lobes` of the surface tier's BSDF for a profile's GGX ``roughness_alpha`` and
-    ``ior``: the mean sample weight of Mitsuba's ``principled`` with base colour 1 and 0 (the same
-    stratified samples at every node; ``ior = 1`` is plain diffuse, ``D = 1`` and ``S = 0``)."""
-    cosines = np.linspace(0.0, 1.0, COSINES)
-    if ior == 1.0:
-        return Lobes(cosines, np.ones(COSINES), np.zeros(COSINES))
+def _sampled(roughness_alpha: float, ior: float) -> tuple[np.ndarray, np.ndarray]:
+    """The mean sample weights (:data:`COSINES`,) of the surface tier's ``roughplastic`` with
+    albedo 0 and 1 (unscaled), at the nodes of :class:`Lobes` (the same stratified samples at
+    every node)."""
     import drjit as dr
 
     from vdinv.mitsuba_env import mitsuba
 
     mi = mitsuba()
-    nodes = np.maximum(cosines, 1e-4)  # grazing (the first node): just above the surface
+    nodes = np.maximum(np.linspace(0.0, 1.0, COSINES), 1e-4)  # grazing (the first node): just above the surface
     cos_v = np.repeat(nodes, LOBE_SAMPLES)
     u = qmc.Sobol(3, scramble=True, seed=SOBOL_SEED).random(LOBE_SAMPLES)
     u = np.tile(u, (COSINES, 1))
@@ -74,11 +73,35 @@ def lobes(roughness_alpha: float, ior: float) -> Lobes:
     si.wi = mi.Vector3f(np.sqrt(1.0 - cos_v ** 2), np.zeros_like(cos_v), cos_v)  # towards the viewer, local frame
     albedo = []
     for base in (0.0, 1.0):
-        bsdf = mi.load_dict({**surface_bsdf("surface", roughness_alpha, ior),
-                             "base_color": {"type": "rgb", "value": [base] * 3}})
+        bsdf = mi.load_dict(surface_bsdf("surface", roughness_alpha, ior, color={"type": "rgb", "value": [base] * 3}))
         _, weight = bsdf.sample(mi.BSDFContext(), si, mi.Float(u[:, 0]), mi.Point2f(u[:, 1], u[:, 2]))
         albedo.append(np.asarray(weight.x).reshape(COSINES, LOBE_SAMPLES).mean(axis=1))
-    return Lobes(cosines, albedo[1] - albedo[0], albedo[0])
+    return albedo[0], albedo[1]
+
+
+def body_scale(roughness_alpha: float, ior: float) -> float:
+    """The factor on the face colours that makes the surface tier's body return all the light its
+    interface lets in when its colour is 1: ``(1 - S) / D`` head-on, from Mitsuba's own
+    ``roughplastic`` (1 for ``ior = 1``). Its linear mode renormalises the diffuse light for the
+    interface's internal reflection so that a white body shows 0.928 of that light (PolyJet), at
+    every angle up to 60 degrees; the scale, 1.078 there, brings it to all of it."""
+    if ior == 1.0:
+        return 1.0
+    dark, white = _sampled(roughness_alpha, ior)
+    return float((1.0 - dark[-1]) / (white[-1] - dark[-1]))
+
+
+@lru_cache(maxsize=8)
+def lobes(roughness_alpha: float, ior: float) -> Lobes:
+    """:class:`Lobes` of the surface tier's BSDF for a profile's GGX ``roughness_alpha`` and
+    ``ior``: the mean sample weight of Mitsuba's ``roughplastic`` with albedo 0 (``S``) and the
+    difference to albedo 1, times :func:`body_scale` (``D``); ``ior = 1`` is plain diffuse, ``D =
+    1`` and ``S = 0``."""
+    cosines = np.linspace(0.0, 1.0, COSINES)
+    if ior == 1.0:
+        return Lobes(cosines, np.ones(COSINES), np.zeros(COSINES))
+    dark, white = _sampled(roughness_alpha, ior)
+    return Lobes(cosines, (white - dark) * body_scale(roughness_alpha, ior), dark)
 
 
 @dataclass(frozen=True, eq=False)

@@ -5,12 +5,17 @@ triangle) and takes its other parameters from the printer profile (:mod:`vdinv.p
 
 - ``albedo``: a diffuse surface whose first-hit albedo is the face colour, rendered as that albedo
   (an AOV): what the analytic model computes, for exactness checks.
-- ``surface``: glossy resin: Mitsuba's ``principled`` BSDF with the face colour as base colour,
-  ``eta`` = the profile's ``surface.ior`` (Fresnel) and roughness ``sqrt(surface.roughness)``
-  (``principled`` squares its roughness into the GGX alpha; the profile stores alpha). Light that
-  spreads sideways in the resin is modelled as a blur of the colours over the surface with a
-  Gaussian of standard deviation ``lateral_bleed_mm`` (:mod:`vdinv.bleed`). A profile with
-  ``ior = 1`` has no interface: plain ``diffuse``.
+- ``surface``: glossy resin: Mitsuba's ``roughplastic`` (linear, ``nonlinear = false``), a
+  diffuse body of the face colour under a rough dielectric interface: GGX of the profile's
+  ``surface.roughness`` (alpha) and ``surface.ior``. Its diffuse light passes the interface twice
+  and is renormalised for the light the interface reflects back inside, so that it conserves
+  energy: an all-white print renders at the white reference's level, a face of colour ``c`` under
+  a uniform sky at a body colour of about ``c (1 - r_e)`` plus the interface's specular
+  reflection. (Mitsuba's ``principled``, used until session 28, adds its specular lobe to a full
+  diffuse one and gains energy: an all-white print rendered at 1.2 times the reference, some
+  pixels at 48.) Light that spreads sideways in the resin is modelled as a blur of the colours over
+  the surface with a Gaussian of standard deviation ``lateral_bleed_mm`` (:mod:`vdinv.bleed`). A
+  profile with ``ior = 1`` has no interface: plain ``diffuse``.
 - ``volume``: resin with subsurface scattering: a (rough) dielectric boundary of the same ior and
   roughness around a homogeneous medium (``sigma_t = 1 / mean_free_path_mm``, scene units mm)
   whose single-scattering albedo varies per bar column (a ``gridvolume``) so that a thick slab of
@@ -37,6 +42,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from vdinv.mitsuba_plugins import FACE_COLOR_TEXTURE
+
 TIERS = ("albedo", "surface", "volume")
 DIFFERENTIABLE_TIER = "surface"  # the tier fine-tuning differentiates, and checks before and after
 FACE_COLOR = {"type": "mesh_attribute", "name": "face_color"}
@@ -51,14 +58,18 @@ H_NEWTON_STEPS = 50  # at most, for the H-function: from H = 1 it takes about 10
 ALBEDO_TABLE = 400  # albedos tabulated for the inversion
 
 
-def surface_bsdf(tier: str, roughness_alpha: float, ior: float) -> dict:
+def surface_bsdf(tier: str, roughness_alpha: float, ior: float, *, body_scale: float = 1.0,
+                 color: dict | None = None) -> dict:
     """The BSDF of the design's surface for ``tier`` (a GGX ``roughness_alpha`` and ``ior`` from
-    the profile)."""
+    the profile). ``color``: the albedo's texture, by default the face colours (:data:`FACE_COLOR`,
+    or for ``roughplastic`` the :mod:`vdinv.mitsuba_plugins` texture of the same attribute, times
+    ``body_scale``: :func:`vdinv.gloss.body_scale`)."""
     if tier == "albedo" or (tier == "surface" and ior == 1.0):
-        return {"type": "diffuse", "reflectance": FACE_COLOR}
+        return {"type": "diffuse", "reflectance": color or FACE_COLOR}
     if tier == "surface":
-        return {"type": "principled", "base_color": FACE_COLOR, "roughness": math.sqrt(roughness_alpha),
-                "eta": ior, "metallic": 0.0}
+        return {"type": "roughplastic", "distribution": "ggx", "alpha": roughness_alpha, "int_ior": ior,
+                "ext_ior": 1.0, "nonlinear": False,
+                "diffuse_reflectance": color or {"type": FACE_COLOR_TEXTURE, "scale": body_scale}}
     if ior == 1.0:
         return {"type": "null"}
     if roughness_alpha == 0.0:

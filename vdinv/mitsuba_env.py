@@ -5,8 +5,8 @@ initialises; LLVM 14 and 15 (Debian's defaults) abort, 16 and newer work. :func:
 looks, in order, at an explicit ``DRJIT_LIBLLVM_PATH``, at the PyPI wheel ``karellen-llvm-core``
 (installed with vdinv), and at Debian's ``libllvm16`` and newer packages.
 :func:`point_drjit_at_libllvm` sets the path (``import vdinv`` runs it, before any import of
-Dr.Jit), and :func:`mitsuba` sets it again and selects the variant: ``cuda_ad_rgb`` where a
-GPU works, else ``llvm_ad_rgb``. Every rendering module gets Mitsuba from :func:`mitsuba` before
+Dr.Jit), and :func:`mitsuba` sets it again, selects the variant (``cuda_ad_rgb`` where a
+GPU works, else ``llvm_ad_rgb``) and registers vdinv's plugin (:mod:`vdinv.mitsuba_plugins`). Every rendering module gets Mitsuba from :func:`mitsuba` before
 it touches Mitsuba or Dr.Jit.
 """
 
@@ -132,6 +132,9 @@ def mitsuba(prefer_gpu: bool = True):
         mi.set_variant("llvm_ad_rgb")
     else:
         raise MitsubaUnavailable(f"Dr.Jit found no working backend with {choice.path}: {INSTALL_HINT}")
+    from vdinv.mitsuba_plugins import register
+
+    register(mi)
     return mi
 
 

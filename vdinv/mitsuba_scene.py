@@ -23,6 +23,7 @@ from vdinv.cameras import View, frame, grid_centre
 from vdinv.designs import Design
 from vdinv.exports import printable_mesh
 from vdinv.gamut import gamut_map
+from vdinv.gloss import body_scale
 from vdinv.heightfield import face_colors
 from vdinv.materials import integrator, scattering_albedo, shell_colors, shell_voxel_mm, surface_bsdf
 from vdinv.mesh import BarMesh
@@ -180,7 +181,8 @@ def object_dict(obj: PrintedObject, scene: Scene, printer: Printer, *, spp: int,
     """:func:`scene_dict` of an already built :func:`printed_object` (in its tier)."""
     grid = scene.size_mm
     medium = _medium(obj, printer, grid) if obj.tier == "volume" else None
-    bsdf = surface_bsdf(obj.tier, printer.surface.roughness, printer.surface.ior)
+    bsdf = surface_bsdf(obj.tier, printer.surface.roughness, printer.surface.ior,
+                        body_scale=body_scale(printer.surface.roughness, printer.surface.ior))
     out = {"type": "scene", "integrator": integrator(obj.tier), "design": mesh_shape(obj, bsdf, medium)}
     out.update(emitters(scene.lighting, grid))
     r = reach(scene, float(obj.heights.max()), printer.base_thickness_mm)
