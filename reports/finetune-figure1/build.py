@@ -8,8 +8,8 @@ checks the design on the surface tier at the scene's ``[check]`` samples per pix
 with the scene's ``[finetune]`` settings (``vdinv finetune``) and checks the result again. Cases:
 
 - ``profile``: the PolyJet profile as shipped, and three variants of it that switch off its lateral
-  colour bleed (``lateral_bleed_mm = 0``), its gloss (``ior = 1``: the principled BSDF without a
-  specular lobe) or both, on the same design;
+  colour bleed (``lateral_bleed_mm = 0``), its gloss (``ior = 1``: a plain diffuse body, no
+  interface) or both, on the same design;
 - ``optimiser``: the shipped profile with the colour step doubled or quadrupled, or 150 iterations
   instead of 90 (does fine-tuning stop early?);
 - ``geometry``: other ridge starts of the design stage: two bars wide every 11 bars (the best print
