@@ -379,7 +379,7 @@ def fidelity_blocks(run: Run, summary: dict) -> list:
                    "pixels where the design stage's model sees a bar (design/metrics.json); for the Mitsuba renders, "
                    "those where the check sees the printed object, its plate included (check.json, where the "
                    "snapped analytic design is also scored over the same pixels). Render noise: the CIEDE2000 "
-                   "between the renders of the check's alternate passes, each of about half its samples; the "
+                   "between the renders of the check's alternate passes, each of half its samples; the "
                    "render's own noise is about half of it.")]
     for title, check in (("After fine-tuning (finetune/after/check.json)", run.after),
                          ("Before fine-tuning (check/check.json)", run.before)):
