@@ -8,12 +8,12 @@ triangle) and takes its other parameters from the printer profile (:mod:`vdinv.p
 - ``surface``: glossy resin: Mitsuba's ``roughplastic`` (linear, ``nonlinear = false``), a
   diffuse body of the face colour under a rough dielectric interface: GGX of the profile's
   ``surface.roughness`` (alpha) and ``surface.ior``. Its diffuse light passes the interface twice
-  and is renormalised for the light the interface reflects back inside, so that it conserves
-  energy: an all-white print renders at the white reference's level, a face of colour ``c`` under
-  a uniform sky at a body colour of about ``c (1 - r_e)`` plus the interface's specular
-  reflection. (Mitsuba's ``principled``, used until session 28, adds its specular lobe to a full
-  diffuse one and gains energy: an all-white print rendered at 1.2 times the reference, some
-  pixels at 48.) Light that spreads sideways in the resin is modelled as a blur of the colours over
+  and is renormalised for the light the interface reflects back inside; the face colours are
+  scaled by :func:`vdinv.gloss.body_scale` (1.078 on PolyJet) so that a white body returns all
+  the light the interface lets in. It conserves energy: an all-white print renders at the white
+  reference's level, inter-reflections included. (Mitsuba's ``principled``, used until session 28,
+  adds its specular lobe to a full diffuse one and gains energy: an all-white print rendered at
+  1.2 times the reference, some pixels at 48.) Light that spreads sideways in the resin is modelled as a blur of the colours over
   the surface with a Gaussian of standard deviation ``lateral_bleed_mm`` (:mod:`vdinv.bleed`). A
   profile with ``ior = 1`` has no interface: plain ``diffuse``.
 - ``volume``: resin with subsurface scattering: a (rough) dielectric boundary of the same ior and

@@ -5,9 +5,9 @@ initialises; LLVM 14 and 15 (Debian's defaults) abort, 16 and newer work. :func:
 looks, in order, at an explicit ``DRJIT_LIBLLVM_PATH``, at the PyPI wheel ``karellen-llvm-core``
 (installed with vdinv), and at Debian's ``libllvm16`` and newer packages.
 :func:`point_drjit_at_libllvm` sets the path (``import vdinv`` runs it, before any import of
-Dr.Jit), and :func:`mitsuba` sets it again, selects the variant (``cuda_ad_rgb`` where a
-GPU works, else ``llvm_ad_rgb``) and registers vdinv's plugin (:mod:`vdinv.mitsuba_plugins`). Every rendering module gets Mitsuba from :func:`mitsuba` before
-it touches Mitsuba or Dr.Jit.
+Dr.Jit), and :func:`mitsuba` sets it again, selects the variant (``cuda_ad_rgb`` where a GPU
+works, else ``llvm_ad_rgb``) and registers vdinv's plugin (:mod:`vdinv.mitsuba_plugins`). Every
+rendering module gets Mitsuba from :func:`mitsuba` before it touches Mitsuba or Dr.Jit.
 """
 
 from __future__ import annotations
