@@ -31,10 +31,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from vdinv.bleed import bleed_among
-from vdinv.gloss import body_scale
 from vdinv.heightfield import face_colors
 from vdinv.losses import weighted_loss
-from vdinv.materials import DIFFERENTIABLE_TIER, SURFACE_DEPTH, surface_bsdf
+from vdinv.materials import DIFFERENTIABLE_TIER, SURFACE_DEPTH
 from vdinv.printers import Printer
 from vdinv.render_mesh import BASE, RenderMesh, render_mesh, visible_patches
 from vdinv.scenes import Scene
@@ -62,16 +61,14 @@ class DifferentiableScene:
     def __init__(self, scene: Scene, printer: Printer, *, spp: int, white: list[np.ndarray], loss: str = "mse"):
         from vdinv.mitsuba_env import mitsuba
         from vdinv.mitsuba_render import view_sensors
-        from vdinv.mitsuba_scene import emitters, reach, sensor
+        from vdinv.mitsuba_scene import emitters, reach, sensor, surface_material
 
         mi = mitsuba()
         self.scene, self.printer, self.spp, self.white, self.loss_name = scene, printer, spp, white, loss
         ny, nx = scene.grid.ny, scene.grid.nx
         self.mesh: RenderMesh = render_mesh(ny, nx, scene.grid.pitch_mm, printer.base_thickness_mm)
         props = mi.Properties()
-        surface = printer.surface
-        props["bsdf"] = mi.load_dict(surface_bsdf(DIFFERENTIABLE_TIER, surface.roughness, surface.ior,
-                                                  body_scale=body_scale(surface.roughness, surface.ior)))
+        props["bsdf"] = mi.load_dict(surface_material(DIFFERENTIABLE_TIER, printer))
         shape = mi.Mesh("design", len(self.mesh.positions), len(self.mesh.faces), props=props)
         shape.add_attribute("face_color", 3, np.full(3 * len(self.mesh.faces), 0.5, dtype=np.float32))
         params = mi.traverse(shape)

@@ -98,15 +98,13 @@ def render_view(mi_scene, index: int, spp: int, seed: int, *, on_pass: Callable[
                          f"cannot go on to view {index} with seed {seed} at {spp} spp")
     sums, kept = list(start.sums), start
     for k in range(2 * start.pairs, len(plan)):
-        if k == 2 * whole_pairs:
-            kept = PairSums(index, seed, whole_pairs, tuple(sums))
         image = np.asarray(mi.render(mi_scene, sensor=sensor, spp=plan[k], seed=_seed(seed, index, k)),
                            dtype=np.float64)
         sums[k % 2] = sums[k % 2] + image * plan[k]
+        if k + 1 == 2 * whole_pairs:  # the last whole pair is in
+            kept = PairSums(index, seed, whole_pairs, tuple(sums))
         if on_pass:
             on_pass()
-    if len(plan) == 2 * whole_pairs:
-        kept = PairSums(index, seed, whole_pairs, tuple(sums))
     whole = replace(_render((sums[0] + sums[1]) / spp), pairs=kept)
     if len(plan) < 2:
         return whole

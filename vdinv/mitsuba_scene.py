@@ -131,6 +131,15 @@ def emitters(lighting: LightingSpec, grid_size_mm: tuple[float, float]) -> dict:
     return out
 
 
+def surface_material(tier: str, printer: Printer) -> dict:
+    """The design surface's BSDF dictionary in ``tier`` for ``printer``'s surface: the surface tier's
+    resin takes :func:`vdinv.gloss.body_scale` (sampled from Mitsuba once per profile), the other
+    tiers need none."""
+    surface = printer.surface
+    scale = body_scale(surface.roughness, surface.ior) if tier == "surface" else 1.0
+    return surface_bsdf(tier, surface.roughness, surface.ior, body_scale=scale)
+
+
 def mesh_shape(obj: PrintedObject, bsdf: dict, interior: dict | None = None):
     """The printed object as a Mitsuba mesh with the ``face_color`` attribute, ``bsdf`` and an
     optional ``interior`` medium (both ``load_dict`` dicts)."""
@@ -181,9 +190,8 @@ def object_dict(obj: PrintedObject, scene: Scene, printer: Printer, *, spp: int,
     """:func:`scene_dict` of an already built :func:`printed_object` (in its tier)."""
     grid = scene.size_mm
     medium = _medium(obj, printer, grid) if obj.tier == "volume" else None
-    bsdf = surface_bsdf(obj.tier, printer.surface.roughness, printer.surface.ior,
-                        body_scale=body_scale(printer.surface.roughness, printer.surface.ior))
-    out = {"type": "scene", "integrator": integrator(obj.tier), "design": mesh_shape(obj, bsdf, medium)}
+    out = {"type": "scene", "integrator": integrator(obj.tier),
+           "design": mesh_shape(obj, surface_material(obj.tier, printer), medium)}
     out.update(emitters(scene.lighting, grid))
     r = reach(scene, float(obj.heights.max()), printer.base_thickness_mm)
     for i, v in enumerate(scene.views):
