@@ -13,6 +13,9 @@ Reported per ``spp``:
 - ``agreement_projective`` / ``agreement_analytic``: the cosine between the two seeds' gradients.
   Near 1, a step follows the loss; near 0, it is a random walk;
 - ``projective_vs_analytic``: the cosine between the two methods' mean gradients;
+- ``top_share_projective`` / ``top_share_analytic``: the share of a method's mean gradient's
+  squared norm held by the 1% of bars where it is largest (0.01 if it were even; near 1, a
+  heavy tail of a few bars);
 - ``s_colour_step``: one colour-only step (the baseline, the same run), and the ratios of the
   projective height pass and of the analytic one to it (``ratio_projective``, ``ratio_analytic``);
   the projective pass is timed as a step with heights less the colour step of the same seed, so at
@@ -52,6 +55,12 @@ PRINTER = "polyjet-j850"
 
 def cosine(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.dot(a.ravel(), b.ravel()) / (np.linalg.norm(a) * np.linalg.norm(b) + 1e-300))
+
+
+def top_share(g: np.ndarray, fraction: float = 0.01) -> float:
+    """The share of ``sum(g**2)`` held by the largest ``fraction`` of the entries (at least one)."""
+    sq = np.sort(np.ravel(g) ** 2)[::-1]
+    return float(sq[:max(1, int(fraction * sq.size))].sum() / (sq.sum() + 1e-300))
 
 
 def lower_ridges(scene, printer, d, colors, white, spp: int, fd_spp: int) -> Iterator[dict]:
@@ -110,8 +119,9 @@ def main() -> None:
             print(json.dumps(row), flush=True)
         return
     if not args.json:
-        print("| spp | agreement projective | agreement analytic | projective vs analytic | s colour step "
-              "| projective / colour | analytic / colour |\n|---|---|---|---|---|---|---|")
+        print("| spp | agreement projective | agreement analytic | projective vs analytic | top 1% share projective "
+              "| top 1% share analytic | s colour step | projective / colour | analytic / colour |\n"
+              "|---|---|---|---|---|---|---|---|---|")
     for spp in args.spp:
         diff = DifferentiableScene(scene, printer, spp=spp, white=white, loss=scene.finetune.loss)
         warm = diff.step(d.heights, colors, 0, with_heights=True)  # compiles both integrators' kernels
@@ -131,6 +141,8 @@ def main() -> None:
         row = {"spp": spp, "agreement_projective": round(cosine(*projective), 3),
                "agreement_analytic": round(cosine(*analytic), 3),
                "projective_vs_analytic": round(cosine(sum(projective), sum(analytic)), 3),
+               "top_share_projective": round(top_share(sum(projective)), 3),
+               "top_share_analytic": round(top_share(sum(analytic)), 3),
                "s_colour_step": round(min(colour_s), 2),
                "ratio_projective": round(min(projective_s) / min(colour_s), 2),
                "ratio_analytic": round(min(analytic_s) / min(colour_s), 3)}
@@ -138,7 +150,8 @@ def main() -> None:
             print(json.dumps(row), flush=True)
         else:
             print(f"| {spp} | {row['agreement_projective']} | {row['agreement_analytic']} | "
-                  f"{row['projective_vs_analytic']} | {row['s_colour_step']} | {row['ratio_projective']} | "
+                  f"{row['projective_vs_analytic']} | {row['top_share_projective']} | {row['top_share_analytic']} | "
+                  f"{row['s_colour_step']} | {row['ratio_projective']} | "
                   f"{row['ratio_analytic']} |", flush=True)
 
 

@@ -1,11 +1,13 @@
 """The benchmarks run (their smallest settings, one process each) and print the JSON fields they
 promise; their timings are not checked here."""
 
+import importlib.util
 import json
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 BENCH = Path(__file__).resolve().parents[1] / "bench"
@@ -72,10 +74,24 @@ def test_height_gradients_bench_compares_both_estimators(tmp_path):
     scene = tmp_path / "tiny.toml"
     scene.write_text(TINY_PERSPECTIVE)
     (row,) = rows("height_gradients.py", "--scene", str(scene), "--spp", "2")
-    assert {"spp", "agreement_projective", "agreement_analytic", "projective_vs_analytic", "s_colour_step",
-            "ratio_projective", "ratio_analytic"} <= set(row)
+    assert {"spp", "agreement_projective", "agreement_analytic", "projective_vs_analytic", "top_share_projective",
+            "top_share_analytic", "s_colour_step", "ratio_projective", "ratio_analytic"} <= set(row)
     assert all(-1.0 <= row[k] <= 1.0 for k in ("agreement_projective", "agreement_analytic", "projective_vs_analytic"))
+    assert all(0.0 <= row[k] <= 1.0 for k in ("top_share_projective", "top_share_analytic"))
     assert row["s_colour_step"] > 0
+
+
+def test_top_share_is_the_largest_entries_share_of_the_squared_norm():
+    spec = importlib.util.spec_from_file_location("height_gradients", BENCH / "height_gradients.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    top_share = module.top_share
+    even = np.ones(1000)
+    assert top_share(even) == pytest.approx(0.01)
+    spike = np.ones(1000)
+    spike[7] = -30.0  # 900 of 1899
+    assert top_share(spike) == pytest.approx((900.0 + 9 * 1.0) / 1899.0)
+    assert top_share(np.array([0.0, 3.0])) == pytest.approx(1.0)  # at least one entry
 
 
 @pytest.mark.slow
