@@ -13,9 +13,10 @@ triangle) and takes its other parameters from the printer profile (:mod:`vdinv.p
   the light the interface lets in. It conserves energy: an all-white print renders at the white
   reference's level, inter-reflections included. (Mitsuba's ``principled``, used until session 28,
   adds its specular lobe to a full diffuse one and gains energy: an all-white print rendered at
-  1.2 times the reference, some pixels at 48.) Light that spreads sideways in the resin is modelled as a blur of the colours over
-  the surface with a Gaussian of standard deviation ``lateral_bleed_mm`` (:mod:`vdinv.bleed`). A
-  profile with ``ior = 1`` has no interface: plain ``diffuse``.
+  1.2 times the reference, some pixels at 48.) Light that spreads sideways in the resin is
+  modelled as a blur of the colours over the surface with a Gaussian of standard deviation
+  ``lateral_bleed_mm`` (:mod:`vdinv.bleed`). A profile with ``ior = 1`` has no interface: plain
+  ``diffuse``.
 - ``volume``: resin with subsurface scattering: a (rough) dielectric boundary of the same ior and
   roughness around a homogeneous medium (``sigma_t = 1 / mean_free_path_mm``, scene units mm)
   whose single-scattering albedo varies per bar column (a ``gridvolume``) so that a thick slab of
